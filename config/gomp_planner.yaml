@@ -1,0 +1,69 @@
+# Default parameters of the gomp_planner node and of gomp_replay (`--params-file`).
+# Planning frame: base_link (z up). Units: metres, radians, seconds. Poses are [x, y, z, qx, qy, qz, qw].
+# The scene these defaults describe: a UR5 on a table, a bin in front of it around x = 0.5 m, a depth
+# camera 0.9 m above the table looking straight down into the bin, a place spot to the robot's left.
+gomp_planner:
+  ros__parameters:
+    robot:
+      # Order of the joints in the published trajectory (the UR driver's names).
+      joint_names:
+        - shoulder_pan_joint
+        - shoulder_lift_joint
+        - elbow_joint
+        - wrist_1_joint
+        - wrist_2_joint
+        - wrist_3_joint
+      # Prepended to every joint name (ur_robot_driver's tf_prefix, e.g. "ur_").
+      tf_prefix: ""
+      # TCP pose in tool0 [x y z qx qy qz qw]: 15 cm out along the flange axis, same orientation.
+      tcp_offset: [0.0, 0.0, 0.15, 0.0, 0.0, 0.0, 1.0]
+      # Joint velocity limits, rad/s (pi each; the UR5 URDF says 3.15/3.2).
+      velocity_limits: [3.141592653589793, 3.141592653589793, 3.141592653589793, 3.141592653589793, 3.141592653589793, 3.141592653589793]
+      # Joint acceleration limits, rad/s^2.
+      acceleration_limits: [10.0, 10.0, 10.0, 10.0, 10.0, 10.0]
+      # Planning frame: every pose above and below is in it.
+      base_frame: base_link
+
+    planner:
+      # Trajectory time step, s: the UR5 (CB3) control period, 125 Hz.
+      t_step: 0.008
+      # Rotation allowed either way about the grasp axis (TCP x), rad.
+      grasp_rotation_limit: 0.785
+      # Rotation allowed either way about the place approach axis (TCP z), rad.
+      place_rotation_limit: 3.141592653589793
+      # How far the held object may hang below the TCP, m.
+      object_extent: 0.06
+      # Wall time per request, s: the best plan found by then is returned.
+      time_budget: 2.0
+      # Worker processes; 0 = one per CPU core.
+      workers: 0
+      # Margin kept above obstacles (depth map and boxes), m.
+      clearance: 0.01
+      # Fingertip offset from the TCP along the grasp axis (half the opening), m.
+      gripper_half_width: 0.045
+      # Finger length above the TCP, m: the fingers must clear the scene too.
+      finger_length: 0.05
+      # Oldest depth image a plan may use, s.
+      max_depth_age: 1.0
+      # Largest joint distance from /joint_states to the trajectory start for publishing it, rad.
+      start_tolerance: 0.01
+      # QP backend: "osqp" or "piqp".
+      qp_solver: osqp
+
+    camera:
+      # Depth optical frame in base_link: 0.9 m above the table over the bin, looking straight down
+      # (optical z = -base z; a rotation of pi about x: quaternion [1, 0, 0, 0]).
+      pose_in_base: [0.5, 0.0, 0.9, 1.0, 0.0, 0.0, 0.0]
+      # frame_id of the depth image; a grasp PoseArray in this frame is moved to base_link with pose_in_base.
+      frame_id: camera_depth_optical_frame
+
+    place:
+      # TCP pose at placement: to the robot's left, 25 cm up, TCP z (approach) pointing down.
+      pose: [0.0, 0.55, 0.25, 1.0, 0.0, 0.0, 0.0]
+
+    obstacles:
+      # Static axis-aligned boxes in base_link, 6 numbers each: centre x y z, size x y z.
+      # Here the depth camera's body, right above its optical frame. For no boxes, leave the key out
+      # (the default is []): rcl reads `boxes: []` as a parameter with no type (NOT_SET), which a
+      # node cannot declare as a double array.
+      boxes: [0.5, 0.0, 0.95, 0.12, 0.12, 0.1]

@@ -1,0 +1,135 @@
+"""Independent check of a trajectory before it is returned.
+
+It does not trust the optimizer's data model: it interpolates the waypoints the way
+``joint_trajectory_controller`` does (cubic Hermite through positions and velocities), checks limits on
+that curve, checks clearance of the sampled curve against the raw (un-smoothed) height map and the exact
+boxes, and the end points against their pose sets.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from gomp_ros.heightmap import FLOOR_Z, HeightMap
+from gomp_ros.posesets import PoseSet
+from gomp_ros.results import CheckReport, Trajectory
+from gomp_ros.robot import RobotModel
+
+LIMIT_TOL = 1e-6  # relative
+POS_TOL = 1e-3  # m, end point to its pose set
+ANGLE_TOL = np.deg2rad(0.5)  # rad
+SUBSTEPS = 4  # samples per segment for clearance
+LINK_FRAMES = ("forearm_link", "wrist_1_link", "wrist_2_link", "wrist_3_link", "tool0")
+
+
+@dataclass(frozen=True)
+class CheckModel:
+    """What a trajectory is checked against.
+
+    height: raw height map with the picked object removed (no clearance, no smoothing).
+    cleared: (ny, nx) cells of the picked object; caps (P,) lowest height there per point.
+    points: the collision points, as for the planner.
+    """
+
+    model: RobotModel
+    height: HeightMap
+    cleared: np.ndarray
+    caps: np.ndarray
+    boxes: np.ndarray
+    points: tuple[tuple[str, tuple[float, float, float]], ...]
+    start: PoseSet
+    goal: PoseSet
+    q_min: np.ndarray
+    q_max: np.ndarray
+    v_max: np.ndarray
+    a_max: np.ndarray
+
+
+def hermite(traj: Trajectory, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Cubic Hermite interpolation at fractions s (k,) of every segment.
+
+    Returns q (H, k, n), v (H, k, n), a (H, k, n).
+    """
+    dt = traj.t_step
+    q0, q1 = traj.q[:-1, None], traj.q[1:, None]
+    v0, v1 = traj.v[:-1, None] * dt, traj.v[1:, None] * dt
+    s = s[None, :, None]
+    h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
+    d00, d10, d01, d11 = 6 * s**2 - 6 * s, 3 * s**2 - 4 * s + 1, -6 * s**2 + 6 * s, 3 * s**2 - 2 * s
+    a00, a10, a01, a11 = 12 * s - 6, 6 * s - 4, -12 * s + 6, 6 * s - 2
+    q = h00 * q0 + h10 * v0 + h01 * q1 + h11 * v1
+    v = (d00 * q0 + d10 * v0 + d01 * q1 + d11 * v1) / dt
+    a = (a00 * q0 + a10 * v0 + a01 * q1 + a11 * v1) / dt**2
+    return q, v, a
+
+
+def _limit_failures(traj: Trajectory, cm: CheckModel, failures: list[str]) -> tuple[float, float]:
+    if not (np.isfinite(traj.q).all() and np.isfinite(traj.v).all()):
+        failures.append("non-finite waypoint")
+        return np.inf, np.inf
+    if np.any(traj.v[0] != 0.0) or np.any(traj.v[-1] != 0.0):
+        failures.append("start or end velocity is not exactly zero")
+    # acceleration of a cubic is linear: its extremes are at the segment ends
+    _, _, a = hermite(traj, np.array([0.0, 1.0]))
+    # velocity is quadratic: ends plus the vertex, sampled densely enough to catch it
+    q, v, _ = hermite(traj, np.linspace(0.0, 1.0, 9))
+    vr = float(np.max(np.abs(v) / cm.v_max))
+    ar = float(np.max(np.abs(a) / cm.a_max))
+    if vr > 1 + LIMIT_TOL:
+        failures.append(f"velocity {vr:.4f}x the limit as interpolated")
+    if ar > 1 + LIMIT_TOL:
+        failures.append(f"acceleration {ar:.4f}x the limit as interpolated")
+    if np.any(q < cm.q_min - 1e-9) or np.any(q > cm.q_max + 1e-9):
+        failures.append("joint position limit exceeded")
+    return vr, ar
+
+
+def _clearance(traj: Trajectory, cm: CheckModel, failures: list[str]) -> float:
+    q, _, _ = hermite(traj, np.arange(SUBSTEPS) / SUBSTEPS)
+    qs = np.concatenate([q.reshape(-1, q.shape[-1]), traj.q[-1:]])
+    pos = cm.model.point_positions(qs, cm.points)
+    hm = cm.height
+    iy, ix, inside = hm.index(pos[..., :2])
+    floor = np.where(inside, hm.z[iy, ix], FLOOR_Z)
+    capped = inside & cm.cleared[iy, ix]
+    floor = np.where(capped, np.minimum(floor, cm.caps), floor)
+    height_gap = pos[..., 2] - floor
+    worst = float(np.min(height_gap))
+    if worst < 0.0:
+        k = np.unravel_index(np.argmin(height_gap), height_gap.shape)
+        failures.append(f"point {cm.points[k[1]][0]}{tuple(cm.points[k[1]][1])} {-worst * 1000:.1f} mm below "
+                        f"the height map at t={k[0] / SUBSTEPS * traj.t_step:.3f} s")
+    if len(cm.boxes):
+        c, e = cm.boxes[:, :3], cm.boxes[:, 3:] / 2
+        d = np.abs(pos[..., None, :] - c) - e
+        outside = np.linalg.norm(np.maximum(d, 0.0), axis=-1)
+        sd = np.where(outside > 0, outside, d.max(axis=-1)).min(axis=-1)
+        if float(sd.min()) <= 0.0:
+            failures.append(f"inside a static box by {-float(sd.min()) * 1000:.1f} mm")
+        worst = min(worst, float(sd.min()))
+    links = cm.model.point_positions(qs, [(f, (0.0, 0.0, 0.0)) for f in LINK_FRAMES])
+    if float(links[..., 2].min()) < FLOOR_Z:
+        failures.append("a link goes below the table")
+    return worst
+
+
+def check_trajectory(traj: Trajectory, cm: CheckModel) -> CheckReport:
+    """Check limits (as interpolated), clearance and end pose sets; never raises for a bad trajectory."""
+    failures: list[str] = []
+    if traj.q.shape != traj.v.shape or traj.q.shape[0] < 2 or traj.q.shape[1] != len(cm.v_max):
+        return CheckReport(ok=False, failures=("malformed trajectory",))
+    vr, ar = _limit_failures(traj, cm, failures)
+    if failures and "non-finite waypoint" in failures:
+        return CheckReport(ok=False, failures=tuple(failures))
+    clearance = _clearance(traj, cm, failures)
+    sp_, sa, _ = cm.start.errors(cm.model.fk(traj.q[0]))
+    gp, ga, _ = cm.goal.errors(cm.model.fk(traj.q[-1]))
+    if sp_ > POS_TOL or sa > ANGLE_TOL:
+        failures.append(f"start {sp_ * 1000:.2f} mm / {np.rad2deg(sa):.2f} deg from the grasp set")
+    if gp > POS_TOL or ga > ANGLE_TOL:
+        failures.append(f"end {gp * 1000:.2f} mm / {np.rad2deg(ga):.2f} deg from the place set")
+    return CheckReport(ok=not failures, failures=tuple(failures), max_velocity_ratio=vr,
+                       max_acceleration_ratio=ar, min_clearance=clearance, start_position_error=sp_,
+                       start_angle_error=sa, goal_position_error=gp, goal_angle_error=ga)

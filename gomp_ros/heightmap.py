@@ -1,0 +1,147 @@
+"""Height map of the bin in ``base_link`` from a depth image (REP 118).
+
+The raw map holds, per 5 mm cell, the highest back-projected point; cells the camera did not see take the
+highest value around them (an occluded cell is at most as high as what hid it). Planning uses an upper
+envelope: the raw map dilated by a disk, then smoothed so that a linearized constraint has a useful lateral
+gradient near walls instead of a cliff (a plain max-pooled map sat 5-8 cm below object edges on a few cells).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from gomp_ros.results import InvalidInput
+
+CELL = 0.005  # m
+MAX_RANGE = 10.0  # m, depth beyond this is treated as invalid
+FLOOR_Z = 0.0  # m, the table under everything the camera does not see
+
+
+@dataclass(frozen=True)
+class HeightMap:
+    """Heights z (m, base_link) on a grid: cell (iy, ix) has its centre at origin + (ix, iy) * cell."""
+
+    origin: np.ndarray  # (2,) m, centre of cell (0, 0)
+    cell: float  # m
+    z: np.ndarray  # (ny, nx) m
+    observed: np.ndarray  # (ny, nx) bool, the camera saw the cell
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.z.shape  # type: ignore[return-value]
+
+    def cell_xy(self) -> tuple[np.ndarray, np.ndarray]:
+        """Cell-centre coordinates: X (ny, nx), Y (ny, nx) m."""
+        ny, nx = self.shape
+        xs = self.origin[0] + np.arange(nx) * self.cell
+        ys = self.origin[1] + np.arange(ny) * self.cell
+        return np.meshgrid(xs, ys)
+
+    def index(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Nearest cell of points xy (..., 2): (iy, ix, inside)."""
+        f = (xy - self.origin) / self.cell
+        ix = np.rint(f[..., 0]).astype(int)
+        iy = np.rint(f[..., 1]).astype(int)
+        ny, nx = self.shape
+        inside = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
+        return np.clip(iy, 0, ny - 1), np.clip(ix, 0, nx - 1), inside
+
+    def max_in_disk(self, xy: np.ndarray, radius: float) -> np.ndarray:
+        """Highest cell within ``radius`` of each point xy (N, 2); FLOOR_Z where the disk is off the map."""
+        out = np.full(len(xy), FLOOR_Z)
+        r = int(np.ceil(radius / self.cell))
+        offs = np.array([(dy, dx) for dy in range(-r, r + 1) for dx in range(-r, r + 1)
+                         if (dy * dy + dx * dx) * self.cell**2 <= radius**2 + 1e-12])
+        iy, ix, _ = self.index(xy)
+        f = (xy - self.origin) / self.cell
+        ny, nx = self.shape
+        for dy, dx in offs:
+            jy, jx = iy + dy, ix + dx
+            ok = (jy >= 0) & (jy < ny) & (jx >= 0) & (jx < nx)
+            # a cell counts when its nearest corner is within the radius of the point
+            cy = np.abs(jy - f[:, 1]) - 0.5
+            cx = np.abs(jx - f[:, 0]) - 0.5
+            near = (np.maximum(cy, 0) ** 2 + np.maximum(cx, 0) ** 2) * self.cell**2 <= radius**2
+            sel = ok & near
+            out[sel] = np.maximum(out[sel], self.z[jy[sel], jx[sel]])
+        return out
+
+    def dilated(self, radius: float) -> HeightMap:
+        """Each cell takes the maximum over a disk of ``radius`` m (an upper envelope)."""
+        r = int(np.ceil(radius / self.cell))
+        if r <= 0:
+            return self
+        yy, xx = np.mgrid[-r: r + 1, -r: r + 1]
+        disk = (yy**2 + xx**2) <= (radius / self.cell) ** 2 + 1e-9
+        z = ndimage.maximum_filter(self.z, footprint=disk, mode="nearest")
+        return HeightMap(self.origin, self.cell, z, self.observed)
+
+    def smoothed(self, radius: float) -> HeightMap:
+        """Box mean over a (2r+1) cell square; below the input by at most the input's variation there."""
+        size = 2 * int(round(radius / self.cell)) + 1
+        if size <= 1:
+            return self
+        z = ndimage.uniform_filter(self.z, size=size, mode="nearest")
+        return HeightMap(self.origin, self.cell, z, self.observed)
+
+
+def depth_to_points(depth: np.ndarray, k: np.ndarray, cam_pose: np.ndarray, stride: int = 1) -> np.ndarray:
+    """Back-project valid depth pixels to base_link.
+
+    depth: (h, w) m, NaN/inf/<=0 invalid; k: (3, 3) intrinsics; cam_pose: (4, 4) optical frame in base_link.
+    Returns (N, 3) m.
+    """
+    fx, fy, cx, cy = k[0, 0], k[1, 1], k[0, 2], k[1, 2]
+    if not (np.isfinite([fx, fy, cx, cy]).all() and fx > 0 and fy > 0):
+        raise InvalidInput(f"camera intrinsics are unusable (fx={fx}, fy={fy})")
+    d = depth[::stride, ::stride]
+    vv, uu = np.mgrid[0: depth.shape[0]: stride, 0: depth.shape[1]: stride]
+    valid = np.isfinite(d) & (d > 0) & (d < MAX_RANGE)
+    z = d[valid]
+    x = (uu[valid] - cx) * z / fx
+    y = (vv[valid] - cy) * z / fy
+    pts = np.stack([x, y, z], axis=1)
+    return pts @ cam_pose[:3, :3].T + cam_pose[:3, 3]
+
+
+def build_height_map(depth: np.ndarray, k: np.ndarray, cam_pose: np.ndarray, cell: float = CELL,
+                     pad: float = 0.06) -> HeightMap:
+    """Raw max-pooled height map of the valid pixels; unseen cells filled from their neighbours.
+
+    Raises InvalidInput when fewer than 1% of the pixels are valid.
+    """
+    pts = depth_to_points(depth, k, cam_pose)
+    if len(pts) < max(16, 0.01 * depth.size):
+        raise InvalidInput(f"depth image has too few valid pixels ({len(pts)} of {depth.size})")
+    lo = np.percentile(pts[:, :2], 0.1, axis=0) - pad
+    hi = np.percentile(pts[:, :2], 99.9, axis=0) + pad
+    n = np.ceil((hi - lo) / cell).astype(int) + 1
+    if n.prod() > 4_000_000:
+        raise InvalidInput(f"depth image spans {hi - lo} m, too large for a bin height map")
+    ix = np.rint((pts[:, 0] - lo[0]) / cell).astype(int)
+    iy = np.rint((pts[:, 1] - lo[1]) / cell).astype(int)
+    keep = (ix >= 0) & (ix < n[0]) & (iy >= 0) & (iy < n[1])
+    z = np.full((n[1], n[0]), -np.inf)
+    np.maximum.at(z, (iy[keep], ix[keep]), pts[keep, 2])
+    observed = np.isfinite(z)
+    z = _fill_unobserved(z, observed)
+    return HeightMap(lo.copy(), cell, np.maximum(z, FLOOR_Z), observed)
+
+
+def _fill_unobserved(z: np.ndarray, observed: np.ndarray) -> np.ndarray:
+    """Fill -inf cells with the maximum of the observed cells around them, growing until none is left."""
+    z = z.copy()
+    holes = ~observed
+    cross = ndimage.generate_binary_structure(2, 2)
+    for _ in range(200):
+        if not holes.any():
+            return z
+        grown = ndimage.maximum_filter(np.where(np.isfinite(z), z, -np.inf), footprint=cross, mode="nearest")
+        fill = holes & np.isfinite(grown)
+        z[fill] = grown[fill]
+        holes &= ~fill
+    z[holes] = np.nanmax(np.where(np.isfinite(z), z, np.nan))
+    return z

@@ -1,0 +1,248 @@
+"""One candidate from grasp pose to checked trajectory: IK end points, obstacle model, horizon search,
+consistent data, independent check, baselines. Runs in a worker process; imports no ROS.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from gomp_ros.baseline import baseline_times
+from gomp_ros.check import CheckModel, check_trajectory
+from gomp_ros.config import PlannerConfig
+from gomp_ros.geometry import invert_transform
+from gomp_ros.heightmap import HeightMap
+from gomp_ros.ik import ARM_FRAMES, kinematics_for
+from gomp_ros.obstacles import ObstacleModel, build_obstacles, without_picked
+from gomp_ros.posesets import PoseSet, rot_axis
+from gomp_ros.results import CandidateOutcome, Status
+from gomp_ros.robot import RobotModel
+from gomp_ros.sqp import MotionProblem, object_points, violations
+from gomp_ros.timeopt import bang_bang_time, make_consistent, minimize_horizon, smooth_path
+
+log = logging.getLogger(__name__)
+
+CAP_MARGIN = 0.002  # m, how far below its nominal start height a point in the picked cells may go
+SAFE_MARGIN = 0.03  # m, baseline lift above everything plus the held object
+GRASP_SAMPLES = 5
+PLACE_SAMPLES = 12
+CHECK_DILATE = 0.005  # m, covers the max-pooled map's aliasing at edges
+ROTATION_PENALTY = 0.02  # s per rad, prefer the nominal grasp when the bound ties
+
+
+@dataclass(frozen=True)
+class PlannerContext:
+    """Per-process state: the configuration and the robot model (loaded once per worker)."""
+
+    cfg: PlannerConfig
+    model: RobotModel
+
+    @classmethod
+    def create(cls, cfg: PlannerConfig) -> PlannerContext:
+        model = RobotModel(joint_names=cfg.joint_names, tcp_offset=cfg.tcp_offset)
+        return cls(cfg, model)
+
+    @property
+    def gripper_points(self) -> tuple[tuple[str, tuple[float, float, float]], ...]:
+        """Collision points of the gripper: TCP, fingertips, finger roots, flange."""
+        w, length = self.cfg.gripper_half_width, self.cfg.finger_length
+        return (("tcp", (0.0, 0.0, 0.0)), ("tcp", (w, 0.0, 0.0)), ("tcp", (-w, 0.0, 0.0)),
+                ("tcp", (w, 0.0, -length)), ("tcp", (-w, 0.0, -length)), ("tool0", (0.0, 0.0, 0.0)))
+
+    def points_holding(self, tcp_at_pick: np.ndarray) -> tuple[tuple[str, tuple[float, float, float]], ...]:
+        """Gripper points plus the held object's bottom as grasped with the TCP at ``tcp_at_pick`` (4, 4)."""
+        return object_points(self.model, self.gripper_points, self.cfg.object_extent, tcp_at_pick)
+
+    @property
+    def q_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.model.q_min, self.model.q_max
+
+
+def _nearest_equivalent(q: np.ndarray, ref: np.ndarray, q_min: np.ndarray, q_max: np.ndarray) -> np.ndarray:
+    """Per joint, the 2pi-equivalent of q (..., n) nearest ref (..., n) within the limits (NaN if none)."""
+    two_pi = 2 * math.pi
+    base = ref + np.mod(q - ref + math.pi, two_pi) - math.pi
+    best = np.full(np.broadcast(q, ref).shape, np.nan)
+    for k in (0, -1, 1, -2, 2):
+        c = base + k * two_pi
+        ok = (c >= q_min - 1e-9) & (c <= q_max + 1e-9) & np.isnan(best)
+        best = np.where(ok, np.clip(c, q_min, q_max), best)
+    return best
+
+
+def ik_branches(ctx: PlannerContext, t_tcp: np.ndarray, ref: np.ndarray | None = None) -> np.ndarray:
+    """IK solutions (K, n) for a TCP pose (4, 4): each analytic branch, every joint taken at its
+    2pi-equivalent nearest ``ref`` (default 0) within the joint limits, with the arm above the table."""
+    kin = kinematics_for(ctx.model)
+    t_tool0 = t_tcp @ invert_transform(ctx.model.tcp_offset)
+    q = kin.ik_branches(t_tool0)
+    if len(q) == 0:
+        return q
+    q_min, q_max = ctx.q_limits
+    q = _nearest_equivalent(q, np.zeros_like(q) if ref is None else ref, q_min, q_max)
+    q = q[~np.isnan(q).any(axis=1)]
+    if len(q) == 0:
+        return q
+    pos = ctx.model.point_positions(q, [(f, (0.0, 0.0, 0.0)) for f in ARM_FRAMES])
+    return q[(pos[..., 2] > 0.0).all(axis=1)]
+
+
+def _members(pset: PoseSet, samples: int) -> list[tuple[float, np.ndarray]]:
+    if pset.limit <= 0:
+        return [(0.0, pset.member(0.0))]
+    if pset.unlimited:
+        angles = np.linspace(-math.pi, math.pi, samples, endpoint=False)
+    else:
+        angles = np.linspace(-pset.limit, pset.limit, samples)
+    angles = sorted(set(np.round(np.concatenate([[0.0], angles]), 12)), key=abs)
+    return [(float(a), pset.member(float(a))) for a in angles]
+
+
+def clear_of(problem_obstacles: ObstacleModel, ctx: PlannerContext, q: np.ndarray,
+             points: tuple[tuple[str, tuple[float, float, float]], ...]) -> np.ndarray:
+    """(M,) how far (m) the worst collision point is inside the obstacle model at each q (M, n); <= 0 clear."""
+    pos = ctx.model.point_positions(q, points)
+    r, _ = problem_obstacles.required(pos)
+    worst = (r - pos[..., 2]).max(axis=1)
+    sd, _ = problem_obstacles.box_distance(pos)
+    if np.isfinite(sd).any():
+        worst = np.maximum(worst, (problem_obstacles.clearance - sd).max(axis=1))
+    return worst
+
+
+def choose_endpoints(ctx: PlannerContext, start: PoseSet, goal: PoseSet, obstacles: ObstacleModel
+                     ) -> tuple[np.ndarray | None, np.ndarray | None, float, float, Status, str]:
+    """Pick IK end points: over sampled members of both sets and every valid IK branch that is clear of the
+    obstacles, the pair with the smallest bang-bang time (a small penalty on rotating away from the
+    nominal grasp breaks ties).
+
+    Returns (q_start, q_goal, grasp angle, place angle, status, message); q None when none is valid.
+    """
+    cfg = ctx.cfg
+    starts = [(a, q) for a, t in _members(start, GRASP_SAMPLES) for q in ik_branches(ctx, t)]
+    if not starts:
+        return None, None, 0.0, 0.0, Status.IK_FAILED, \
+            "no IK solution for the grasp within joint limits with the arm above the table"
+    # the held object hangs under the TCP at the pick whatever the rotation: the gripper alone is checked
+    depth = clear_of(obstacles, ctx, np.array([q for _, q in starts]), ctx.gripper_points)
+    if depth.min() > 0.0:
+        return None, None, 0.0, 0.0, Status.START_IN_COLLISION, \
+            f"every grasp rotation puts the gripper {1000 * depth.min():.1f} mm or more into obstacles " \
+            "(clearance included)"
+    starts = [s for s, d in zip(starts, depth, strict=True) if d <= 0.0]
+    goals = [(a, q) for a, t in _members(goal, PLACE_SAMPLES) for q in ik_branches(ctx, t)]
+    if not goals:
+        return None, None, 0.0, 0.0, Status.GOAL_IK_FAILED, "no IK solution for the place pose within joint limits"
+    depth = clear_of(obstacles, ctx, np.array([q for _, q in goals]), ctx.points_holding(start.member(0.0)))
+    if depth.min() > 0.0:
+        return None, None, 0.0, 0.0, Status.INFEASIBLE, \
+            f"the held object at the place pose is {1000 * depth.min():.1f} mm or more into obstacles"
+    goals = [s for s, d in zip(goals, depth, strict=True) if d <= 0.0]
+    qs = np.array([q for _, q in starts])
+    q_min, q_max = ctx.q_limits
+    qg = _nearest_equivalent(np.array([q for _, q in goals])[None, :, :], qs[:, None, :], q_min, q_max)
+    d = np.abs(qs[:, None, :] - qg)
+    d = np.where(np.isnan(d), np.inf, d)
+    v, a = cfg.v_max, cfg.a_max
+    t = np.where(d <= v * v / a, 2 * np.sqrt(d / a), d / v + v / a).max(axis=-1)
+    t += ROTATION_PENALTY * np.abs(np.array([s for s, _ in starts]))[:, None]
+    i, j = np.unravel_index(np.argmin(t), t.shape)
+    return qs[i], qg[i, j], starts[i][0], goals[j][0], Status.SUCCESS, ""
+
+
+def nominal_points(ctx: PlannerContext, tcp: np.ndarray) -> np.ndarray:
+    """(P, 3) m, the collision points with the TCP at pose tcp (4, 4), whatever the IK branch."""
+    tool0 = tcp @ invert_transform(ctx.model.tcp_offset)
+    frames = {"tcp": tcp, "tool0": tool0}
+    return np.array([frames[f][:3, :3] @ np.asarray(o) + frames[f][:3, 3] for f, o in ctx.points_holding(tcp)])
+
+
+def _vias(ctx: PlannerContext, raw: HeightMap, q_start: np.ndarray, q_goal: np.ndarray
+          ) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """Configurations above the start and the goal at a safe height, same orientations (the baseline's
+    via points, and the initial guess when the direct path collides): (q_lift, q_over, lift m, lower m).
+
+    A via that needs no raise, or has no IK solution, is its end point itself."""
+    cfg = ctx.cfg
+    tops = [float(raw.z.max())]
+    if len(cfg.boxes):
+        tops.append(float((cfg.boxes[:, 2] + cfg.boxes[:, 5] / 2).max()))
+    safe = max(tops) + cfg.object_extent + cfg.clearance + SAFE_MARGIN
+    out = []
+    for q_end in (q_start, q_goal):
+        up = ctx.model.fk(q_end)
+        rise = max(0.0, safe - up[2, 3])
+        up[2, 3] += rise
+        branches = ik_branches(ctx, up, ref=q_end) if rise > 0.01 else np.zeros((0, len(q_end)))
+        if len(branches):
+            out.append((branches[np.argmin(np.abs(branches - q_end).max(axis=1))], rise))
+        else:
+            out.append((q_end, 0.0))
+    return out[0][0], out[1][0], out[0][1], out[1][1]
+
+
+def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.ndarray, place: np.ndarray,
+                   deadline: float) -> CandidateOutcome:
+    """Plan candidate ``index`` whose TCP pose at the pick is ``grasp`` (4, 4) to ``place`` (4, 4).
+
+    deadline: time.monotonic() by which to return (the best trajectory found by then is kept).
+    """
+    t0 = time.perf_counter()
+    cfg, model = ctx.cfg, ctx.model
+
+    def done(status: Status, message: str, **kw) -> CandidateOutcome:
+        return CandidateOutcome(index=index, status=status, message=message,
+                                planning_time=time.perf_counter() - t0, **kw)
+
+    start = PoseSet(grasp[:3, :3], grasp[:3, 3], 0, cfg.grasp_rotation_limit)
+    goal = PoseSet(place[:3, :3], place[:3, 3], 2, cfg.place_rotation_limit)
+    caps = nominal_points(ctx, grasp)[:, 2] - CAP_MARGIN
+    base_map, region = without_picked(raw, grasp)
+    obstacles = build_obstacles(base_map, region, grasp, caps, cfg.boxes, cfg.clearance,
+                                pick_radius=cfg.gripper_half_width + 0.03)
+    q_start, q_goal, th, ph, status, msg = choose_endpoints(ctx, start, goal, obstacles)
+    if q_start is None or q_goal is None:
+        return done(status, msg)
+    q_min, q_max = ctx.q_limits
+    problem = MotionProblem(model, obstacles, ctx.gripper_points, start, goal, cfg.v_max, cfg.a_max, cfg.t_step,
+                            q_min, q_max, cfg.qp_solver, cfg.object_extent)
+    q_lift, q_over, lift, lower = _vias(ctx, raw, q_start, q_goal)
+    direct = smooth_path([q_start, q_goal], 64, cfg.t_step)[0]
+    v_direct = violations(problem, direct)
+    guess = [] if max(v_direct.obstacle, v_direct.box) <= 0.0 else [q_lift, q_over]
+    search = minimize_horizon(problem, q_start, q_goal, guess, deadline)
+    tried = tuple(search.tried)
+    if search.best is None:
+        status = Status.TIMED_OUT if search.timed_out else Status.INFEASIBLE
+        why = "the time budget ran out before a feasible horizon" if search.timed_out else \
+            f"no feasible trajectory up to {max(h for h, _ in tried) * cfg.t_step:.2f} s"
+        return done(status, why, horizons=tried, stats=search.stats)
+    traj = make_consistent(search.best.q, search.best.v, cfg.t_step)
+    cm = CheckModel(model, base_map.dilated(CHECK_DILATE), region, caps - 0.001, cfg.boxes,
+                    problem.points_for(traj.q[0]), start, goal, q_min, q_max, cfg.v_max, cfg.a_max)
+    report = check_trajectory(traj, cm)
+    t_start, t_goal = model.fk(traj.q[0]), model.fk(traj.q[-1])
+    base = baseline_times(traj.q[0], q_lift, q_over, traj.q[-1], lift, lower, cfg.v_max, cfg.a_max)
+    common = dict(
+        grasp_rotation=start.nearest_angle(t_start[:3, :3]),
+        place_rotation=goal.nearest_angle(t_goal[:3, :3]),
+        grasp_pose=t_start, place_pose=t_goal,
+        baseline_duration=base.default_speed, baseline_limits_duration=base.at_limits,
+        lower_bound=bang_bang_time(traj.q[0], traj.q[-1], cfg.v_max, cfg.a_max),
+        horizons=tried, history=tuple(make_consistent(r.q, r.v, cfg.t_step) for r in search.history),
+        check=report, stats={**search.stats, "initial_grasp_rotation": th, "initial_place_rotation": ph},
+    )
+    if not report.ok:
+        return done(Status.CHECK_FAILED, f"trajectory failed the check: {report.message}", **common)
+    return done(Status.SUCCESS, "", trajectory=traj, **common)
+
+
+def rotate_about(t: np.ndarray, axis: int, angle: float) -> np.ndarray:
+    """Pose t (4, 4) rotated by ``angle`` about its own ``axis``."""
+    out = t.copy()
+    out[:3, :3] = t[:3, :3] @ rot_axis(axis, angle)
+    return out

@@ -1,0 +1,204 @@
+"""QP backends behind one small interface, so solvers can be measured side by side.
+
+Problem form (fixed sparsity, values updated in place between SQP iterations):
+    minimize 1/2 x'Px + c'x  s.t.  A x = b,  g_l <= G x <= g_u,  x_l <= x <= x_u.
+Matrices are given as COO triplets in a fixed order; ``Pattern`` maps that order to CSC so an update
+is a gather, never a new factorization pattern (a dense->CSC conversion would drop explicit zeros).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+import scipy.sparse as sp
+
+INF = 1e20
+
+
+class Pattern:
+    """CSC structure of a COO pattern (rows, cols) with no duplicates; ``csc(data)`` builds the matrix."""
+
+    def __init__(self, rows: np.ndarray, cols: np.ndarray, shape: tuple[int, int]) -> None:
+        tag = np.arange(1, len(rows) + 1, dtype=float)
+        m = sp.csc_matrix((tag, (rows, cols)), shape=shape)
+        m.sort_indices()
+        if m.nnz != len(rows):
+            raise ValueError("duplicate entries in a QP pattern")
+        self.perm = m.data.astype(np.int64) - 1
+        self.indices = m.indices.copy()
+        self.indptr = m.indptr.copy()
+        self.shape = shape
+
+    def csc(self, data: np.ndarray) -> sp.csc_matrix:
+        return sp.csc_matrix((data[self.perm], self.indices.copy(), self.indptr.copy()), shape=self.shape)
+
+    def values(self, data: np.ndarray) -> np.ndarray:
+        return data[self.perm]
+
+
+@dataclass
+class QPData:
+    """One QP; eq/ineq matrices as data arrays over their fixed patterns."""
+
+    p: sp.csc_matrix  # (N, N), upper triangle is enough
+    c: np.ndarray  # (N,)
+    eq: Pattern
+    eq_data: np.ndarray
+    b: np.ndarray
+    ineq: Pattern
+    ineq_data: np.ndarray
+    g_l: np.ndarray
+    g_u: np.ndarray
+    x_l: np.ndarray
+    x_u: np.ndarray
+
+
+@dataclass(frozen=True)
+class QPSolution:
+    """status: 'solved', 'infeasible', 'max_iter' or 'failed'."""
+
+    status: str
+    x: np.ndarray | None
+    iterations: int
+    solve_time: float  # s
+
+    @property
+    def solved(self) -> bool:
+        return self.status == "solved"
+
+
+class QPSolver(Protocol):
+    def setup(self, qp: QPData) -> None: ...
+
+    def update(self, qp: QPData) -> None: ...
+
+    def solve(self, x0: np.ndarray | None = None) -> QPSolution: ...
+
+
+class OSQPSolver:
+    """OSQP (ADMM). Rows stacked as [A; G; I]; counts success only on 'solved' (polishing is off)."""
+
+    def __init__(self, eps: float = 1e-4, rho: float = 0.01, max_iter: int = 6000) -> None:
+        self.settings = dict(eps_abs=eps, eps_rel=eps, rho=rho, max_iter=max_iter, polishing=False,
+                             verbose=False, warm_starting=True, eps_prim_inf=1e-5, eps_dual_inf=1e-5)
+        self._solver = None
+        self._y: np.ndarray | None = None
+
+    def _stack(self, qp: QPData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        data = np.concatenate([qp.eq_data, qp.ineq_data, np.ones(len(qp.x_l))])
+        lo = np.concatenate([qp.b, qp.g_l, qp.x_l])
+        hi = np.concatenate([qp.b, qp.g_u, qp.x_u])
+        return data, np.maximum(lo, -INF), np.minimum(hi, INF)
+
+    def setup(self, qp: QPData) -> None:
+        import osqp
+
+        n = qp.p.shape[0]
+        ne, ni = qp.eq.shape[0], qp.ineq.shape[0]
+        eq_r, eq_c = _coo(qp.eq)
+        in_r, in_c = _coo(qp.ineq)
+        rows = np.concatenate([eq_r, in_r + ne, np.arange(n) + ne + ni])
+        cols = np.concatenate([eq_c, in_c, np.arange(n)])
+        self._pattern = Pattern(rows, cols, (ne + ni + n, n))
+        data, lo, hi = self._stack(qp)
+        self._solver = osqp.OSQP()
+        self._solver.setup(sp.triu(qp.p, format="csc"), qp.c, self._pattern.csc(data), lo, hi,
+                           **self.settings)
+        self._y = None
+
+    def update(self, qp: QPData) -> None:
+        data, lo, hi = self._stack(qp)
+        self._solver.update(Ax=self._pattern.values(data), l=lo, u=hi)
+
+    def solve(self, x0: np.ndarray | None = None) -> QPSolution:
+        import osqp
+
+        if x0 is not None:
+            if self._y is not None:
+                self._solver.warm_start(x=x0, y=self._y)
+            else:
+                self._solver.warm_start(x=x0)
+        t0 = time.perf_counter()
+        res = self._solver.solve(raise_error=False)
+        dt = time.perf_counter() - t0
+        st = res.info.status_val
+        s = osqp.SolverStatus
+        if st == s.OSQP_SOLVED:
+            self._y = res.y
+            return QPSolution("solved", res.x, res.info.iter, dt)
+        if st in (s.OSQP_PRIMAL_INFEASIBLE, s.OSQP_PRIMAL_INFEASIBLE_INACCURATE):
+            return QPSolution("infeasible", None, res.info.iter, dt)
+        if st == s.OSQP_MAX_ITER_REACHED:
+            return QPSolution("max_iter", None, res.info.iter, dt)
+        return QPSolution("failed", None, res.info.iter, dt)
+
+
+class PIQPSolver:
+    """PIQP (proximal interior point, sparse). Equalities, inequalities and bounds kept apart."""
+
+    def __init__(self, eps: float = 1e-7, max_iter: int = 200) -> None:
+        self.eps = eps
+        self.max_iter = max_iter
+        self._solver = None
+
+    def setup(self, qp: QPData) -> None:
+        import piqp
+
+        self._solver = piqp.SparseSolver()
+        st = self._solver.settings
+        st.eps_abs = self.eps
+        st.eps_rel = self.eps
+        st.max_iter = self.max_iter
+        st.verbose = False
+        self._solver.setup(sp.triu(qp.p, format="csc"), qp.c, qp.eq.csc(qp.eq_data), qp.b,
+                           qp.ineq.csc(qp.ineq_data), _clip(qp.g_l), _clip(qp.g_u), _clip(qp.x_l),
+                           _clip(qp.x_u))
+
+    def update(self, qp: QPData) -> None:
+        self._solver.update(A=qp.eq.csc(qp.eq_data), b=qp.b, G=qp.ineq.csc(qp.ineq_data), h_l=_clip(qp.g_l),
+                            h_u=_clip(qp.g_u), x_l=_clip(qp.x_l), x_u=_clip(qp.x_u))
+
+    def solve(self, x0: np.ndarray | None = None) -> QPSolution:
+        import piqp
+
+        t0 = time.perf_counter()
+        status = self._solver.solve()
+        dt = time.perf_counter() - t0
+        res = self._solver.result
+        it = int(res.info.iter)
+        if status == piqp.PIQP_SOLVED:
+            return QPSolution("solved", np.array(res.x), it, dt)
+        if status in (piqp.PIQP_PRIMAL_INFEASIBLE, piqp.PIQP_DUAL_INFEASIBLE):
+            return QPSolution("infeasible", None, it, dt)
+        if status == piqp.PIQP_MAX_ITER_REACHED:
+            return QPSolution("max_iter", None, it, dt)
+        return QPSolution("failed", None, it, dt)
+
+
+def _clip(a: np.ndarray) -> np.ndarray:
+    """PIQP wants true infinities for absent bounds."""
+    return np.where(a >= INF, np.inf, np.where(a <= -INF, -np.inf, a))
+
+
+def _coo(p: Pattern) -> tuple[np.ndarray, np.ndarray]:
+    """Rows and columns of a pattern in its original (COO) order."""
+    cols_sorted = np.repeat(np.arange(p.shape[1]), np.diff(p.indptr))
+    rows = np.empty(len(p.perm), dtype=np.int64)
+    cols = np.empty(len(p.perm), dtype=np.int64)
+    rows[p.perm] = p.indices
+    cols[p.perm] = cols_sorted
+    return rows, cols
+
+
+SOLVERS = {"osqp": OSQPSolver, "piqp": PIQPSolver}
+
+
+def make_solver(name: str) -> QPSolver:
+    """A new solver instance by name ('osqp' or 'piqp')."""
+    try:
+        return SOLVERS[name]()
+    except KeyError:
+        raise ValueError(f"unknown QP solver {name!r}; choose from {', '.join(SOLVERS)}") from None

@@ -1,0 +1,139 @@
+"""Statuses, errors and result dataclasses of the core (no ROS types)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import IntEnum
+
+import numpy as np
+
+
+class Status(IntEnum):
+    """Per-candidate status; the values are those of ``gomp_interfaces/msg/CandidateResult``."""
+
+    SUCCESS = 0
+    IK_FAILED = 1
+    START_IN_COLLISION = 2
+    INFEASIBLE = 3
+    TIMED_OUT = 4
+    PRUNED = 5
+    INVALID_INPUT = 6
+    CHECK_FAILED = 7
+    GOAL_IK_FAILED = 8
+    WORKER_FAILED = 9
+
+
+class PlanningError(Exception):
+    """Base of the core's errors; each maps to a status at the boundary."""
+
+    status: Status = Status.INFEASIBLE
+
+
+class InvalidInput(PlanningError):
+    status = Status.INVALID_INPUT
+
+
+class IKFailed(PlanningError):
+    status = Status.IK_FAILED
+
+
+class GoalIKFailed(PlanningError):
+    status = Status.GOAL_IK_FAILED
+
+
+class StartInCollision(PlanningError):
+    status = Status.START_IN_COLLISION
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """A trajectory on a uniform grid with piecewise-constant acceleration.
+
+    q: (H+1, n) rad, v: (H+1, n) rad/s, t_step: s. Consecutive waypoints satisfy the trapezoidal rule
+    q[i+1] = q[i] + (v[i] + v[i+1]) t_step / 2, so the controller's cubic interpolation reproduces it.
+    """
+
+    q: np.ndarray
+    v: np.ndarray
+    t_step: float
+
+    @property
+    def horizon(self) -> int:
+        return self.q.shape[0] - 1
+
+    @property
+    def duration(self) -> float:
+        return self.horizon * self.t_step
+
+    @property
+    def times(self) -> np.ndarray:
+        return np.arange(self.horizon + 1) * self.t_step
+
+    @property
+    def accelerations(self) -> np.ndarray:
+        """(H, n) rad/s^2, constant over each segment."""
+        return np.diff(self.v, axis=0) / self.t_step
+
+
+@dataclass(frozen=True)
+class CheckReport:
+    """Outcome of the independent check of one trajectory."""
+
+    ok: bool
+    failures: tuple[str, ...] = ()
+    max_velocity_ratio: float = 0.0  # max |v| / v_max as interpolated
+    max_acceleration_ratio: float = 0.0  # max |a| / a_max as interpolated
+    min_clearance: float = float("inf")  # m, over the checked points and obstacles
+    start_position_error: float = 0.0  # m
+    start_angle_error: float = 0.0  # rad
+    goal_position_error: float = 0.0
+    goal_angle_error: float = 0.0
+
+    @property
+    def message(self) -> str:
+        return "; ".join(self.failures) if self.failures else "ok"
+
+
+@dataclass(frozen=True)
+class CandidateOutcome:
+    """Result of planning one candidate."""
+
+    index: int
+    status: Status
+    message: str = ""
+    trajectory: Trajectory | None = None
+    planning_time: float = 0.0  # s
+    grasp_rotation: float = 0.0  # rad about the grasp axis
+    place_rotation: float = 0.0  # rad about the place approach axis
+    grasp_pose: np.ndarray | None = None  # (4, 4) chosen TCP pose at the pick
+    place_pose: np.ndarray | None = None  # (4, 4) chosen TCP pose at the place
+    baseline_duration: float = 0.0  # s, lift/move/lower at UR default speed
+    baseline_limits_duration: float = 0.0  # s, lift/move/lower at the robot's limits
+    lower_bound: float = 0.0  # s, bang-bang bound for the trajectory's own endpoints
+    horizons: tuple[tuple[int, bool], ...] = ()  # (H, feasible) in the order tried
+    history: tuple[Trajectory, ...] = ()  # feasible trajectories found, longest first (for plots)
+    check: CheckReport | None = None
+    stats: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def duration(self) -> float:
+        return self.trajectory.duration if self.trajectory is not None else 0.0
+
+    @property
+    def ok(self) -> bool:
+        return self.status == Status.SUCCESS
+
+
+@dataclass(frozen=True)
+class PlanOutcome:
+    """Result of one request over all its candidates."""
+
+    success: bool
+    message: str
+    chosen: int  # candidate index, -1 when none
+    candidates: tuple[CandidateOutcome, ...]
+    planning_time: float  # s
+
+    @property
+    def best(self) -> CandidateOutcome | None:
+        return self.candidates[self.chosen] if self.chosen >= 0 else None

@@ -1,0 +1,319 @@
+"""GOMP's sequential QP at a fixed horizon H (paper, section IV).
+
+x = [q_0 ... q_H, v_0 ... v_H] (row-major, n joints each). The objective is the sum of squared
+accelerations scaled by the limits, (v_{i+1} - v_i) / (a_max t_step), so OSQP sees O(1) numbers. Dynamics
+use the trapezoidal rule q_{i+1} = q_i + (v_i + v_{i+1}) t_step / 2 (piecewise-constant acceleration), which
+the controller's cubic interpolation reproduces exactly (forward Euler overshoots 4x there). Pose-set and
+obstacle rows are re-linearized each iteration inside a trust region on q.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+
+from gomp_ros.obstacles import ObstacleModel
+from gomp_ros.posesets import PoseSet
+from gomp_ros.qp import INF, Pattern, QPData, make_solver
+from gomp_ros.robot import RobotModel
+
+LIMIT_MARGIN = 0.995  # plan at 99.5% of the limits; the check is at 100%
+POS_TOL = 5e-4  # m
+ANGLE_TOL = 2e-3  # rad
+OBSTACLE_TOL = 1e-3  # m below the required height (which includes the clearance)
+TRUST_INIT = 0.4  # rad
+TRUST_MAX = 1.0
+TRUST_ENDS = 0.15  # rad, at q_0 and q_H
+TRUST_MIN = 1e-3
+MAX_ITERATIONS = 15
+
+
+@dataclass(frozen=True)
+class MotionProblem:
+    """Everything fixed for one candidate: robot, obstacles, pose sets, limits.
+
+    points: gripper collision points as (frame name, offset (3,) m in that frame).
+    object_extent: m; the held object's bottom hangs this far straight down from the TCP at the pick and is
+    rigid in the gripper from then on, so its offset follows the start configuration (``points_for``).
+    """
+
+    model: RobotModel
+    obstacles: ObstacleModel
+    points: tuple[tuple[str, tuple[float, float, float]], ...]
+    start: PoseSet
+    goal: PoseSet
+    v_max: np.ndarray  # (n,) rad/s
+    a_max: np.ndarray  # (n,) rad/s^2
+    t_step: float  # s
+    q_min: np.ndarray
+    q_max: np.ndarray
+    solver: str = "osqp"
+    object_extent: float = 0.0
+
+    @property
+    def n(self) -> int:
+        return len(self.v_max)
+
+    @property
+    def n_points(self) -> int:
+        return len(self.points) + (1 if self.object_extent > 0 else 0)
+
+    def points_for(self, q_start: np.ndarray) -> tuple[tuple[str, tuple[float, float, float]], ...]:
+        """Collision points with the held object as grasped at start configuration q_start (n,)."""
+        return object_points(self.model, self.points, self.object_extent, self.model.fk(q_start))
+
+
+def object_points(model: RobotModel, gripper: tuple, extent: float, tcp_at_pick: np.ndarray) -> tuple:
+    """Gripper points plus the held object's bottom, ``extent`` m straight down from the TCP at the pick."""
+    if extent <= 0:
+        return tuple(gripper)
+    down = tcp_at_pick[:3, :3].T @ np.array([0.0, 0.0, -extent])
+    return (*gripper, ("tcp", (float(down[0]), float(down[1]), float(down[2]))))
+
+
+@dataclass(frozen=True)
+class Violations:
+    """Nonlinear constraint violations of a trajectory."""
+
+    start_pos: float
+    start_angle: float
+    goal_pos: float
+    goal_angle: float
+    obstacle: float  # m below the required height (<= 0 is clear)
+    box: float  # m inside the clearance of a box (<= 0 is clear)
+
+    @property
+    def ok(self) -> bool:
+        return (max(self.start_pos, self.goal_pos) <= POS_TOL
+                and max(self.start_angle, self.goal_angle) <= ANGLE_TOL
+                and max(self.obstacle, self.box) <= OBSTACLE_TOL)
+
+    @property
+    def merit(self) -> float:
+        """A scalar, 1 at the tolerances."""
+        return (max(self.start_pos, self.goal_pos) / POS_TOL
+                + max(self.start_angle, self.goal_angle) / ANGLE_TOL
+                + max(self.obstacle, self.box, 0.0) / OBSTACLE_TOL)
+
+
+@dataclass
+class SQPResult:
+    """status: 'feasible', 'infeasible' (a QP was), 'no_convergence', 'timed_out'."""
+
+    status: str
+    horizon: int
+    q: np.ndarray | None = None  # (H+1, n)
+    v: np.ndarray | None = None
+    iterations: int = 0
+    qp_time: float = 0.0
+    qp_iterations: int = 0
+    violations: Violations | None = None
+    stats: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def feasible(self) -> bool:
+        return self.status == "feasible"
+
+
+def violations(problem: MotionProblem, q: np.ndarray) -> Violations:
+    """Nonlinear violations of waypoints q (H+1, n)."""
+    t0 = problem.model.fk(q[0])
+    th = problem.model.fk(q[-1])
+    sp_, sa, _ = problem.start.errors(t0)
+    gp, ga, _ = problem.goal.errors(th)
+    pos = problem.model.point_positions(q, problem.points_for(q[0]))
+    r, _ = problem.obstacles.required(pos)
+    sd, _ = problem.obstacles.box_distance(pos)
+    box = float(np.max(problem.obstacles.clearance - sd)) if np.isfinite(sd).any() else -np.inf
+    return Violations(sp_, sa, gp, ga, float(np.max(r - pos[..., 2])), box)
+
+
+class HorizonQP:
+    """The QP at horizon H with a fixed sparsity pattern; ``linearize`` refreshes the varying rows."""
+
+    def __init__(self, problem: MotionProblem, horizon: int) -> None:
+        self.pb = problem
+        self.h = horizon
+        n, h = problem.n, horizon
+        self.nq = (h + 1) * n
+        self.nx = 2 * self.nq
+        self.n_points = problem.n_points
+        self.has_boxes = len(problem.obstacles.boxes) > 0
+        dt = problem.t_step
+        a = problem.a_max * LIMIT_MARGIN
+
+        def qi(i: int | np.ndarray, j: int | np.ndarray) -> np.ndarray:
+            return np.asarray(i) * n + np.asarray(j)
+
+        def vi(i: int | np.ndarray, j: int | np.ndarray) -> np.ndarray:
+            return self.nq + np.asarray(i) * n + np.asarray(j)
+
+        ii, jj = np.meshgrid(np.arange(h), np.arange(n), indexing="ij")
+        ii, jj = ii.ravel(), jj.ravel()
+        # --- equalities: dynamics (scaled by 1/dt), v_0 = v_H = 0, 5 pose rows at each end
+        r_dyn = np.arange(h * n)
+        eq_rows = [np.repeat(r_dyn, 4)]
+        eq_cols = [np.stack([qi(ii + 1, jj), qi(ii, jj), vi(ii, jj), vi(ii + 1, jj)], 1).ravel()]
+        eq_vals = [np.tile([1.0 / dt, -1.0 / dt, -0.5, -0.5], h * n)]
+        base = h * n
+        eq_rows.append(base + np.arange(2 * n))
+        eq_cols.append(np.concatenate([vi(0, np.arange(n)), vi(h, np.arange(n))]))
+        eq_vals.append(np.ones(2 * n))
+        base += 2 * n
+        self.eq_pose0 = base
+        for k, wp in enumerate((0, h)):
+            rows = base + 5 * k + np.repeat(np.arange(5), n)
+            eq_rows.append(rows)
+            eq_cols.append(np.tile(qi(wp, np.arange(n)), 5))
+            eq_vals.append(np.zeros(5 * n))
+        n_eq = base + 10
+        self.eq_dyn_nnz = 4 * h * n + 2 * n
+        # --- inequalities: acceleration, free angles, height rows, box rows
+        in_rows = [np.repeat(np.arange(h * n), 2)]
+        in_cols = [np.stack([vi(ii + 1, jj), vi(ii, jj)], 1).ravel()]
+        scale = 1.0 / (a[jj] * dt)
+        in_vals = [np.stack([scale, -scale], 1).ravel()]
+        base = h * n
+        self.in_free0 = base
+        for k, wp in enumerate((0, h)):
+            in_rows.append(np.full(n, base + k))
+            in_cols.append(qi(wp, np.arange(n)))
+            in_vals.append(np.zeros(n))
+        base += 2
+        self.in_height0 = base
+        n_obs = (h + 1) * self.n_points
+        blocks = 2 if self.has_boxes else 1
+        for _ in range(blocks):
+            wp = np.repeat(np.arange(h + 1), self.n_points)
+            in_rows.append(base + np.repeat(np.arange(n_obs), n))
+            in_cols.append((wp[:, None] * n + np.arange(n)[None, :]).ravel())
+            in_vals.append(np.zeros(n_obs * n))
+            base += n_obs
+        n_in = base
+        self.acc_nnz = 2 * h * n
+        self.eq = Pattern(np.concatenate(eq_rows), np.concatenate(eq_cols), (n_eq, self.nx))
+        self.eq_data = np.concatenate(eq_vals)
+        self.ineq = Pattern(np.concatenate(in_rows), np.concatenate(in_cols), (n_in, self.nx))
+        self.ineq_data = np.concatenate(in_vals)
+        self.b = np.zeros(n_eq)
+        self.g_l = np.full(n_in, -INF)
+        self.g_u = np.full(n_in, INF)
+        self.g_l[: h * n] = -1.0
+        self.g_u[: h * n] = 1.0
+        vmax = np.tile(problem.v_max * LIMIT_MARGIN, h + 1)
+        self.x_l = np.concatenate([np.tile(problem.q_min, h + 1), -vmax])
+        self.x_u = np.concatenate([np.tile(problem.q_max, h + 1), vmax])
+        # objective: sum over joints of ((v_{i+1} - v_i) / (a dt))^2
+        d = sp.diags([-np.ones(h), np.ones(h)], [0, 1], shape=(h, h + 1))
+        w = sp.diags(1.0 / (a * dt) ** 2)
+        pv = sp.kron(d.T @ d, w)
+        self.p = sp.block_diag([sp.csc_matrix((self.nq, self.nq)), pv], format="csc")
+        self.c = np.zeros(self.nx)
+        self.solver = make_solver(problem.solver)
+        self._set_up = False
+
+    def qp(self, q_k: np.ndarray, trust: float) -> QPData:
+        """The QP linearized at waypoints q_k (H+1, n) with trust radius ``trust`` rad."""
+        pb, n, h = self.pb, self.pb.n, self.h
+        eq_data, b = self.eq_data, self.b
+        ineq_data, g_l, g_u = self.ineq_data, self.g_l, self.g_u
+        for k, (wp, pset) in enumerate(((0, pb.start), (h, pb.goal))):
+            tcp, jac = pb.model.tcp_pose_and_jacobian(q_k[wp])
+            a_eq, b_eq, a_free, val, lo, hi = pset.rows(tcp, jac)
+            o = self.eq_dyn_nnz + 5 * n * k
+            eq_data[o: o + 5 * n] = a_eq.ravel()
+            b[self.eq_pose0 + 5 * k: self.eq_pose0 + 5 * k + 5] = b_eq + a_eq @ q_k[wp]
+            o = self.acc_nnz + n * k
+            ineq_data[o: o + n] = a_free
+            row = self.in_free0 + k
+            g_l[row] = lo - val + a_free @ q_k[wp]
+            g_u[row] = hi - val + a_free @ q_k[wp]
+        pos, jac = pb.model.points_and_jacobians(q_k, pb.points_for(q_k[0]))
+        blocks = [pb.obstacles.height_rows(pos, jac)]
+        if self.has_boxes:
+            blocks.append(pb.obstacles.box_rows(pos, jac))
+        o = self.acc_nnz + 2 * n
+        row = self.in_height0
+        for coef, lower in blocks:
+            m = coef.shape[0] * coef.shape[1]
+            ineq_data[o: o + m * n] = coef.ravel()
+            g_l[row: row + m] = (lower + np.einsum("mpj,mj->mp", coef, q_k)).ravel()
+            o += m * n
+            row += m
+        x_l = self.x_l.copy()
+        x_u = self.x_u.copy()
+        # the pose-set rows are the most nonlinear: the end waypoints get a tighter region
+        radius = np.full((h + 1, 1), trust)
+        radius[[0, h]] = min(trust, TRUST_ENDS)
+        qf = q_k.ravel()
+        rf = np.broadcast_to(radius, q_k.shape).ravel()
+        x_l[: self.nq] = np.maximum(x_l[: self.nq], qf - rf)
+        x_u[: self.nq] = np.minimum(x_u[: self.nq], qf + rf)
+        return QPData(self.p, self.c, self.eq, eq_data, b, self.ineq, ineq_data, g_l, g_u, x_l, x_u)
+
+    def solve(self, q_k: np.ndarray, v_k: np.ndarray, trust: float):
+        data = self.qp(q_k, trust)
+        if not self._set_up:
+            self.solver.setup(data)
+            self._set_up = True
+        else:
+            self.solver.update(data)
+        return self.solver.solve(np.concatenate([q_k.ravel(), v_k.ravel()]))
+
+    def split(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        n = self.pb.n
+        return x[: self.nq].reshape(-1, n), x[self.nq:].reshape(-1, n)
+
+
+def solve_horizon(problem: MotionProblem, horizon: int, q_init: np.ndarray, v_init: np.ndarray,
+                  deadline: float = np.inf) -> SQPResult:
+    """Run the SQP at ``horizon`` from the initial guess (q_init, v_init), each (H+1, n).
+
+    Stops as soon as the nonlinear constraints are within tolerance ('feasible'), when a QP is
+    infeasible ('infeasible'), when the trust region collapses or the iterations run out
+    ('no_convergence'), or at ``deadline`` (time.monotonic(), 'timed_out').
+    """
+    hqp = HorizonQP(problem, horizon)
+    q_k, v_k = q_init.copy(), v_init.copy()
+    viol_k = violations(problem, q_k)
+    best = (q_k, v_k, viol_k)
+    trust = TRUST_INIT
+    res = SQPResult("no_convergence", horizon)
+    for it in range(MAX_ITERATIONS):
+        if time.monotonic() > deadline:
+            res.status = "timed_out"
+            return res
+        sol = hqp.solve(q_k, v_k, trust)
+        res.iterations = it + 1
+        res.qp_time += sol.solve_time
+        res.qp_iterations += sol.iterations
+        if not sol.solved:
+            if sol.status == "infeasible" and q_k is best[0]:
+                res.status = "infeasible"
+                return res
+            # infeasible from a worse iterate (its linearization), or the solver gave up: step back
+            q_k, v_k, viol_k = best
+            trust *= 0.5
+            if trust < TRUST_MIN:
+                break
+            continue
+        q_new, v_new = hqp.split(sol.x)
+        viol_new = violations(problem, q_new)
+        if viol_new.ok:
+            res.status, res.q, res.v, res.violations = "feasible", q_new, v_new, viol_new
+            return res
+        # the paper's SQP takes every solved step; the trust region only adapts to how well the
+        # linearization predicted it (a worse merit halves it, a better one grows it)
+        if viol_new.merit < viol_k.merit:
+            trust = min(trust * 1.5, TRUST_MAX)
+        else:
+            trust = max(trust * 0.5, TRUST_MIN)
+        q_k, v_k, viol_k = q_new, v_new, viol_new
+        if viol_k.merit < best[2].merit:
+            best = (q_k, v_k, viol_k)
+    viol_k = best[2]
+    res.violations = viol_k
+    return res

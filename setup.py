@@ -1,0 +1,31 @@
+"""ament_python package gomp_ros: the GOMP planning node and the offline replay tool."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = "gomp_ros"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(include=[package_name, f"{package_name}.*"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{package_name}"]),
+        (f"share/{package_name}", ["package.xml"]),
+        (f"share/{package_name}/config", sorted(glob("config/*.yaml"))),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="gomp_ros maintainers",
+    maintainer_email="gomp-maintainers@example.com",
+    description="GOMP grasp-optimized motion planning for bin picking, as a ROS 2 Jazzy node",
+    license="Apache-2.0",
+    python_requires=">=3.11",
+    entry_points={
+        "console_scripts": [
+            "gomp_planner = gomp_ros.node:main",
+            "gomp_replay = gomp_ros.replay:main",
+        ],
+    },
+)
