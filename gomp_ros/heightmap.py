@@ -128,7 +128,43 @@ def build_height_map(depth: np.ndarray, k: np.ndarray, cam_pose: np.ndarray, cel
     np.maximum.at(z, (iy[keep], ix[keep]), pts[keep, 2])
     observed = np.isfinite(z)
     z = _fill_unobserved(z, observed)
+    bound = _visibility_bound(pts, cam_pose[:3, 3], lo, cell, z.shape, float(z.max()))
+    z = np.where(observed, z, np.minimum(z, bound))
     return HeightMap(lo.copy(), cell, np.maximum(z, FLOOR_Z), observed)
+
+
+def _visibility_bound(pts: np.ndarray, eye: np.ndarray, lo: np.ndarray, cell: float, shape: tuple[int, int],
+                      z_top: float, max_rays: int = 20000) -> np.ndarray:
+    """Upper bound on each cell's height from free space: every ray from the camera to a sensed point
+    passed above the cells under it (space carving). +inf where no ray passed.
+
+    pts: (N, 3) sensed points, eye: (3,) camera centre, both base_link m. Only ray samples below
+    ``z_top`` (the highest sensed cell) can bound anything.
+    """
+    bound = np.full(shape, np.inf)
+    if len(pts) > max_rays:
+        pts = pts[:: int(np.ceil(len(pts) / max_rays))]
+    d = pts - eye
+    # from where the ray comes down to z_top, to just short of the surface it hit
+    t0 = np.clip((z_top - eye[2]) / np.where(np.abs(d[:, 2]) > 1e-9, d[:, 2], -1e-9), 0.0, 1.0)
+    horizontal = np.linalg.norm(d[:, :2], axis=1) * (1.0 - t0)
+    steps = np.clip(np.ceil(horizontal / (0.5 * cell)).astype(int), 1, 400)
+    keep = steps > 1
+    if not keep.any():
+        return bound
+    d, t0, steps = d[keep], t0[keep], steps[keep]
+    ray = np.repeat(np.arange(len(d)), steps)
+    k = np.arange(len(ray)) - np.repeat(np.cumsum(steps) - steps, steps)
+    # stop 1.5 cells short of the hit point (its own cell holds the surface)
+    stop = 1.0 - 1.5 * cell / np.maximum(np.linalg.norm(d[:, :2], axis=1), 1e-9)
+    t = t0[ray] + (stop[ray] - t0[ray]) * k / np.maximum(steps[ray] - 1, 1)
+    valid = t < stop[ray]
+    p = eye + t[valid, None] * d[ray[valid]]
+    ix = np.rint((p[:, 0] - lo[0]) / cell).astype(int)
+    iy = np.rint((p[:, 1] - lo[1]) / cell).astype(int)
+    ok = (ix >= 0) & (ix < shape[1]) & (iy >= 0) & (iy < shape[0])
+    np.minimum.at(bound, (iy[ok], ix[ok]), p[ok, 2])
+    return bound
 
 
 def _fill_unobserved(z: np.ndarray, observed: np.ndarray) -> np.ndarray:

@@ -30,7 +30,11 @@ class ObstacleModel:
 
     req: required height of any collision point (m, base_link), clearance included.
     cleared: cells of the picked object; there point j needs only min(req, caps[j]).
-    caps: (P,) m per collision point (inf: no cap).
+    caps: (P,) m per collision point, its height at the nominal grasp (a little less).
+    base: the raw map without the picked object. In the pick ``zone`` a point also needs only
+    min(req, caps[j]) over cells that are below caps[j] in ``base``: the gripper may be wherever it is at
+    the grasp (the grasp planner put it there) and leave it upwards, but not move sideways into anything
+    sensed above its own start height.
     boxes: (K, 6) centre xyz, size xyz (m).
     """
 
@@ -39,6 +43,8 @@ class ObstacleModel:
     caps: np.ndarray  # (P,)
     boxes: np.ndarray
     clearance: float
+    base: HeightMap | None = None
+    zone: np.ndarray | None = None  # (ny, nx) bool
 
     def required(self, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Required height and its gradient at points pos (..., P, 3).
@@ -60,9 +66,12 @@ class ObstacleModel:
         gx = ((1 - ty) * (z01 - z00) + ty * (z11 - z10)) / m.cell
         gy = ((1 - tx) * (z10 - z00) + tx * (z11 - z01)) / m.cell
         inside = (f[..., 0] >= 0) & (f[..., 0] <= nx - 1) & (f[..., 1] >= 0) & (f[..., 1] <= ny - 1)
-        cleared = self.cleared[np.rint(fy).astype(int), np.rint(fx).astype(int)] & inside
+        jy, jx = np.rint(fy).astype(int), np.rint(fx).astype(int)
         caps = self.caps[: pos.shape[-2]]  # points are the gripper's, then (optionally) the object's
-        capped = cleared & (caps < r)
+        free = self.cleared[jy, jx]
+        if self.zone is not None and self.base is not None:
+            free = free | (self.zone[jy, jx] & (self.base.z[jy, jx] <= caps))
+        capped = free & inside & (caps < r)
         r = np.where(capped, caps, r)
         g = np.stack([gx, gy], axis=-1)
         # a wall's slope is a poor linear model over a step: cap it so steps stay sane
@@ -117,36 +126,49 @@ class ObstacleModel:
         return coef, self.clearance - sd
 
 
-def picked_region(raw: HeightMap, grasp_xy: np.ndarray, grasp_z: float) -> np.ndarray:
-    """Cells of the object under the grasp: the connected top face around it, grown by one cell ring.
+def picked_region(raw: HeightMap, grasp: np.ndarray, jaw_half_width: float) -> np.ndarray:
+    """Cells of the object under the grasp (4, 4): its connected top face, grown by one cell for the edges.
 
-    The top is the highest cell within 1.5 cm of the grasp point (the TCP is a little below it).
+    The top is the highest cell within 1.5 cm of the TCP (which is a little below it). The object lies
+    between the jaws, so the face is searched only in the slab |(p - tcp) . x| < jaw_half_width across the
+    grasp axis (x) and within OBJECT_RADIUS along it: a neighbour at the same height that touches the face
+    in the height map (occlusion fill, a tilted camera) is not erased with it.
     """
-    iy, ix, inside = raw.index(grasp_xy[None])
+    xy = grasp[:2, 3]
+    iy, ix, inside = raw.index(xy[None])
     mask = np.zeros(raw.shape, dtype=bool)
     if not inside[0]:
         return mask
-    top = float(raw.max_in_disk(grasp_xy[None], 0.015)[0])
-    if top < grasp_z - 0.05:
+    top = float(raw.max_in_disk(xy[None], 0.015)[0])
+    if top < grasp[2, 3] - 0.05:
         return mask  # nothing sensed at the grasp: nothing to remove
     X, Y = raw.cell_xy()
-    near = (X - grasp_xy[0]) ** 2 + (Y - grasp_xy[1]) ** 2 <= OBJECT_RADIUS**2
+    dx, dy = X - xy[0], Y - xy[1]
+    near = dx**2 + dy**2 <= OBJECT_RADIUS**2
+    axis = grasp[:2, 0]
+    if np.linalg.norm(axis) > 0.3:
+        axis = axis / np.linalg.norm(axis)
+        near &= np.abs(dx * axis[0] + dy * axis[1]) <= jaw_half_width
     band = near & (np.abs(raw.z - top) <= TOP_TOLERANCE)
     labels, _ = ndimage.label(band)
-    # the face is the component under (or next to) the grasp point
     r = 3
     window = labels[max(iy[0] - r, 0): iy[0] + r + 1, max(ix[0] - r, 0): ix[0] + r + 1]
     ids = window[window > 0]
     if len(ids) == 0:
         return mask
     mask = labels == np.bincount(ids).argmax()
-    # the object's sides (between its top and the floor) fall in the ring around the face
-    return ndimage.binary_dilation(mask, iterations=2)
+    mask = ndimage.binary_dilation(mask, iterations=1) & near
+    # the shadow the object casts for a tilted camera was filled from the object itself: it goes too
+    hidden = near & ~raw.observed
+    grown = ndimage.binary_dilation(mask, iterations=1)
+    labels, _ = ndimage.label(hidden | mask)
+    ids = np.unique(labels[grown & (hidden | mask)])
+    return mask | (np.isin(labels, ids[ids > 0]) & hidden)
 
 
-def without_picked(raw: HeightMap, grasp: np.ndarray) -> tuple[HeightMap, np.ndarray]:
+def without_picked(raw: HeightMap, grasp: np.ndarray, jaw_half_width: float) -> tuple[HeightMap, np.ndarray]:
     """The raw map with the object under the grasp (4, 4) lowered to the floor around it, and its cells."""
-    region = picked_region(raw, grasp[:2, 3], float(grasp[2, 3]))
+    region = picked_region(raw, grasp, jaw_half_width)
     z = raw.z.copy()
     if region.any():
         ring = ndimage.binary_dilation(region, iterations=3) & ~region
@@ -171,4 +193,4 @@ def build_obstacles(base: HeightMap, region: np.ndarray, grasp: np.ndarray, caps
     env = HeightMap(base.origin, base.cell, np.where(zone, near, far), base.observed).smoothed(SMOOTH)
     req = HeightMap(base.origin, base.cell, env.z + clearance, base.observed)
     return ObstacleModel(req=req, cleared=region, caps=np.asarray(caps, float),
-                         boxes=np.asarray(boxes, float).reshape(-1, 6), clearance=clearance)
+                         boxes=np.asarray(boxes, float).reshape(-1, 6), clearance=clearance, base=base, zone=zone)

@@ -85,7 +85,7 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("planner.start_tolerance", "double", 0.01,
               "largest joint distance (rad) from /joint_states to the trajectory start to publish it",
               positive=True),
-    ParamSpec("planner.qp_solver", "string", "osqp", "QP backend", choices=("osqp", "piqp")),
+    ParamSpec("planner.qp_solver", "string", "piqp", "QP backend", choices=("osqp", "piqp")),
     ParamSpec("camera.pose_in_base", "double[]", None,
               "depth optical frame pose in base_link [x y z qx qy qz qw]", length=7, pose=True,
               required=True),

@@ -26,11 +26,14 @@ from gomp_ros.timeopt import bang_bang_time, make_consistent, minimize_horizon, 
 
 log = logging.getLogger(__name__)
 
+JAW_MARGIN = 0.003  # m, the picked object ends at least this far inside the jaws
 CAP_MARGIN = 0.002  # m, how far below its nominal start height a point in the picked cells may go
 SAFE_MARGIN = 0.03  # m, baseline lift above everything plus the held object
 GRASP_SAMPLES = 5
 PLACE_SAMPLES = 12
-CHECK_DILATE = 0.005  # m, covers the max-pooled map's aliasing at edges
+CHECK_DILATE = 0.0  # m, the check takes the raw max-pooled cells (the planner's envelope is wider)
+RISE_CHECK = 0.1  # m, an end configuration must be able to move this far up in its own branch
+RISE_JUMP = 0.6  # rad, largest joint change allowed for that rise
 ROTATION_PENALTY = 0.02  # s per rad, prefer the nominal grasp when the bound ties
 
 
@@ -114,6 +117,15 @@ def clear_of(problem_obstacles: ObstacleModel, ctx: PlannerContext, q: np.ndarra
     return worst
 
 
+def can_rise(ctx: PlannerContext, q: np.ndarray, t: np.ndarray, rise: float = RISE_CHECK) -> bool:
+    """The branch of q (n,) at TCP pose t (4, 4) still reaches ``rise`` m higher nearby: not at the edge of
+    the workspace or a branch that only exists at that height, from which the arm could not lift."""
+    up = t.copy()
+    up[2, 3] += rise
+    branches = ik_branches(ctx, up, ref=q)
+    return bool(len(branches)) and float(np.abs(branches - q).max(axis=1).min()) <= RISE_JUMP
+
+
 def choose_endpoints(ctx: PlannerContext, start: PoseSet, goal: PoseSet, obstacles: ObstacleModel
                      ) -> tuple[np.ndarray | None, np.ndarray | None, float, float, Status, str]:
     """Pick IK end points: over sampled members of both sets and every valid IK branch that is clear of the
@@ -123,10 +135,10 @@ def choose_endpoints(ctx: PlannerContext, start: PoseSet, goal: PoseSet, obstacl
     Returns (q_start, q_goal, grasp angle, place angle, status, message); q None when none is valid.
     """
     cfg = ctx.cfg
-    starts = [(a, q) for a, t in _members(start, GRASP_SAMPLES) for q in ik_branches(ctx, t)]
+    starts = [(a, q) for a, t in _members(start, GRASP_SAMPLES) for q in ik_branches(ctx, t) if can_rise(ctx, q, t)]
     if not starts:
         return None, None, 0.0, 0.0, Status.IK_FAILED, \
-            "no IK solution for the grasp within joint limits with the arm above the table"
+            "no IK solution for the grasp within joint limits, with the arm above the table and able to lift"
     # the held object hangs under the TCP at the pick whatever the rotation: the gripper alone is checked
     depth = clear_of(obstacles, ctx, np.array([q for _, q in starts]), ctx.gripper_points)
     if depth.min() > 0.0:
@@ -134,7 +146,7 @@ def choose_endpoints(ctx: PlannerContext, start: PoseSet, goal: PoseSet, obstacl
             f"every grasp rotation puts the gripper {1000 * depth.min():.1f} mm or more into obstacles " \
             "(clearance included)"
     starts = [s for s, d in zip(starts, depth, strict=True) if d <= 0.0]
-    goals = [(a, q) for a, t in _members(goal, PLACE_SAMPLES) for q in ik_branches(ctx, t)]
+    goals = [(a, q) for a, t in _members(goal, PLACE_SAMPLES) for q in ik_branches(ctx, t) if can_rise(ctx, q, t)]
     if not goals:
         return None, None, 0.0, 0.0, Status.GOAL_IK_FAILED, "no IK solution for the place pose within joint limits"
     depth = clear_of(obstacles, ctx, np.array([q for _, q in goals]), ctx.points_holding(start.member(0.0)))
@@ -201,7 +213,7 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     start = PoseSet(grasp[:3, :3], grasp[:3, 3], 0, cfg.grasp_rotation_limit)
     goal = PoseSet(place[:3, :3], place[:3, 3], 2, cfg.place_rotation_limit)
     caps = nominal_points(ctx, grasp)[:, 2] - CAP_MARGIN
-    base_map, region = without_picked(raw, grasp)
+    base_map, region = without_picked(raw, grasp, cfg.gripper_half_width - JAW_MARGIN)
     obstacles = build_obstacles(base_map, region, grasp, caps, cfg.boxes, cfg.clearance,
                                 pick_radius=cfg.gripper_half_width + 0.03)
     q_start, q_goal, th, ph, status, msg = choose_endpoints(ctx, start, goal, obstacles)

@@ -91,9 +91,20 @@ class PlannerPool:
         return len(self._workers)
 
     def _wait_ready(self, count: int, timeout: float) -> None:
+        """Wait for ``count`` workers to load their model; RuntimeError if one dies or time runs out."""
         end = time.monotonic() + timeout
         while count > 0:
-            kind, _, _ = self._results.get(timeout=max(0.1, end - time.monotonic()))
+            try:
+                kind, _, _ = self._results.get(timeout=0.2)
+            except queue.Empty:
+                dead = [w.proc.exitcode for w in self._workers if not w.proc.is_alive()]
+                if dead:
+                    self.close()
+                    raise RuntimeError(f"a planner worker exited while starting (exit code {dead[0]})") from None
+                if time.monotonic() > end:
+                    self.close()
+                    raise RuntimeError(f"planner workers did not start within {timeout:.0f} s") from None
+                continue
             if kind == "ready":
                 count -= 1
 

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from .geometry import Bin, Box, FloatArray, Pose7, look_at, matrix_to_pose, top_down_rotation
+from .geometry import Bin, Box, FloatArray, Pose7, heights, look_at, matrix_to_pose, top_down_rotation
 from .model import Candidate, Intrinsics, SceneError, SceneSpec, SceneTruth
 
 __all__ = ["generate", "make_intrinsics"]
@@ -15,6 +15,9 @@ _PLACE_ATTEMPTS = 400  # per object, before giving up on the layout
 _LAYOUT_ATTEMPTS = 20  # whole layouts (object count kept) before raising
 _CAMERA_ATTEMPTS = 50
 _IMAGE_MARGIN = 2.0  # px the bin's outline must stay inside the image
+
+
+_GRASP_TRIES = 8
 
 
 def _uniform(rng: np.random.Generator, r: tuple[float, float]) -> float:
@@ -111,27 +114,57 @@ def _camera(spec: SceneSpec, pick: Bin, intr: Intrinsics, rng: np.random.Generat
     raise SceneError(f"scene {spec.name!r}: the camera cannot see the whole pick bin; raise camera_height")
 
 
-def _candidates(spec: SceneSpec, objects: tuple[Box, ...], rng: np.random.Generator) -> tuple[Candidate, ...]:
-    """Top-down grasps across each object's short side (its box y), spread over the objects, shuffled."""
+def _fingers_clear(spec: SceneSpec, t: np.ndarray, others: tuple[Box, ...]) -> bool:
+    """Both jaws of a grasp at TCP pose t (4, 4) clear every other solid by ``finger_clearance``: nothing
+    within that distance of a fingertip (at +-gripper_half_width on the grasp axis) rises above the tip."""
+    r = spec.finger_clearance
+    grid = np.linspace(-r, r, 7)
+    dx, dy = np.meshgrid(grid, grid)
+    disk = (dx**2 + dy**2) <= r * r
+    for side in (1.0, -1.0):
+        tip = t[:3, 3] + side * spec.gripper_half_width * t[:3, 0]
+        if heights(tip[0] + dx[disk], tip[1] + dy[disk], others).max() > tip[2] - r:
+            return False
+    return True
+
+
+def _candidates(spec: SceneSpec, objects: tuple[Box, ...], walls: tuple[Box, ...],
+                rng: np.random.Generator) -> tuple[Candidate, ...]:
+    """Top-down grasps across each object's short side (its box y), spread over the objects, shuffled.
+
+    A grasp whose jaws would touch a neighbour or a wall is drawn again (a grasp planner checks the
+    gripper too); an object with no such grasp in a few tries is left out.
+    """
     n = _integer(rng, spec.n_candidates)
     graspable = [i for i, o in enumerate(objects) if o.size[1] <= spec.max_grasp_width]
-    if not graspable:
-        raise SceneError(f"scene {spec.name!r}: no object is narrow enough to grasp")
-    owners = [graspable[k % len(graspable)] for k in range(n)]
     out: list[Candidate] = []
-    for idx in owners:
+    exhausted: set[int] = set()
+    k = 0
+    while len(out) < n and len(exhausted) < len(graspable):
+        idx = graspable[k % len(graspable)]
+        k += 1
+        if idx in exhausted:
+            continue
         obj = objects[idx]
+        others = walls + objects[:idx] + objects[idx + 1:]
         rot = obj.rotation
         long_dir, short_dir = rot[:, 0], rot[:, 1]
         free = max(0.0, 0.5 * obj.size[0] - 0.5 * obj.size[1])
-        along = float(rng.uniform(-1.0, 1.0)) * spec.grasp_offset * free
-        depth = min(_uniform(rng, spec.grasp_depth), 0.5 * obj.size[2])
-        sign = 1.0 if rng.random() < 0.5 else -1.0
-        t = np.eye(4)
-        t[:3, :3] = top_down_rotation(sign * short_dir)
-        t[:3, 3] = np.array(obj.centre) + along * long_dir
-        t[2, 3] = obj.top - depth
-        out.append(Candidate(matrix_to_pose(t), idx, obj.size[2], obj.size[1], depth))
+        for _ in range(_GRASP_TRIES):
+            along = float(rng.uniform(-1.0, 1.0)) * spec.grasp_offset * free
+            depth = min(_uniform(rng, spec.grasp_depth), 0.5 * obj.size[2])
+            sign = 1.0 if rng.random() < 0.5 else -1.0
+            t = np.eye(4)
+            t[:3, :3] = top_down_rotation(sign * short_dir)
+            t[:3, 3] = np.array(obj.centre) + along * long_dir
+            t[2, 3] = obj.top - depth
+            if _fingers_clear(spec, t, others):
+                out.append(Candidate(matrix_to_pose(t), idx, obj.size[2], obj.size[1], depth))
+                break
+        else:
+            exhausted.add(idx)
+    if not out:
+        raise SceneError(f"scene {spec.name!r}: no object can be grasped without the jaws hitting a neighbour")
     order = rng.permutation(len(out))
     return tuple(out[i] for i in order)
 
@@ -189,7 +222,7 @@ def generate(spec: SceneSpec, seed: int | None = None) -> SceneTruth:
     objects = _place_objects(spec, pick, _integer(rng, spec.n_objects), rng)
     intr = make_intrinsics(spec)
     camera = _camera(spec, pick, intr, rng)
-    candidates = _candidates(spec, objects, rng)
+    candidates = _candidates(spec, objects, pick.solids(), rng)
     extent = spec.object_extent
     if extent is None:
         extent = math.ceil((max(c.hang for c in candidates) + 0.005) * 1000.0) / 1000.0

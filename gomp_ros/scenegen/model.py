@@ -110,6 +110,8 @@ class SceneSpec:
     grasp_depth: Range = (0.01, 0.02)  # TCP below the object's top face
     grasp_offset: float = 0.3  # max offset along the long side, as a fraction of its free half length
     max_grasp_width: float = 0.08  # jaws must close on a side no wider than this
+    gripper_half_width: float = 0.045  # fingertip offset from the TCP along the grasp axis
+    finger_clearance: float = 0.012  # jaws keep this far from neighbours and walls at the grasp
     second_request: bool = True  # also send the candidates of one object as a second request
     # robot and planner parameters (params.yaml)
     joint_positions: Six = (0.0, -1.57, 1.57, -1.57, -1.57, 0.0)

@@ -1,0 +1,116 @@
+"""``make bench``: plan every scene of the suite through the worker pool and print a table per scene.
+
+Per scene: candidates, success rate, per-candidate planning time (median, p90; one core each), the whole
+request's wall time, motion time of the successes (mean) and of the chosen one, and the median ratios of
+the baselines (lift/move/lower at UR default speed and at the robot's limits) and of the bang-bang bound of
+each trajectory's own end points to its motion time. Every success is also checked against the scene's
+ground truth (``truth ok``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import datetime
+import platform
+import statistics
+import sys
+import time
+
+import numpy as np
+
+from gomp_ros.config import PlannerConfig
+from gomp_ros.geometry import pose_to_matrix
+from gomp_ros.params import flatten
+from gomp_ros.pool import PlannerPool
+from gomp_ros.request import PlanRequest, plan
+from gomp_ros.robot import RobotModel
+from gomp_ros.scenegen import generate, params_dict, render_scene_depth, scene_suite
+from gomp_ros.scenegen.verify import verify
+
+COLUMNS = ("scene", "cands", "ok", "t/cand med", "t/cand p90", "scene t", "motion mean", "chosen",
+           "x UR default", "x limits", "/ bound", "truth ok")
+
+
+def run_scene(spec, seed: int, budget: float | None, solver: str | None, workers: int | None) -> dict:
+    truth = generate(spec, seed)
+    depth = render_scene_depth(truth, spec)
+    cfg = PlannerConfig.from_params(flatten(params_dict(spec, truth)["gomp_planner"]["ros__parameters"]))
+    if solver:
+        cfg = dataclasses.replace(cfg, qp_solver=solver)
+    if budget:
+        cfg = dataclasses.replace(cfg, time_budget=budget)
+    req = PlanRequest(depth, np.array(truth.intrinsics.k).reshape(3, 3), truth.camera_matrix(),
+                      list(truth.candidate_matrices()), pose_to_matrix(cfg.place_pose))
+    with PlannerPool(cfg, size=workers) as pool:
+        t0 = time.perf_counter()
+        out = plan(pool, req, cfg)
+        wall = time.perf_counter() - t0
+    model = RobotModel(joint_names=cfg.joint_names, tcp_offset=cfg.tcp_offset)
+    ok = [c for c in out.candidates if c.ok]
+    truth_ok = sum(
+        verify(truth, c.index, c.trajectory.q, c.trajectory.v, cfg.t_step, model, cfg.v_max, cfg.a_max,
+               cfg.grasp_rotation_limit, cfg.place_rotation_limit, cfg.gripper_half_width, cfg.finger_length).ok
+        for c in ok)
+    times = [c.planning_time for c in out.candidates]
+
+    def med(xs: list[float]) -> float:
+        return statistics.median(xs) if xs else float("nan")
+
+    return {
+        "scene": spec.name, "cands": len(out.candidates), "ok": f"{len(ok)}/{len(out.candidates)}",
+        "t/cand med": f"{med(times):.3f}", "t/cand p90": f"{np.percentile(times, 90):.3f}",
+        "scene t": f"{wall:.2f}",
+        "motion mean": f"{statistics.fmean([c.duration for c in ok]):.3f}" if ok else "-",
+        "chosen": f"{out.best.duration:.3f}" if out.best else "-",
+        "x UR default": f"{med([c.baseline_duration / c.duration for c in ok]):.2f}",
+        "x limits": f"{med([c.baseline_limits_duration / c.duration for c in ok]):.2f}",
+        "/ bound": f"{med([c.duration / c.lower_bound for c in ok]):.3f}",
+        "truth ok": f"{truth_ok}/{len(ok)}",
+        "_times": times, "_ok": ok, "_out": out,
+    }
+
+
+def table(rows: list[dict]) -> str:
+    widths = [max(len(c), *(len(str(r[c])) for r in rows)) for c in COLUMNS]
+    line = "| " + " | ".join(c.ljust(w) for c, w in zip(COLUMNS, widths, strict=True)) + " |"
+    sep = "|" + "|".join("-" * (w + 2) for w in widths) + "|"
+    body = ["| " + " | ".join(str(r[c]).ljust(w) for c, w in zip(COLUMNS, widths, strict=True)) + " |"
+            for r in rows]
+    return "\n".join([line, sep, *body])
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="gomp_bench", description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=1, help="scenes per suite spec")
+    ap.add_argument("--budget", type=float, default=None, help="time budget per request (s); default: params")
+    ap.add_argument("--solver", default=None, help="QP solver (osqp or piqp); default: params")
+    ap.add_argument("--workers", type=int, default=None)
+    ap.add_argument("--only", default=None, help="run only the suite specs whose name contains this")
+    args = ap.parse_args(argv)
+    rows = []
+    for spec in scene_suite():
+        if args.only and args.only not in spec.name:
+            continue
+        for k in range(args.seeds):
+            row = run_scene(spec, spec.seed + 100 * k, args.budget, args.solver, args.workers)
+            rows.append(row)
+            print(f"{row['scene']}: {row['ok']} planned, scene {row['scene t']} s", file=sys.stderr, flush=True)
+    all_times = [t for r in rows for t in r["_times"]]
+    all_ok = [c for r in rows for c in r["_ok"]]
+    total = {"scene": "ALL", "cands": len(all_times), "ok": f"{len(all_ok)}/{len(all_times)}",
+             "t/cand med": f"{statistics.median(all_times):.3f}",
+             "t/cand p90": f"{np.percentile(all_times, 90):.3f}", "scene t": "", "motion mean":
+             f"{statistics.fmean([c.duration for c in all_ok]):.3f}" if all_ok else "-", "chosen": "",
+             "x UR default": f"{statistics.median([c.baseline_duration / c.duration for c in all_ok]):.2f}",
+             "x limits": f"{statistics.median([c.baseline_limits_duration / c.duration for c in all_ok]):.2f}",
+             "/ bound": f"{statistics.median([c.duration / c.lower_bound for c in all_ok]):.3f}",
+             "truth ok": ""}
+    print(f"gomp_ros benchmark, {datetime.date.today()}, {platform.machine()} {platform.processor() or ''}, "
+          f"python {platform.python_version()}")
+    print(table([*rows, total]))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
