@@ -21,6 +21,7 @@ LIMIT_TOL = 1e-6  # relative
 POS_TOL = 1e-3  # m, end point to its pose set
 ANGLE_TOL = np.deg2rad(0.5)  # rad
 SUBSTEPS = 4  # samples per segment for clearance
+HEIGHT_TOL = 0.003  # m below the raw height map (its noise); boxes are exact
 LINK_FRAMES = ("forearm_link", "wrist_1_link", "wrist_2_link", "wrist_3_link", "tool0")
 
 
@@ -97,7 +98,7 @@ def _clearance(traj: Trajectory, cm: CheckModel, failures: list[str]) -> float:
     floor = np.where(capped, np.minimum(floor, cm.caps), floor)
     height_gap = pos[..., 2] - floor
     worst = float(np.min(height_gap))
-    if worst < 0.0:
+    if worst < -HEIGHT_TOL:
         k = np.unravel_index(np.argmin(height_gap), height_gap.shape)
         failures.append(f"point {cm.points[k[1]][0]}{tuple(cm.points[k[1]][1])} {-worst * 1000:.1f} mm below "
                         f"the height map at t={k[0] / SUBSTEPS * traj.t_step:.3f} s")

@@ -22,62 +22,61 @@ SMOOTH = 0.005  # m, box-filter half width of the envelope
 TOP_TOLERANCE = 0.012  # m, height band of the picked object's top face
 OBJECT_RADIUS = 0.15  # m, the picked object's region is searched within this radius
 MAX_SLOPE = 3.0  # largest lateral gradient used in a linearized row
+JAW_SHADOW = 0.012  # m past the jaw line that an unseen cell next to the object counts as its shadow
+EDGE = 0.005  # m, dilation and smoothing that turn the edge of a point's free cells into a slope
 
 
 @dataclass(frozen=True)
 class ObstacleModel:
     """Required heights and boxes for one candidate.
 
-    req: required height of any collision point (m, base_link), clearance included.
-    cleared: cells of the picked object; there point j needs only min(req, caps[j]).
-    caps: (P,) m per collision point, its height at the nominal grasp (a little less).
-    base: the raw map without the picked object. In the pick ``zone`` a point also needs only
-    min(req, caps[j]) over cells that are below caps[j] in ``base``: the gripper may be wherever it is at
-    the grasp (the grasp planner put it there) and leave it upwards, but not move sideways into anything
-    sensed above its own start height.
+    origin, cell: the grid (as the height map's).
+    req: (P, ny, nx) m, the height each collision point must keep (clearance included). It is the
+    envelope of the map everywhere, except over the point's *free* cells, where it only has to stay
+    above caps[j] (its height at the nominal grasp, a little less): the picked object's cells, and in the
+    pick zone the cells sensed below caps[j] -- the gripper may be wherever it is at the grasp (the grasp
+    planner put it there) and leave upwards, not sideways into anything above its own start height.
+    The edge of a point's free cells is a cliff: the rows take its value from ``req`` (sharp, never below
+    the envelope outside the free cells) and its slope from ``guide``, a smoothed copy, so that a point
+    next to the edge is told which way is up.
     boxes: (K, 6) centre xyz, size xyz (m).
     """
 
-    req: HeightMap
-    cleared: np.ndarray  # (ny, nx) bool
-    caps: np.ndarray  # (P,)
+    origin: np.ndarray
+    cell: float
+    req: np.ndarray
+    guide: np.ndarray
     boxes: np.ndarray
     clearance: float
-    base: HeightMap | None = None
-    zone: np.ndarray | None = None  # (ny, nx) bool
 
     def required(self, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Required height and its gradient at points pos (..., P, 3).
+        """Required height and its gradient at points pos (..., P, 3) (the first P collision points).
 
         Returns r (..., P) m and g (..., P, 2). Off the map: the table plus clearance, flat.
         """
-        m = self.req
-        f = (pos[..., :2] - m.origin) / m.cell
-        ny, nx = m.shape
+        f = (pos[..., :2] - self.origin) / self.cell
+        _, ny, nx = self.req.shape
         fx = np.clip(f[..., 0], 0.0, nx - 1.000001)
         fy = np.clip(f[..., 1], 0.0, ny - 1.000001)
         ix = np.floor(fx).astype(int)
         iy = np.floor(fy).astype(int)
         tx, ty = fx - ix, fy - iy
-        z = m.z
-        z00, z01 = z[iy, ix], z[iy, ix + 1]
-        z10, z11 = z[iy + 1, ix], z[iy + 1, ix + 1]
+        p = np.broadcast_to(np.arange(pos.shape[-2]), ix.shape)
+        z = self.req
+        z00, z01 = z[p, iy, ix], z[p, iy, ix + 1]
+        z10, z11 = z[p, iy + 1, ix], z[p, iy + 1, ix + 1]
         r = (1 - ty) * ((1 - tx) * z00 + tx * z01) + ty * ((1 - tx) * z10 + tx * z11)
-        gx = ((1 - ty) * (z01 - z00) + ty * (z11 - z10)) / m.cell
-        gy = ((1 - tx) * (z10 - z00) + tx * (z11 - z01)) / m.cell
+        z = self.guide
+        z00, z01 = z[p, iy, ix], z[p, iy, ix + 1]
+        z10, z11 = z[p, iy + 1, ix], z[p, iy + 1, ix + 1]
+        gx = ((1 - ty) * (z01 - z00) + ty * (z11 - z10)) / self.cell
+        gy = ((1 - tx) * (z10 - z00) + tx * (z11 - z01)) / self.cell
         inside = (f[..., 0] >= 0) & (f[..., 0] <= nx - 1) & (f[..., 1] >= 0) & (f[..., 1] <= ny - 1)
-        jy, jx = np.rint(fy).astype(int), np.rint(fx).astype(int)
-        caps = self.caps[: pos.shape[-2]]  # points are the gripper's, then (optionally) the object's
-        free = self.cleared[jy, jx]
-        if self.zone is not None and self.base is not None:
-            free = free | (self.zone[jy, jx] & (self.base.z[jy, jx] <= caps))
-        capped = free & inside & (caps < r)
-        r = np.where(capped, caps, r)
         g = np.stack([gx, gy], axis=-1)
         # a wall's slope is a poor linear model over a step: cap it so steps stay sane
         norm = np.linalg.norm(g, axis=-1, keepdims=True)
         g = g * np.minimum(1.0, MAX_SLOPE / np.maximum(norm, 1e-12))
-        g = np.where((capped | ~inside)[..., None], 0.0, g)
+        g = np.where(inside[..., None], g, 0.0)
         r = np.where(inside, r, FLOOR_Z + self.clearance)
         return r, g
 
@@ -146,9 +145,12 @@ def picked_region(raw: HeightMap, grasp: np.ndarray, jaw_half_width: float) -> n
     dx, dy = X - xy[0], Y - xy[1]
     near = dx**2 + dy**2 <= OBJECT_RADIUS**2
     axis = grasp[:2, 0]
+    jaws = near.copy()
     if np.linalg.norm(axis) > 0.3:
         axis = axis / np.linalg.norm(axis)
-        near &= np.abs(dx * axis[0] + dy * axis[1]) <= jaw_half_width
+        across = np.abs(dx * axis[0] + dy * axis[1])
+        near &= across <= jaw_half_width
+        jaws &= across <= jaw_half_width + JAW_SHADOW
     band = near & (np.abs(raw.z - top) <= TOP_TOLERANCE)
     labels, _ = ndimage.label(band)
     r = 3
@@ -158,23 +160,28 @@ def picked_region(raw: HeightMap, grasp: np.ndarray, jaw_half_width: float) -> n
         return mask
     mask = labels == np.bincount(ids).argmax()
     mask = ndimage.binary_dilation(mask, iterations=1) & near
-    # the shadow the object casts for a tilted camera was filled from the object itself: it goes too
-    hidden = near & ~raw.observed
+    # the shadow the object casts (beside it, out to where the jaws go down) was filled from the object
+    # itself: it goes too
+    hidden = jaws & ~raw.observed
     grown = ndimage.binary_dilation(mask, iterations=1)
     labels, _ = ndimage.label(hidden | mask)
     ids = np.unique(labels[grown & (hidden | mask)])
     return mask | (np.isin(labels, ids[ids > 0]) & hidden)
 
 
-def without_picked(raw: HeightMap, grasp: np.ndarray, jaw_half_width: float) -> tuple[HeightMap, np.ndarray]:
-    """The raw map with the object under the grasp (4, 4) lowered to the floor around it, and its cells."""
+def without_picked(raw: HeightMap, grasp: np.ndarray, jaw_half_width: float
+                   ) -> tuple[HeightMap, np.ndarray, float]:
+    """The raw map with the object under the grasp (4, 4) lowered to the floor around it, its cells, and
+    that floor height (m; the lowest cell in a ring around the object, at most the TCP's height)."""
     region = picked_region(raw, grasp, jaw_half_width)
     z = raw.z.copy()
+    floor = FLOOR_Z
     if region.any():
         ring = ndimage.binary_dilation(region, iterations=3) & ~region
         floor = float(np.min(z[ring])) if ring.any() else FLOOR_Z
-        z[region] = min(floor, float(grasp[2, 3]))
-    return HeightMap(raw.origin, raw.cell, z, raw.observed), region
+    floor = min(floor, float(grasp[2, 3]))
+    z[region] = floor
+    return HeightMap(raw.origin, raw.cell, z, raw.observed), region, floor
 
 
 def build_obstacles(base: HeightMap, region: np.ndarray, grasp: np.ndarray, caps: np.ndarray,
@@ -182,15 +189,22 @@ def build_obstacles(base: HeightMap, region: np.ndarray, grasp: np.ndarray, caps
     """The obstacle model for a candidate whose TCP pose at the pick is ``grasp`` (4, 4).
 
     base, region: the map without the picked object and its cells (``without_picked``).
-    caps: (P,) lowest heights the collision points have at the nominal grasp (for the cleared cells).
-    pick_radius: m, radius of the zone around the grasp where the smaller envelope applies.
+    caps: (P,) heights of the collision points at the nominal grasp, a little less.
+    pick_radius: m, radius of the zone around the grasp where the smaller envelope applies and points may
+    stay at their grasp height.
     """
     xy = grasp[:2, 3]
     far = base.dilated(DILATE_FAR).z
     near = base.dilated(DILATE_NEAR).z
     X, Y = base.cell_xy()
     zone = (X - xy[0]) ** 2 + (Y - xy[1]) ** 2 <= pick_radius**2
-    env = HeightMap(base.origin, base.cell, np.where(zone, near, far), base.observed).smoothed(SMOOTH)
-    req = HeightMap(base.origin, base.cell, env.z + clearance, base.observed)
-    return ObstacleModel(req=req, cleared=region, caps=np.asarray(caps, float),
-                         boxes=np.asarray(boxes, float).reshape(-1, 6), clearance=clearance, base=base, zone=zone)
+    env = HeightMap(base.origin, base.cell, np.where(zone, near, far), base.observed).smoothed(SMOOTH).z
+    env = env + clearance
+    maps, guides = [], []
+    for cap in np.asarray(caps, float):
+        free = region | (zone & (base.z <= cap))
+        z = np.where(free & (env > cap), cap, env)
+        maps.append(z)
+        guides.append(HeightMap(base.origin, base.cell, z, base.observed).smoothed(2 * EDGE).z)
+    return ObstacleModel(origin=base.origin, cell=base.cell, req=np.stack(maps), guide=np.stack(guides),
+                         boxes=np.asarray(boxes, float).reshape(-1, 6), clearance=clearance)

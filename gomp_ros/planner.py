@@ -22,7 +22,7 @@ from gomp_ros.posesets import PoseSet, rot_axis
 from gomp_ros.results import CandidateOutcome, Status
 from gomp_ros.robot import RobotModel
 from gomp_ros.sqp import MotionProblem, object_points, violations
-from gomp_ros.timeopt import bang_bang_time, make_consistent, minimize_horizon, smooth_path
+from gomp_ros.timeopt import bang_bang_time, minimize_horizon, smooth_path, to_controller_grid
 
 log = logging.getLogger(__name__)
 
@@ -56,9 +56,12 @@ class PlannerContext:
         return (("tcp", (0.0, 0.0, 0.0)), ("tcp", (w, 0.0, 0.0)), ("tcp", (-w, 0.0, 0.0)),
                 ("tcp", (w, 0.0, -length)), ("tcp", (-w, 0.0, -length)), ("tool0", (0.0, 0.0, 0.0)))
 
-    def points_holding(self, tcp_at_pick: np.ndarray) -> tuple[tuple[str, tuple[float, float, float]], ...]:
-        """Gripper points plus the held object's bottom as grasped with the TCP at ``tcp_at_pick`` (4, 4)."""
-        return object_points(self.model, self.gripper_points, self.cfg.object_extent, tcp_at_pick)
+    def points_holding(self, tcp_at_pick: np.ndarray, extent: float | None = None
+                       ) -> tuple[tuple[str, tuple[float, float, float]], ...]:
+        """Gripper points plus the held object's bottom, ``extent`` (default ``object_extent``) m below
+        the TCP at ``tcp_at_pick`` (4, 4)."""
+        e = self.cfg.object_extent if extent is None else extent
+        return object_points(self.model, self.gripper_points, e, tcp_at_pick)
 
     @property
     def q_limits(self) -> tuple[np.ndarray, np.ndarray]:
@@ -126,8 +129,8 @@ def can_rise(ctx: PlannerContext, q: np.ndarray, t: np.ndarray, rise: float = RI
     return bool(len(branches)) and float(np.abs(branches - q).max(axis=1).min()) <= RISE_JUMP
 
 
-def choose_endpoints(ctx: PlannerContext, start: PoseSet, goal: PoseSet, obstacles: ObstacleModel
-                     ) -> tuple[np.ndarray | None, np.ndarray | None, float, float, Status, str]:
+def choose_endpoints(ctx: PlannerContext, start: PoseSet, goal: PoseSet, obstacles: ObstacleModel,
+                     extent: float) -> tuple[np.ndarray | None, np.ndarray | None, float, float, Status, str]:
     """Pick IK end points: over sampled members of both sets and every valid IK branch that is clear of the
     obstacles, the pair with the smallest bang-bang time (a small penalty on rotating away from the
     nominal grasp breaks ties).
@@ -149,7 +152,7 @@ def choose_endpoints(ctx: PlannerContext, start: PoseSet, goal: PoseSet, obstacl
     goals = [(a, q) for a, t in _members(goal, PLACE_SAMPLES) for q in ik_branches(ctx, t) if can_rise(ctx, q, t)]
     if not goals:
         return None, None, 0.0, 0.0, Status.GOAL_IK_FAILED, "no IK solution for the place pose within joint limits"
-    depth = clear_of(obstacles, ctx, np.array([q for _, q in goals]), ctx.points_holding(start.member(0.0)))
+    depth = clear_of(obstacles, ctx, np.array([q for _, q in goals]), ctx.points_holding(start.member(0.0), extent))
     if depth.min() > 0.0:
         return None, None, 0.0, 0.0, Status.INFEASIBLE, \
             f"the held object at the place pose is {1000 * depth.min():.1f} mm or more into obstacles"
@@ -166,11 +169,11 @@ def choose_endpoints(ctx: PlannerContext, start: PoseSet, goal: PoseSet, obstacl
     return qs[i], qg[i, j], starts[i][0], goals[j][0], Status.SUCCESS, ""
 
 
-def nominal_points(ctx: PlannerContext, tcp: np.ndarray) -> np.ndarray:
+def nominal_points(ctx: PlannerContext, tcp: np.ndarray, extent: float) -> np.ndarray:
     """(P, 3) m, the collision points with the TCP at pose tcp (4, 4), whatever the IK branch."""
     tool0 = tcp @ invert_transform(ctx.model.tcp_offset)
     frames = {"tcp": tcp, "tool0": tool0}
-    return np.array([frames[f][:3, :3] @ np.asarray(o) + frames[f][:3, 3] for f, o in ctx.points_holding(tcp)])
+    return np.array([frames[f][:3, :3] @ np.asarray(o) + frames[f][:3, 3] for f, o in ctx.points_holding(tcp, extent)])
 
 
 def _vias(ctx: PlannerContext, raw: HeightMap, q_start: np.ndarray, q_goal: np.ndarray
@@ -212,16 +215,18 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
 
     start = PoseSet(grasp[:3, :3], grasp[:3, 3], 0, cfg.grasp_rotation_limit)
     goal = PoseSet(place[:3, :3], place[:3, 3], 2, cfg.place_rotation_limit)
-    caps = nominal_points(ctx, grasp)[:, 2] - CAP_MARGIN
-    base_map, region = without_picked(raw, grasp, cfg.gripper_half_width - JAW_MARGIN)
+    base_map, region, floor = without_picked(raw, grasp, cfg.gripper_half_width - JAW_MARGIN)
+    # the picked object rests on what is under it: it cannot hang lower than that at the pick
+    extent = float(np.clip(grasp[2, 3] - floor, 0.0, cfg.object_extent))
+    caps = nominal_points(ctx, grasp, extent)[:, 2] - CAP_MARGIN
     obstacles = build_obstacles(base_map, region, grasp, caps, cfg.boxes, cfg.clearance,
                                 pick_radius=cfg.gripper_half_width + 0.03)
-    q_start, q_goal, th, ph, status, msg = choose_endpoints(ctx, start, goal, obstacles)
+    q_start, q_goal, th, ph, status, msg = choose_endpoints(ctx, start, goal, obstacles, extent)
     if q_start is None or q_goal is None:
         return done(status, msg)
     q_min, q_max = ctx.q_limits
     problem = MotionProblem(model, obstacles, ctx.gripper_points, start, goal, cfg.v_max, cfg.a_max, cfg.t_step,
-                            q_min, q_max, cfg.qp_solver, cfg.object_extent)
+                            q_min, q_max, cfg.qp_solver, extent)
     q_lift, q_over, lift, lower = _vias(ctx, raw, q_start, q_goal)
     direct = smooth_path([q_start, q_goal], 64, cfg.t_step)[0]
     v_direct = violations(problem, direct)
@@ -233,7 +238,7 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
         why = "the time budget ran out before a feasible horizon" if search.timed_out else \
             f"no feasible trajectory up to {max(h for h, _ in tried) * cfg.t_step:.2f} s"
         return done(status, why, horizons=tried, stats=search.stats)
-    traj = make_consistent(search.best.q, search.best.v, cfg.t_step)
+    traj = to_controller_grid(search.best, cfg.t_step)
     cm = CheckModel(model, base_map.dilated(CHECK_DILATE), region, caps - 0.001, cfg.boxes,
                     problem.points_for(traj.q[0]), start, goal, q_min, q_max, cfg.v_max, cfg.a_max)
     report = check_trajectory(traj, cm)
@@ -245,7 +250,7 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
         grasp_pose=t_start, place_pose=t_goal,
         baseline_duration=base.default_speed, baseline_limits_duration=base.at_limits,
         lower_bound=bang_bang_time(traj.q[0], traj.q[-1], cfg.v_max, cfg.a_max),
-        horizons=tried, history=tuple(make_consistent(r.q, r.v, cfg.t_step) for r in search.history),
+        horizons=tried, history=tuple(to_controller_grid(r, cfg.t_step) for r in search.history),
         check=report, stats={**search.stats, "initial_grasp_rotation": th, "initial_place_rotation": ph},
     )
     if not report.ok:

@@ -105,6 +105,7 @@ class SQPResult:
 
     status: str
     horizon: int
+    t_step: float
     q: np.ndarray | None = None  # (H+1, n)
     v: np.ndarray | None = None
     iterations: int = 0
@@ -281,7 +282,7 @@ def solve_horizon(problem: MotionProblem, horizon: int, q_init: np.ndarray, v_in
     viol_k = violations(problem, q_k)
     best = (q_k, v_k, viol_k)
     trust = TRUST_INIT
-    res = SQPResult("no_convergence", horizon)
+    res = SQPResult("no_convergence", horizon, problem.t_step)
     for it in range(MAX_ITERATIONS):
         if time.monotonic() > deadline:
             res.status = "timed_out"

@@ -5,6 +5,7 @@ time-scaled to it. Anytime: the best feasible trajectory is kept and returned wh
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -15,7 +16,12 @@ from gomp_ros.results import Trajectory
 from gomp_ros.sqp import MotionProblem, SQPResult, solve_horizon
 
 MAX_DURATION = 6.0  # s, longest motion searched
-GROW = 1.5
+GROW = 1.3  # bracket growth when the first horizon is infeasible
+FIRST = 1.15  # first horizon, times the bang-bang bound
+LOWEST = 0.85  # horizon assumed infeasible, times the bound
+COARSE = 2  # search grid, times the controller's period
+MAX_COARSE_STEP = 0.02  # s
+REFINE_DOWN = 3  # steps below the coarse result tried on the fine grid
 
 
 def bang_bang_time(q0: np.ndarray, q1: np.ndarray, v_max: np.ndarray, a_max: np.ndarray) -> float:
@@ -53,17 +59,41 @@ def smooth_path(vias: list[np.ndarray], horizon: int, t_step: float) -> tuple[np
     return q, v
 
 
-def retime(q: np.ndarray, v: np.ndarray, horizon: int) -> tuple[np.ndarray, np.ndarray]:
-    """Time-scale a trajectory (H+1, n) to ``horizon`` steps, keeping its path and end points."""
+def retime(q: np.ndarray, v: np.ndarray, t_step: float, horizon: int, new_t_step: float
+           ) -> tuple[np.ndarray, np.ndarray]:
+    """Time-scale a trajectory (H+1, n) on a ``t_step`` grid to ``horizon`` steps of ``new_t_step``,
+    keeping its path and end points."""
     h_old = q.shape[0] - 1
     s = np.linspace(0.0, h_old, horizon + 1)
     i0 = np.clip(np.floor(s).astype(int), 0, h_old - 1)
     f = (s - i0)[:, None]
     qn = (1 - f) * q[i0] + f * q[i0 + 1]
-    vn = ((1 - f) * v[i0] + f * v[i0 + 1]) * (h_old / horizon)
+    vn = ((1 - f) * v[i0] + f * v[i0 + 1]) * (h_old * t_step / (horizon * new_t_step))
     vn[0] = 0.0
     vn[-1] = 0.0
     return qn, vn
+
+
+def upsample(q: np.ndarray, v: np.ndarray, t_step: float, factor: int) -> tuple[np.ndarray, np.ndarray]:
+    """The same piecewise-constant-acceleration motion on a grid ``factor`` times finer (exact).
+
+    q, v: (H+1, n) on a ``t_step`` grid; returns (factor*H+1, n) arrays on the t_step/factor grid.
+    """
+    if factor == 1:
+        return q, v
+    acc = np.diff(v, axis=0) / t_step  # (H, n)
+    tau = (np.arange(factor) / factor * t_step)[None, :, None]  # time into each segment
+    qf = q[:-1, None] + v[:-1, None] * tau + 0.5 * acc[:, None] * tau**2
+    vf = v[:-1, None] + acc[:, None] * tau
+    n = q.shape[1]
+    return (np.concatenate([qf.reshape(-1, n), q[-1:]]), np.concatenate([vf.reshape(-1, n), v[-1:]]))
+
+
+def to_controller_grid(r: SQPResult, t_step: float) -> Trajectory:
+    """A feasible SQP result (on its own grid) as exact trapezoidal data on the controller's ``t_step``."""
+    factor = max(1, int(round(r.t_step / t_step)))
+    q, v = upsample(r.q, r.v, r.t_step, factor)
+    return make_consistent(q, v, t_step)
 
 
 def make_consistent(q: np.ndarray, v: np.ndarray, t_step: float) -> Trajectory:
@@ -97,55 +127,86 @@ class SearchResult:
     stats: dict[str, float] = field(default_factory=dict)
 
 
+class _Search:
+    """Bookkeeping of one candidate's horizon search: every SQP run, the best feasible one, the deadline."""
+
+    def __init__(self, deadline: float) -> None:
+        self.deadline = deadline
+        self.out = SearchResult(best=None)
+        self.out.stats.update(qp_time=0.0, qp_iterations=0.0, sqp_iterations=0.0, horizons=0.0)
+
+    def run(self, problem: MotionProblem, h: int, q0: np.ndarray, v0: np.ndarray) -> SQPResult:
+        r = solve_horizon(problem, h, q0, v0, self.deadline)
+        st = self.out.stats
+        st["qp_time"] += r.qp_time
+        st["qp_iterations"] += r.qp_iterations
+        st["sqp_iterations"] += r.iterations
+        st["horizons"] += 1
+        self.out.tried.append((h, r.feasible) if problem.t_step == self.fine_step else
+                              (h * self.factor, r.feasible))
+        if r.status == "timed_out":
+            self.out.timed_out = True
+        if r.feasible:
+            self.out.history.append(r)
+        return r
+
+    def bisect(self, problem: MotionProblem, best: SQPResult, lo: int, hi: int, max_runs: int = 99
+               ) -> tuple[SQPResult, int]:
+        """Shortest feasible horizon in (lo, hi], hi feasible with ``best``; warm starts retimed from the best.
+        Returns the best result and the largest horizon found infeasible."""
+        runs = 0
+        while hi - lo > 1 and not self.out.timed_out and runs < max_runs:
+            mid = (lo + hi) // 2
+            q0, v0 = retime(best.q, best.v, best.t_step, mid, problem.t_step)
+            r = self.run(problem, mid, q0, v0)
+            runs += 1
+            if r.feasible:
+                hi, best = mid, r
+            else:
+                lo = mid
+        return best, lo
+
+
 def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.ndarray,
                      vias: list[np.ndarray], deadline: float) -> SearchResult:
     """Find the shortest feasible horizon from the IK end points, within ``deadline`` (monotonic s).
 
+    The search runs on a grid COARSE times the controller's period (a QP half the size), bracketing from
+    the bang-bang bound of the end points and bisecting; the best coarse trajectory is then refined on the
+    controller's own grid, where one more step down is tried. Every feasible trajectory is kept (anytime).
     vias: joint-space waypoints between q_start and q_goal for the first initial guess.
     """
-    dt = problem.t_step
+    fine_dt = problem.t_step
+    factor = COARSE if COARSE * fine_dt <= MAX_COARSE_STEP else 1
+    coarse = dataclasses.replace(problem, t_step=fine_dt * factor)
+    dt = coarse.t_step
+    search = _Search(deadline)
+    search.fine_step, search.factor = fine_dt, factor
+    out = search.out
     t_lb = bang_bang_time(q_start, q_goal, problem.v_max, problem.a_max)
     h_lb = max(2, math.ceil(t_lb / dt))
     h_max = max(h_lb + 2, math.ceil(MAX_DURATION / dt))
-    out = SearchResult(best=None)
-    stats = out.stats
-    stats.update(qp_time=0.0, qp_iterations=0.0, sqp_iterations=0.0, horizons=0.0)
-
-    def run(h: int, q0: np.ndarray, v0: np.ndarray) -> SQPResult:
-        r = solve_horizon(problem, h, q0, v0, deadline)
-        stats["qp_time"] += r.qp_time
-        stats["qp_iterations"] += r.qp_iterations
-        stats["sqp_iterations"] += r.iterations
-        stats["horizons"] += 1
-        out.tried.append((h, r.feasible))
-        if r.status == "timed_out":
-            out.timed_out = True
-        if r.feasible:
-            out.history.append(r)
-        return r
-
-    # bracket: grow from ~1.5x the bound until feasible
-    h = min(h_max, max(h_lb + 8, math.ceil(1.5 * h_lb)))
-    lo = max(1, math.floor(0.8 * h_lb))  # assumed infeasible: the free end rotations rarely gain 20%
-    q0, v0 = smooth_path([q_start, *vias, q_goal], h, dt)
+    # bracket: from a little above the bound, growing until feasible
+    h = min(h_max, math.ceil(FIRST * h_lb) + 1)
+    lo = max(1, math.floor(LOWEST * h_lb))  # assumed infeasible: end rotations rarely gain more
     while True:
-        r = run(h, q0, v0)
+        q0, v0 = smooth_path([q_start, *vias, q_goal], h, dt)
+        r = search.run(coarse, h, q0, v0)
         if r.feasible:
-            out.best = r
             break
         if out.timed_out or h >= h_max:
             return out
         lo = max(lo, h)
         h = min(h_max, math.ceil(h * GROW))
-        q0, v0 = smooth_path([q_start, *vias, q_goal], h, dt)
-    hi = h
-    # bisect between the assumed-infeasible lo and the feasible hi
-    while hi - lo > 1 and not out.timed_out:
-        mid = (lo + hi) // 2
-        qb, vb = retime(out.best.q, out.best.v, mid)
-        r = run(mid, qb, vb)
-        if r.feasible:
-            hi, out.best = mid, r
-        else:
-            lo = mid
+    best, lo = search.bisect(coarse, r, lo, h)
+    out.best = best
+    if factor == 1 or out.timed_out:
+        return out
+    # refine on the controller's grid: the coarse motion itself is exact there (same accelerations)
+    h = best.horizon * factor
+    q0, v0 = upsample(best.q, best.v, best.t_step, factor)
+    r = search.run(problem, h, q0, v0)
+    if not r.feasible:
+        return out  # keep the coarse best (to_controller_grid resamples it exactly)
+    out.best, _ = search.bisect(problem, r, max(lo * factor, h - REFINE_DOWN - 1), h, max_runs=2)
     return out

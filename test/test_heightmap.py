@@ -1,0 +1,218 @@
+"""Height map from a depth image (gomp_ros.heightmap), on depth images rendered analytically.
+
+The scene: a flat floor at z = 0 and a 10 x 10 x 10 cm box centred at (0.5, 0, 0.05), seen by a pinhole
+camera 0.8 m up, straight down or tilted by 15 degrees.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from gomp_ros.geometry import rot_x, rot_y
+from gomp_ros.heightmap import HeightMap, build_height_map
+from gomp_ros.results import InvalidInput
+
+BOX_LO = np.array([0.45, -0.05, 0.0])
+BOX_HI = np.array([0.55, 0.05, 0.10])
+BOX_TOP = 0.10
+HEIGHT = 0.8  # m, camera above the floor
+W, H = 320, 240
+F = 300.0  # px: about 2.7 mm per pixel on the floor, finer than the 5 mm cells
+TILT = math.radians(15.0)
+
+
+def intrinsics(f: float = F) -> np.ndarray:
+    return np.array([[f, 0.0, (W - 1) / 2], [0.0, f, (H - 1) / 2], [0.0, 0.0, 1.0]])
+
+
+def camera_pose(tilt: float = 0.0) -> np.ndarray:
+    """Optical frame (z forward, x right, y down) in base_link, looking down at the floor under the box
+    centre; tilted about base y so that the camera sits on the -x side of the box."""
+    t = np.eye(4)
+    t[:3, :3] = rot_y(-tilt) @ rot_x(math.pi)
+    t[:3, 3] = [0.5 - HEIGHT * math.tan(tilt), 0.0, HEIGHT]
+    return t
+
+
+def render_depth(k: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    """Depth (H, W) m along the optical axis: each pixel's ray hits the box (slab test) or the floor."""
+    vv, uu = np.mgrid[0:H, 0:W]
+    ray_opt = np.stack([(uu - k[0, 2]) / k[0, 0], (vv - k[1, 2]) / k[1, 1], np.ones((H, W))], axis=-1)
+    d = ray_opt.reshape(-1, 3) @ pose[:3, :3].T  # scaled so that the parameter t is the depth
+    eye = pose[:3, 3]
+    t_floor = np.full(len(d), np.inf)
+    down = d[:, 2] < 0
+    t_floor[down] = -eye[2] / d[down, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t1, t2 = (BOX_LO - eye) / d, (BOX_HI - eye) / d
+    t_near = np.nanmax(np.minimum(t1, t2), axis=1)
+    t_far = np.nanmin(np.maximum(t1, t2), axis=1)
+    hit = (t_near <= t_far) & (t_far > 0)
+    t = np.where(hit, np.minimum(np.maximum(t_near, 0.0), t_floor), t_floor)
+    return t.reshape(H, W)
+
+
+def at(hm: HeightMap, x: float, y: float) -> tuple[float, bool]:
+    """Height and observed flag of the cell nearest (x, y); the point must be on the map."""
+    iy, ix, inside = hm.index(np.array([[x, y]]))
+    assert inside[0], (x, y)
+    return float(hm.z[iy[0], ix[0]]), bool(hm.observed[iy[0], ix[0]])
+
+
+@pytest.fixture(scope="module")
+def straight() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    k, pose = intrinsics(), camera_pose()
+    return render_depth(k, pose), k, pose
+
+
+@pytest.fixture(scope="module")
+def straight_map(straight: tuple[np.ndarray, np.ndarray, np.ndarray]) -> HeightMap:
+    return build_height_map(*straight)
+
+
+def test_rendered_depth_is_what_the_scene_says(straight: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
+    depth, _, _ = straight
+    assert depth[H // 2, W // 2] == pytest.approx(HEIGHT - BOX_TOP)
+    assert depth[0, 0] == pytest.approx(HEIGHT)
+    np.testing.assert_allclose(np.unique(np.round(depth, 9)), [HEIGHT - BOX_TOP, HEIGHT])
+    # the box top: 10 cm seen from 0.7 m at 300 px/m-of-depth is about 43 px across
+    assert 38 * 38 < np.sum(depth < HEIGHT - 0.05) < 48 * 48
+
+
+def test_raw_map_heights(straight_map: HeightMap) -> None:
+    hm = straight_map
+    assert hm.cell == pytest.approx(0.005)
+    z, seen = at(hm, 0.5, 0.0)
+    assert seen and z == pytest.approx(BOX_TOP, abs=0.002)
+    for x, y in [(0.3, 0.0), (0.7, 0.15), (0.5, -0.2), (0.25, 0.25)]:
+        z, seen = at(hm, x, y)
+        assert seen and z == pytest.approx(0.0, abs=0.002), (x, y)
+    # the whole box top and nothing well outside the box
+    X, Y = hm.cell_xy()
+    top = (np.abs(X - 0.5) < 0.04) & (np.abs(Y) < 0.04)
+    away = (np.abs(X - 0.5) > 0.06) | (np.abs(Y) > 0.06)
+    assert np.all(np.abs(hm.z[top] - BOX_TOP) < 0.002)
+    assert np.all(np.abs(hm.z[away]) < 0.002)
+    assert np.all(np.isfinite(hm.z))
+
+
+def test_map_covers_the_image_footprint(straight_map: HeightMap) -> None:
+    X, Y = straight_map.cell_xy()
+    half_x, half_y = HEIGHT * (W / 2) / F, HEIGHT * (H / 2) / F
+    assert X.min() < 0.5 - half_x + 0.01 and X.max() > 0.5 + half_x - 0.01
+    assert Y.min() < -half_y + 0.01 and Y.max() > half_y - 0.01
+
+
+def test_dropouts_are_filled(straight: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
+    depth, k, pose = straight
+    depth = depth.copy()
+    rng = np.random.default_rng(3)
+    depth[rng.random(depth.shape) < 0.2] = np.nan  # scattered dropouts
+    depth[150:170, 40:60] = np.nan  # a hole in the floor (about 5 x 5 cm)
+    depth[112:128, 152:168] = np.nan  # a hole in the box top (about 3.7 cm square)
+    depth[10, 10] = np.inf
+    depth[11, 11] = 0.0
+    hm = build_height_map(depth, k, pose)
+    assert np.all(np.isfinite(hm.z))
+    # the floor hole, centred on pixel (160, 50)
+    x_floor = 0.5 + (50 - k[0, 2]) / F * HEIGHT
+    y_floor = -(160 - k[1, 2]) / F * HEIGHT
+    z, seen = at(hm, x_floor, y_floor)
+    assert not seen and z == pytest.approx(0.0, abs=0.002)
+    # the box-top hole: filled from its neighbours, all at the box top
+    z, seen = at(hm, 0.5, 0.0)
+    assert not seen and z == pytest.approx(BOX_TOP, abs=0.002)
+    z, _ = at(hm, 0.3, 0.05)
+    assert z == pytest.approx(0.0, abs=0.002)
+
+
+def test_dilated_is_an_upper_envelope_reaching_r_from_the_edge(straight_map: HeightMap) -> None:
+    hm = straight_map
+    r = 0.03
+    d = hm.dilated(r)
+    assert d.shape == hm.shape
+    assert np.all(d.z >= hm.z)
+    # straight out from the +x face: raised up to r from it, not beyond
+    assert at(hm, 0.55 + r - hm.cell, 0.0)[0] < 0.002
+    assert at(d, 0.55 + r - hm.cell, 0.0)[0] == pytest.approx(BOX_TOP, abs=1e-9)
+    assert at(d, 0.55 + r + 2 * hm.cell, 0.0)[0] < 0.002
+    assert at(d, 0.5, -0.05 - r + hm.cell)[0] == pytest.approx(BOX_TOP, abs=1e-9)
+    # a disk, not a square: diagonally off the corner it reaches about r, not r * sqrt(2)
+    assert at(d, 0.55 + 0.5 * r, 0.05 + 0.5 * r)[0] == pytest.approx(BOX_TOP, abs=1e-9)
+    assert at(d, 0.55 + 0.9 * r, 0.05 + 0.9 * r)[0] < 0.002
+    assert hm.dilated(0.0) is hm
+
+
+def test_smoothed_stays_within_the_input_range(straight_map: HeightMap) -> None:
+    hm = straight_map
+    s = hm.smoothed(0.02)
+    assert s.shape == hm.shape
+    assert np.all(s.z >= hm.z.min() - 1e-12)
+    assert np.all(s.z <= hm.z.max() + 1e-12)
+    # it does smooth: the step at the box edge becomes a ramp
+    edge = at(s, 0.55, 0.0)[0]
+    assert 0.01 < edge < 0.09
+    assert at(s, 0.5, 0.0)[0] == pytest.approx(BOX_TOP, abs=1e-9)
+    assert at(s, 0.3, 0.0)[0] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_too_few_valid_pixels(straight: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
+    depth, k, pose = straight
+    sparse = np.full_like(depth, np.nan)
+    keep = np.random.default_rng(1).choice(depth.size, size=int(0.005 * depth.size), replace=False)
+    sparse.flat[keep] = depth.flat[keep]
+    with pytest.raises(InvalidInput, match="valid pixels"):
+        build_height_map(sparse, k, pose)
+    # 2% valid is enough
+    enough = np.full_like(depth, np.nan)
+    keep = np.random.default_rng(1).choice(depth.size, size=int(0.02 * depth.size), replace=False)
+    enough.flat[keep] = depth.flat[keep]
+    assert np.all(np.isfinite(build_height_map(enough, k, pose).z))
+
+
+def test_all_invalid_depth(straight: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
+    depth, k, pose = straight
+    with pytest.raises(InvalidInput):
+        build_height_map(np.zeros_like(depth), k, pose)
+
+
+@pytest.mark.parametrize("which", [(0, 0), (1, 1)])
+def test_zero_focal_length(straight: tuple[np.ndarray, np.ndarray, np.ndarray], which: tuple[int, int]) -> None:
+    depth, k, pose = straight
+    k = k.copy()
+    k[which] = 0.0
+    with pytest.raises(InvalidInput, match="intrinsics"):
+        build_height_map(depth, k, pose)
+
+
+def test_tilted_camera_occlusion_shadow_is_bounded_by_visibility() -> None:
+    k, pose = intrinsics(), camera_pose(TILT)
+    hm = build_height_map(render_depth(k, pose), k, pose)
+    eye = pose[:3, 3]
+    # the box top and the floor are still where they are
+    assert at(hm, 0.5, 0.0)[0] == pytest.approx(BOX_TOP, abs=0.002)
+    assert at(hm, 0.7, 0.0)[0] == pytest.approx(0.0, abs=0.002)
+    # behind the far (+x) top edge the camera sees nothing for about 10 cm * tan(angle of the grazing ray)
+    slope = (BOX_HI[0] - eye[0]) / (eye[2] - BOX_TOP)  # horizontal m per vertical m of the grazing ray
+    shadow = BOX_TOP * slope
+    assert 0.03 < shadow < 0.045
+    X, Y = hm.cell_xy()
+    behind = X - BOX_HI[0]
+    in_shadow = (~hm.observed) & (np.abs(Y) < 0.04) & (behind > 0.0) & (behind < shadow)
+    assert in_shadow.sum() >= 20
+    # every unseen cell stays within what was seen, and above the true surface (the floor)
+    assert np.all(hm.z[~hm.observed] <= BOX_TOP + 1e-9)
+    assert np.all(hm.z >= 0.0)
+    # the grazing ray passes over a shadow cell at BOX_TOP - behind / slope: space carving bounds the cell
+    # by about that (up to a cell and a half of sampling), instead of the 10 cm a plain fill gives
+    far = in_shadow & (behind > 0.015)
+    assert far.any()
+    assert np.all(hm.z[far] < 0.08)
+    grazing = BOX_TOP - np.maximum(behind - 1.5 * hm.cell, 0.0) / slope
+    assert np.all(hm.z[in_shadow] <= grazing[in_shadow] + 1e-9)
+    # and it falls off away from the box
+    near = in_shadow & (behind < 0.008)
+    assert hm.z[far].mean() < hm.z[near].mean()
