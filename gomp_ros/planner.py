@@ -4,6 +4,7 @@ consistent data, independent check, baselines. Runs in a worker process; imports
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import time
@@ -22,7 +23,7 @@ from gomp_ros.posesets import PoseSet, rot_axis
 from gomp_ros.results import CandidateOutcome, Status
 from gomp_ros.robot import RobotModel
 from gomp_ros.sqp import MotionProblem, object_points, violations
-from gomp_ros.timeopt import bang_bang_time, minimize_horizon, smooth_path, to_controller_grid
+from gomp_ros.timeopt import bang_bang_time, minimize_horizon, refine, smooth_path, to_controller_grid
 
 log = logging.getLogger(__name__)
 
@@ -242,6 +243,12 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     cm = CheckModel(model, base_map.dilated(CHECK_DILATE), region, caps - 0.001, cfg.boxes,
                     problem.points_for(traj.q[0]), start, goal, q_min, q_max, cfg.v_max, cfg.a_max)
     report = check_trajectory(traj, cm)
+    if not report.ok and search.best.t_step > cfg.t_step:
+        # too close between the coarse waypoints: constrain every controller step
+        search = refine(problem, search, deadline)
+        traj = to_controller_grid(search.best, cfg.t_step)
+        cm = dataclasses.replace(cm, points=problem.points_for(traj.q[0]))
+        report = check_trajectory(traj, cm)
     t_start, t_goal = model.fk(traj.q[0]), model.fk(traj.q[-1])
     base = baseline_times(traj.q[0], q_lift, q_over, traj.q[-1], lift, lower, cfg.v_max, cfg.a_max)
     common = dict(

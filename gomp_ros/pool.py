@@ -24,6 +24,7 @@ from gomp_ros.results import CandidateOutcome, Status
 log = logging.getLogger(__name__)
 
 GRACE = 0.05  # s past the deadline to collect answers from workers that are finishing
+MIN_SHARE = 0.05  # s, the least a candidate is given while the request has time
 
 
 @dataclass(frozen=True)
@@ -157,8 +158,12 @@ class PlannerPool:
             if w.map_request != req:
                 w.tasks.put(("map", (req, hmap)))
                 w.map_request = req
+            # a fair share of what is left, so one slow candidate cannot starve the others; each stops
+            # at its share with the best trajectory it has
+            now = time.monotonic()
+            share = (deadline - now) * self.size / max(1, len(pending))
             i = pending.pop()
-            w.busy = Task(req, i, grasps[i], place, deadline)
+            w.busy = Task(req, i, grasps[i], place, min(deadline, now + max(share, MIN_SHARE)))
             w.tasks.put(("task", w.busy))
 
     def _reap(self, req: int, out: dict[int, CandidateOutcome]) -> None:

@@ -17,11 +17,10 @@ from gomp_ros.sqp import MotionProblem, SQPResult, solve_horizon
 
 MAX_DURATION = 6.0  # s, longest motion searched
 GROW = 1.3  # bracket growth when the first horizon is infeasible
-FIRST = 1.15  # first horizon, times the bang-bang bound
+FIRST = 1.3  # first horizon, times the bang-bang bound
 LOWEST = 0.85  # horizon assumed infeasible, times the bound
 COARSE = 2  # search grid, times the controller's period
 MAX_COARSE_STEP = 0.02  # s
-REFINE_DOWN = 3  # steps below the coarse result tried on the fine grid
 
 
 def bang_bang_time(q0: np.ndarray, q1: np.ndarray, v_max: np.ndarray, a_max: np.ndarray) -> float:
@@ -172,8 +171,10 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
     """Find the shortest feasible horizon from the IK end points, within ``deadline`` (monotonic s).
 
     The search runs on a grid COARSE times the controller's period (a QP half the size), bracketing from
-    the bang-bang bound of the end points and bisecting; the best coarse trajectory is then refined on the
-    controller's own grid, where one more step down is tried. Every feasible trajectory is kept (anytime).
+    the bang-bang bound of the end points, trying the bound of the first solution's own end points, and
+    bisecting. The result is exact on the controller's grid (``to_controller_grid``); ``refine`` re-solves
+    it there when the check finds it too close between coarse waypoints. Every feasible trajectory is kept
+    (anytime).
     vias: joint-space waypoints between q_start and q_goal for the first initial guess.
     """
     fine_dt = problem.t_step
@@ -198,15 +199,35 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
             return out
         lo = max(lo, h)
         h = min(h_max, math.ceil(h * GROW))
+    # the optimum sits just above the bang-bang bound of its own end points (the rotations move them):
+    # try right there first, then bisect what is left
+    own = math.ceil(bang_bang_time(r.q[0], r.q[-1], problem.v_max, problem.a_max) / dt)
+    if lo + 1 < own < h:
+        q0, v0 = retime(r.q, r.v, r.t_step, own, dt)
+        r2 = search.run(coarse, own, q0, v0)
+        if r2.feasible:
+            # below its own end points' bound a trajectory cannot go; other end points rarely gain a step
+            r, h, lo = r2, own, own - 1
+        else:
+            lo = own
     best, lo = search.bisect(coarse, r, lo, h)
     out.best = best
-    if factor == 1 or out.timed_out:
-        return out
-    # refine on the controller's grid: the coarse motion itself is exact there (same accelerations)
+    out.stats["coarse_lo"] = float(lo)
+    return out
+
+
+def refine(problem: MotionProblem, out: SearchResult, deadline: float) -> SearchResult:
+    """Re-solve the best (coarse) trajectory of ``out`` on the controller's grid, for when its exact
+    upsampling fails the check between the coarse waypoints: the same duration, constraints at every
+    controller step. ``out`` is updated in place (its best stays the coarse one if this fails)."""
+    best = out.best
+    factor = max(1, int(round(best.t_step / problem.t_step)))
+    search = _Search(deadline)
+    search.out = out
+    search.fine_step, search.factor = problem.t_step, 1
     h = best.horizon * factor
     q0, v0 = upsample(best.q, best.v, best.t_step, factor)
     r = search.run(problem, h, q0, v0)
-    if not r.feasible:
-        return out  # keep the coarse best (to_controller_grid resamples it exactly)
-    out.best, _ = search.bisect(problem, r, max(lo * factor, h - REFINE_DOWN - 1), h, max_runs=2)
+    if r.feasible:
+        out.best = r
     return out

@@ -20,12 +20,12 @@ BOX_HI = np.array([0.55, 0.05, 0.10])
 BOX_TOP = 0.10
 HEIGHT = 0.8  # m, camera above the floor
 W, H = 320, 240
-F = 300.0  # px: about 2.7 mm per pixel on the floor, finer than the 5 mm cells
+FX, FY = 300.0, 250.0  # px: 2.7 and 3.2 mm per pixel on the floor, finer than the 5 mm cells
 TILT = math.radians(15.0)
 
 
-def intrinsics(f: float = F) -> np.ndarray:
-    return np.array([[f, 0.0, (W - 1) / 2], [0.0, f, (H - 1) / 2], [0.0, 0.0, 1.0]])
+def intrinsics() -> np.ndarray:
+    return np.array([[FX, 0.0, (W - 1) / 2], [0.0, FY, (H - 1) / 2], [0.0, 0.0, 1.0]])
 
 
 def camera_pose(tilt: float = 0.0) -> np.ndarray:
@@ -78,8 +78,8 @@ def test_rendered_depth_is_what_the_scene_says(straight: tuple[np.ndarray, np.nd
     assert depth[H // 2, W // 2] == pytest.approx(HEIGHT - BOX_TOP)
     assert depth[0, 0] == pytest.approx(HEIGHT)
     np.testing.assert_allclose(np.unique(np.round(depth, 9)), [HEIGHT - BOX_TOP, HEIGHT])
-    # the box top: 10 cm seen from 0.7 m at 300 px/m-of-depth is about 43 px across
-    assert 38 * 38 < np.sum(depth < HEIGHT - 0.05) < 48 * 48
+    # the box top: 10 cm seen from 0.7 m is about 43 x 36 px
+    assert 40 * 33 < np.sum(depth < HEIGHT - 0.05) < 46 * 39
 
 
 def test_raw_map_heights(straight_map: HeightMap) -> None:
@@ -97,11 +97,15 @@ def test_raw_map_heights(straight_map: HeightMap) -> None:
     assert np.all(np.abs(hm.z[top] - BOX_TOP) < 0.002)
     assert np.all(np.abs(hm.z[away]) < 0.002)
     assert np.all(np.isfinite(hm.z))
+    # the edges are where they are, in x and in y, to about a cell
+    for dx, dy in [(1, 0), (-1, 0), (0, 1), (0, -1)]:
+        assert at(hm, 0.5 + 0.045 * dx, 0.045 * dy)[0] == pytest.approx(BOX_TOP, abs=0.002), (dx, dy)
+        assert at(hm, 0.5 + 0.058 * dx, 0.058 * dy)[0] == pytest.approx(0.0, abs=0.002), (dx, dy)
 
 
 def test_map_covers_the_image_footprint(straight_map: HeightMap) -> None:
     X, Y = straight_map.cell_xy()
-    half_x, half_y = HEIGHT * (W / 2) / F, HEIGHT * (H / 2) / F
+    half_x, half_y = HEIGHT * (W / 2) / FX, HEIGHT * (H / 2) / FY
     assert X.min() < 0.5 - half_x + 0.01 and X.max() > 0.5 + half_x - 0.01
     assert Y.min() < -half_y + 0.01 and Y.max() > half_y - 0.01
 
@@ -118,8 +122,8 @@ def test_dropouts_are_filled(straight: tuple[np.ndarray, np.ndarray, np.ndarray]
     hm = build_height_map(depth, k, pose)
     assert np.all(np.isfinite(hm.z))
     # the floor hole, centred on pixel (160, 50)
-    x_floor = 0.5 + (50 - k[0, 2]) / F * HEIGHT
-    y_floor = -(160 - k[1, 2]) / F * HEIGHT
+    x_floor = 0.5 + (50 - k[0, 2]) / FX * HEIGHT
+    y_floor = -(160 - k[1, 2]) / FY * HEIGHT
     z, seen = at(hm, x_floor, y_floor)
     assert not seen and z == pytest.approx(0.0, abs=0.002)
     # the box-top hole: filled from its neighbours, all at the box top
@@ -195,11 +199,16 @@ def test_tilted_camera_occlusion_shadow_is_bounded_by_visibility() -> None:
     # the box top and the floor are still where they are
     assert at(hm, 0.5, 0.0)[0] == pytest.approx(BOX_TOP, abs=0.002)
     assert at(hm, 0.7, 0.0)[0] == pytest.approx(0.0, abs=0.002)
+    X, Y = hm.cell_xy()
+    # the camera sees the -x side face too; each cell keeps its highest point, so the cells of that face are
+    # as high as the top
+    footprint = (X >= BOX_LO[0]) & (X <= BOX_HI[0]) & (np.abs(Y) <= BOX_HI[1])
+    assert footprint.sum() >= 300
+    assert np.all(hm.z[footprint] > BOX_TOP - 0.002)
     # behind the far (+x) top edge the camera sees nothing for about 10 cm * tan(angle of the grazing ray)
     slope = (BOX_HI[0] - eye[0]) / (eye[2] - BOX_TOP)  # horizontal m per vertical m of the grazing ray
     shadow = BOX_TOP * slope
     assert 0.03 < shadow < 0.045
-    X, Y = hm.cell_xy()
     behind = X - BOX_HI[0]
     in_shadow = (~hm.observed) & (np.abs(Y) < 0.04) & (behind > 0.0) & (behind < shadow)
     assert in_shadow.sum() >= 20

@@ -122,6 +122,29 @@ def test_rows_predict_the_errors_to_first_order(robot: RobotModel, axis: int) ->
     assert worst[1e-3] < worst[1e-2] / 30
 
 
+@pytest.mark.parametrize("axis", [0, 2])
+def test_rows_step_onto_the_set_from_off_it(robot: RobotModel, axis: int) -> None:
+    """Off the set by 5 mm and a 0.05 rad tilt: b_eq holds those errors, and the least-squares step of
+    A_eq dq = b_eq lands on the set up to second order."""
+    tcp0, jac0 = robot.tcp_pose_and_jacobian(Q0)
+    tilt_axis = 1  # y: a tilt for both x- and z-sets
+    target = tcp0[:3, :3] @ rot_y(-0.05) @ rot_axis(axis, -0.2)
+    s = PoseSet(target, tcp0[:3, 3] + np.array([0.003, 0.0, -0.004]), axis, 0.5)
+    pos_err, ang_err, free = s.errors(tcp0)
+    assert pos_err == pytest.approx(0.005)
+    assert ang_err == pytest.approx(0.05, rel=0.05)
+    a_eq, b_eq, a_free, value_free, _, _ = s.rows(tcp0, jac0)
+    e = rotation_log(s.member(free)[:3, :3].T @ tcp0[:3, :3])
+    tilt = [k for k in range(3) if k != axis]
+    np.testing.assert_allclose(b_eq[3:], -e[tilt], atol=1e-12)
+    assert abs(b_eq[3 + tilt.index(tilt_axis)]) > 0.04
+    assert value_free == pytest.approx(free + e[axis], abs=1e-12)
+    dq = np.linalg.lstsq(a_eq, b_eq, rcond=None)[0]
+    pos_after, ang_after, _ = s.errors(robot.fk(Q0 + dq))
+    assert pos_after < 0.1 * pos_err
+    assert ang_after < 0.1 * ang_err
+
+
 def test_rows_of_an_unlimited_set_have_an_inactive_free_bound(robot: RobotModel) -> None:
     tcp0, jac0 = robot.tcp_pose_and_jacobian(Q0)
     s = PoseSet(tcp0[:3, :3], tcp0[:3, 3], 2, math.pi)
