@@ -8,7 +8,8 @@ import dataclasses
 import logging
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from functools import partial
 
 import numpy as np
 
@@ -35,6 +36,8 @@ PLACE_SAMPLES = 12
 CHECK_DILATE = 0.0  # m, the check takes the raw max-pooled cells (the planner's envelope is wider)
 RISE_CHECK = 0.1  # m, an end configuration must be able to move this far up in its own branch
 RISE_JUMP = 0.6  # rad, largest joint change allowed for that rise
+PROJECT_JUMP = 0.2  # rad, largest joint change accepted from projecting an end point onto its set
+MAX_PAIRS = 64  # end point pairs tried, fastest first, for can_rise
 ROTATION_PENALTY = 0.02  # s per rad, prefer the nominal grasp when the bound ties
 
 
@@ -44,6 +47,7 @@ class PlannerContext:
 
     cfg: PlannerConfig
     model: RobotModel
+    cache: dict = field(default_factory=dict, compare=False)
 
     @classmethod
     def create(cls, cfg: PlannerConfig) -> PlannerContext:
@@ -130,44 +134,81 @@ def can_rise(ctx: PlannerContext, q: np.ndarray, t: np.ndarray, rise: float = RI
     return bool(len(branches)) and float(np.abs(branches - q).max(axis=1).min()) <= RISE_JUMP
 
 
+def project_onto(ctx: PlannerContext, q: np.ndarray, pset: PoseSet) -> np.ndarray | None:
+    """The configuration in q's IK branch whose TCP is exactly on the set member nearest q's TCP pose
+    (None when that member has no IK solution near q)."""
+    member = pset.member(pset.nearest_angle(ctx.model.fk(q)[:3, :3]))
+    branches = ik_branches(ctx, member, ref=q)
+    if len(branches) == 0:
+        return None
+    k = int(np.argmin(np.abs(branches - q).max(axis=1)))
+    return branches[k] if float(np.abs(branches[k] - q).max()) <= PROJECT_JUMP else None
+
+
+def _goal_branches(ctx: PlannerContext, goal: PoseSet) -> list[tuple[float, np.ndarray, np.ndarray]]:
+    """(angle, q, member pose) for every sampled member of the place set and IK branch; the place is the
+    same for every candidate of a request, so this is cached per place pose."""
+    key = (goal.rotation.tobytes(), goal.position.tobytes(), goal.axis, goal.limit)
+    cache = ctx.cache.setdefault("goals", {})
+    if key not in cache:
+        if len(cache) > 8:
+            cache.clear()
+        cache[key] = [(a, q, t) for a, t in _members(goal, PLACE_SAMPLES) for q in ik_branches(ctx, t)]
+    return cache[key]
+
+
 def choose_endpoints(ctx: PlannerContext, start: PoseSet, goal: PoseSet, obstacles: ObstacleModel,
                      extent: float) -> tuple[np.ndarray | None, np.ndarray | None, float, float, Status, str]:
-    """Pick IK end points: over sampled members of both sets and every valid IK branch that is clear of the
-    obstacles, the pair with the smallest bang-bang time (a small penalty on rotating away from the
-    nominal grasp breaks ties).
+    """Pick IK end points: over sampled members of both sets and every IK branch (within limits, arm above
+    the table) that is clear of the obstacles, the pair with the smallest bang-bang time (a small penalty on
+    rotating away from the nominal grasp breaks ties) whose two configurations can also rise in their own
+    branch (``can_rise``: not at the edge of the workspace).
 
     Returns (q_start, q_goal, grasp angle, place angle, status, message); q None when none is valid.
     """
     cfg = ctx.cfg
-    starts = [(a, q) for a, t in _members(start, GRASP_SAMPLES) for q in ik_branches(ctx, t) if can_rise(ctx, q, t)]
+    starts = [(a, q, t) for a, t in _members(start, GRASP_SAMPLES) for q in ik_branches(ctx, t)]
     if not starts:
         return None, None, 0.0, 0.0, Status.IK_FAILED, \
-            "no IK solution for the grasp within joint limits, with the arm above the table and able to lift"
+            "no IK solution for the grasp within joint limits with the arm above the table"
     # the held object hangs under the TCP at the pick whatever the rotation: the gripper alone is checked
-    depth = clear_of(obstacles, ctx, np.array([q for _, q in starts]), ctx.gripper_points)
+    depth = clear_of(obstacles, ctx, np.array([s[1] for s in starts]), ctx.gripper_points)
     if depth.min() > 0.0:
         return None, None, 0.0, 0.0, Status.START_IN_COLLISION, \
             f"every grasp rotation puts the gripper {1000 * depth.min():.1f} mm or more into obstacles " \
             "(clearance included)"
     starts = [s for s, d in zip(starts, depth, strict=True) if d <= 0.0]
-    goals = [(a, q) for a, t in _members(goal, PLACE_SAMPLES) for q in ik_branches(ctx, t) if can_rise(ctx, q, t)]
+    goals = _goal_branches(ctx, goal)
     if not goals:
         return None, None, 0.0, 0.0, Status.GOAL_IK_FAILED, "no IK solution for the place pose within joint limits"
-    depth = clear_of(obstacles, ctx, np.array([q for _, q in goals]), ctx.points_holding(start.member(0.0), extent))
+    depth = clear_of(obstacles, ctx, np.array([g[1] for g in goals]), ctx.points_holding(start.member(0.0), extent))
     if depth.min() > 0.0:
         return None, None, 0.0, 0.0, Status.INFEASIBLE, \
             f"the held object at the place pose is {1000 * depth.min():.1f} mm or more into obstacles"
-    goals = [s for s, d in zip(goals, depth, strict=True) if d <= 0.0]
-    qs = np.array([q for _, q in starts])
+    goals = [g for g, d in zip(goals, depth, strict=True) if d <= 0.0]
+    qs = np.array([s[1] for s in starts])
     q_min, q_max = ctx.q_limits
-    qg = _nearest_equivalent(np.array([q for _, q in goals])[None, :, :], qs[:, None, :], q_min, q_max)
+    qg = _nearest_equivalent(np.array([g[1] for g in goals])[None, :, :], qs[:, None, :], q_min, q_max)
     d = np.abs(qs[:, None, :] - qg)
     d = np.where(np.isnan(d), np.inf, d)
     v, a = cfg.v_max, cfg.a_max
     t = np.where(d <= v * v / a, 2 * np.sqrt(d / a), d / v + v / a).max(axis=-1)
-    t += ROTATION_PENALTY * np.abs(np.array([s for s, _ in starts]))[:, None]
-    i, j = np.unravel_index(np.argmin(t), t.shape)
-    return qs[i], qg[i, j], starts[i][0], goals[j][0], Status.SUCCESS, ""
+    t += ROTATION_PENALTY * np.abs(np.array([s[0] for s in starts]))[:, None]
+    rises: dict[tuple[str, int], bool] = {}
+
+    def rises_ok(kind: str, k: int, q: np.ndarray, pose: np.ndarray) -> bool:
+        if (kind, k) not in rises:
+            rises[(kind, k)] = can_rise(ctx, q, pose)
+        return rises[(kind, k)]
+
+    for flat in np.argsort(t, axis=None)[:MAX_PAIRS]:
+        i, j = np.unravel_index(flat, t.shape)
+        if not np.isfinite(t[i, j]):
+            break
+        if rises_ok("s", i, qs[i], starts[i][2]) and rises_ok("g", j, goals[j][1], goals[j][2]):
+            return qs[i], qg[i, j], starts[i][0], goals[j][0], Status.SUCCESS, ""
+    return None, None, 0.0, 0.0, Status.IK_FAILED, \
+        "no pair of grasp and place configurations from which the arm can lift straight up"
 
 
 def nominal_points(ctx: PlannerContext, tcp: np.ndarray, extent: float) -> np.ndarray:
@@ -227,7 +268,7 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
         return done(status, msg)
     q_min, q_max = ctx.q_limits
     problem = MotionProblem(model, obstacles, ctx.gripper_points, start, goal, cfg.v_max, cfg.a_max, cfg.t_step,
-                            q_min, q_max, cfg.qp_solver, extent)
+                            q_min, q_max, cfg.qp_solver, extent, partial(project_onto, ctx))
     q_lift, q_over, lift, lower = _vias(ctx, raw, q_start, q_goal)
     direct = smooth_path([q_start, q_goal], 64, cfg.t_step)[0]
     v_direct = violations(problem, direct)

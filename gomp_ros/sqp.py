@@ -10,6 +10,7 @@ obstacle rows are re-linearized each iteration inside a trust region on q.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -36,6 +37,9 @@ class MotionProblem:
     """Everything fixed for one candidate: robot, obstacles, pose sets, limits.
 
     points: gripper collision points as (frame name, offset (3,) m in that frame).
+    project: optional exact projection of a configuration onto a pose set (analytic IK of the nearest
+    member, in the same branch); the end waypoints of every QP step are moved onto their sets with it, so
+    the pose rows' linearization error does not have to be iterated away.
     object_extent: m; the held object's bottom hangs this far straight down from the TCP at the pick and is
     rigid in the gripper from then on, so its offset follows the start configuration (``points_for``).
     """
@@ -52,6 +56,7 @@ class MotionProblem:
     q_max: np.ndarray
     solver: str = "osqp"
     object_extent: float = 0.0
+    project: Callable[[np.ndarray, PoseSet], np.ndarray | None] | None = None
 
     @property
     def n(self) -> int:
@@ -302,6 +307,12 @@ def solve_horizon(problem: MotionProblem, horizon: int, q_init: np.ndarray, v_in
                 break
             continue
         q_new, v_new = hqp.split(sol.x)
+        if problem.project is not None:
+            q_new = q_new.copy()
+            for k, pset in ((0, problem.start), (-1, problem.goal)):
+                q_proj = problem.project(q_new[k], pset)
+                if q_proj is not None:
+                    q_new[k] = q_proj
         viol_new = violations(problem, q_new)
         if viol_new.ok:
             res.status, res.q, res.v, res.violations = "feasible", q_new, v_new, viol_new
