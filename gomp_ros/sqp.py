@@ -30,6 +30,7 @@ TRUST_MAX = 1.0
 TRUST_ENDS = 0.15  # rad, at q_0 and q_H
 TRUST_MIN = 1e-3
 MAX_ITERATIONS = 15
+PROJECT_ACCEPT = 5e-3  # rad, an end point projected by at most this counts as on its set
 
 
 @dataclass(frozen=True)
@@ -306,17 +307,26 @@ def solve_horizon(problem: MotionProblem, horizon: int, q_init: np.ndarray, v_in
             if trust < TRUST_MIN:
                 break
             continue
-        q_new, v_new = hqp.split(sol.x)
+        q_raw, v_new = hqp.split(sol.x)
+        viol_raw = violations(problem, q_raw)
+        if viol_raw.ok:
+            # the QP's own solution: consistent with its dynamics rows to the solver's tolerance
+            res.status, res.q, res.v, res.violations = "feasible", q_raw, v_new, viol_raw
+            return res
+        q_new, viol_new = q_raw, viol_raw
         if problem.project is not None:
-            q_new = q_new.copy()
+            # put the end waypoints exactly on their sets and linearize there next: the pose rows then
+            # start from zero error and the next (small) step meets them to second order
+            q_new = q_raw.copy()
             for k, pset in ((0, problem.start), (-1, problem.goal)):
-                q_proj = problem.project(q_new[k], pset)
+                q_proj = problem.project(q_raw[k], pset)
                 if q_proj is not None:
                     q_new[k] = q_proj
-        viol_new = violations(problem, q_new)
-        if viol_new.ok:
-            res.status, res.q, res.v, res.violations = "feasible", q_new, v_new, viol_new
-            return res
+            viol_new = violations(problem, q_new)
+            if viol_new.ok and float(np.abs(q_new - q_raw).max()) <= PROJECT_ACCEPT:
+                # a projection this small changes the motion far less than the limits' margin
+                res.status, res.q, res.v, res.violations = "feasible", q_new, v_new, viol_new
+                return res
         # the paper's SQP takes every solved step; the trust region only adapts to how well the
         # linearization predicted it (a worse merit halves it, a better one grows it)
         if viol_new.merit < viol_k.merit:
