@@ -47,8 +47,8 @@ gomp_planner:
       max_depth_age: 1.0
       # Largest joint distance from /joint_states to the trajectory start for publishing it, rad.
       start_tolerance: 0.01
-      # QP backend: "osqp" or "piqp".
-      qp_solver: osqp
+      # QP backend: "piqp" (interior point, ~5x faster on these QPs) or "osqp" (ADMM).
+      qp_solver: piqp
 
     camera:
       # Depth optical frame in base_link: 0.9 m above the table over the bin, looking straight down

@@ -50,8 +50,10 @@ def _worker_main(cfg: PlannerConfig, tasks: mp.Queue, results: mp.Queue) -> None
             return
         kind, payload = item
         if kind == "map":
-            request, hmap = payload
+            request, hmap, new_cfg = payload
             maps = {request: hmap}
+            if new_cfg is not None:
+                ctx = PlannerContext.create(new_cfg)  # parameters changed: model and limits anew (~1 ms)
             continue
         task: Task = payload
         t0 = time.perf_counter()
@@ -72,6 +74,7 @@ class _Worker:
         self.proc.start()
         self.busy: Task | None = None
         self.map_request = -1
+        self.cfg_version = 0
 
 
 class PlannerPool:
@@ -83,6 +86,7 @@ class PlannerPool:
         self._results: mp.Queue = self._ctx.Queue()
         self._workers = [_Worker(self._ctx, cfg, self._results) for _ in range(size or cfg.n_workers)]
         self._request = 0
+        self._cfg_version = 0
         self.restarts = 0
         if wait_ready:
             self._wait_ready(len(self._workers), timeout=120.0)
@@ -111,11 +115,16 @@ class PlannerPool:
 
     def plan(self, hmap: HeightMap, grasps: Sequence[np.ndarray | None], place: np.ndarray, deadline: float,
              on_result: Callable[[CandidateOutcome], None] | None = None,
-             skip: dict[int, CandidateOutcome] | None = None) -> list[CandidateOutcome]:
+             skip: dict[int, CandidateOutcome] | None = None,
+             cfg: PlannerConfig | None = None) -> list[CandidateOutcome]:
         """Plan every candidate; returns one outcome per grasp in order, by ``deadline`` (+ a grace).
 
-        grasps[i] None means the candidate was already decided (its outcome is in ``skip``).
+        grasps[i] None means the candidate was already decided (its outcome is in ``skip``). ``cfg``: a
+        changed configuration for this and later requests (workers rebuild their context, not restart).
         """
+        if cfg is not None and cfg is not self.cfg:
+            self.cfg = cfg
+            self._cfg_version += 1
         self._request += 1
         req = self._request
         out: dict[int, CandidateOutcome] = dict(skip or {})
@@ -156,8 +165,9 @@ class PlannerPool:
             if w.busy is not None or not w.proc.is_alive():
                 continue
             if w.map_request != req:
-                w.tasks.put(("map", (req, hmap)))
-                w.map_request = req
+                new_cfg = self.cfg if w.cfg_version != self._cfg_version else None
+                w.tasks.put(("map", (req, hmap, new_cfg)))
+                w.map_request, w.cfg_version = req, self._cfg_version
             # a fair share of what is left, so one slow candidate cannot starve the others; each stops
             # at its share with the best trajectory it has
             now = time.monotonic()
@@ -177,6 +187,7 @@ class PlannerPool:
                     message=f"worker process died (exit code {w.proc.exitcode}); it was replaced")
             log.warning("worker %d died with exit code %s; starting a new one", k, w.proc.exitcode)
             self._workers[k] = _Worker(self._ctx, self.cfg, self._results)
+            self._workers[k].cfg_version = self._cfg_version
             self.restarts += 1
 
     def worker_pids(self) -> list[int]:

@@ -66,7 +66,7 @@ def plan(pool: PlannerPool, req: PlanRequest, cfg: PlannerConfig, budget: float 
     skip = {i: CandidateOutcome(index=i, status=Status.INVALID_INPUT, message=str(g))
             for i, g in enumerate(req.grasps) if isinstance(g, InvalidInput)}
     grasps = [None if isinstance(g, InvalidInput) else g for g in req.grasps]
-    cands = pool.plan(hmap, grasps, req.place, deadline, skip=skip)
+    cands = pool.plan(hmap, grasps, req.place, deadline, skip=skip, cfg=cfg)
     chosen = choose(cands)
     elapsed = time.perf_counter() - t0
     if chosen < 0:
