@@ -175,11 +175,21 @@ def test_required_covers_the_map_plus_clearance_away_from_the_grasp(raw: HeightM
 
 
 def test_required_is_dilated_beside_the_neighbour(obstacles: ObstacleModel) -> None:
-    # 1.5 cm beyond the neighbour's far side and beyond its +y side, at its top height: too close
-    for x, y in [(NEIGHBOUR[1] + 0.015, 0.0), (0.595, NEIGHBOUR[3] + 0.015)]:
+    # 1.2 cm beyond the neighbour's far side and beyond its +y side, at its top height: below the full
+    # requirement (top + clearance). The envelope is 2 cm wide from the last cell's centre, less the 5 mm
+    # smoothing ramp: from the neighbour's edge (a quarter cell past that centre) it holds fully to 1.25 cm.
+    for x, y in [(NEIGHBOUR[1] + 0.012, 0.0), (0.595, NEIGHBOUR[3] + 0.012)]:
         assert np.hypot(x - GRASP_XY[0], y - GRASP_XY[1]) > PICK_RADIUS
-        r, _ = required_at(obstacles, 0, x, y)
-        assert r > NEIGHBOUR_TOP + 0.5 * CLEARANCE, (x, y)
+        r, _ = required_at(obstacles, 0, x, y, NEIGHBOUR_TOP)
+        assert r == pytest.approx(NEIGHBOUR_TOP + CLEARANCE, abs=1e-9), (x, y)
+    # further out it ramps down to the floor's requirement, never below it
+    xs = NEIGHBOUR[1] + np.linspace(0.0, 0.03, 31)
+    pos = np.zeros((len(xs), 2, 3))
+    pos[:, :, 0], pos[:, :, 1] = xs[:, None], 0.0
+    r, g = obstacles.required(pos)
+    assert np.all(np.diff(r[:, 0]) <= 1e-12)
+    assert r[-1, 0] == pytest.approx(FLOOR + CLEARANCE, abs=1e-9)
+    assert np.all(g[:, 0, 0] <= 1e-12)  # the slope points back at the neighbour
     # 5 cm beyond it the floor is all that counts
     r, g = required_at(obstacles, 0, 0.595, NEIGHBOUR[3] + 0.05)
     assert r == pytest.approx(FLOOR + CLEARANCE, abs=1e-9)

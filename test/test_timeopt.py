@@ -1,0 +1,261 @@
+"""Initial guesses, retiming and the horizon search (gomp_ros.timeopt) over the SQP (gomp_ros.sqp).
+
+The SQP runs on a free scene: a flat height map 1 m under the table over the UR5's whole reach, no boxes,
+and a start and a goal TCP pose of the UR5 (both pointing down, 17.5 and 35 cm above the table) with
++-0.5 rad free about the grasp axis (start) and the approach axis (goal). The MotionProblem is built as
+``gomp_ros.planner.plan_candidate`` builds it (projection onto the sets by analytic IK included).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from functools import partial
+
+import numpy as np
+import pytest
+
+from gomp_ros.config import PlannerConfig
+from gomp_ros.heightmap import HeightMap
+from gomp_ros.obstacles import build_obstacles
+from gomp_ros.planner import PlannerContext, project_onto
+from gomp_ros.posesets import PoseSet
+from gomp_ros.sqp import ANGLE_TOL, POS_TOL, PROJECT_ACCEPT, MotionProblem, solve_horizon
+from gomp_ros.timeopt import (
+    bang_bang_time,
+    make_consistent,
+    minimize_horizon,
+    retime,
+    smooth_path,
+    upsample,
+)
+
+Q_START = np.array([0.0, -1.2, 1.4, -1.77, -1.57, 0.0])
+Q_GOAL = np.array([1.2, -1.4, 1.2, -1.37, -1.57, 0.3])
+Q_VIA = np.array([0.6, -1.6, 1.0, -1.0, -1.57, 0.1])
+DT = 0.008
+COARSE_DT = 0.016  # the search's grid
+PARAMS = {"camera.pose_in_base": [0.5, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0],
+          "place.pose": [0.1, 0.55, 0.35, 1.0, 0.0, 0.0, 0.0]}
+
+
+@pytest.fixture(scope="module")
+def ctx() -> PlannerContext:
+    return PlannerContext.create(PlannerConfig.from_params(PARAMS))
+
+
+def free_problem(ctx: PlannerContext, t_step: float, solver: str | None = None) -> MotionProblem:
+    cfg, model = ctx.cfg, ctx.model
+    t0, t1 = model.fk(Q_START), model.fk(Q_GOAL)
+    n = 121  # 2.4 m square, 2 cm cells
+    hm = HeightMap(np.array([-1.2, -1.2]), 0.02, np.full((n, n), -1.0), np.ones((n, n), dtype=bool))
+    points = ctx.gripper_points
+    obstacles = build_obstacles(hm, np.zeros((n, n), dtype=bool), t0, np.full(len(points), -1.0),
+                                np.zeros((0, 6)), cfg.clearance, pick_radius=cfg.gripper_half_width + 0.03)
+    start = PoseSet(t0[:3, :3], t0[:3, 3], 0, 0.5)
+    goal = PoseSet(t1[:3, :3], t1[:3, 3], 2, 0.5)
+    return MotionProblem(model, obstacles, points, start, goal, cfg.v_max, cfg.a_max, t_step, model.q_min,
+                         model.q_max, solver or cfg.qp_solver, 0.0, partial(project_onto, ctx))
+
+
+MOVING = (Q_GOAL != Q_START).astype(int)  # joint 5 (wrist 2) stays at -1.57
+
+
+def fraction(q: np.ndarray) -> np.ndarray:
+    """(H+1, moving joints) how far along Q_START -> Q_GOAL each moving joint of q (H+1, 6) is."""
+    m = MOVING == 1
+    return (q[:, m] - Q_START[m]) / (Q_GOAL[m] - Q_START[m])
+
+
+def bound(ctx: PlannerContext) -> float:
+    return bang_bang_time(Q_START, Q_GOAL, ctx.cfg.v_max, ctx.cfg.a_max)
+
+
+def trapezoidal(q0: np.ndarray, q1: np.ndarray, horizon: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact trapezoidal data (H+1, n) of a quintic rest-to-rest motion q0 -> q1."""
+    tau = np.linspace(0.0, 1.0, horizon + 1)
+    s = tau**3 * (10 - 15 * tau + 6 * tau**2)
+    ds = 30 * tau**2 * (1 - tau) ** 2 / (horizon * dt)
+    t = make_consistent(q0 + np.outer(s, q1 - q0), np.outer(ds, q1 - q0), dt)
+    return t.q, t.v
+
+
+# --- smooth_path, retime, upsample --------------------------------------------------------------------------
+
+
+def test_smooth_path_is_rest_to_rest_through_its_vias() -> None:
+    h = 400
+    q, v = smooth_path([Q_START, Q_VIA, Q_GOAL], h, DT)
+    assert q.shape == (h + 1, 6) and v.shape == (h + 1, 6)
+    np.testing.assert_array_equal(q[0], Q_START)
+    np.testing.assert_array_equal(q[-1], Q_GOAL)
+    assert np.all(v[0] == 0.0) and np.all(v[-1] == 0.0)
+    # it passes the via: the nearest sample is within one step's travel of it
+    step = np.max(np.abs(np.diff(q, axis=0)))
+    assert np.min(np.max(np.abs(q - Q_VIA), axis=1)) <= step
+    # and the velocities are those of the samples (central differences)
+    fd = (q[2:] - q[:-2]) / (2 * DT)
+    np.testing.assert_allclose(v[1:-1], fd, atol=0.02 * np.max(np.abs(v)))
+    # it starts and ends slowly (quintic time scaling): the first step is tiny next to the middle ones
+    assert np.max(np.abs(q[1] - q[0])) < 1e-3 * np.max(np.abs(q[h // 2 + 1] - q[h // 2]))
+
+
+def test_smooth_path_of_two_points_is_the_straight_line() -> None:
+    q, v = smooth_path([Q_START, Q_GOAL], 50, DT)
+    s = fraction(q)  # the same fraction of the way on every joint that moves
+    np.testing.assert_allclose(s, np.repeat(s[:, :1], s.shape[1], axis=1), atol=1e-12)
+    assert np.all(np.diff(s[:, 0]) >= 0.0)
+    np.testing.assert_array_equal(q[:, MOVING == 0], np.broadcast_to(Q_START[MOVING == 0], (51, 1)))
+
+
+def test_smooth_path_drops_repeated_vias_and_stays_for_one_point() -> None:
+    a, _ = smooth_path([Q_START, Q_START, Q_GOAL], 40, DT)
+    b, _ = smooth_path([Q_START, Q_GOAL], 40, DT)
+    np.testing.assert_allclose(a, b, atol=1e-12)
+    q, v = smooth_path([Q_START, Q_START + 1e-9], 10, DT)
+    assert q.shape == (11, 6)
+    np.testing.assert_array_equal(q, np.repeat(Q_START[None], 11, axis=0))
+    assert np.all(v == 0.0)
+
+
+def test_retime_keeps_the_end_points_and_scales_the_velocities() -> None:
+    q, v = trapezoidal(Q_START, Q_GOAL, 50, DT)
+    # twice the steps of the same length: the same path twice as slowly
+    q2, v2 = retime(q, v, DT, 100, DT)
+    assert q2.shape == (101, 6)
+    np.testing.assert_array_equal(q2[0], q[0])
+    np.testing.assert_allclose(q2[-1], q[-1], atol=1e-15)
+    assert np.all(v2[0] == 0.0) and np.all(v2[-1] == 0.0)
+    np.testing.assert_allclose(q2[::2], q, atol=1e-15)  # the old waypoints, at the even steps
+    np.testing.assert_allclose(v2[::2], v / 2, atol=1e-12)
+    # the same steps on a coarser grid: positions unchanged, velocities scaled by the durations' ratio
+    q3, v3 = retime(q, v, DT, 50, 1.6 * DT)
+    np.testing.assert_allclose(q3, q, atol=1e-15)
+    np.testing.assert_allclose(v3, v / 1.6, atol=1e-12)
+    # fewer steps: faster, still from the start to the goal, on the path
+    q4, v4 = retime(q, v, DT, 30, DT)
+    np.testing.assert_allclose(q4[[0, -1]], q[[0, -1]], atol=1e-15)
+    s = fraction(q4)
+    np.testing.assert_allclose(s, np.repeat(s[:, :1], s.shape[1], axis=1), atol=1e-12)
+    assert np.max(np.abs(v4)) == pytest.approx(np.max(np.abs(v)) * 50 / 30, rel=0.02)
+
+
+def test_upsample_is_the_same_motion_on_the_half_grid() -> None:
+    q, v = trapezoidal(Q_START, Q_GOAL, 40, 2 * DT)
+    qf, vf = upsample(q, v, 2 * DT, 2)
+    assert qf.shape == (81, 6) and vf.shape == (81, 6)
+    np.testing.assert_allclose(qf[::2], q, atol=1e-12)
+    np.testing.assert_array_equal(vf[::2], v)
+    # the new midpoints: constant acceleration over each old segment
+    a = np.diff(v, axis=0) / (2 * DT)
+    np.testing.assert_allclose(qf[1::2], q[:-1] + v[:-1] * DT + 0.5 * a * DT**2, atol=1e-12)
+    np.testing.assert_allclose(vf[1::2], (v[:-1] + v[1:]) / 2, atol=1e-12)
+    # and the trapezoidal rule on the new grid
+    np.testing.assert_allclose(qf[1:], qf[:-1] + (vf[:-1] + vf[1:]) * DT / 2, atol=1e-12)
+    # the accelerations are the old segments', twice each
+    np.testing.assert_allclose(np.diff(vf, axis=0) / DT, np.repeat(a, 2, axis=0), atol=1e-9)
+
+
+def test_upsample_by_one_is_the_identity() -> None:
+    q, v = trapezoidal(Q_START, Q_GOAL, 10, DT)
+    qf, vf = upsample(q, v, DT, 1)
+    np.testing.assert_array_equal(qf, q)
+    np.testing.assert_array_equal(vf, v)
+
+
+# --- the SQP at a fixed horizon -------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("solver", ["osqp", "piqp"])
+def test_sqp_far_below_the_bound_is_not_feasible(ctx: PlannerContext, solver: str) -> None:
+    problem = free_problem(ctx, COARSE_DT, solver)
+    for factor in (0.3, 0.6):
+        h = math.ceil(factor * bound(ctx) / COARSE_DT)
+        q0, v0 = smooth_path([Q_START, Q_GOAL], h, COARSE_DT)
+        r = solve_horizon(problem, h, q0, v0)
+        assert r.status in ("infeasible", "no_convergence"), (factor, r.status)
+        assert not r.feasible
+        assert r.horizon == h and r.iterations >= 1
+
+
+@pytest.mark.parametrize("solver", ["osqp", "piqp"])
+def test_sqp_at_one_and_a_half_times_the_bound_is_feasible(ctx: PlannerContext, solver: str) -> None:
+    problem = free_problem(ctx, COARSE_DT, solver)
+    h = math.ceil(1.5 * bound(ctx) / COARSE_DT)
+    q0, v0 = smooth_path([Q_START, Q_GOAL], h, COARSE_DT)
+    r = solve_horizon(problem, h, q0, v0)
+    assert r.status == "feasible" and r.feasible
+    assert r.q.shape == (h + 1, 6) and r.v.shape == (h + 1, 6) and r.t_step == COARSE_DT
+    np.testing.assert_allclose(r.v[0], 0.0, atol=1e-6)
+    np.testing.assert_allclose(r.v[-1], 0.0, atol=1e-6)
+    model = ctx.model
+    pos, ang, free = problem.start.errors(model.fk(r.q[0]))
+    assert pos <= POS_TOL == 5e-4 and ang <= ANGLE_TOL == 2e-3 and abs(free) <= 0.5 + 1e-9
+    pos, ang, free = problem.goal.errors(model.fk(r.q[-1]))
+    assert pos <= 5e-4 and ang <= 2e-3 and abs(free) <= 0.5 + 1e-9
+    # within the limits (at the planning margin) and consistent with the dynamics to the QP's tolerance
+    assert np.all(np.abs(r.v) <= ctx.cfg.v_max * 1.001)
+    assert np.all(np.abs(np.diff(r.v, axis=0)) / COARSE_DT <= ctx.cfg.a_max * 1.01)
+    # (the end waypoints may have been projected onto their sets after the QP, by at most PROJECT_ACCEPT)
+    residual = np.abs(r.q[1:] - r.q[:-1] - (r.v[:-1] + r.v[1:]) * COARSE_DT / 2)
+    assert np.max(residual[1:-1]) < 1e-4
+    assert np.max(residual) < PROJECT_ACCEPT + 1e-4
+    assert np.all(r.q >= model.q_min - 1e-6) and np.all(r.q <= model.q_max + 1e-6)
+    assert r.violations is not None and r.violations.ok
+
+
+def test_sqp_past_its_deadline_times_out(ctx: PlannerContext) -> None:
+    problem = free_problem(ctx, COARSE_DT)
+    h = math.ceil(1.5 * bound(ctx) / COARSE_DT)
+    q0, v0 = smooth_path([Q_START, Q_GOAL], h, COARSE_DT)
+    r = solve_horizon(problem, h, q0, v0, deadline=time.monotonic() - 1.0)
+    assert r.status == "timed_out" and not r.feasible and r.q is None
+
+
+# --- the horizon search ---------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def search(ctx: PlannerContext):
+    return minimize_horizon(free_problem(ctx, DT), Q_START, Q_GOAL, [], time.monotonic() + 30.0)
+
+
+def test_minimize_horizon_reaches_its_own_bound(ctx: PlannerContext, search) -> None:
+    best = search.best
+    assert best is not None and best.feasible and not search.timed_out
+    assert best.t_step == pytest.approx(COARSE_DT)  # the search grid, twice the controller's
+    duration = best.horizon * best.t_step
+    own = bang_bang_time(best.q[0], best.q[-1], ctx.cfg.v_max, ctx.cfg.a_max)
+    assert own <= duration <= 1.05 * own
+    # not above the nominal end points' bound either (the free rotations can only help)
+    assert duration <= 1.05 * bound(ctx)
+
+
+def test_minimize_horizon_bookkeeping(search) -> None:
+    best = search.best
+    tried = search.tried
+    assert tried and all(isinstance(h, int) and isinstance(ok, bool) for h, ok in tried)
+    # horizons are reported on the controller's grid; the best is the shortest feasible one
+    assert (2 * best.horizon, True) in tried
+    assert 2 * best.horizon == min(h for h, ok in tried if ok)
+    assert all(h < 2 * best.horizon for h, ok in tried if not ok)
+    assert len(search.history) == sum(ok for _, ok in tried)
+    assert search.history[-1] is best
+    assert search.stats["horizons"] == len(tried)
+
+
+def test_minimize_horizon_past_its_deadline(ctx: PlannerContext) -> None:
+    out = minimize_horizon(free_problem(ctx, DT), Q_START, Q_GOAL, [], time.monotonic() - 1.0)
+    assert out.best is None and out.timed_out
+    assert out.tried and not any(ok for _, ok in out.tried)
+
+
+def test_minimize_horizon_with_a_coarse_controller(ctx: PlannerContext) -> None:
+    # a controller period of 16 ms: twice it would pass MAX_COARSE_STEP, so the search runs on it
+    problem = dataclasses.replace(free_problem(ctx, DT), t_step=COARSE_DT)
+    out = minimize_horizon(problem, Q_START, Q_GOAL, [], time.monotonic() + 30.0)
+    assert out.best is not None and out.best.t_step == pytest.approx(COARSE_DT)
+    assert (out.best.horizon, True) in out.tried
+    own = bang_bang_time(out.best.q[0], out.best.q[-1], ctx.cfg.v_max, ctx.cfg.a_max)
+    assert own <= out.best.horizon * COARSE_DT <= 1.05 * own
