@@ -7,14 +7,13 @@ lookup (message type name -> class) with every field given, which both rclpy and
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
 
 from gomp_ros.config import PlannerConfig
-from gomp_ros.geometry import matrix_to_quat, quat_to_matrix
+from gomp_ros.geometry import matrix_to_quat, pose_to_matrix, quat_to_matrix
 from gomp_ros.results import CandidateOutcome, InvalidInput, PlanOutcome, Trajectory
 
 MsgTypes = Callable[[str], Any]
@@ -90,8 +89,6 @@ def pose_matrix(pose: Any, what: str = "pose") -> np.ndarray:
 def frame_transform(frame_id: str, cfg: PlannerConfig) -> np.ndarray:
     """Pose (4, 4) of ``frame_id`` in the base frame: identity for the base, the camera pose for the
     depth optical frame; InvalidInput for any other frame."""
-    from gomp_ros.geometry import pose_to_matrix
-
     f = frame_id.lstrip("/")
     if f == cfg.base_frame:
         return np.eye(4)
@@ -185,7 +182,3 @@ def plan_result_msg(outcome: PlanOutcome, cfg: PlannerConfig, stamp_ns: int, typ
 
 def stamp_ns(header: Any) -> int:
     return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
-
-
-def finite_seconds(x: float) -> bool:
-    return math.isfinite(x) and x >= 0

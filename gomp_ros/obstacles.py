@@ -36,9 +36,9 @@ class ObstacleModel:
     above caps[j] (its height at the nominal grasp, a little less): the picked object's cells, and in the
     pick zone the cells sensed below caps[j] -- the gripper may be wherever it is at the grasp (the grasp
     planner put it there) and leave upwards, not sideways into anything above its own start height.
-    The edge of a point's free cells is a cliff: the rows take its value from ``req`` (sharp, never below
-    the envelope outside the free cells) and its slope from ``guide``, a smoothed copy, so that a point
-    next to the edge is told which way is up.
+    The edge of a point's free cells is a cliff: the rows take the value of the point's cell from ``req``
+    (never below the envelope outside the free cells) and the slope from ``guide``, a smoothed copy, so
+    that a point next to the edge is told which way is up.
     boxes: (K, 6) centre xyz, size xyz (m).
     """
 
@@ -62,10 +62,10 @@ class ObstacleModel:
         iy = np.floor(fy).astype(int)
         tx, ty = fx - ix, fy - iy
         p = np.broadcast_to(np.arange(pos.shape[-2]), ix.shape)
-        z = self.req
-        z00, z01 = z[p, iy, ix], z[p, iy, ix + 1]
-        z10, z11 = z[p, iy + 1, ix], z[p, iy + 1, ix + 1]
-        r = (1 - ty) * ((1 - tx) * z00 + tx * z01) + ty * ((1 - tx) * z10 + tx * z11)
+        # the value of the point's own cell: the map already holds the envelope, and interpolating
+        # across the edge of its free cells would invent a slope there (at the grasp, a fingertip one
+        # cell from a neighbour would look buried)
+        r = self.req[p, np.rint(fy).astype(int), np.rint(fx).astype(int)]
         z = self.guide
         z00, z01 = z[p, iy, ix], z[p, iy, ix + 1]
         z10, z11 = z[p, iy + 1, ix], z[p, iy + 1, ix + 1]

@@ -20,7 +20,7 @@ from gomp_ros.geometry import invert_transform
 from gomp_ros.heightmap import HeightMap
 from gomp_ros.ik import ARM_FRAMES, kinematics_for
 from gomp_ros.obstacles import ObstacleModel, build_obstacles, without_picked
-from gomp_ros.posesets import PoseSet, rot_axis
+from gomp_ros.posesets import PoseSet
 from gomp_ros.results import CandidateOutcome, Status
 from gomp_ros.robot import RobotModel
 from gomp_ros.sqp import MotionProblem, object_points, violations
@@ -304,10 +304,3 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     if not report.ok:
         return done(Status.CHECK_FAILED, f"trajectory failed the check: {report.message}", **common)
     return done(Status.SUCCESS, "", trajectory=traj, **common)
-
-
-def rotate_about(t: np.ndarray, axis: int, angle: float) -> np.ndarray:
-    """Pose t (4, 4) rotated by ``angle`` about its own ``axis``."""
-    out = t.copy()
-    out[:3, :3] = t[:3, :3] @ rot_axis(axis, angle)
-    return out

@@ -71,6 +71,9 @@ class QPSolution:
 
 
 class QPSolver(Protocol):
+    """``setup`` once per pattern; ``update`` refreshes the constraint matrices and bounds only (P and c
+    are fixed after setup: the SQP's objective does not change between iterations)."""
+
     def setup(self, qp: QPData) -> None: ...
 
     def update(self, qp: QPData) -> None: ...

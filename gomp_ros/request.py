@@ -11,7 +11,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from gomp_ros.config import PlannerConfig
-from gomp_ros.geometry import pose_to_matrix
 from gomp_ros.heightmap import build_height_map
 from gomp_ros.pool import PlannerPool
 from gomp_ros.results import CandidateOutcome, InvalidInput, PlanOutcome, Status
@@ -74,7 +73,3 @@ def plan(pool: PlannerPool, req: PlanRequest, cfg: PlannerConfig, budget: float 
     c = cands[chosen]
     msg = f"candidate {chosen}: {c.duration:.3f} s motion"
     return PlanOutcome(True, msg, chosen, tuple(cands), elapsed)
-
-
-def place_from_config(cfg: PlannerConfig) -> np.ndarray:
-    return pose_to_matrix(cfg.place_pose)

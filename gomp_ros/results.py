@@ -33,18 +33,6 @@ class InvalidInput(PlanningError):
     status = Status.INVALID_INPUT
 
 
-class IKFailed(PlanningError):
-    status = Status.IK_FAILED
-
-
-class GoalIKFailed(PlanningError):
-    status = Status.GOAL_IK_FAILED
-
-
-class StartInCollision(PlanningError):
-    status = Status.START_IN_COLLISION
-
-
 @dataclass(frozen=True)
 class Trajectory:
     """A trajectory on a uniform grid with piecewise-constant acceleration.

@@ -101,14 +101,15 @@ def make_consistent(q: np.ndarray, v: np.ndarray, t_step: float) -> Trajectory:
     Sets v_0 = v_H = 0 exactly, nudges the interior velocities by a sine bump so the integrated end
     point equals the QP's q_H, and integrates q from q_0. The change is of the order of the QP tolerance.
     """
+    h = q.shape[0] - 1
+    if h < 2:
+        raise ValueError(f"a trajectory needs at least 2 steps, got {h}")
     v = v.copy()
     v[0] = 0.0
     v[-1] = 0.0
-    h = q.shape[0] - 1
-    if h >= 2:
-        err = q[-1] - (q[0] + t_step * v[1:-1].sum(axis=0))
-        w = np.sin(np.pi * np.arange(1, h) / h)
-        v[1:-1] += np.outer(w, err / (t_step * w.sum()))
+    err = q[-1] - (q[0] + t_step * v[1:-1].sum(axis=0))
+    w = np.sin(np.pi * np.arange(1, h) / h)
+    v[1:-1] += np.outer(w, err / (t_step * w.sum()))
     qi = np.empty_like(q)
     qi[0] = q[0]
     qi[1:] = q[0] + np.cumsum((v[:-1] + v[1:]) * (t_step / 2), axis=0)

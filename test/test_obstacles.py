@@ -265,30 +265,34 @@ def plane(slope: tuple[float, float], n: int = 80) -> HeightMap:
 
 
 def test_height_rows_predict_the_change_on_a_slope() -> None:
-    slope = (0.4, -0.25)
-    hm = plane(slope)
+    slope = np.array([0.4, -0.25])
+    hm = plane(tuple(slope))
     far = grasp_pose(x=10.0, y=10.0)  # no pick zone on the map
     obs = build_obstacles(hm, np.zeros(hm.shape, dtype=bool), far, np.array([-1.0, -1.0]), np.zeros((0, 6)),
                           CLEARANCE, PICK_RADIUS)
     rng = np.random.default_rng(2)
-    m, n = 20, 6
+    m, n = 40, 6
     # away from the map's edges (the dilation and smoothing run into them)
     pos = np.concatenate([rng.uniform(0.12, 0.28, size=(m, 2, 2)), rng.uniform(0.0, 0.3, size=(m, 2, 1))], -1)
     jac = rng.normal(scale=0.3, size=(m, 2, 3, n))
-    dq = rng.normal(scale=0.02, size=(m, n))  # moves each point by about 1 cm
+    dq = rng.normal(scale=0.03, size=(m, n))  # moves each point by 1-2 cm
     coef, lower = obs.height_rows(pos, jac)
     assert coef.shape == (m, 2, n) and lower.shape == (m, 2)
     r0, g0 = obs.required(pos)
     np.testing.assert_allclose(g0, np.broadcast_to(slope, g0.shape), atol=1e-9)
     np.testing.assert_allclose(lower, r0 - pos[..., 2], atol=1e-15)
+    # the row: z gains J_z dq, the requirement g . J_xy dq
+    np.testing.assert_allclose(coef, jac[..., 2, :] - np.einsum("k,mpkj->mpj", slope, jac[..., :2, :]),
+                               atol=1e-9)
     moved = pos + np.einsum("mpkj,mj->mpk", jac, dq)
     r1, _ = obs.required(moved)
     true = (moved[..., 2] - r1) - (pos[..., 2] - r0)
     predicted = np.einsum("mpj,mj->mp", coef, dq)
-    assert np.max(np.abs(true)) > 1e-3  # the motion is not trivial
-    np.testing.assert_allclose(predicted, true, atol=1e-9)
-    # the row holds after the step exactly when the point ends above the requirement
-    np.testing.assert_array_equal(predicted >= lower, moved[..., 2] >= r1 - 1e-9)
+    lateral = np.einsum("k,mpk->mp", slope, moved[..., :2] - pos[..., :2])
+    assert np.median(np.abs(lateral)) > 3e-3  # the requirement changes by several mm: not trivial
+    # the requirement may be sampled per cell (a step of up to one cell's rise), never more than that off
+    np.testing.assert_allclose(predicted, true, atol=np.abs(slope).sum() * CELL + 1e-9)
+    assert np.mean(np.abs(predicted - true)) < 0.5 * np.abs(slope).sum() * CELL
 
 
 def test_height_rows_near_a_wall_push_away_from_it(obstacles: ObstacleModel) -> None:

@@ -51,7 +51,7 @@ PLANNER_PARAMETERS = {
     "planner.finger_length": 0.05,
     "planner.max_depth_age": 1.0,
     "planner.start_tolerance": 0.01,
-    "planner.qp_solver": "osqp",
+    "planner.qp_solver": "piqp",
 }
 
 RUN_DEPENDS = {

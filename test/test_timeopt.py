@@ -230,6 +230,11 @@ def test_minimize_horizon_reaches_its_own_bound(ctx: PlannerContext, search) -> 
     assert own <= duration <= 1.05 * own
     # not above the nominal end points' bound either (the free rotations can only help)
     assert duration <= 1.05 * bound(ctx)
+    # that close to the bound the limits are active: met, not exceeded
+    v_ratio = np.max(np.abs(best.v) / ctx.cfg.v_max)
+    a_ratio = np.max(np.abs(np.diff(best.v, axis=0)) / best.t_step / ctx.cfg.a_max)
+    assert 0.9 < max(v_ratio, a_ratio)
+    assert v_ratio <= 1.0 and a_ratio <= 1.0 + 1e-3
 
 
 def test_minimize_horizon_bookkeeping(search) -> None:
