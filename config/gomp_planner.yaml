@@ -1,7 +1,9 @@
 # Default parameters of the gomp_planner node and of gomp_replay (`--params-file`).
 # Planning frame: base_link (z up). Units: metres, radians, seconds. Poses are [x, y, z, qx, qy, qz, qw].
 # The scene these defaults describe: a UR5 on a table, a bin in front of it around x = 0.5 m, a depth
-# camera 0.9 m above the table looking straight down into the bin, a place spot to the robot's left.
+# camera 0.8 m above the table looking straight down into the bin, a place bin to the robot's left. It is
+# the cell of the bundled sample scene (test/data/sample, `make demo`); tools/make_test_data.py keeps the
+# camera, place and boxes below in step with it.
 gomp_planner:
   ros__parameters:
     robot:
@@ -51,19 +53,17 @@ gomp_planner:
       qp_solver: piqp
 
     camera:
-      # Depth optical frame in base_link: 0.9 m above the table over the bin, looking straight down
+      # Depth optical frame in base_link: 0.8 m above the table over the bin, looking straight down
       # (optical z = -base z; a rotation of pi about x: quaternion [1, 0, 0, 0]).
-      pose_in_base: [0.5, 0.0, 0.9, 1.0, 0.0, 0.0, 0.0]
+      pose_in_base: [0.5, -0.1, 0.8, 1.0, 0.0, 0.0, 0.0]
       # frame_id of the depth image; a grasp PoseArray in this frame is moved to base_link with pose_in_base.
       frame_id: camera_depth_optical_frame
 
     place:
-      # TCP pose at placement: to the robot's left, 25 cm up, TCP z (approach) pointing down.
-      pose: [0.0, 0.55, 0.25, 1.0, 0.0, 0.0, 0.0]
+      # TCP pose at placement: over the place bin to the robot's left, TCP z (approach) pointing down.
+      pose: [0.1, 0.55, 0.277133, 1.0, 0.0, 0.0, 0.0]
 
     obstacles:
       # Static axis-aligned boxes in base_link, 6 numbers each: centre x y z, size x y z.
-      # Here the depth camera's body, right above its optical frame. For no boxes, leave the key out
-      # (the default is []): rcl reads `boxes: []` as a parameter with no type (NOT_SET), which a
-      # node cannot declare as a double array.
-      boxes: [0.5, 0.0, 0.95, 0.12, 0.12, 0.1]
+      # Here the place bin: its floor and four walls. `boxes: []` (or leaving the key out) means none.
+      boxes: [0.1, 0.55, 0.005, 0.3, 0.25, 0.01, -0.055, 0.55, 0.0660666, 0.01, 0.27, 0.132133, 0.255, 0.55, 0.0660666, 0.01, 0.27, 0.132133, 0.1, 0.42, 0.0660666, 0.3, 0.01, 0.132133, 0.1, 0.68, 0.0660666, 0.3, 0.01, 0.132133]
