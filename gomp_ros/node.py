@@ -18,7 +18,7 @@ import numpy as np
 import rclpy
 from geometry_msgs.msg import PoseArray
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -57,6 +57,7 @@ TOPIC_GRASPS = "/grasp_candidates"
 TOPIC_JOINTS = "/joint_states"
 TOPIC_TRAJECTORY = "/scaled_joint_trajectory_controller/joint_trajectory"
 WARN_PERIOD = 2.0  # s between repeats of the same warning
+EXECUTOR_THREADS = 6  # requests waiting for the planner each hold one; inputs and parameters use the rest
 
 
 class _Latest:
@@ -89,18 +90,18 @@ class GompPlanner(Node):
         self._plan_lock = threading.Lock()
         self.depth, self.info, self.joints = _Latest(), _Latest(), _Latest()
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        # one reentrant group: a request's callback notes its arrival at once (depth age and budget count
+        # from then) and waits for the planning lock itself, so inputs keep flowing meanwhile
         inputs = ReentrantCallbackGroup()
-        self._planning = MutuallyExclusiveCallbackGroup()
         raw = dict(raw=True, callback_group=inputs)
         self.create_subscription(Image, TOPIC_DEPTH, self._on_depth, qos_profile_sensor_data, **raw)
         self.create_subscription(CameraInfo, TOPIC_INFO, self._on_info, qos_profile_sensor_data, **raw)
         self.create_subscription(JointState, TOPIC_JOINTS, self._on_joints, qos_profile_sensor_data, **raw)
-        self.create_subscription(PoseArray, TOPIC_GRASPS, self._on_grasps, QoSProfile(depth=10), raw=True,
-                                 callback_group=self._planning)
+        self.create_subscription(PoseArray, TOPIC_GRASPS, self._on_grasps, QoSProfile(depth=10), **raw)
         self.traj_pub = self.create_publisher(JointTrajectory, TOPIC_TRAJECTORY, 10)
         self.result_pub = self.create_publisher(PlanResult, "~/result", 10)
         self.marker_pub = self.create_publisher(MarkerArray, "~/markers", 10)
-        self.create_service(PlanPick, "~/plan_pick", self._on_plan_pick, callback_group=ReentrantCallbackGroup())
+        self.create_service(PlanPick, "~/plan_pick", self._on_plan_pick, callback_group=inputs)
         summary = ", ".join(f"{k}={v}" for k, v in sorted(current_values(self).items()))
         self.get_logger().info(f"ready: {self.pool.size} planning workers; parameters: {summary}")
 
@@ -269,7 +270,7 @@ def main(argv: list[str] | None = None) -> int:
     code = 0
     try:
         node = GompPlanner()
-        executor = MultiThreadedExecutor(num_threads=4)
+        executor = MultiThreadedExecutor(num_threads=EXECUTOR_THREADS)
         executor.add_node(node)
         executor.spin()
     except ParameterError as exc:
