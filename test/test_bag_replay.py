@@ -56,7 +56,8 @@ def client():
     thread = threading.Thread(target=executor.spin, daemon=True)
     thread.start()
     yield node
-    executor.shutdown()
+    executor.shutdown(timeout_sec=2.0)
+    thread.join(timeout=2.0)
     node.destroy_node()
     rclpy.try_shutdown()
 

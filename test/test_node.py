@@ -516,6 +516,8 @@ def test_garbage_on_topics_does_not_hurt(rig: Rig, scene: Scene) -> None:
     results = wait_until(lambda: rig.client.received(TOPIC_RESULT, since=t0), 5.0)
     assert results, f"garbage on {TOPIC_GRASPS} gave no PlanResult on {TOPIC_RESULT}"
     assert all(not r.success for r in results), [r.message for r in results]
+    assert any(re.search(r"deserializ|PoseArray|CDR|garbage", r.message, re.I) for r in results), \
+        [r.message for r in results]
     good_request(rig)
     assert_alive(rig)
 

@@ -122,20 +122,21 @@ def test_skipped_candidates_are_passed_through(pool: PlannerPool, scene: Scene,
 
 
 def test_short_deadline(pool: PlannerPool, scene: Scene) -> None:
-    grasps = scene.grasps * 4  # 16 candidates on two workers: not all fit in 0.2 s
+    grasps = scene.grasps * 8  # 32 candidates on two workers: far from all fit in 0.2 s
     t0 = time.monotonic()
     out = pool.plan(scene.raw, grasps, scene.place, t0 + 0.2)
     elapsed = time.monotonic() - t0
     assert elapsed < 0.2 + 1.0
-    assert [c.index for c in out] == list(range(16))
+    assert [c.index for c in out] == list(range(32))
     statuses = {c.status for c in out}
     assert statuses <= {Status.SUCCESS, Status.TIMED_OUT}, [(c.status, c.message) for c in out]
-    assert Status.TIMED_OUT in statuses
     for c in out:
         if c.status == Status.TIMED_OUT:
             assert c.trajectory is None and c.message
         else:
             assert c.trajectory is not None
+    # most were never handed to a worker: the request did not wait for them
+    assert sum(c.message == "not started before the deadline" for c in out) >= 8
     # the pool is still usable afterwards, whatever was still running
     again = pool.plan(scene.raw, scene.grasps[:2], scene.place, deadline())
     assert [c.status for c in again] == [Status.SUCCESS, Status.SUCCESS]
@@ -225,13 +226,15 @@ def test_close_leaves_no_worker_alive(scene: Scene) -> None:
 
 
 def test_close_while_a_worker_is_planning(scene: Scene) -> None:
-    p = PlannerPool(scene.cfg, size=1)
+    p = PlannerPool(scene.cfg, size=2)
     pids = p.worker_pids()
-    # the request returns at once (its deadline passed) with the worker still on its candidate
+    # the request returns at once (its deadline passed) with the workers still on their candidates
     out = p.plan(scene.raw, scene.grasps, scene.place, time.monotonic() + 0.02)
     assert len(out) == 4
+    # and one of them does not answer at all: close has to kill it
+    os.kill(pids[1], signal.SIGSTOP)
     t0 = time.monotonic()
-    p.close(timeout=2.0)
-    assert time.monotonic() - t0 < 2.0 + 1.5
+    p.close(timeout=1.0)
+    assert time.monotonic() - t0 < 1.0 + 1.5
     for q in pids:
         assert not alive(q)
