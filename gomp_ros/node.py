@@ -9,6 +9,7 @@ is a warning, not a crash.
 
 from __future__ import annotations
 
+import signal
 import sys
 import threading
 import time
@@ -24,6 +25,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from rclpy.serialization import deserialize_message
+from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
@@ -260,19 +262,30 @@ class GompPlanner(Node):
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the node until SIGINT or SIGTERM; exit 0 then, 2 for invalid parameters.
+
+    The signals are handled here, not by rclpy: the handler only sets an event that the spinning loop
+    checks, so a stop is never lost in a busy executor, and it works when the shell started the node with
+    SIGINT ignored (a background job).
+    """
     args = sys.argv if argv is None else argv
     try:
-        rclpy.init(args=args)
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:  # e.g. an unparsable --params-file
         print(f"gomp_planner: cannot start ROS 2: {exc}", file=sys.stderr)
         return 2
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
     node = None
     code = 0
     try:
         node = GompPlanner()
         executor = MultiThreadedExecutor(num_threads=EXECUTOR_THREADS)
         executor.add_node(node)
-        executor.spin()
+        while not stop.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+        executor.shutdown(timeout_sec=5.0)
     except ParameterError as exc:
         print(f"gomp_planner: invalid parameter: {exc}", file=sys.stderr)
         code = 2
@@ -280,6 +293,7 @@ def main(argv: list[str] | None = None) -> int:
         pass
     finally:
         if node is not None:
+            node.get_logger().info("stopping: closing the planning workers")
             node.close()
             node.destroy_node()
         rclpy.try_shutdown()

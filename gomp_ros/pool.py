@@ -10,6 +10,7 @@ from __future__ import annotations
 import logging
 import multiprocessing as mp
 import queue
+import signal
 import time
 import traceback
 from collections.abc import Callable, Sequence
@@ -40,6 +41,8 @@ def _worker_main(cfg: PlannerConfig, tasks: mp.Queue, results: mp.Queue) -> None
     # imported here so the parent does not pay for what only workers use
     from gomp_ros.planner import PlannerContext, plan_candidate
 
+    # Ctrl-C in a terminal reaches the whole process group: the parent decides when workers stop
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     logging.basicConfig(level=logging.WARNING)
     ctx = PlannerContext.create(cfg)
     results.put(("ready", None, None))
