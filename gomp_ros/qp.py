@@ -142,7 +142,7 @@ class OSQPSolver:
 class PIQPSolver:
     """PIQP (proximal interior point, sparse). Equalities, inequalities and bounds kept apart."""
 
-    def __init__(self, eps: float = 1e-7, max_iter: int = 200) -> None:
+    def __init__(self, eps: float = 1e-5, max_iter: int = 200) -> None:
         self.eps = eps
         self.max_iter = max_iter
         self._solver = None

@@ -191,14 +191,13 @@ class HorizonQP:
             in_vals.append(np.zeros(n))
         base += 2
         self.in_height0 = base
+        # one obstacle row per (waypoint, point): the height map's or the nearest box's, whichever binds
         n_obs = (h + 1) * self.n_points
-        blocks = 2 if self.has_boxes else 1
-        for _ in range(blocks):
-            wp = np.repeat(np.arange(h + 1), self.n_points)
-            in_rows.append(base + np.repeat(np.arange(n_obs), n))
-            in_cols.append((wp[:, None] * n + np.arange(n)[None, :]).ravel())
-            in_vals.append(np.zeros(n_obs * n))
-            base += n_obs
+        wp = np.repeat(np.arange(h + 1), self.n_points)
+        in_rows.append(base + np.repeat(np.arange(n_obs), n))
+        in_cols.append((wp[:, None] * n + np.arange(n)[None, :]).ravel())
+        in_vals.append(np.zeros(n_obs * n))
+        base += n_obs
         n_in = base
         self.acc_nnz = 2 * h * n
         self.eq = Pattern(np.concatenate(eq_rows), np.concatenate(eq_cols), (n_eq, self.nx))
@@ -239,17 +238,17 @@ class HorizonQP:
             g_l[row] = lo - val + a_free @ q_k[wp]
             g_u[row] = hi - val + a_free @ q_k[wp]
         pos, jac = pb.model.points_and_jacobians(q_k, pb.points_for(q_k[0]))
-        blocks = [pb.obstacles.height_rows(pos, jac)]
+        coef, lower = pb.obstacles.height_rows(pos, jac)
         if self.has_boxes:
-            blocks.append(pb.obstacles.box_rows(pos, jac))
+            coef_b, lower_b = pb.obstacles.box_rows(pos, jac)
+            boxed = lower_b > lower
+            coef = np.where(boxed[..., None], coef_b, coef)
+            lower = np.where(boxed, lower_b, lower)
         o = self.acc_nnz + 2 * n
         row = self.in_height0
-        for coef, lower in blocks:
-            m = coef.shape[0] * coef.shape[1]
-            ineq_data[o: o + m * n] = coef.ravel()
-            g_l[row: row + m] = (lower + np.einsum("mpj,mj->mp", coef, q_k)).ravel()
-            o += m * n
-            row += m
+        m = coef.shape[0] * coef.shape[1]
+        ineq_data[o: o + m * n] = coef.ravel()
+        g_l[row: row + m] = (lower + np.einsum("mpj,mj->mp", coef, q_k)).ravel()
         x_l = self.x_l.copy()
         x_u = self.x_u.copy()
         # the pose-set rows are the most nonlinear: the end waypoints get a tighter region

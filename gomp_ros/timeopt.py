@@ -19,8 +19,8 @@ MAX_DURATION = 6.0  # s, longest motion searched
 GROW = 1.3  # bracket growth when the first horizon is infeasible
 FIRST = 1.3  # first horizon, times the bang-bang bound
 LOWEST = 0.85  # horizon assumed infeasible, times the bound
-COARSE = 2  # search grid, times the controller's period
-MAX_COARSE_STEP = 0.02  # s
+COARSE = 3  # search grid, times the controller's period
+MAX_COARSE_STEP = 0.025  # s
 
 
 def bang_bang_time(q0: np.ndarray, q1: np.ndarray, v_max: np.ndarray, a_max: np.ndarray) -> float:
