@@ -22,7 +22,7 @@ BOX = (0.48, 0.52, -0.03, 0.03)  # x0, x1, y0, y1 (m): the picked box
 BOX_TOP = 0.06
 HALF_WIDTH = 0.045  # m, fingertip offset from the TCP along x
 JAW = HALF_WIDTH - 0.003  # the jaw half width the planner passes (gripper_half_width - JAW_MARGIN)
-NEIGHBOUR = (HALF_WIDTH + 0.5 + 0.03, 0.615, -0.03, 0.03)  # starts 3 cm beyond the +x jaw at x = 0.545
+NEIGHBOUR = (GRASP_XY[0] + HALF_WIDTH + 0.03, 0.615, -0.03, 0.03)  # 3 cm beyond the +x jaw (x = 0.545)
 NEIGHBOUR_TOP = 0.09
 TCP_Z = BOX_TOP - 0.015  # the TCP 1.5 cm below the top face
 CLEARANCE = 0.01

@@ -9,7 +9,6 @@ successful trajectory is checked against the scene's ground truth with
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from dataclasses import dataclass
 
@@ -69,6 +68,15 @@ def not_planned(c: CandidateOutcome, *statuses: Status) -> None:
     assert not c.ok and c.trajectory is None
     assert c.message
     assert c.duration == 0.0
+
+
+def with_boxes(cfg: PlannerConfig, boxes: np.ndarray) -> PlannerConfig:
+    """cfg with ``boxes`` (K, 6) added to its ``obstacles.boxes`` parameter."""
+    values = dict(cfg.extra)
+    values["obstacles.boxes"] = [float(b) for b in np.concatenate([cfg.boxes.ravel(), np.ravel(boxes)])]
+    out = PlannerConfig.from_params(values)
+    assert len(out.boxes) == len(cfg.boxes) + len(np.reshape(boxes, (-1, 6)))
+    return out
 
 
 # --- every candidate of the scene ----------------------------------------------------------------------------
@@ -163,7 +171,7 @@ def test_grasp_pushed_into_the_floor_is_in_collision(scene: Scene) -> None:
 
 def test_place_inside_a_static_box_fails(scene: Scene) -> None:
     box = np.array([[*scene.place[:3, 3], 0.3, 0.3, 0.3]])
-    cfg = dataclasses.replace(scene.cfg, boxes=np.vstack([scene.cfg.boxes, box]))
+    cfg = with_boxes(scene.cfg, box)
     c = plan(scene, scene.grasps[0], ctx=PlannerContext.create(cfg))
     not_planned(c, Status.INFEASIBLE, Status.GOAL_IK_FAILED, Status.IK_FAILED, Status.START_IN_COLLISION)
     assert c.status != Status.SUCCESS

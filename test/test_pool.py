@@ -8,7 +8,6 @@ is compared with planning the same candidates in this process. Worker processes 
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import signal
 import threading
@@ -82,6 +81,15 @@ def alive(pid: int) -> bool:
 
 def deadline(seconds: float = BUDGET) -> float:
     return time.monotonic() + seconds
+
+
+def with_boxes(cfg: PlannerConfig, boxes: np.ndarray) -> PlannerConfig:
+    """cfg with ``boxes`` (K, 6) added to its ``obstacles.boxes`` parameter."""
+    values = dict(cfg.extra)
+    values["obstacles.boxes"] = [float(b) for b in np.concatenate([cfg.boxes.ravel(), np.ravel(boxes)])]
+    out = PlannerConfig.from_params(values)
+    assert len(out.boxes) == len(cfg.boxes) + len(np.reshape(boxes, (-1, 6)))
+    return out
 
 
 # --- planning through the pool --------------------------------------------------------------------------------
@@ -173,7 +181,7 @@ def test_a_killed_worker_costs_its_candidate_only(pool: PlannerPool, scene: Scen
 
 def test_changed_configuration_reaches_the_workers(pool: PlannerPool, scene: Scene) -> None:
     box = np.array([[*scene.place[:3, 3], 0.3, 0.3, 0.3]])  # the place pose inside a static box
-    boxed = dataclasses.replace(scene.cfg, boxes=np.vstack([scene.cfg.boxes, box]))
+    boxed = with_boxes(scene.cfg, box)
     out = pool.plan(scene.raw, scene.grasps[:2], scene.place, deadline(), cfg=boxed)
     assert all(c.status != Status.SUCCESS for c in out), [(c.status, c.message) for c in out]
     out = pool.plan(scene.raw, scene.grasps[:2], scene.place, deadline(), cfg=scene.cfg)
@@ -233,8 +241,13 @@ def test_close_while_a_worker_is_planning(scene: Scene) -> None:
     assert len(out) == 4
     # and one of them does not answer at all: close has to kill it
     os.kill(pids[1], signal.SIGSTOP)
-    t0 = time.monotonic()
-    p.close(timeout=1.0)
-    assert time.monotonic() - t0 < 1.0 + 1.5
-    for q in pids:
-        assert not alive(q)
+    try:
+        t0 = time.monotonic()
+        p.close(timeout=1.0)
+        assert time.monotonic() - t0 < 1.0 + 1.5
+        for q in pids:
+            assert not alive(q)
+    finally:
+        for q in pids:  # never leave a stopped worker behind (pytest would wait for it at exit)
+            if alive(q):
+                os.kill(q, signal.SIGKILL)

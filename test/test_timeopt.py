@@ -23,6 +23,8 @@ from gomp_ros.planner import PlannerContext, project_onto
 from gomp_ros.posesets import PoseSet
 from gomp_ros.sqp import ANGLE_TOL, POS_TOL, PROJECT_ACCEPT, MotionProblem, solve_horizon
 from gomp_ros.timeopt import (
+    COARSE,
+    MAX_COARSE_STEP,
     bang_bang_time,
     make_consistent,
     minimize_horizon,
@@ -35,7 +37,8 @@ Q_START = np.array([0.0, -1.2, 1.4, -1.77, -1.57, 0.0])
 Q_GOAL = np.array([1.2, -1.4, 1.2, -1.37, -1.57, 0.3])
 Q_VIA = np.array([0.6, -1.6, 1.0, -1.0, -1.57, 0.1])
 DT = 0.008
-COARSE_DT = 0.016  # the search's grid
+SQP_DT = 0.016  # the grid of the fixed-horizon SQP runs
+FACTOR = COARSE if COARSE * DT <= MAX_COARSE_STEP else 1  # the search's grid, in controller periods
 PARAMS = {"camera.pose_in_base": [0.5, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0],
           "place.pose": [0.1, 0.55, 0.35, 1.0, 0.0, 0.0, 0.0]}
 
@@ -169,10 +172,10 @@ def test_upsample_by_one_is_the_identity() -> None:
 
 @pytest.mark.parametrize("solver", ["osqp", "piqp"])
 def test_sqp_far_below_the_bound_is_not_feasible(ctx: PlannerContext, solver: str) -> None:
-    problem = free_problem(ctx, COARSE_DT, solver)
+    problem = free_problem(ctx, SQP_DT, solver)
     for factor in (0.3, 0.6):
-        h = math.ceil(factor * bound(ctx) / COARSE_DT)
-        q0, v0 = smooth_path([Q_START, Q_GOAL], h, COARSE_DT)
+        h = math.ceil(factor * bound(ctx) / SQP_DT)
+        q0, v0 = smooth_path([Q_START, Q_GOAL], h, SQP_DT)
         r = solve_horizon(problem, h, q0, v0)
         assert r.status in ("infeasible", "no_convergence"), (factor, r.status)
         assert not r.feasible
@@ -181,12 +184,12 @@ def test_sqp_far_below_the_bound_is_not_feasible(ctx: PlannerContext, solver: st
 
 @pytest.mark.parametrize("solver", ["osqp", "piqp"])
 def test_sqp_at_one_and_a_half_times_the_bound_is_feasible(ctx: PlannerContext, solver: str) -> None:
-    problem = free_problem(ctx, COARSE_DT, solver)
-    h = math.ceil(1.5 * bound(ctx) / COARSE_DT)
-    q0, v0 = smooth_path([Q_START, Q_GOAL], h, COARSE_DT)
+    problem = free_problem(ctx, SQP_DT, solver)
+    h = math.ceil(1.5 * bound(ctx) / SQP_DT)
+    q0, v0 = smooth_path([Q_START, Q_GOAL], h, SQP_DT)
     r = solve_horizon(problem, h, q0, v0)
     assert r.status == "feasible" and r.feasible
-    assert r.q.shape == (h + 1, 6) and r.v.shape == (h + 1, 6) and r.t_step == COARSE_DT
+    assert r.q.shape == (h + 1, 6) and r.v.shape == (h + 1, 6) and r.t_step == SQP_DT
     np.testing.assert_allclose(r.v[0], 0.0, atol=1e-6)
     np.testing.assert_allclose(r.v[-1], 0.0, atol=1e-6)
     model = ctx.model
@@ -196,9 +199,9 @@ def test_sqp_at_one_and_a_half_times_the_bound_is_feasible(ctx: PlannerContext, 
     assert pos <= 5e-4 and ang <= 2e-3 and abs(free) <= 0.5 + 1e-9
     # within the limits (at the planning margin) and consistent with the dynamics to the QP's tolerance
     assert np.all(np.abs(r.v) <= ctx.cfg.v_max * 1.001)
-    assert np.all(np.abs(np.diff(r.v, axis=0)) / COARSE_DT <= ctx.cfg.a_max * 1.01)
+    assert np.all(np.abs(np.diff(r.v, axis=0)) / SQP_DT <= ctx.cfg.a_max * 1.01)
     # (the end waypoints may have been projected onto their sets after the QP, by at most PROJECT_ACCEPT)
-    residual = np.abs(r.q[1:] - r.q[:-1] - (r.v[:-1] + r.v[1:]) * COARSE_DT / 2)
+    residual = np.abs(r.q[1:] - r.q[:-1] - (r.v[:-1] + r.v[1:]) * SQP_DT / 2)
     assert np.max(residual[1:-1]) < 1e-4
     assert np.max(residual) < PROJECT_ACCEPT + 1e-4
     assert np.all(r.q >= model.q_min - 1e-6) and np.all(r.q <= model.q_max + 1e-6)
@@ -206,9 +209,9 @@ def test_sqp_at_one_and_a_half_times_the_bound_is_feasible(ctx: PlannerContext, 
 
 
 def test_sqp_past_its_deadline_times_out(ctx: PlannerContext) -> None:
-    problem = free_problem(ctx, COARSE_DT)
-    h = math.ceil(1.5 * bound(ctx) / COARSE_DT)
-    q0, v0 = smooth_path([Q_START, Q_GOAL], h, COARSE_DT)
+    problem = free_problem(ctx, SQP_DT)
+    h = math.ceil(1.5 * bound(ctx) / SQP_DT)
+    q0, v0 = smooth_path([Q_START, Q_GOAL], h, SQP_DT)
     r = solve_horizon(problem, h, q0, v0, deadline=time.monotonic() - 1.0)
     assert r.status == "timed_out" and not r.feasible and r.q is None
 
@@ -224,7 +227,7 @@ def search(ctx: PlannerContext):
 def test_minimize_horizon_reaches_its_own_bound(ctx: PlannerContext, search) -> None:
     best = search.best
     assert best is not None and best.feasible and not search.timed_out
-    assert best.t_step == pytest.approx(COARSE_DT)  # the search grid, twice the controller's
+    assert best.t_step == pytest.approx(FACTOR * DT)  # the search grid, a multiple of the controller's
     duration = best.horizon * best.t_step
     own = bang_bang_time(best.q[0], best.q[-1], ctx.cfg.v_max, ctx.cfg.a_max)
     assert own <= duration <= 1.05 * own
@@ -242,9 +245,9 @@ def test_minimize_horizon_bookkeeping(search) -> None:
     tried = search.tried
     assert tried and all(isinstance(h, int) and isinstance(ok, bool) for h, ok in tried)
     # horizons are reported on the controller's grid; the best is the shortest feasible one
-    assert (2 * best.horizon, True) in tried
-    assert 2 * best.horizon == min(h for h, ok in tried if ok)
-    assert all(h < 2 * best.horizon for h, ok in tried if not ok)
+    assert (FACTOR * best.horizon, True) in tried
+    assert FACTOR * best.horizon == min(h for h, ok in tried if ok)
+    assert all(h < FACTOR * best.horizon for h, ok in tried if not ok)
     assert len(search.history) == sum(ok for _, ok in tried)
     assert search.history[-1] is best
     assert search.stats["horizons"] == len(tried)
@@ -257,10 +260,12 @@ def test_minimize_horizon_past_its_deadline(ctx: PlannerContext) -> None:
 
 
 def test_minimize_horizon_with_a_coarse_controller(ctx: PlannerContext) -> None:
-    # a controller period of 16 ms: twice it would pass MAX_COARSE_STEP, so the search runs on it
-    problem = dataclasses.replace(free_problem(ctx, DT), t_step=COARSE_DT)
+    # a controller period so long that a multiple of it would pass MAX_COARSE_STEP: the search runs on it
+    dt = 2 * MAX_COARSE_STEP / COARSE
+    assert COARSE * dt > MAX_COARSE_STEP
+    problem = dataclasses.replace(free_problem(ctx, DT), t_step=dt)
     out = minimize_horizon(problem, Q_START, Q_GOAL, [], time.monotonic() + 30.0)
-    assert out.best is not None and out.best.t_step == pytest.approx(COARSE_DT)
+    assert out.best is not None and out.best.t_step == pytest.approx(dt)
     assert (out.best.horizon, True) in out.tried
     own = bang_bang_time(out.best.q[0], out.best.q[-1], ctx.cfg.v_max, ctx.cfg.a_max)
-    assert own <= out.best.horizon * COARSE_DT <= 1.05 * own
+    assert own <= out.best.horizon * dt <= 1.05 * own
