@@ -9,12 +9,12 @@ from __future__ import annotations
 
 import logging
 import multiprocessing as mp
-import queue
 import signal
 import time
 import traceback
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from multiprocessing.connection import Connection, wait
 
 import numpy as np
 
@@ -25,7 +25,7 @@ from gomp_ros.results import CandidateOutcome, Status
 log = logging.getLogger(__name__)
 
 GRACE = 0.05  # s past the deadline to collect answers from workers that are finishing
-MIN_SHARE = 0.05  # s, the least a candidate is given while the request has time
+MIN_SHARE = 0.12  # s, the least a candidate is given (a typical plan): better some planned than all cut
 
 
 @dataclass(frozen=True)
@@ -37,7 +37,7 @@ class Task:
     deadline: float  # time.monotonic()
 
 
-def _worker_main(cfg: PlannerConfig, tasks: mp.Queue, results: mp.Queue) -> None:
+def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
     # imported here so the parent does not pay for what only workers use
     from gomp_ros.planner import PlannerContext, plan_candidate
 
@@ -45,10 +45,13 @@ def _worker_main(cfg: PlannerConfig, tasks: mp.Queue, results: mp.Queue) -> None
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     logging.basicConfig(level=logging.WARNING)
     ctx = PlannerContext.create(cfg)
-    results.put(("ready", None, None))
+    conn.send(("ready", None, None))
     maps: dict[int, HeightMap] = {}
     while True:
-        item = tasks.get()
+        try:
+            item = conn.recv()
+        except (EOFError, OSError):
+            return  # the parent is gone
         if item is None:
             return
         kind, payload = item
@@ -67,17 +70,28 @@ def _worker_main(cfg: PlannerConfig, tasks: mp.Queue, results: mp.Queue) -> None
             out = CandidateOutcome(index=task.index, status=Status.WORKER_FAILED,
                                    message=f"planner error: {type(exc).__name__}: {exc}",
                                    planning_time=time.perf_counter() - t0)
-        results.put(("done", task.request, out))
+        conn.send(("done", task.request, out))
 
 
 class _Worker:
-    def __init__(self, ctx: mp.context.SpawnContext, cfg: PlannerConfig, results: mp.Queue) -> None:
-        self.tasks: mp.Queue = ctx.Queue()
-        self.proc = ctx.Process(target=_worker_main, args=(cfg, self.tasks, results), daemon=True)
+    """One process and its own pipe: a worker killed mid-message breaks nothing but its own pipe."""
+
+    def __init__(self, ctx: mp.context.SpawnContext, cfg: PlannerConfig, cfg_version: int = 0) -> None:
+        self.conn, child = ctx.Pipe(duplex=True)
+        self.proc = ctx.Process(target=_worker_main, args=(cfg, child), daemon=True)
         self.proc.start()
+        child.close()
         self.busy: Task | None = None
+        self.ready = False
         self.map_request = -1
-        self.cfg_version = 0
+        self.cfg_version = cfg_version
+
+    def send(self, item: object) -> bool:
+        try:
+            self.conn.send(item)
+            return True
+        except (OSError, ValueError):
+            return False
 
 
 class PlannerPool:
@@ -86,35 +100,35 @@ class PlannerPool:
     def __init__(self, cfg: PlannerConfig, size: int | None = None, wait_ready: bool = True) -> None:
         self.cfg = cfg
         self._ctx = mp.get_context("spawn")
-        self._results: mp.Queue = self._ctx.Queue()
-        self._workers = [_Worker(self._ctx, cfg, self._results) for _ in range(size or cfg.n_workers)]
+        self._workers = [_Worker(self._ctx, cfg) for _ in range(size or cfg.n_workers)]
         self._request = 0
         self._cfg_version = 0
         self.restarts = 0
         if wait_ready:
-            self._wait_ready(len(self._workers), timeout=120.0)
+            self._wait_ready(timeout=120.0)
 
     @property
     def size(self) -> int:
         return len(self._workers)
 
-    def _wait_ready(self, count: int, timeout: float) -> None:
-        """Wait for ``count`` workers to load their model; RuntimeError if one dies or time runs out."""
+    def _wait_ready(self, timeout: float) -> None:
+        """Wait for every worker to load its model; RuntimeError if one dies or time runs out."""
         end = time.monotonic() + timeout
-        while count > 0:
-            try:
-                kind, _, _ = self._results.get(timeout=0.2)
-            except queue.Empty:
-                dead = [w.proc.exitcode for w in self._workers if not w.proc.is_alive()]
-                if dead:
-                    self.close()
-                    raise RuntimeError(f"a planner worker exited while starting (exit code {dead[0]})") from None
-                if time.monotonic() > end:
-                    self.close()
-                    raise RuntimeError(f"planner workers did not start within {timeout:.0f} s") from None
-                continue
-            if kind == "ready":
-                count -= 1
+        while not all(w.ready for w in self._workers):
+            if time.monotonic() > end:
+                self.close()
+                raise RuntimeError(f"planner workers did not start within {timeout:.0f} s")
+            for w in self._workers:
+                if w.ready:
+                    continue
+                if w.conn.poll(0.05):
+                    try:
+                        kind, _, _ = w.conn.recv()
+                    except (EOFError, OSError):
+                        code = w.proc.exitcode
+                        self.close()
+                        raise RuntimeError(f"a planner worker exited while starting (exit code {code})") from None
+                    w.ready = w.ready or kind == "ready"
 
     def plan(self, hmap: HeightMap, grasps: Sequence[np.ndarray | None], place: np.ndarray, deadline: float,
              on_result: Callable[[CandidateOutcome], None] | None = None,
@@ -138,20 +152,28 @@ class PlannerPool:
             timeout = deadline + GRACE - time.monotonic()
             if timeout <= 0:
                 break
-            try:
-                kind, r, outcome = self._results.get(timeout=min(timeout, 0.1))
-            except queue.Empty:
-                self._reap(req, out)
-                continue
-            if kind == "ready":
-                continue
-            for w in self._workers:
+            by_conn = {id(w.conn): w for w in self._workers}
+            for conn in wait([w.conn for w in self._workers], timeout=min(timeout, 0.1)):
+                w = by_conn[id(conn)]
+                if w not in self._workers:
+                    continue
+                try:
+                    kind, r, outcome = conn.recv()
+                except (EOFError, OSError):
+                    self._replace(w, req, out)
+                    continue
+                if kind == "ready":
+                    w.ready = True
+                    continue
                 if w.busy is not None and w.busy.request == r and w.busy.index == outcome.index:
                     w.busy = None
-            if r == req:
-                out[outcome.index] = outcome
-                if on_result is not None:
-                    on_result(outcome)
+                if r == req:
+                    out[outcome.index] = outcome
+                    if on_result is not None:
+                        on_result(outcome)
+            for w in list(self._workers):
+                if not w.proc.is_alive() and not w.conn.poll():
+                    self._replace(w, req, out)
         for i in pending:
             out[i] = CandidateOutcome(index=i, status=Status.TIMED_OUT, message="not started before the deadline")
         for w in self._workers:
@@ -169,29 +191,32 @@ class PlannerPool:
                 continue
             if w.map_request != req:
                 new_cfg = self.cfg if w.cfg_version != self._cfg_version else None
-                w.tasks.put(("map", (req, hmap, new_cfg)))
+                if not w.send(("map", (req, hmap, new_cfg))):
+                    continue
                 w.map_request, w.cfg_version = req, self._cfg_version
             # a fair share of what is left, so one slow candidate cannot starve the others; each stops
             # at its share with the best trajectory it has
             now = time.monotonic()
             share = (deadline - now) * self.size / max(1, len(pending))
-            i = pending.pop()
-            w.busy = Task(req, i, grasps[i], place, min(deadline, now + max(share, MIN_SHARE)))
-            w.tasks.put(("task", w.busy))
+            task = Task(req, pending[-1], grasps[pending[-1]], place, min(deadline, now + max(share, MIN_SHARE)))
+            if w.send(("task", task)):
+                pending.pop()
+                w.busy = task
 
-    def _reap(self, req: int, out: dict[int, CandidateOutcome]) -> None:
-        """Replace dead workers; report the candidate a dead worker held."""
-        for k, w in enumerate(self._workers):
-            if w.proc.is_alive():
-                continue
-            if w.busy is not None and w.busy.request == req:
-                out[w.busy.index] = CandidateOutcome(
-                    index=w.busy.index, status=Status.WORKER_FAILED,
-                    message=f"worker process died (exit code {w.proc.exitcode}); it was replaced")
-            log.warning("worker %d died with exit code %s; starting a new one", k, w.proc.exitcode)
-            self._workers[k] = _Worker(self._ctx, self.cfg, self._results)
-            self._workers[k].cfg_version = self._cfg_version
-            self.restarts += 1
+    def _replace(self, w: _Worker, req: int, out: dict[int, CandidateOutcome]) -> None:
+        """A dead worker: report the candidate it held and start a new one in its place."""
+        if w not in self._workers:
+            return
+        w.proc.join(1.0)
+        if w.busy is not None and w.busy.request == req:
+            out[w.busy.index] = CandidateOutcome(
+                index=w.busy.index, status=Status.WORKER_FAILED,
+                message=f"worker process died (exit code {w.proc.exitcode}); it was replaced")
+        k = self._workers.index(w)
+        log.warning("worker %d died with exit code %s; starting a new one", k, w.proc.exitcode)
+        w.conn.close()
+        self._workers[k] = _Worker(self._ctx, self.cfg, self._cfg_version)
+        self.restarts += 1
 
     def worker_pids(self) -> list[int]:
         return [w.proc.pid for w in self._workers if w.proc.pid is not None]
@@ -200,16 +225,14 @@ class PlannerPool:
         """Stop every worker (politely, then by force)."""
         for w in self._workers:
             if w.proc.is_alive():
-                try:
-                    w.tasks.put(None)
-                except (OSError, ValueError):
-                    pass
+                w.send(None)
         end = time.monotonic() + timeout
         for w in self._workers:
             w.proc.join(max(0.0, end - time.monotonic()))
             if w.proc.is_alive():
                 w.proc.kill()
                 w.proc.join(1.0)
+            w.conn.close()
         self._workers = []
 
     def __enter__(self) -> PlannerPool:
