@@ -23,6 +23,7 @@ TOP_TOLERANCE = 0.012  # m, height band of the picked object's top face
 OBJECT_RADIUS = 0.12  # m, the picked object's region is searched within this radius
 MAX_SLOPE = 3.0  # largest lateral gradient used in a linearized row
 JAW_SHADOW = 0.012  # m past the jaw line that an unseen cell next to the object counts as its shadow
+BOX_NEAR = 0.1  # m: farther than this from every box, only the boxes' bounding box is looked at
 EDGE = 0.005  # m, dilation and smoothing that turn the edge of a point's free cells into a slope
 
 
@@ -92,37 +93,49 @@ class ObstacleModel:
     def box_distance(self, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Signed distance (m) to the nearest box and its gradient, at points pos (..., 3).
 
-        Returns sd (...) and n (..., 3); +inf and 0 when there are no boxes.
+        Returns sd (...) and n (..., 3); +inf and 0 when there are no boxes. Points farther than BOX_NEAR
+        from the boxes' bounding box get the distance to that bounding box (a lower bound, far above any
+        clearance), which saves the per-box work for most of a trajectory.
         """
         if len(self.boxes) == 0:
             return np.full(pos.shape[:-1], np.inf), np.zeros(pos.shape)
-        c = self.boxes[:, :3]
-        e = self.boxes[:, 3:] / 2
-        rel = pos[..., None, :] - c  # (..., K, 3)
-        d = np.abs(rel) - e
-        out = np.maximum(d, 0.0)
-        norm_out = np.linalg.norm(out, axis=-1)
-        inside_sd = d.max(axis=-1)
-        sd = np.where(norm_out > 0, norm_out, inside_sd)
-        k = np.argmin(sd, axis=-1)
-        take = np.take_along_axis
-        sd_k = take(sd, k[..., None], axis=-1)[..., 0]
-        out_k = take(out, k[..., None, None], axis=-2)[..., 0, :]
-        d_k = take(d, k[..., None, None], axis=-2)[..., 0, :]
-        rel_k = take(rel, k[..., None, None], axis=-2)[..., 0, :]
-        sign = np.where(rel_k >= 0, 1.0, -1.0)
-        n_out = sign * out_k / np.maximum(np.linalg.norm(out_k, axis=-1, keepdims=True), 1e-12)
-        axis = np.argmax(d_k, axis=-1)
-        n_in = np.zeros_like(rel_k)
-        np.put_along_axis(n_in, axis[..., None], take(sign, axis[..., None], axis=-1), axis=-1)
-        n = np.where((sd_k > 0)[..., None], n_out, n_in)
-        return sd_k, n
+        shape = pos.shape[:-1]
+        p = pos.reshape(-1, 3)
+        lo = (self.boxes[:, :3] - self.boxes[:, 3:] / 2).min(axis=0)
+        hi = (self.boxes[:, :3] + self.boxes[:, 3:] / 2).max(axis=0)
+        gap = np.maximum(np.maximum(lo - p, p - hi), 0.0)
+        sd = np.linalg.norm(gap, axis=-1)
+        n = np.where(p < lo, -1.0, 1.0) * gap / np.maximum(sd, 1e-12)[:, None]
+        near = sd < BOX_NEAR
+        if near.any():
+            sd[near], n[near] = _nearest_box(p[near], self.boxes)
+        return sd.reshape(shape), n.reshape(*shape, 3)
 
     def box_rows(self, pos: np.ndarray, jac: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Linearized box constraints ``coef . dq >= lower`` (M, P, n), (M, P) for the nearest box."""
         sd, n = self.box_distance(pos)
         coef = np.einsum("mpk,mpkj->mpj", n, jac)
         return coef, self.clearance - sd
+
+
+def _nearest_box(pos: np.ndarray, boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Signed distance (m) to the nearest of ``boxes`` (K, 6) and its outward normal, for points (N, 3)."""
+    c = boxes[:, :3]
+    e = boxes[:, 3:] / 2
+    rel = pos[:, None, :] - c  # (N, K, 3)
+    d = np.abs(rel) - e
+    out = np.maximum(d, 0.0)
+    norm_out = np.linalg.norm(out, axis=-1)
+    sd = np.where(norm_out > 0, norm_out, d.max(axis=-1))
+    k = np.argmin(sd, axis=-1)
+    rows = np.arange(len(pos))
+    sd_k, out_k, d_k, rel_k = sd[rows, k], out[rows, k], d[rows, k], rel[rows, k]
+    sign = np.where(rel_k >= 0, 1.0, -1.0)
+    n_out = sign * out_k / np.maximum(np.linalg.norm(out_k, axis=-1, keepdims=True), 1e-12)
+    axis = np.argmax(d_k, axis=-1)
+    n_in = np.zeros_like(rel_k)
+    n_in[rows, axis] = sign[rows, axis]
+    return sd_k, np.where((sd_k > 0)[:, None], n_out, n_in)
 
 
 def picked_region(raw: HeightMap, grasp: np.ndarray, jaw_half_width: float) -> np.ndarray:
