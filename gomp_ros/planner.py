@@ -273,7 +273,7 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     direct = smooth_path([q_start, q_goal], 64, cfg.t_step)[0]
     v_direct = violations(problem, direct)
     guess = [] if max(v_direct.obstacle, v_direct.box) <= 0.0 else [q_lift, q_over]
-    search = minimize_horizon(problem, q_start, q_goal, guess, deadline)
+    search = minimize_horizon(problem, q_start, q_goal, guess, deadline, ctx.cache.get("warm"))
     tried = tuple(search.tried)
     if search.best is None:
         status = Status.TIMED_OUT if search.timed_out else Status.INFEASIBLE
@@ -301,6 +301,8 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
         horizons=tried, history=tuple(to_controller_grid(r, cfg.t_step) for r in search.history),
         check=report, stats={**search.stats, "initial_grasp_rotation": th, "initial_place_rotation": ph},
     )
+    if report.ok:
+        ctx.cache["warm"] = (search.best.q, search.best.v, search.best.t_step)
     if not report.ok:
         return done(Status.CHECK_FAILED, f"trajectory failed the check: {report.message}", **common)
     return done(Status.SUCCESS, "", trajectory=traj, **common)

@@ -58,6 +58,7 @@ def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
         if kind == "map":
             request, hmap, new_cfg = payload
             maps = {request: hmap}
+            ctx.cache.pop("warm", None)  # another scene: its trajectories are no warm start here
             if new_cfg is not None:
                 ctx = PlannerContext.create(new_cfg)  # parameters changed: model and limits anew (~1 ms)
             continue

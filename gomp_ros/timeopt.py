@@ -21,6 +21,7 @@ FIRST = 1.3  # first horizon, times the bang-bang bound
 LOWEST = 0.85  # horizon assumed infeasible, times the bound
 COARSE = 3  # search grid, times the controller's period
 MAX_COARSE_STEP = 0.025  # s
+ADAPT_REACH = 0.5  # rad, how far another candidate's end points may be for its trajectory to warm-start
 
 
 def bang_bang_time(q0: np.ndarray, q1: np.ndarray, v_max: np.ndarray, a_max: np.ndarray) -> float:
@@ -167,8 +168,23 @@ class _Search:
         return best, lo
 
 
+def adapt(q: np.ndarray, v: np.ndarray, t_step: float, q_start: np.ndarray, q_goal: np.ndarray
+          ) -> tuple[np.ndarray, np.ndarray] | None:
+    """Another candidate's trajectory bent to new end points (a linear blend of the end offsets), or None
+    when its end points are more than ADAPT_REACH away: neighbouring grasps have neighbouring solutions."""
+    d0, d1 = q_start - q[0], q_goal - q[-1]
+    if max(float(np.abs(d0).max()), float(np.abs(d1).max())) > ADAPT_REACH:
+        return None
+    s = np.linspace(0.0, 1.0, q.shape[0])[:, None]
+    qa = q + (1 - s) * d0 + s * d1
+    va = v + (d1 - d0) / ((q.shape[0] - 1) * t_step)
+    va[0] = va[-1] = 0.0
+    return qa, va
+
+
 def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.ndarray,
-                     vias: list[np.ndarray], deadline: float) -> SearchResult:
+                     vias: list[np.ndarray], deadline: float,
+                     warm: tuple[np.ndarray, np.ndarray, float] | None = None) -> SearchResult:
     """Find the shortest feasible horizon from the IK end points, within ``deadline`` (monotonic s).
 
     The search runs on a grid COARSE times the controller's period (a QP half the size), bracketing from
@@ -177,6 +193,8 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
     it there when the check finds it too close between coarse waypoints. Every feasible trajectory is kept
     (anytime).
     vias: joint-space waypoints between q_start and q_goal for the first initial guess.
+    warm: (q, v, t_step) of a solved neighbouring candidate: when its end points are near, it is bent to
+    these and tried first right at the bound of the end points, which usually ends the search at once.
     """
     fine_dt = problem.t_step
     factor = COARSE if COARSE * fine_dt <= MAX_COARSE_STEP else 1
@@ -188,9 +206,19 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
     t_lb = bang_bang_time(q_start, q_goal, problem.v_max, problem.a_max)
     h_lb = max(2, math.ceil(t_lb / dt))
     h_max = max(h_lb + 2, math.ceil(MAX_DURATION / dt))
+    lo = max(1, math.floor(LOWEST * h_lb))  # assumed infeasible: end rotations rarely gain more
+    bent = adapt(*warm[:2], warm[2], q_start, q_goal) if warm is not None else None
+    if bent is not None:
+        h = min(h_max, h_lb + 1)
+        q0, v0 = retime(bent[0], bent[1], warm[2], h, dt)
+        r = search.run(coarse, h, q0, v0)
+        if r.feasible:
+            out.best = r
+            out.stats["coarse_lo"] = float(h - 2)
+            out.stats["warm"] = 1.0
+            return out
     # bracket: from a little above the bound, growing until feasible
     h = min(h_max, math.ceil(FIRST * h_lb) + 1)
-    lo = max(1, math.floor(LOWEST * h_lb))  # assumed infeasible: end rotations rarely gain more
     while True:
         q0, v0 = smooth_path([q_start, *vias, q_goal], h, dt)
         r = search.run(coarse, h, q0, v0)
