@@ -269,3 +269,17 @@ def test_minimize_horizon_with_a_coarse_controller(ctx: PlannerContext) -> None:
     assert (out.best.horizon, True) in out.tried
     own = bang_bang_time(out.best.q[0], out.best.q[-1], ctx.cfg.v_max, ctx.cfg.a_max)
     assert own <= out.best.horizon * dt <= 1.05 * own
+
+
+def test_adapt_bends_a_neighbouring_trajectory_onto_new_end_points():
+    from gomp_ros.timeopt import ADAPT_REACH, adapt, smooth_path
+
+    q, v = smooth_path([np.zeros(6), np.full(6, 1.0)], 40, 0.024)
+    new_start, new_goal = np.full(6, 0.1), np.full(6, 0.8)
+    qa, va = adapt(q, v, 0.024, new_start, new_goal)
+    np.testing.assert_allclose(qa[0], new_start)
+    np.testing.assert_allclose(qa[-1], new_goal)
+    assert np.all(va[0] == 0.0) and np.all(va[-1] == 0.0)
+    # the shape survives: the bent path differs from the original by at most the end offsets
+    assert np.abs(qa - q).max() <= 0.2 + 1e-12
+    assert adapt(q, v, 0.024, np.zeros(6), np.full(6, 1.0 + ADAPT_REACH + 0.01)) is None
