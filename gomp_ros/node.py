@@ -203,6 +203,8 @@ class GompPlanner(Node):
             req = self._scene(grasps, depth, info, place, cfg, arrival)
         except InvalidInput as exc:
             outcome = failed(str(exc), n, t0)
+        except Exception as exc:  # anything else a malformed request trips over: still an answer
+            outcome = failed(f"invalid request: {type(exc).__name__}: {exc}", n, t0)
         else:
             remaining = budget - (time.perf_counter() - t0)
             if remaining > 0 and self._plan_lock.acquire(timeout=remaining):
