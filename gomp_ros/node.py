@@ -199,6 +199,7 @@ class GompPlanner(Node):
         t0 = time.perf_counter() - (time.monotonic() - arrival)
         cfg = self._config()
         n = len(grasps.poses)
+        req: PlanRequest | None = None
         try:
             req = self._scene(grasps, depth, info, place, cfg, arrival)
         except InvalidInput as exc:
@@ -218,7 +219,7 @@ class GompPlanner(Node):
             else:
                 outcome = failed("the time budget ran out waiting for the previous request", n, t0,
                                  Status.TIMED_OUT)
-        grasp_list = req.grasps if "req" in locals() else None
+        grasp_list = req.grasps if req is not None else None
         executed, note = False, None
         if outcome.success and execute:
             executed, why = self._execute(outcome, cfg)
