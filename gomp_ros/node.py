@@ -223,7 +223,7 @@ class GompPlanner(Node):
         executed, note = False, None
         if outcome.success and execute:
             executed, why = self._execute(outcome, cfg)
-            note = outcome.message if executed else f"{outcome.message}; not executed: {why}"
+            note = f"{outcome.message}; executed" if executed else f"{outcome.message}; not executed: {why}"
         elif outcome.success:
             note = f"{outcome.message}; not executed (execute is false)"
         if not outcome.success:
@@ -231,11 +231,15 @@ class GompPlanner(Node):
         return self._publish_result(outcome, cfg, stamp_ns(grasps.header), executed, note, grasp_list)
 
     def _execute(self, outcome: PlanOutcome, cfg: PlannerConfig) -> tuple[bool, str]:
-        """Publish the chosen trajectory if /joint_states puts the robot at its first point."""
+        """Publish the chosen trajectory unless /joint_states puts the robot farther than
+        ``planner.start_tolerance`` from its first point (or lacks its joints). Without any joint state
+        there is nothing to compare with, and it is published."""
         traj = outcome.best.trajectory
         joints, _ = self.joints.get()
         if joints is None:
-            return False, f"no joint state received on {TOPIC_JOINTS}"
+            # nothing to compare with (no driver publishing joint states): the controller decides
+            self.traj_pub.publish(trajectory_msg(traj, cfg.prefixed_joint_names, ros_type))
+            return True, ""
         names = cfg.prefixed_joint_names
         pos = dict(zip(joints.name, joints.position, strict=False))
         missing = [j for j in names if j not in pos]

@@ -603,6 +603,13 @@ def test_shutdown_sigint_then_sigterm(rig: Rig, planner: NodeProcess, scene: Sce
     try:
         assert second.wait_for_log("ready", STARTUP_TIMEOUT), f"second node not ready:\n{second.log()[-3000:]}"
         assert wait_until(second.descendants, 10.0)
+        # this node has never seen /joint_states: nothing to compare with, so execute publishes
+        assert wait_until(lambda: rig.plan_cli.service_is_ready(), 20.0)
+        t_exec = time.monotonic()
+        result, _ = rig.plan_own_data(execute=True)
+        assert result.success and result.executed, why(result)
+        sent = wait_until(lambda: rig.client.received(TOPIC_TRAJECTORY, since=t_exec), 5.0)
+        assert sent and len(sent[-1].points) == len(result.trajectory.points)
         _stop_and_check(second, signal.SIGTERM)
     finally:
         second.kill()
