@@ -214,8 +214,13 @@ def build_obstacles(base: HeightMap, region: np.ndarray, grasp: np.ndarray, caps
     env = HeightMap(base.origin, base.cell, np.where(zone, near, far), base.observed).smoothed(SMOOTH).z
     env = env + clearance
     maps, guides = [], []
+    lowest = float(base.z[region].min()) if region.any() else float(base.z.min())  # the picked object's floor
     for cap in np.asarray(caps, float):
         free = region | (zone & (base.z <= cap))
+        if cap < lowest:
+            # below the floor it stands on (the held object's bottom): the edge of its free cells is a
+            # cliff, which it must not cut between waypoints: they shrink by a cell
+            free = ndimage.binary_erosion(free, iterations=1)
         z = np.where(free & (env > cap), cap, env)
         maps.append(z)
         guides.append(HeightMap(base.origin, base.cell, z, base.observed).smoothed(2 * EDGE).z)
