@@ -24,7 +24,14 @@ from gomp_ros.posesets import PoseSet
 from gomp_ros.results import CandidateOutcome, Status
 from gomp_ros.robot import RobotModel
 from gomp_ros.sqp import MotionProblem, object_points, violations
-from gomp_ros.timeopt import bang_bang_time, minimize_horizon, refine, smooth_path, to_controller_grid
+from gomp_ros.timeopt import (
+    bang_bang_time,
+    bang_bang_times,
+    minimize_horizon,
+    refine,
+    smooth_path,
+    to_controller_grid,
+)
 
 log = logging.getLogger(__name__)
 
@@ -189,10 +196,7 @@ def choose_endpoints(ctx: PlannerContext, start: PoseSet, goal: PoseSet, obstacl
     qs = np.array([s[1] for s in starts])
     q_min, q_max = ctx.q_limits
     qg = _nearest_equivalent(np.array([g[1] for g in goals])[None, :, :], qs[:, None, :], q_min, q_max)
-    d = np.abs(qs[:, None, :] - qg)
-    d = np.where(np.isnan(d), np.inf, d)
-    v, a = cfg.v_max, cfg.a_max
-    t = np.where(d <= v * v / a, 2 * np.sqrt(d / a), d / v + v / a).max(axis=-1)
+    t = bang_bang_times(qs[:, None, :], np.where(np.isnan(qg), np.inf, qg), cfg.v_max, cfg.a_max)
     t += ROTATION_PENALTY * np.abs(np.array([s[0] for s in starts]))[:, None]
     rises: dict[tuple[str, int], bool] = {}
 

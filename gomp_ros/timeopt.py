@@ -24,13 +24,19 @@ MAX_COARSE_STEP = 0.025  # s
 ADAPT_REACH = 0.5  # rad, how far another candidate's end points may be for its trajectory to warm-start
 
 
-def bang_bang_time(q0: np.ndarray, q1: np.ndarray, v_max: np.ndarray, a_max: np.ndarray) -> float:
-    """Lower bound (s) on a rest-to-rest motion q0 -> q1: the slowest joint alone at its limits."""
+def bang_bang_times(q0: np.ndarray, q1: np.ndarray, v_max: np.ndarray, a_max: np.ndarray) -> np.ndarray:
+    """Lower bounds (s) on rest-to-rest motions q0 -> q1 (..., n), broadcast: the slowest joint alone at its
+    limits. Returns (...)."""
     d = np.abs(np.asarray(q1) - np.asarray(q0))
     t_ramp = v_max / a_max
     tri = 2.0 * np.sqrt(d / a_max)
     trap = d / v_max + t_ramp
-    return float(np.max(np.where(d <= v_max * t_ramp, tri, trap)))
+    return np.max(np.where(d <= v_max * t_ramp, tri, trap), axis=-1)
+
+
+def bang_bang_time(q0: np.ndarray, q1: np.ndarray, v_max: np.ndarray, a_max: np.ndarray) -> float:
+    """Lower bound (s) on a rest-to-rest motion q0 -> q1 (n,) rad."""
+    return float(bang_bang_times(q0, q1, v_max, a_max))
 
 
 def smooth_path(vias: list[np.ndarray], horizon: int, t_step: float) -> tuple[np.ndarray, np.ndarray]:
