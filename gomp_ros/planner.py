@@ -132,24 +132,32 @@ def clear_of(problem_obstacles: ObstacleModel, ctx: PlannerContext, q: np.ndarra
     return worst
 
 
+def nearest_branch(ctx: PlannerContext, t: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, float] | None:
+    """The IK solution for TCP pose t (4, 4) nearest q (n,), and its largest joint change (rad); None when
+    the pose has no valid solution."""
+    branches = ik_branches(ctx, t, ref=q)
+    if len(branches) == 0:
+        return None
+    jumps = np.abs(branches - q).max(axis=1)
+    k = int(np.argmin(jumps))
+    return branches[k], float(jumps[k])
+
+
 def can_rise(ctx: PlannerContext, q: np.ndarray, t: np.ndarray, rise: float = RISE_CHECK) -> bool:
     """The branch of q (n,) at TCP pose t (4, 4) still reaches ``rise`` m higher nearby: not at the edge of
     the workspace or a branch that only exists at that height, from which the arm could not lift."""
     up = t.copy()
     up[2, 3] += rise
-    branches = ik_branches(ctx, up, ref=q)
-    return bool(len(branches)) and float(np.abs(branches - q).max(axis=1).min()) <= RISE_JUMP
+    near = nearest_branch(ctx, up, q)
+    return near is not None and near[1] <= RISE_JUMP
 
 
 def project_onto(ctx: PlannerContext, q: np.ndarray, pset: PoseSet) -> np.ndarray | None:
     """The configuration in q's IK branch whose TCP is exactly on the set member nearest q's TCP pose
     (None when that member has no IK solution near q)."""
     member = pset.member(pset.nearest_angle(ctx.model.fk(q)[:3, :3]))
-    branches = ik_branches(ctx, member, ref=q)
-    if len(branches) == 0:
-        return None
-    k = int(np.argmin(np.abs(branches - q).max(axis=1)))
-    return branches[k] if float(np.abs(branches[k] - q).max()) <= PROJECT_JUMP else None
+    near = nearest_branch(ctx, member, q)
+    return near[0] if near is not None and near[1] <= PROJECT_JUMP else None
 
 
 def _goal_branches(ctx: PlannerContext, goal: PoseSet) -> list[tuple[float, np.ndarray, np.ndarray]]:
@@ -238,11 +246,8 @@ def _vias(ctx: PlannerContext, raw: HeightMap, q_start: np.ndarray, q_goal: np.n
         up = ctx.model.fk(q_end)
         rise = max(0.0, safe - up[2, 3])
         up[2, 3] += rise
-        branches = ik_branches(ctx, up, ref=q_end) if rise > 0.01 else np.zeros((0, len(q_end)))
-        if len(branches):
-            out.append((branches[np.argmin(np.abs(branches - q_end).max(axis=1))], rise))
-        else:
-            out.append((q_end, 0.0))
+        near = nearest_branch(ctx, up, q_end) if rise > 0.01 else None
+        out.append((near[0], rise) if near is not None else (q_end, 0.0))
     return out[0][0], out[1][0], out[0][1], out[1][1]
 
 
@@ -305,8 +310,7 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
         horizons=tried, history=tuple(to_controller_grid(r, cfg.t_step) for r in search.history),
         check=report, stats={**search.stats, "initial_grasp_rotation": th, "initial_place_rotation": ph},
     )
-    if report.ok:
-        ctx.cache["warm"] = (search.best.q, search.best.v, search.best.t_step)
     if not report.ok:
         return done(Status.CHECK_FAILED, f"trajectory failed the check: {report.message}", **common)
+    ctx.cache["warm"] = (search.best.q, search.best.v, search.best.t_step)
     return done(Status.SUCCESS, "", trajectory=traj, **common)

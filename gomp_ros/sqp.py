@@ -131,7 +131,7 @@ def violations(problem: MotionProblem, q: np.ndarray) -> Violations:
     th = problem.model.fk(q[-1])
     sp_, sa, _ = problem.start.errors(t0)
     gp, ga, _ = problem.goal.errors(th)
-    pos = problem.model.point_positions(q, problem.points_for(q[0]))
+    pos = problem.model.point_positions(q, object_points(problem.model, problem.points, problem.object_extent, t0))
     r, _ = problem.obstacles.required(pos)
     sd, _ = problem.obstacles.box_distance(pos)
     box = float(np.max(problem.obstacles.clearance - sd)) if np.isfinite(sd).any() else -np.inf

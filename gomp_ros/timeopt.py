@@ -137,10 +137,14 @@ class SearchResult:
 class _Search:
     """Bookkeeping of one candidate's horizon search: every SQP run, the best feasible one, the deadline."""
 
-    def __init__(self, deadline: float) -> None:
+    def __init__(self, deadline: float, fine_step: float, out: SearchResult | None = None) -> None:
+        """fine_step: the controller's period s, in whose steps ``tried`` records every horizon."""
         self.deadline = deadline
-        self.out = SearchResult(best=None)
-        self.out.stats.update(qp_time=0.0, qp_iterations=0.0, sqp_iterations=0.0, horizons=0.0)
+        self.fine_step = fine_step
+        if out is None:
+            out = SearchResult(best=None)
+            out.stats.update(qp_time=0.0, qp_iterations=0.0, sqp_iterations=0.0, horizons=0.0)
+        self.out = out
 
     def run(self, problem: MotionProblem, h: int, q0: np.ndarray, v0: np.ndarray) -> SQPResult:
         r = solve_horizon(problem, h, q0, v0, self.deadline)
@@ -149,8 +153,7 @@ class _Search:
         st["qp_iterations"] += r.qp_iterations
         st["sqp_iterations"] += r.iterations
         st["horizons"] += 1
-        self.out.tried.append((h, r.feasible) if problem.t_step == self.fine_step else
-                              (h * self.factor, r.feasible))
+        self.out.tried.append((h * int(round(problem.t_step / self.fine_step)), r.feasible))
         if r.status == "timed_out":
             self.out.timed_out = True
         if r.feasible:
@@ -206,8 +209,7 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
     factor = COARSE if COARSE * fine_dt <= MAX_COARSE_STEP else 1
     coarse = dataclasses.replace(problem, t_step=fine_dt * factor)
     dt = coarse.t_step
-    search = _Search(deadline)
-    search.fine_step, search.factor = fine_dt, factor
+    search = _Search(deadline, fine_dt)
     out = search.out
     t_lb = bang_bang_time(q_start, q_goal, problem.v_max, problem.a_max)
     h_lb = max(2, math.ceil(t_lb / dt))
@@ -257,9 +259,7 @@ def refine(problem: MotionProblem, out: SearchResult, deadline: float) -> Search
     controller step. ``out`` is updated in place (its best stays the coarse one if this fails)."""
     best = out.best
     factor = max(1, int(round(best.t_step / problem.t_step)))
-    search = _Search(deadline)
-    search.out = out
-    search.fine_step, search.factor = problem.t_step, 1
+    search = _Search(deadline, problem.t_step, out)
     h = best.horizon * factor
     q0, v0 = upsample(best.q, best.v, best.t_step, factor)
     r = search.run(problem, h, q0, v0)
