@@ -128,18 +128,19 @@ def build_height_map(depth: np.ndarray, k: np.ndarray, cam_pose: np.ndarray, cel
     np.maximum.at(z, (iy[keep], ix[keep]), pts[keep, 2])
     observed = np.isfinite(z)
     z = _fill_unobserved(z, observed)
-    bound = _visibility_bound(pts, cam_pose[:3, 3], lo, cell, z.shape, float(z.max()))
+    bound = _visibility_bound(pts, cam_pose[:3, 3], lo, cell, z.shape, float(z.max()), wanted=~observed)
     z = np.where(observed, z, np.minimum(z, bound))
     return HeightMap(lo.copy(), cell, np.maximum(z, FLOOR_Z), observed)
 
 
 def _visibility_bound(pts: np.ndarray, eye: np.ndarray, lo: np.ndarray, cell: float, shape: tuple[int, int],
-                      z_top: float, max_rays: int = 20000) -> np.ndarray:
+                      z_top: float, max_rays: int = 20000, wanted: np.ndarray | None = None) -> np.ndarray:
     """Upper bound on each cell's height from free space: every ray from the camera to a sensed point
     passed above the cells under it (space carving). +inf where no ray passed.
 
     pts: (N, 3) sensed points, eye: (3,) camera centre, both base_link m. Only ray samples below
-    ``z_top`` (the highest sensed cell) can bound anything.
+    ``z_top`` (the highest sensed cell) can bound anything. wanted: (ny, nx) bool, the cells whose bound is
+    needed (default all; the others stay +inf).
     """
     bound = np.full(shape, np.inf)
     if len(pts) > max_rays:
@@ -159,11 +160,14 @@ def _visibility_bound(pts: np.ndarray, eye: np.ndarray, lo: np.ndarray, cell: fl
     stop = 1.0 - 1.5 * cell / np.maximum(np.linalg.norm(d[:, :2], axis=1), 1e-9)
     t = t0[ray] + (stop[ray] - t0[ray]) * k / np.maximum(steps[ray] - 1, 1)
     valid = t < stop[ray]
-    p = eye + t[valid, None] * d[ray[valid]]
-    ix = np.rint((p[:, 0] - lo[0]) / cell).astype(int)
-    iy = np.rint((p[:, 1] - lo[1]) / cell).astype(int)
+    t, ray = t[valid], ray[valid]
+    ix = np.rint((eye[0] + t * d[ray, 0] - lo[0]) / cell).astype(np.int64)
+    iy = np.rint((eye[1] + t * d[ray, 1] - lo[1]) / cell).astype(np.int64)
     ok = (ix >= 0) & (ix < shape[1]) & (iy >= 0) & (iy < shape[0])
-    np.minimum.at(bound, (iy[ok], ix[ok]), p[ok, 2])
+    flat = iy * shape[1] + ix
+    if wanted is not None:
+        ok &= wanted.ravel()[np.where(ok, flat, 0)]
+    np.minimum.at(bound.ravel(), flat[ok], eye[2] + t[ok] * d[ray[ok], 2])
     return bound
 
 

@@ -145,7 +145,24 @@ def picked_region(raw: HeightMap, grasp: np.ndarray, jaw_half_width: float) -> n
     between the jaws, so the face is searched only in the slab |(p - tcp) . x| < jaw_half_width across the
     grasp axis (x) and within OBJECT_RADIUS along it: a neighbour at the same height that touches the face
     in the height map (occlusion fill, a tilted camera) is not erased with it.
+    Everything happens within OBJECT_RADIUS of the grasp, so it is worked out on that part of the map.
     """
+    mask = np.zeros(raw.shape, dtype=bool)
+    f = (grasp[:2, 3] - raw.origin) / raw.cell
+    r = int(np.ceil(OBJECT_RADIUS / raw.cell)) + 3
+    ny, nx = raw.shape
+    y0, y1 = max(0, int(np.floor(f[1])) - r), min(ny, int(np.ceil(f[1])) + r + 1)
+    x0, x1 = max(0, int(np.floor(f[0])) - r), min(nx, int(np.ceil(f[0])) + r + 1)
+    if y0 >= y1 or x0 >= x1:
+        return mask
+    origin = raw.origin + np.array([x0, y0]) * raw.cell
+    sub = HeightMap(origin, raw.cell, raw.z[y0:y1, x0:x1], raw.observed[y0:y1, x0:x1])
+    mask[y0:y1, x0:x1] = _picked_region_on(sub, grasp, jaw_half_width)
+    return mask
+
+
+def _picked_region_on(raw: HeightMap, grasp: np.ndarray, jaw_half_width: float) -> np.ndarray:
+    """``picked_region`` on a map that holds the whole OBJECT_RADIUS disk around the grasp."""
     xy = grasp[:2, 3]
     iy, ix, inside = raw.index(xy[None])
     mask = np.zeros(raw.shape, dtype=bool)
@@ -189,33 +206,103 @@ def without_picked(raw: HeightMap, grasp: np.ndarray, jaw_half_width: float
     region = picked_region(raw, grasp, jaw_half_width)
     z = raw.z.copy()
     floor = FLOOR_Z
-    if region.any():
-        ring = ndimage.binary_dilation(region, iterations=3) & ~region
-        floor = float(np.min(z[ring])) if ring.any() else FLOOR_Z
+    win = _window(region, 4)
+    if win is not None:
+        ring = ndimage.binary_dilation(region[win], iterations=3) & ~region[win]
+        floor = float(np.min(z[win][ring])) if ring.any() else FLOOR_Z
     floor = min(floor, float(grasp[2, 3]))
     z[region] = floor
     return HeightMap(raw.origin, raw.cell, z, raw.observed), region, floor
 
 
+@dataclass(frozen=True)
+class Envelope:
+    """The envelope of a raw map away from any grasp (the far disk, smoothed, plus the clearance) and its
+    smoothed guide: the same for every candidate of a request, so computed once (``scene_envelope``); a
+    candidate recomputes only the window around its grasp and picked object."""
+
+    raw: HeightMap
+    clearance: float
+    env: np.ndarray  # (ny, nx) m
+    guide: np.ndarray  # (ny, nx) m
+
+
+def scene_envelope(raw: HeightMap, clearance: float) -> Envelope:
+    env = raw.dilated(DILATE_FAR).smoothed(SMOOTH).z + clearance
+    guide = HeightMap(raw.origin, raw.cell, env, raw.observed).smoothed(2 * EDGE).z
+    return Envelope(raw, clearance, env, guide)
+
+
+def _support(cell: float) -> int:
+    """Cells over which the envelope's filters reach (dilation, smoothing, guide smoothing, erosion)."""
+    return (int(np.ceil(DILATE_FAR / cell)) + int(round(SMOOTH / cell)) + int(round(2 * EDGE / cell)) + 2)
+
+
+def _window(mask: np.ndarray, grow: int) -> tuple[slice, slice] | None:
+    """Bounding box of mask's cells grown by ``grow`` cells, clipped to the map (None when mask is empty)."""
+    ys, xs = np.nonzero(mask)
+    if len(ys) == 0:
+        return None
+    ny, nx = mask.shape
+    return (slice(max(0, ys.min() - grow), min(ny, ys.max() + grow + 1)),
+            slice(max(0, xs.min() - grow), min(nx, xs.max() + grow + 1)))
+
+
 def build_obstacles(base: HeightMap, region: np.ndarray, grasp: np.ndarray, caps: np.ndarray,
-                    boxes: np.ndarray, clearance: float, pick_radius: float) -> ObstacleModel:
+                    boxes: np.ndarray, clearance: float, pick_radius: float,
+                    envelope: Envelope | None = None) -> ObstacleModel:
     """The obstacle model for a candidate whose TCP pose at the pick is ``grasp`` (4, 4).
 
     base, region: the map without the picked object and its cells (``without_picked``).
     caps: (P,) heights of the collision points at the nominal grasp, a little less.
     pick_radius: m, radius of the zone around the grasp where the smaller envelope applies and points may
     stay at their grasp height.
+    envelope: ``scene_envelope`` of the raw map ``base`` was made from, with the same clearance: only the
+    window around the grasp zone and the picked object is computed here, the rest is taken from it (the
+    result is the same as without it).
     """
     xy = grasp[:2, 3]
-    far = base.dilated(DILATE_FAR).z
-    near = base.dilated(DILATE_NEAR).z
     X, Y = base.cell_xy()
     zone = (X - xy[0]) ** 2 + (Y - xy[1]) ** 2 <= pick_radius**2
+    caps = np.asarray(caps, float)
+    boxes = np.asarray(boxes, float).reshape(-1, 6)
+    lowest = float(base.z[region].min()) if region.any() else float(base.z.min())  # the picked object's floor
+    if envelope is None:
+        maps, guides = _envelope_maps(base, region, zone, caps, clearance, lowest)
+        return ObstacleModel(origin=base.origin, cell=base.cell, req=maps, guide=guides, boxes=boxes,
+                             clearance=clearance)
+    inner = _window(zone | region, _support(base.cell))
+    maps = np.empty((len(caps), *base.shape))
+    guides = np.empty((len(caps), *base.shape))
+    maps[:] = envelope.env
+    guides[:] = envelope.guide
+    if inner is not None:
+        # the window, computed on a crop that reaches the filters' support further (exact inside it)
+        ny, nx = base.shape
+        grow = _support(base.cell)
+        crop = (slice(max(0, inner[0].start - grow), min(ny, inner[0].stop + grow)),
+                slice(max(0, inner[1].start - grow), min(nx, inner[1].stop + grow)))
+        inside = (slice(inner[0].start - crop[0].start, inner[0].stop - crop[0].start),
+                  slice(inner[1].start - crop[1].start, inner[1].stop - crop[1].start))
+        origin = base.origin + np.array([crop[1].start, crop[0].start]) * base.cell
+        sub = HeightMap(origin, base.cell, base.z[crop], base.observed[crop])
+        z_maps, z_guides = _envelope_maps(sub, region[crop], zone[crop], caps, clearance, lowest)
+        maps[(slice(None), *inner)] = z_maps[(slice(None), *inside)]
+        guides[(slice(None), *inner)] = z_guides[(slice(None), *inside)]
+    return ObstacleModel(origin=base.origin, cell=base.cell, req=maps, guide=guides, boxes=boxes,
+                         clearance=clearance)
+
+
+def _envelope_maps(base: HeightMap, region: np.ndarray, zone: np.ndarray, caps: np.ndarray, clearance: float,
+                   lowest: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per collision point, the required-height map and its guide over ``base`` (see ObstacleModel);
+    lowest: m, the floor the picked object stands on."""
+    far = base.dilated(DILATE_FAR).z
+    near = base.dilated(DILATE_NEAR).z
     env = HeightMap(base.origin, base.cell, np.where(zone, near, far), base.observed).smoothed(SMOOTH).z
     env = env + clearance
     maps, guides = [], []
-    lowest = float(base.z[region].min()) if region.any() else float(base.z.min())  # the picked object's floor
-    for cap in np.asarray(caps, float):
+    for cap in caps:
         free = region | (zone & (base.z <= cap))
         if cap < lowest:
             # below the floor it stands on (the held object's bottom): the edge of its free cells is a
@@ -224,5 +311,4 @@ def build_obstacles(base: HeightMap, region: np.ndarray, grasp: np.ndarray, caps
         z = np.where(free & (env > cap), cap, env)
         maps.append(z)
         guides.append(HeightMap(base.origin, base.cell, z, base.observed).smoothed(2 * EDGE).z)
-    return ObstacleModel(origin=base.origin, cell=base.cell, req=np.stack(maps), guide=np.stack(guides),
-                         boxes=np.asarray(boxes, float).reshape(-1, 6), clearance=clearance)
+    return np.stack(maps), np.stack(guides)

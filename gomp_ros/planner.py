@@ -19,7 +19,7 @@ from gomp_ros.config import PlannerConfig
 from gomp_ros.geometry import invert_transform
 from gomp_ros.heightmap import HeightMap
 from gomp_ros.ik import ARM_FRAMES, kinematics_for
-from gomp_ros.obstacles import ObstacleModel, build_obstacles, without_picked
+from gomp_ros.obstacles import Envelope, ObstacleModel, build_obstacles, scene_envelope, without_picked
 from gomp_ros.posesets import PoseSet
 from gomp_ros.results import CandidateOutcome, Status
 from gomp_ros.robot import RobotModel
@@ -251,6 +251,14 @@ def _vias(ctx: PlannerContext, raw: HeightMap, q_start: np.ndarray, q_goal: np.n
     return out[0][0], out[1][0], out[0][1], out[1][1]
 
 
+def _envelope(ctx: PlannerContext, raw: HeightMap) -> Envelope:
+    """The scene's envelope, computed once per raw map (every candidate of a request shares it)."""
+    env = ctx.cache.get("envelope")
+    if env is None or env.raw is not raw or env.clearance != ctx.cfg.clearance:
+        env = ctx.cache["envelope"] = scene_envelope(raw, ctx.cfg.clearance)
+    return env
+
+
 def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.ndarray, place: np.ndarray,
                    deadline: float) -> CandidateOutcome:
     """Plan candidate ``index`` whose TCP pose at the pick is ``grasp`` (4, 4) to ``place`` (4, 4).
@@ -271,7 +279,7 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     extent = float(np.clip(grasp[2, 3] - floor, 0.0, cfg.object_extent))
     caps = nominal_points(ctx, grasp, extent)[:, 2] - CAP_MARGIN
     obstacles = build_obstacles(base_map, region, grasp, caps, cfg.boxes, cfg.clearance,
-                                pick_radius=cfg.gripper_half_width + 0.03)
+                                pick_radius=cfg.gripper_half_width + 0.03, envelope=_envelope(ctx, raw))
     q_start, q_goal, th, ph, status, msg = choose_endpoints(ctx, start, goal, obstacles, extent)
     if q_start is None or q_goal is None:
         return done(status, msg)
@@ -308,7 +316,8 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
         baseline_duration=base.default_speed, baseline_limits_duration=base.at_limits,
         lower_bound=bang_bang_time(traj.q[0], traj.q[-1], cfg.v_max, cfg.a_max),
         horizons=tried, history=tuple(to_controller_grid(r, cfg.t_step) for r in search.history),
-        check=report, stats={**search.stats, "initial_grasp_rotation": th, "initial_place_rotation": ph},
+        check=report, stats={**search.stats, "initial_grasp_rotation": th, "initial_place_rotation": ph,
+                              "initial_lower_bound": bang_bang_time(q_start, q_goal, cfg.v_max, cfg.a_max)},
     )
     if not report.ok:
         return done(Status.CHECK_FAILED, f"trajectory failed the check: {report.message}", **common)

@@ -139,6 +139,9 @@ class OSQPSolver:
         return QPSolution("failed", None, res.info.iter, dt)
 
 
+PIQP_PRECONDITIONER_ITER = 1
+
+
 class PIQPSolver:
     """PIQP (proximal interior point, sparse). Equalities, inequalities and bounds kept apart."""
 
@@ -156,6 +159,10 @@ class PIQPSolver:
         st.eps_rel = self.eps
         st.max_iter = self.max_iter
         st.verbose = False
+        # GOMP's rows are already scaled to O(1) (limits, metres): one equilibration pass is enough, and the
+        # condensed KKT system (equalities and inequalities folded into the banded Hessian) factors faster
+        st.preconditioner_iter = PIQP_PRECONDITIONER_ITER
+        st.kkt_solver = piqp.KKTSolver.sparse_ldlt_cond
         self._solver.setup(sp.triu(qp.p, format="csc"), qp.c, qp.eq.csc(qp.eq_data), qp.b,
                            qp.ineq.csc(qp.ineq_data), _clip(qp.g_l), _clip(qp.g_u), _clip(qp.x_l),
                            _clip(qp.x_u))

@@ -29,6 +29,10 @@ TRUST_INIT = 0.4  # rad
 TRUST_MAX = 1.0
 TRUST_ENDS = 0.15  # rad, at q_0 and q_H
 TRUST_MIN = 1e-3
+# an obstacle row with more slack at the linearization point than SCREEN (m) and than SCREEN_STEPS times
+# how far the points moved in the last step is left out of the QP (the first QP of a horizon has them all)
+SCREEN = 0.03
+SCREEN_STEPS = 2.0
 MAX_ITERATIONS = 15
 PROJECT_ACCEPT = 5e-3  # rad, an end point projected by at most this counts as on its set
 
@@ -138,6 +142,13 @@ def violations(problem: MotionProblem, q: np.ndarray) -> Violations:
     return Violations(sp_, sa, gp, ga, float(np.max(r - pos[..., 2])), box)
 
 
+def poses_ok(problem: MotionProblem, q: np.ndarray) -> bool:
+    """Whether the end waypoints of q (H+1, n) are on their pose sets within tolerance."""
+    sp_, sa, _ = problem.start.errors(problem.model.fk(q[0]))
+    gp, ga, _ = problem.goal.errors(problem.model.fk(q[-1]))
+    return max(sp_, gp) <= POS_TOL and max(sa, ga) <= ANGLE_TOL
+
+
 class HorizonQP:
     """The QP at horizon H with a fixed sparsity pattern; ``linearize`` refreshes the varying rows."""
 
@@ -190,23 +201,24 @@ class HorizonQP:
             in_cols.append(qi(wp, np.arange(n)))
             in_vals.append(np.zeros(n))
         base += 2
-        self.in_height0 = base
-        # one obstacle row per (waypoint, point): the height map's or the nearest box's, whichever binds
-        n_obs = (h + 1) * self.n_points
-        wp = np.repeat(np.arange(h + 1), self.n_points)
-        in_rows.append(base + np.repeat(np.arange(n_obs), n))
-        in_cols.append((wp[:, None] * n + np.arange(n)[None, :]).ravel())
-        in_vals.append(np.zeros(n_obs * n))
-        base += n_obs
-        n_in = base
+        # obstacle rows, one per (waypoint, point): the height map's or the nearest box's, whichever binds;
+        # only those within SCREEN of binding go to the solver (``qp``), the rest are far from mattering
+        self.n_fixed = base
+        self.obs_wp = np.repeat(np.arange(h + 1), self.n_points)
+        self.obs_cols = self.obs_wp[:, None] * n + np.arange(n)[None, :]
         self.acc_nnz = 2 * h * n
         self.eq = Pattern(np.concatenate(eq_rows), np.concatenate(eq_cols), (n_eq, self.nx))
         self.eq_data = np.concatenate(eq_vals)
-        self.ineq = Pattern(np.concatenate(in_rows), np.concatenate(in_cols), (n_in, self.nx))
-        self.ineq_data = np.concatenate(in_vals)
+        self.fixed_rows = np.concatenate(in_rows)
+        self.fixed_cols = np.concatenate(in_cols)
+        self.fixed_data = np.concatenate(in_vals)
+        self.screened = np.zeros(len(self.obs_wp), dtype=bool)
+        self._pattern_key: bytes | None = None
+        self._last_pos: np.ndarray | None = None
+        self._ineq: Pattern | None = None
         self.b = np.zeros(n_eq)
-        self.g_l = np.full(n_in, -INF)
-        self.g_u = np.full(n_in, INF)
+        self.g_l = np.full(self.n_fixed, -INF)
+        self.g_u = np.full(self.n_fixed, INF)
         self.g_l[: h * n] = -1.0
         self.g_u[: h * n] = 1.0
         vmax = np.tile(problem.v_max * LIMIT_MARGIN, h + 1)
@@ -221,11 +233,24 @@ class HorizonQP:
         self.solver = make_solver(problem.solver)
         self._set_up = False
 
+    def _rows(self, keep: np.ndarray) -> Pattern:
+        """The inequality pattern with the obstacle rows ``keep`` (bool per row); cached while unchanged."""
+        key = keep.tobytes()
+        if key != self._pattern_key or self._ineq is None:
+            k = int(keep.sum())
+            n = self.pb.n
+            rows = np.concatenate([self.fixed_rows, self.n_fixed + np.repeat(np.arange(k), n)])
+            cols = np.concatenate([self.fixed_cols, self.obs_cols[keep].ravel()])
+            self._ineq = Pattern(rows, cols, (self.n_fixed + k, self.nx))
+            self._pattern_key = key
+            self._set_up = False  # a new structure: the solver sets up anew
+        return self._ineq
+
     def qp(self, q_k: np.ndarray, trust: float) -> QPData:
         """The QP linearized at waypoints q_k (H+1, n) with trust radius ``trust`` rad."""
         pb, n, h = self.pb, self.pb.n, self.h
         eq_data, b = self.eq_data, self.b
-        ineq_data, g_l, g_u = self.ineq_data, self.g_l, self.g_u
+        ineq_data, g_l, g_u = self.fixed_data, self.g_l, self.g_u
         for k, (wp, pset) in enumerate(((0, pb.start), (h, pb.goal))):
             tcp, jac = pb.model.tcp_pose_and_jacobian(q_k[wp])
             a_eq, b_eq, a_free, val, lo, hi = pset.rows(tcp, jac)
@@ -244,11 +269,21 @@ class HorizonQP:
             boxed = lower_b > lower
             coef = np.where(boxed[..., None], coef_b, coef)
             lower = np.where(boxed, lower_b, lower)
-        o = self.acc_nnz + 2 * n
-        row = self.in_height0
-        m = coef.shape[0] * coef.shape[1]
-        ineq_data[o: o + m * n] = coef.ravel()
-        g_l[row: row + m] = (lower + np.einsum("mpj,mj->mp", coef, q_k)).ravel()
+        coef = coef.reshape(-1, n)
+        lower = lower.ravel()
+        # a row far from binding at q_k stays out: farther than twice the points moved in the last step (the
+        # first QP of a horizon takes them all); once in, it stays for this horizon (no flip-flop)
+        self.screened |= lower > -SCREEN
+        if self._last_pos is None:
+            keep = np.ones_like(self.screened)
+        else:
+            moved = float(np.abs(pos - self._last_pos).max())
+            keep = self.screened | (lower > -SCREEN_STEPS * moved)
+        self._last_pos = pos
+        ineq = self._rows(keep)
+        data = np.concatenate([ineq_data, coef[keep].ravel()])
+        lo = np.concatenate([g_l, lower[keep] + np.einsum("mj,mj->m", coef[keep], q_k[self.obs_wp[keep]])])
+        hi = np.concatenate([g_u, np.full(int(keep.sum()), INF)])
         x_l = self.x_l.copy()
         x_u = self.x_u.copy()
         # the pose-set rows are the most nonlinear: the end waypoints get a tighter region
@@ -258,7 +293,7 @@ class HorizonQP:
         rf = np.broadcast_to(radius, q_k.shape).ravel()
         x_l[: self.nq] = np.maximum(x_l[: self.nq], qf - rf)
         x_u[: self.nq] = np.minimum(x_u[: self.nq], qf + rf)
-        return QPData(self.p, self.c, self.eq, eq_data, b, self.ineq, ineq_data, g_l, g_u, x_l, x_u)
+        return QPData(self.p, self.c, self.eq, eq_data, b, ineq, data, lo, hi, x_l, x_u)
 
     def solve(self, q_k: np.ndarray, v_k: np.ndarray, trust: float):
         data = self.qp(q_k, trust)
@@ -307,12 +342,14 @@ def solve_horizon(problem: MotionProblem, horizon: int, q_init: np.ndarray, v_in
                 break
             continue
         q_raw, v_new = hqp.split(sol.x)
-        viol_raw = violations(problem, q_raw)
-        if viol_raw.ok:
-            # the QP's own solution: consistent with its dynamics rows to the solver's tolerance
-            res.status, res.q, res.v, res.violations = "feasible", q_raw, v_new, viol_raw
-            return res
-        q_new, viol_new = q_raw, viol_raw
+        if problem.project is None or poses_ok(problem, q_raw):
+            # (the whole check only when the cheap part of it passes: the ends are on their sets)
+            viol_raw = violations(problem, q_raw)
+            if viol_raw.ok:
+                # the QP's own solution: consistent with its dynamics rows to the solver's tolerance
+                res.status, res.q, res.v, res.violations = "feasible", q_raw, v_new, viol_raw
+                return res
+            q_new, viol_new = q_raw, viol_raw
         if problem.project is not None:
             # put the end waypoints exactly on their sets and linearize there next: the pose rows then
             # start from zero error and the next (small) step meets them to second order
