@@ -1,10 +1,11 @@
 """``make bench``: plan every scene of the suite through the worker pool and print a table per scene.
 
 Per scene: candidates, success rate, per-candidate planning time (median, p90; one core each), the whole
-request's wall time, motion time of the successes (mean) and of the chosen one, and the median ratios of
-the baselines (lift/move/lower at UR default speed and at the robot's limits) and of the bang-bang bound of
-each trajectory's own end points to its motion time. Every success is also checked against the scene's
-ground truth (``truth ok``).
+request's wall time, motion time of the successes (mean) and of the chosen one, and the median ratios to the
+motion time of: the paper's lift/move/lower baseline (the grasp and the place pose as given, no rotation) at
+UR default speed and at the robot's limits, the same at the limits from the motion's own end
+configurations (``x own ends``), and the motion over the bang-bang bound of its own end points. Every
+success is also checked against the scene's ground truth (``truth ok``).
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ from gomp_ros.scenegen import generate, params_dict, render_scene_depth, scene_s
 from gomp_ros.scenegen.verify import verify
 
 COLUMNS = ("scene", "cands", "ok", "t/cand med", "t/cand p90", "scene t", "motion mean", "chosen",
-           "x UR default", "x limits", "/ bound", "truth ok")
+           "x UR default", "x limits", "x own ends", "/ bound", "truth ok")
 
 
 def run_scene(spec, seed: int, budget: float | None, solver: str | None, workers: int | None) -> dict:
@@ -65,6 +66,7 @@ def run_scene(spec, seed: int, budget: float | None, solver: str | None, workers
         "chosen": f"{out.best.duration:.3f}" if out.best else "-",
         "x UR default": f"{med([c.baseline_duration / c.duration for c in ok]):.2f}",
         "x limits": f"{med([c.baseline_limits_duration / c.duration for c in ok]):.2f}",
+        "x own ends": f"{med([c.baseline_own_ends_duration / c.duration for c in ok]):.2f}",
         "/ bound": f"{med([c.duration / c.lower_bound for c in ok]):.3f}",
         "truth ok": f"{truth_ok}/{len(ok)}",
         "_times": times, "_ok": ok, "_out": out,
@@ -104,6 +106,7 @@ def main(argv: list[str] | None = None) -> int:
              f"{statistics.fmean([c.duration for c in all_ok]):.3f}" if all_ok else "-", "chosen": "",
              "x UR default": f"{statistics.median([c.baseline_duration / c.duration for c in all_ok]):.2f}",
              "x limits": f"{statistics.median([c.baseline_limits_duration / c.duration for c in all_ok]):.2f}",
+             "x own ends": f"{statistics.median([c.baseline_own_ends_duration / c.duration for c in all_ok]):.2f}",
              "/ bound": f"{statistics.median([c.duration / c.lower_bound for c in all_ok]):.3f}",
              "truth ok": ""}
     print(f"gomp_ros benchmark, {datetime.date.today()}, {platform.machine()} {platform.processor() or ''}, "

@@ -154,34 +154,54 @@ def _visibility_bound(pts: np.ndarray, eye: np.ndarray, lo: np.ndarray, cell: fl
     if not keep.any():
         return bound
     d, t0, steps = d[keep], t0[keep], steps[keep]
-    ray = np.repeat(np.arange(len(d)), steps)
-    k = np.arange(len(ray)) - np.repeat(np.cumsum(steps) - steps, steps)
-    # stop 1.5 cells short of the hit point (its own cell holds the surface)
+    # stop 1.5 cells short of the hit point (its own cell holds the surface): samples k = 0 .. steps - 2 of
+    # t = t0 + (stop - t0) k / (steps - 1) lie before it (none when the ray ends above z_top)
     stop = 1.0 - 1.5 * cell / np.maximum(np.linalg.norm(d[:, :2], axis=1), 1e-9)
-    t = t0[ray] + (stop[ray] - t0[ray]) * k / np.maximum(steps[ray] - 1, 1)
-    valid = t < stop[ray]
-    t, ray = t[valid], ray[valid]
-    ix = np.rint((eye[0] + t * d[ray, 0] - lo[0]) / cell).astype(np.int64)
-    iy = np.rint((eye[1] + t * d[ray, 1] - lo[1]) / cell).astype(np.int64)
+    count = np.where(stop > t0, steps - 1, 0)
+    rate = (stop - t0) / (steps - 1)
+    ray = np.repeat(np.arange(len(d)), count)
+    k = np.arange(len(ray)) - np.repeat(np.cumsum(count) - count, count)
+    # per ray, each coordinate is affine in k: start + k * slope
+    start = eye + t0[:, None] * d
+    slope = rate[:, None] * d
+    ix = np.rint((start[ray, 0] - lo[0] + k * slope[ray, 0]) / cell).astype(np.int64)
+    iy = np.rint((start[ray, 1] - lo[1] + k * slope[ray, 1]) / cell).astype(np.int64)
     ok = (ix >= 0) & (ix < shape[1]) & (iy >= 0) & (iy < shape[0])
     flat = iy * shape[1] + ix
     if wanted is not None:
         ok &= wanted.ravel()[np.where(ok, flat, 0)]
-    np.minimum.at(bound.ravel(), flat[ok], eye[2] + t[ok] * d[ray[ok], 2])
+    ray, k = ray[ok], k[ok]
+    np.minimum.at(bound.ravel(), flat[ok], start[ray, 2] + k * slope[ray, 2])
     return bound
 
 
-def _fill_unobserved(z: np.ndarray, observed: np.ndarray) -> np.ndarray:
-    """Fill -inf cells with the maximum of the observed cells around them, growing until none is left."""
+def _fill_unobserved(z: np.ndarray, observed: np.ndarray, rounds: int = 200) -> np.ndarray:
+    """Fill -inf cells with the maximum of the observed cells around them, growing until none is left.
+
+    Round i fills the cells i steps (chessboard) from the observed ones with the largest of their eight
+    neighbours filled in round i - 1; done level by level on just those cells. Cells farther than
+    ``rounds`` take the highest value of the map.
+    """
     z = z.copy()
-    holes = ~observed
-    cross = ndimage.generate_binary_structure(2, 2)
-    for _ in range(200):
-        if not holes.any():
-            return z
-        grown = ndimage.maximum_filter(np.where(np.isfinite(z), z, -np.inf), footprint=cross, mode="nearest")
-        fill = holes & np.isfinite(grown)
-        z[fill] = grown[fill]
-        holes &= ~fill
-    z[holes] = np.nanmax(np.where(np.isfinite(z), z, np.nan))
+    if observed.all():
+        return z
+    level = ndimage.distance_transform_cdt(~observed, metric="chessboard")
+    ny, nx = z.shape
+    padded = np.full((ny + 2, nx + 2), -np.inf)
+    padded[1:-1, 1:-1] = z
+    flat = padded.ravel()
+    order = np.argsort(level, axis=None, kind="stable")
+    counts = np.bincount(level.ravel())
+    ends = np.cumsum(counts)
+    offsets = np.array([dy * (nx + 2) + dx for dy in (-1, 0, 1) for dx in (-1, 0, 1) if dy or dx])
+    for i in range(1, min(len(counts), rounds + 1)):
+        cells = order[ends[i - 1]: ends[i]]
+        if len(cells) == 0:
+            continue
+        at = (cells // nx + 1) * (nx + 2) + cells % nx + 1
+        flat[at] = flat[at[:, None] + offsets].max(axis=1)
+    z = padded[1:-1, 1:-1].copy()
+    far = ~np.isfinite(z)
+    if far.any():
+        z[far] = np.nanmax(np.where(np.isfinite(z), z, np.nan))
     return z

@@ -13,7 +13,7 @@ from functools import partial
 
 import numpy as np
 
-from gomp_ros.baseline import baseline_times
+from gomp_ros.baseline import Baseline, baseline_times
 from gomp_ros.check import CheckModel, check_trajectory
 from gomp_ros.config import PlannerConfig
 from gomp_ros.geometry import invert_transform
@@ -251,6 +251,19 @@ def _vias(ctx: PlannerContext, raw: HeightMap, q_start: np.ndarray, q_goal: np.n
     return out[0][0], out[1][0], out[0][1], out[1][1]
 
 
+def _nominal_baseline(ctx: PlannerContext, raw: HeightMap, grasp: np.ndarray, place: np.ndarray,
+                      q_pick: np.ndarray, q_place: np.ndarray) -> Baseline | None:
+    """The paper's baseline: lift/move/lower from the grasp (4, 4) as the grasp planner gave it to the
+    place pose (4, 4) as given -- no rotation about either free axis -- in the IK branches of the planned
+    motion's ends q_pick, q_place (n,); None when either pose has no IK solution there."""
+    ends = [nearest_branch(ctx, t, q) for t, q in ((grasp, q_pick), (place, q_place))]
+    if ends[0] is None or ends[1] is None:
+        return None
+    q0, q1 = ends[0][0], ends[1][0]
+    q_lift, q_over, lift, lower = _vias(ctx, raw, q0, q1)
+    return baseline_times(q0, q_lift, q_over, q1, lift, lower, ctx.cfg.v_max, ctx.cfg.a_max)
+
+
 def _envelope(ctx: PlannerContext, raw: HeightMap) -> Envelope:
     """The scene's envelope, computed once per raw map (every candidate of a request shares it)."""
     env = ctx.cache.get("envelope")
@@ -308,12 +321,14 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
         cm = dataclasses.replace(cm, points=problem.points_for(traj.q[0]))
         report = check_trajectory(traj, cm)
     t_start, t_goal = model.fk(traj.q[0]), model.fk(traj.q[-1])
-    base = baseline_times(traj.q[0], q_lift, q_over, traj.q[-1], lift, lower, cfg.v_max, cfg.a_max)
+    own = baseline_times(traj.q[0], q_lift, q_over, traj.q[-1], lift, lower, cfg.v_max, cfg.a_max)
+    base = _nominal_baseline(ctx, raw, grasp, place, traj.q[0], traj.q[-1]) or own
     common = dict(
         grasp_rotation=start.nearest_angle(t_start[:3, :3]),
         place_rotation=goal.nearest_angle(t_goal[:3, :3]),
         grasp_pose=t_start, place_pose=t_goal,
         baseline_duration=base.default_speed, baseline_limits_duration=base.at_limits,
+        baseline_own_ends_duration=own.at_limits,
         lower_bound=bang_bang_time(traj.q[0], traj.q[-1], cfg.v_max, cfg.a_max),
         horizons=tried, history=tuple(to_controller_grid(r, cfg.t_step) for r in search.history),
         check=report, stats={**search.stats, "initial_grasp_rotation": th, "initial_place_rotation": ph,

@@ -95,8 +95,10 @@ class CandidateOutcome:
     place_rotation: float = 0.0  # rad about the place approach axis
     grasp_pose: np.ndarray | None = None  # (4, 4) chosen TCP pose at the pick
     place_pose: np.ndarray | None = None  # (4, 4) chosen TCP pose at the place
-    baseline_duration: float = 0.0  # s, lift/move/lower at UR default speed
-    baseline_limits_duration: float = 0.0  # s, lift/move/lower at the robot's limits
+    # the paper's baseline: lift/move/lower from the grasp and to the place pose as given (no rotation)
+    baseline_duration: float = 0.0  # s, at UR default speed
+    baseline_limits_duration: float = 0.0  # s, at the robot's limits
+    baseline_own_ends_duration: float = 0.0  # s, at the limits from the trajectory's own end configurations
     lower_bound: float = 0.0  # s, bang-bang bound for the trajectory's own endpoints
     horizons: tuple[tuple[int, bool], ...] = ()  # (H, feasible) in the order tried
     history: tuple[Trajectory, ...] = ()  # feasible trajectories found, longest first (for plots)

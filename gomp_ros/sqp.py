@@ -9,6 +9,7 @@ obstacle rows are re-linearized each iteration inside a trust region on q.
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -27,7 +28,7 @@ ANGLE_TOL = 2e-3  # rad
 OBSTACLE_TOL = 1e-3  # m below the required height (which includes the clearance)
 TRUST_INIT = 0.4  # rad
 TRUST_MAX = 1.0
-TRUST_ENDS = 0.15  # rad, at q_0 and q_H
+TRUST_ENDS = 0.05  # rad, at q_0 and q_H
 TRUST_MIN = 1e-3
 # an obstacle row with more slack at the linearization point than SCREEN (m) and than SCREEN_STEPS times
 # how far the points moved in the last step is left out of the QP (the first QP of a horizon has them all)
@@ -149,8 +150,97 @@ def poses_ok(problem: MotionProblem, q: np.ndarray) -> bool:
     return max(sp_, gp) <= POS_TOL and max(sa, ga) <= ANGLE_TOL
 
 
+@dataclass(frozen=True, eq=False)
+class _Structure:
+    """What a horizon's QP has before any linearization: patterns, constant rows, objective, bounds.
+    Shared (read-only) by every HorizonQP of the same size and limits."""
+
+    eq: Pattern
+    eq_data: np.ndarray
+    eq_pose0: int
+    eq_dyn_nnz: int
+    n_eq: int
+    fixed_rows: np.ndarray
+    fixed_cols: np.ndarray
+    fixed_data: np.ndarray
+    n_fixed: int
+    in_free0: int
+    acc_nnz: int
+    g_l: np.ndarray
+    g_u: np.ndarray
+    x_l: np.ndarray
+    x_u: np.ndarray
+    p: sp.csc_matrix
+    obs_wp: np.ndarray
+    obs_cols: np.ndarray
+
+
+@functools.lru_cache(maxsize=64)
+def _structure(n: int, h: int, n_points: int, dt: float, a_max: tuple, v_max: tuple, q_min: tuple,
+               q_max: tuple) -> _Structure:
+    nq = (h + 1) * n
+    nx = 2 * nq
+    a = np.asarray(a_max) * LIMIT_MARGIN
+
+    def qi(i: int | np.ndarray, j: int | np.ndarray) -> np.ndarray:
+        return np.asarray(i) * n + np.asarray(j)
+
+    def vi(i: int | np.ndarray, j: int | np.ndarray) -> np.ndarray:
+        return nq + np.asarray(i) * n + np.asarray(j)
+
+    ii, jj = np.meshgrid(np.arange(h), np.arange(n), indexing="ij")
+    ii, jj = ii.ravel(), jj.ravel()
+    # --- equalities: dynamics (scaled by 1/dt), v_0 = v_H = 0, 5 pose rows at each end
+    r_dyn = np.arange(h * n)
+    eq_rows = [np.repeat(r_dyn, 4)]
+    eq_cols = [np.stack([qi(ii + 1, jj), qi(ii, jj), vi(ii, jj), vi(ii + 1, jj)], 1).ravel()]
+    eq_vals = [np.tile([1.0 / dt, -1.0 / dt, -0.5, -0.5], h * n)]
+    base = h * n
+    eq_rows.append(base + np.arange(2 * n))
+    eq_cols.append(np.concatenate([vi(0, np.arange(n)), vi(h, np.arange(n))]))
+    eq_vals.append(np.ones(2 * n))
+    base += 2 * n
+    eq_pose0 = base
+    for k, wp in enumerate((0, h)):
+        eq_rows.append(base + 5 * k + np.repeat(np.arange(5), n))
+        eq_cols.append(np.tile(qi(wp, np.arange(n)), 5))
+        eq_vals.append(np.zeros(5 * n))
+    n_eq = base + 10
+    # --- inequalities: acceleration, free angles; the obstacle rows are added per linearization
+    in_rows = [np.repeat(np.arange(h * n), 2)]
+    in_cols = [np.stack([vi(ii + 1, jj), vi(ii, jj)], 1).ravel()]
+    scale = 1.0 / (a[jj] * dt)
+    in_vals = [np.stack([scale, -scale], 1).ravel()]
+    base = h * n
+    in_free0 = base
+    for k, wp in enumerate((0, h)):
+        in_rows.append(np.full(n, base + k))
+        in_cols.append(qi(wp, np.arange(n)))
+        in_vals.append(np.zeros(n))
+    n_fixed = base + 2
+    g_l = np.full(n_fixed, -INF)
+    g_u = np.full(n_fixed, INF)
+    g_l[: h * n] = -1.0
+    g_u[: h * n] = 1.0
+    vmax = np.tile(np.asarray(v_max) * LIMIT_MARGIN, h + 1)
+    x_l = np.concatenate([np.tile(q_min, h + 1), -vmax])
+    x_u = np.concatenate([np.tile(q_max, h + 1), vmax])
+    # objective: sum over joints of ((v_{i+1} - v_i) / (a dt))^2
+    d = sp.diags([-np.ones(h), np.ones(h)], [0, 1], shape=(h, h + 1))
+    w = sp.diags(1.0 / (a * dt) ** 2)
+    pv = sp.kron(d.T @ d, w)
+    p = sp.block_diag([sp.csc_matrix((nq, nq)), pv], format="csc")
+    # obstacle rows, one per (waypoint, point): the height map's or the nearest box's, whichever binds
+    obs_wp = np.repeat(np.arange(h + 1), n_points)
+    obs_cols = obs_wp[:, None] * n + np.arange(n)[None, :]
+    return _Structure(Pattern(np.concatenate(eq_rows), np.concatenate(eq_cols), (n_eq, nx)),
+                      np.concatenate(eq_vals), eq_pose0, 4 * h * n + 2 * n, n_eq, np.concatenate(in_rows),
+                      np.concatenate(in_cols), np.concatenate(in_vals), n_fixed, in_free0, 2 * h * n, g_l, g_u,
+                      x_l, x_u, p, obs_wp, obs_cols)
+
+
 class HorizonQP:
-    """The QP at horizon H with a fixed sparsity pattern; ``linearize`` refreshes the varying rows."""
+    """The QP at horizon H: fixed rows from a shared ``_Structure``; ``qp`` linearizes the varying ones."""
 
     def __init__(self, problem: MotionProblem, horizon: int) -> None:
         self.pb = problem
@@ -160,76 +250,23 @@ class HorizonQP:
         self.nx = 2 * self.nq
         self.n_points = problem.n_points
         self.has_boxes = len(problem.obstacles.boxes) > 0
-        dt = problem.t_step
-        a = problem.a_max * LIMIT_MARGIN
-
-        def qi(i: int | np.ndarray, j: int | np.ndarray) -> np.ndarray:
-            return np.asarray(i) * n + np.asarray(j)
-
-        def vi(i: int | np.ndarray, j: int | np.ndarray) -> np.ndarray:
-            return self.nq + np.asarray(i) * n + np.asarray(j)
-
-        ii, jj = np.meshgrid(np.arange(h), np.arange(n), indexing="ij")
-        ii, jj = ii.ravel(), jj.ravel()
-        # --- equalities: dynamics (scaled by 1/dt), v_0 = v_H = 0, 5 pose rows at each end
-        r_dyn = np.arange(h * n)
-        eq_rows = [np.repeat(r_dyn, 4)]
-        eq_cols = [np.stack([qi(ii + 1, jj), qi(ii, jj), vi(ii, jj), vi(ii + 1, jj)], 1).ravel()]
-        eq_vals = [np.tile([1.0 / dt, -1.0 / dt, -0.5, -0.5], h * n)]
-        base = h * n
-        eq_rows.append(base + np.arange(2 * n))
-        eq_cols.append(np.concatenate([vi(0, np.arange(n)), vi(h, np.arange(n))]))
-        eq_vals.append(np.ones(2 * n))
-        base += 2 * n
-        self.eq_pose0 = base
-        for k, wp in enumerate((0, h)):
-            rows = base + 5 * k + np.repeat(np.arange(5), n)
-            eq_rows.append(rows)
-            eq_cols.append(np.tile(qi(wp, np.arange(n)), 5))
-            eq_vals.append(np.zeros(5 * n))
-        n_eq = base + 10
-        self.eq_dyn_nnz = 4 * h * n + 2 * n
-        # --- inequalities: acceleration, free angles, height rows, box rows
-        in_rows = [np.repeat(np.arange(h * n), 2)]
-        in_cols = [np.stack([vi(ii + 1, jj), vi(ii, jj)], 1).ravel()]
-        scale = 1.0 / (a[jj] * dt)
-        in_vals = [np.stack([scale, -scale], 1).ravel()]
-        base = h * n
-        self.in_free0 = base
-        for k, wp in enumerate((0, h)):
-            in_rows.append(np.full(n, base + k))
-            in_cols.append(qi(wp, np.arange(n)))
-            in_vals.append(np.zeros(n))
-        base += 2
-        # obstacle rows, one per (waypoint, point): the height map's or the nearest box's, whichever binds;
-        # only those within SCREEN of binding go to the solver (``qp``), the rest are far from mattering
-        self.n_fixed = base
-        self.obs_wp = np.repeat(np.arange(h + 1), self.n_points)
-        self.obs_cols = self.obs_wp[:, None] * n + np.arange(n)[None, :]
-        self.acc_nnz = 2 * h * n
-        self.eq = Pattern(np.concatenate(eq_rows), np.concatenate(eq_cols), (n_eq, self.nx))
-        self.eq_data = np.concatenate(eq_vals)
-        self.fixed_rows = np.concatenate(in_rows)
-        self.fixed_cols = np.concatenate(in_cols)
-        self.fixed_data = np.concatenate(in_vals)
+        st = _structure(n, h, self.n_points, float(problem.t_step), tuple(problem.a_max), tuple(problem.v_max),
+                        tuple(problem.q_min), tuple(problem.q_max))
+        self.eq, self.eq_pose0, self.eq_dyn_nnz = st.eq, st.eq_pose0, st.eq_dyn_nnz
+        self.n_fixed, self.in_free0, self.acc_nnz = st.n_fixed, st.in_free0, st.acc_nnz
+        self.fixed_rows, self.fixed_cols = st.fixed_rows, st.fixed_cols
+        self.obs_wp, self.obs_cols = st.obs_wp, st.obs_cols
+        self.x_l, self.x_u, self.p = st.x_l, st.x_u, st.p
+        # the rows a linearization writes into are this QP's own
+        self.eq_data = st.eq_data.copy()
+        self.fixed_data = st.fixed_data.copy()
+        self.g_l, self.g_u = st.g_l.copy(), st.g_u.copy()
+        self.b = np.zeros(st.n_eq)
+        self.c = np.zeros(self.nx)
         self.screened = np.zeros(len(self.obs_wp), dtype=bool)
         self._pattern_key: bytes | None = None
         self._last_pos: np.ndarray | None = None
         self._ineq: Pattern | None = None
-        self.b = np.zeros(n_eq)
-        self.g_l = np.full(self.n_fixed, -INF)
-        self.g_u = np.full(self.n_fixed, INF)
-        self.g_l[: h * n] = -1.0
-        self.g_u[: h * n] = 1.0
-        vmax = np.tile(problem.v_max * LIMIT_MARGIN, h + 1)
-        self.x_l = np.concatenate([np.tile(problem.q_min, h + 1), -vmax])
-        self.x_u = np.concatenate([np.tile(problem.q_max, h + 1), vmax])
-        # objective: sum over joints of ((v_{i+1} - v_i) / (a dt))^2
-        d = sp.diags([-np.ones(h), np.ones(h)], [0, 1], shape=(h, h + 1))
-        w = sp.diags(1.0 / (a * dt) ** 2)
-        pv = sp.kron(d.T @ d, w)
-        self.p = sp.block_diag([sp.csc_matrix((self.nq, self.nq)), pv], format="csc")
-        self.c = np.zeros(self.nx)
         self.solver = make_solver(problem.solver)
         self._set_up = False
 
