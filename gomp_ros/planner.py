@@ -84,8 +84,11 @@ def _nearest_equivalent(q: np.ndarray, ref: np.ndarray, q_min: np.ndarray, q_max
     """Per joint, the 2pi-equivalent of q (..., n) nearest ref (..., n) within the limits (NaN if none)."""
     two_pi = 2 * math.pi
     base = ref + np.mod(q - ref + math.pi, two_pi) - math.pi
-    best = np.full(np.broadcast(q, ref).shape, np.nan)
-    for k in (0, -1, 1, -2, 2):
+    ok = (base >= q_min - 1e-9) & (base <= q_max + 1e-9)
+    if ok.all():
+        return np.clip(base, q_min, q_max)
+    best = np.where(ok, np.clip(base, q_min, q_max), np.nan)
+    for k in (-1, 1, -2, 2):
         c = base + k * two_pi
         ok = (c >= q_min - 1e-9) & (c <= q_max + 1e-9) & np.isnan(best)
         best = np.where(ok, np.clip(c, q_min, q_max), best)
@@ -134,13 +137,22 @@ def clear_of(problem_obstacles: ObstacleModel, ctx: PlannerContext, q: np.ndarra
 
 def nearest_branch(ctx: PlannerContext, t: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, float] | None:
     """The IK solution for TCP pose t (4, 4) nearest q (n,), and its largest joint change (rad); None when
-    the pose has no valid solution."""
-    branches = ik_branches(ctx, t, ref=q)
-    if len(branches) == 0:
+    the pose has no valid solution (within the joint limits, the arm above the table)."""
+    kin = kinematics_for(ctx.model)
+    raw = kin.ik_branches(t @ invert_transform(ctx.model.tcp_offset))
+    if len(raw) == 0:
         return None
-    jumps = np.abs(branches - q).max(axis=1)
-    k = int(np.argmin(jumps))
-    return branches[k], float(jumps[k])
+    q_min, q_max = ctx.q_limits
+    near = _nearest_equivalent(raw, np.broadcast_to(q, raw.shape), q_min, q_max)
+    jumps = np.where(np.isnan(near).any(axis=1), np.inf, np.abs(near - q).max(axis=1))
+    # nearest first; the arm-above-table test (forward kinematics) only as far as needed
+    for k in np.argsort(jumps, kind="stable"):
+        if not np.isfinite(jumps[k]):
+            return None
+        pos = ctx.model.point_positions(near[k][None], [(f, (0.0, 0.0, 0.0)) for f in ARM_FRAMES])
+        if (pos[..., 2] > 0.0).all():
+            return near[k], float(jumps[k])
+    return None
 
 
 def can_rise(ctx: PlannerContext, q: np.ndarray, t: np.ndarray, rise: float = RISE_CHECK) -> bool:
