@@ -18,6 +18,7 @@ from gomp_ros.sqp import MotionProblem, SQPResult, solve_horizon
 MAX_DURATION = 6.0  # s, longest motion searched
 GROW = 1.3  # bracket growth when the first horizon is infeasible
 FIRST = 1.3  # first horizon, times the bang-bang bound
+GALLOP = 1.04  # after the own-bound horizon fails, the next one tried, times that bound
 LOWEST = 0.85  # horizon assumed infeasible, times the bound
 COARSE = 3  # search grid, times the controller's period
 MAX_COARSE_STEP = 0.025  # s
@@ -247,6 +248,15 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
             r, h, lo = r2, own, own - 1
         else:
             lo = own
+            # the optimum is usually a few percent above that bound: look there before halving the gap
+            near = max(own + 1, math.ceil(own * GALLOP))
+            if near < h:
+                q0, v0 = retime(r.q, r.v, r.t_step, near, dt)
+                r3 = search.run(coarse, near, q0, v0)
+                if r3.feasible:
+                    r, h = r3, near
+                else:
+                    lo = near
     best, lo = search.bisect(coarse, r, lo, h)
     out.best = best
     out.stats["coarse_lo"] = float(lo)
