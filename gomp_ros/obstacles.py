@@ -81,12 +81,14 @@ class ObstacleModel:
         r = np.where(inside, r, FLOOR_Z + self.clearance)
         return r, g
 
-    def height_rows(self, pos: np.ndarray, jac: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def height_rows(self, pos: np.ndarray, jac: np.ndarray,
+                    required: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Linearized height constraints ``coef . dq >= lower``.
 
-        pos: (M, P, 3) m, jac: (M, P, 3, n) m/rad. Returns coef (M, P, n), lower (M, P) m.
+        pos: (M, P, 3) m, jac: (M, P, 3, n) m/rad; required: ``self.required(pos)`` when already known.
+        Returns coef (M, P, n), lower (M, P) m.
         """
-        r, g = self.required(pos)
+        r, g = self.required(pos) if required is None else required
         coef = jac[..., 2, :] - g[..., 0:1] * jac[..., 0, :] - g[..., 1:2] * jac[..., 1, :]
         return coef, r - pos[..., 2]
 
@@ -111,9 +113,11 @@ class ObstacleModel:
             sd[near], n[near] = _nearest_box(p[near], self.boxes)
         return sd.reshape(shape), n.reshape(*shape, 3)
 
-    def box_rows(self, pos: np.ndarray, jac: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Linearized box constraints ``coef . dq >= lower`` (M, P, n), (M, P) for the nearest box."""
-        sd, n = self.box_distance(pos)
+    def box_rows(self, pos: np.ndarray, jac: np.ndarray,
+                 distance: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Linearized box constraints ``coef . dq >= lower`` (M, P, n), (M, P) for the nearest box;
+        distance: ``self.box_distance(pos)`` when already known."""
+        sd, n = self.box_distance(pos) if distance is None else distance
         coef = np.einsum("mpk,mpkj->mpj", n, jac)
         return coef, self.clearance - sd
 

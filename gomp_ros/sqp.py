@@ -130,17 +130,46 @@ class SQPResult:
         return self.status == "feasible"
 
 
-def violations(problem: MotionProblem, q: np.ndarray) -> Violations:
-    """Nonlinear violations of waypoints q (H+1, n)."""
+@dataclass(frozen=True, eq=False)
+class Linearization:
+    """The nonlinear constraints at waypoints q (H+1, n): their violations and what the QP rows need.
+
+    pos (H+1, P, 3) m, jac (H+1, P, 3, n) m/rad (None when not asked for), r (H+1, P) m required heights
+    and g (H+1, P, 2) their lateral gradients, sd (H+1, P) m distance to the nearest box and its normal
+    nrm (H+1, P, 3).
+    """
+
+    q: np.ndarray
+    violations: Violations
+    pos: np.ndarray
+    jac: np.ndarray | None
+    r: np.ndarray
+    g: np.ndarray
+    sd: np.ndarray
+    nrm: np.ndarray
+
+
+def linearize(problem: MotionProblem, q: np.ndarray, jacobians: bool = True) -> Linearization:
+    """Evaluate the nonlinear constraints at waypoints q (H+1, n) once, for the check and the next QP."""
     t0 = problem.model.fk(q[0])
     th = problem.model.fk(q[-1])
     sp_, sa, _ = problem.start.errors(t0)
     gp, ga, _ = problem.goal.errors(th)
-    pos = problem.model.point_positions(q, object_points(problem.model, problem.points, problem.object_extent, t0))
-    r, _ = problem.obstacles.required(pos)
-    sd, _ = problem.obstacles.box_distance(pos)
+    points = object_points(problem.model, problem.points, problem.object_extent, t0)
+    if jacobians:
+        pos, jac = problem.model.points_and_jacobians(q, points)
+    else:
+        pos, jac = problem.model.point_positions(q, points), None
+    r, g = problem.obstacles.required(pos)
+    sd, nrm = problem.obstacles.box_distance(pos)
     box = float(np.max(problem.obstacles.clearance - sd)) if np.isfinite(sd).any() else -np.inf
-    return Violations(sp_, sa, gp, ga, float(np.max(r - pos[..., 2])), box)
+    viol = Violations(sp_, sa, gp, ga, float(np.max(r - pos[..., 2])), box)
+    return Linearization(q, viol, pos, jac, r, g, sd, nrm)
+
+
+def violations(problem: MotionProblem, q: np.ndarray) -> Violations:
+    """Nonlinear violations of waypoints q (H+1, n)."""
+    return linearize(problem, q, jacobians=False).violations
 
 
 def poses_ok(problem: MotionProblem, q: np.ndarray) -> bool:
@@ -283,8 +312,9 @@ class HorizonQP:
             self._set_up = False  # a new structure: the solver sets up anew
         return self._ineq
 
-    def qp(self, q_k: np.ndarray, trust: float) -> QPData:
-        """The QP linearized at waypoints q_k (H+1, n) with trust radius ``trust`` rad."""
+    def qp(self, q_k: np.ndarray, trust: float, lin: Linearization | None = None) -> QPData:
+        """The QP linearized at waypoints q_k (H+1, n) with trust radius ``trust`` rad; ``lin``: the
+        constraints already evaluated there (``linearize(problem, q_k)``), else they are here."""
         pb, n, h = self.pb, self.pb.n, self.h
         eq_data, b = self.eq_data, self.b
         ineq_data, g_l, g_u = self.fixed_data, self.g_l, self.g_u
@@ -299,10 +329,12 @@ class HorizonQP:
             row = self.in_free0 + k
             g_l[row] = lo - val + a_free @ q_k[wp]
             g_u[row] = hi - val + a_free @ q_k[wp]
-        pos, jac = pb.model.points_and_jacobians(q_k, pb.points_for(q_k[0]))
-        coef, lower = pb.obstacles.height_rows(pos, jac)
+        if lin is None or lin.q is not q_k or lin.jac is None:
+            lin = linearize(pb, q_k)
+        pos, jac = lin.pos, lin.jac
+        coef, lower = pb.obstacles.height_rows(pos, jac, (lin.r, lin.g))
         if self.has_boxes:
-            coef_b, lower_b = pb.obstacles.box_rows(pos, jac)
+            coef_b, lower_b = pb.obstacles.box_rows(pos, jac, (lin.sd, lin.nrm))
             boxed = lower_b > lower
             coef = np.where(boxed[..., None], coef_b, coef)
             lower = np.where(boxed, lower_b, lower)
@@ -332,8 +364,8 @@ class HorizonQP:
         x_u[: self.nq] = np.minimum(x_u[: self.nq], qf + rf)
         return QPData(self.p, self.c, self.eq, eq_data, b, ineq, data, lo, hi, x_l, x_u)
 
-    def solve(self, q_k: np.ndarray, v_k: np.ndarray, trust: float):
-        data = self.qp(q_k, trust)
+    def solve(self, q_k: np.ndarray, v_k: np.ndarray, trust: float, lin: Linearization | None = None):
+        data = self.qp(q_k, trust, lin)
         if not self._set_up:
             self.solver.setup(data)
             self._set_up = True
@@ -356,15 +388,15 @@ def solve_horizon(problem: MotionProblem, horizon: int, q_init: np.ndarray, v_in
     """
     hqp = HorizonQP(problem, horizon)
     q_k, v_k = q_init.copy(), v_init.copy()
-    viol_k = violations(problem, q_k)
-    best = (q_k, v_k, viol_k)
+    lin_k = linearize(problem, q_k)
+    best = (q_k, v_k, lin_k)
     trust = TRUST_INIT
     res = SQPResult("no_convergence", horizon, problem.t_step)
     for it in range(MAX_ITERATIONS):
         if time.monotonic() > deadline:
             res.status = "timed_out"
             return res
-        sol = hqp.solve(q_k, v_k, trust)
+        sol = hqp.solve(q_k, v_k, trust, lin_k)
         res.iterations = it + 1
         res.qp_time += sol.solve_time
         res.qp_iterations += sol.iterations
@@ -373,7 +405,7 @@ def solve_horizon(problem: MotionProblem, horizon: int, q_init: np.ndarray, v_in
                 res.status = "infeasible"
                 return res
             # infeasible from a worse iterate (its linearization), or the solver gave up: step back
-            q_k, v_k, viol_k = best
+            q_k, v_k, lin_k = best
             trust *= 0.5
             if trust < TRUST_MIN:
                 break
@@ -381,12 +413,12 @@ def solve_horizon(problem: MotionProblem, horizon: int, q_init: np.ndarray, v_in
         q_raw, v_new = hqp.split(sol.x)
         if problem.project is None or poses_ok(problem, q_raw):
             # (the whole check only when the cheap part of it passes: the ends are on their sets)
-            viol_raw = violations(problem, q_raw)
-            if viol_raw.ok:
+            lin_raw = linearize(problem, q_raw)
+            if lin_raw.violations.ok:
                 # the QP's own solution: consistent with its dynamics rows to the solver's tolerance
-                res.status, res.q, res.v, res.violations = "feasible", q_raw, v_new, viol_raw
+                res.status, res.q, res.v, res.violations = "feasible", q_raw, v_new, lin_raw.violations
                 return res
-            q_new, viol_new = q_raw, viol_raw
+            q_new, lin_new = q_raw, lin_raw
         if problem.project is not None:
             # put the end waypoints exactly on their sets and linearize there next: the pose rows then
             # start from zero error and the next (small) step meets them to second order
@@ -395,20 +427,19 @@ def solve_horizon(problem: MotionProblem, horizon: int, q_init: np.ndarray, v_in
                 q_proj = problem.project(q_raw[k], pset)
                 if q_proj is not None:
                     q_new[k] = q_proj
-            viol_new = violations(problem, q_new)
-            if viol_new.ok and float(np.abs(q_new - q_raw).max()) <= PROJECT_ACCEPT:
+            lin_new = linearize(problem, q_new)
+            if lin_new.violations.ok and float(np.abs(q_new - q_raw).max()) <= PROJECT_ACCEPT:
                 # a projection this small changes the motion far less than the limits' margin
-                res.status, res.q, res.v, res.violations = "feasible", q_new, v_new, viol_new
+                res.status, res.q, res.v, res.violations = "feasible", q_new, v_new, lin_new.violations
                 return res
         # the paper's SQP takes every solved step; the trust region only adapts to how well the
         # linearization predicted it (a worse merit halves it, a better one grows it)
-        if viol_new.merit < viol_k.merit:
+        if lin_new.violations.merit < lin_k.violations.merit:
             trust = min(trust * 1.5, TRUST_MAX)
         else:
             trust = max(trust * 0.5, TRUST_MIN)
-        q_k, v_k, viol_k = q_new, v_new, viol_new
-        if viol_k.merit < best[2].merit:
-            best = (q_k, v_k, viol_k)
-    viol_k = best[2]
-    res.violations = viol_k
+        q_k, v_k, lin_k = q_new, v_new, lin_new
+        if lin_k.violations.merit < best[2].violations.merit:
+            best = (q_k, v_k, lin_k)
+    res.violations = best[2].violations
     return res
