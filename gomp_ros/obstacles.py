@@ -41,6 +41,9 @@ class ObstacleModel:
     (never below the envelope outside the free cells) and the slope from ``guide``, a smoothed copy, so
     that a point next to the edge is told which way is up.
     boxes: (K, 6) centre xyz, size xyz (m).
+    shared_req, shared_guide: when given, (ny, nx) values every point has outside its own ``req``/``guide``,
+    which are then (P, wy, wx) patches whose cell (0, 0) is the map's cell ``window`` (iy, ix): a
+    candidate's maps differ from the scene's envelope only around its grasp, so only that part is its own.
     """
 
     origin: np.ndarray
@@ -49,6 +52,25 @@ class ObstacleModel:
     guide: np.ndarray
     boxes: np.ndarray
     clearance: float
+    shared_req: np.ndarray | None = None
+    shared_guide: np.ndarray | None = None
+    window: tuple[int, int] = (0, 0)
+
+    @property
+    def grid_shape(self) -> tuple[int, int]:
+        return self.req.shape[1:] if self.shared_req is None else self.shared_req.shape  # type: ignore[return-value]
+
+    def _at(self, own: np.ndarray, shared: np.ndarray | None, p: np.ndarray, iy: np.ndarray, ix: np.ndarray
+            ) -> np.ndarray:
+        """Point p's map value at cells (iy, ix) (in the map's grid)."""
+        if shared is None:
+            return own[p, iy, ix]
+        _, wy, wx = own.shape
+        if wy == 0 or wx == 0:
+            return shared[iy, ix]
+        jy, jx = iy - self.window[0], ix - self.window[1]
+        inside = (jy >= 0) & (jy < wy) & (jx >= 0) & (jx < wx)
+        return np.where(inside, own[p, np.clip(jy, 0, wy - 1), np.clip(jx, 0, wx - 1)], shared[iy, ix])
 
     def required(self, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Required height and its gradient at points pos (..., P, 3) (the first P collision points).
@@ -56,7 +78,7 @@ class ObstacleModel:
         Returns r (..., P) m and g (..., P, 2). Off the map: the table plus clearance, flat.
         """
         f = (pos[..., :2] - self.origin) / self.cell
-        _, ny, nx = self.req.shape
+        ny, nx = self.grid_shape
         fx = np.clip(f[..., 0], 0.0, nx - 1.000001)
         fy = np.clip(f[..., 1], 0.0, ny - 1.000001)
         ix = np.floor(fx).astype(int)
@@ -66,10 +88,10 @@ class ObstacleModel:
         # the value of the point's own cell: the map already holds the envelope, and interpolating
         # across the edge of its free cells would invent a slope there (at the grasp, a fingertip one
         # cell from a neighbour would look buried)
-        r = self.req[p, np.rint(fy).astype(int), np.rint(fx).astype(int)]
-        z = self.guide
-        z00, z01 = z[p, iy, ix], z[p, iy, ix + 1]
-        z10, z11 = z[p, iy + 1, ix], z[p, iy + 1, ix + 1]
+        r = self._at(self.req, self.shared_req, p, np.rint(fy).astype(int), np.rint(fx).astype(int))
+        z, zs = self.guide, self.shared_guide
+        z00, z01 = self._at(z, zs, p, iy, ix), self._at(z, zs, p, iy, ix + 1)
+        z10, z11 = self._at(z, zs, p, iy + 1, ix), self._at(z, zs, p, iy + 1, ix + 1)
         gx = ((1 - ty) * (z01 - z00) + ty * (z11 - z10)) / self.cell
         gy = ((1 - tx) * (z10 - z00) + tx * (z11 - z01)) / self.cell
         inside = (f[..., 0] >= 0) & (f[..., 0] <= nx - 1) & (f[..., 1] >= 0) & (f[..., 1] <= ny - 1)
@@ -276,10 +298,8 @@ def build_obstacles(base: HeightMap, region: np.ndarray, grasp: np.ndarray, caps
         return ObstacleModel(origin=base.origin, cell=base.cell, req=maps, guide=guides, boxes=boxes,
                              clearance=clearance)
     inner = _window(zone | region, _support(base.cell))
-    maps = np.empty((len(caps), *base.shape))
-    guides = np.empty((len(caps), *base.shape))
-    maps[:] = envelope.env
-    guides[:] = envelope.guide
+    maps = guides = np.zeros((len(caps), 0, 0))
+    window = (0, 0)
     if inner is not None:
         # the window, computed on a crop that reaches the filters' support further (exact inside it)
         ny, nx = base.shape
@@ -291,10 +311,11 @@ def build_obstacles(base: HeightMap, region: np.ndarray, grasp: np.ndarray, caps
         origin = base.origin + np.array([crop[1].start, crop[0].start]) * base.cell
         sub = HeightMap(origin, base.cell, base.z[crop], base.observed[crop])
         z_maps, z_guides = _envelope_maps(sub, region[crop], zone[crop], caps, clearance, lowest)
-        maps[(slice(None), *inner)] = z_maps[(slice(None), *inside)]
-        guides[(slice(None), *inner)] = z_guides[(slice(None), *inside)]
+        maps = z_maps[(slice(None), *inside)]
+        guides = z_guides[(slice(None), *inside)]
+        window = (inner[0].start, inner[1].start)
     return ObstacleModel(origin=base.origin, cell=base.cell, req=maps, guide=guides, boxes=boxes,
-                         clearance=clearance)
+                         clearance=clearance, shared_req=envelope.env, shared_guide=envelope.guide, window=window)
 
 
 def _envelope_maps(base: HeightMap, region: np.ndarray, zone: np.ndarray, caps: np.ndarray, clearance: float,
