@@ -23,7 +23,7 @@ from gomp_ros.obstacles import Envelope, ObstacleModel, build_obstacles, scene_e
 from gomp_ros.posesets import PoseSet
 from gomp_ros.results import CandidateOutcome, Status
 from gomp_ros.robot import RobotModel
-from gomp_ros.sqp import MotionProblem, object_points, violations
+from gomp_ros.sqp import TABLE_CLEARANCE, MotionProblem, object_points, violations
 from gomp_ros.timeopt import (
     bang_bang_time,
     bang_bang_times,
@@ -45,6 +45,8 @@ RISE_CHECK = 0.1  # m, an end configuration must be able to move this far up in 
 RISE_JUMP = 0.6  # rad, largest joint change allowed for that rise
 PROJECT_JUMP = 0.2  # rad, largest joint change accepted from projecting an end point onto its set
 MAX_PAIRS = 64  # end point pairs tried, fastest first, for can_rise
+TABLE_FRAMES = ("forearm_link", "wrist_1_link", "wrist_2_link", "wrist_3_link")  # kept above the table
+WARM_LIBRARY = 8  # a worker's last solved trajectories of the scene, warm starts for its next candidates
 ROTATION_PENALTY = 0.02  # s per rad, prefer the nominal grasp when the bound ties
 
 
@@ -109,7 +111,7 @@ def ik_branches(ctx: PlannerContext, t_tcp: np.ndarray, ref: np.ndarray | None =
     if len(q) == 0:
         return q
     pos = ctx.model.point_positions(q, [(f, (0.0, 0.0, 0.0)) for f in ARM_FRAMES])
-    return q[(pos[..., 2] > 0.0).all(axis=1)]
+    return q[(pos[..., 2] > TABLE_CLEARANCE).all(axis=1)]
 
 
 def _members(pset: PoseSet, samples: int) -> list[tuple[float, np.ndarray]]:
@@ -150,7 +152,7 @@ def nearest_branch(ctx: PlannerContext, t: np.ndarray, q: np.ndarray) -> tuple[n
         if not np.isfinite(jumps[k]):
             return None
         pos = ctx.model.point_positions(near[k][None], [(f, (0.0, 0.0, 0.0)) for f in ARM_FRAMES])
-        if (pos[..., 2] > 0.0).all():
+        if (pos[..., 2] > TABLE_CLEARANCE).all():
             return near[k], float(jumps[k])
     return None
 
@@ -310,7 +312,7 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
         return done(status, msg)
     q_min, q_max = ctx.q_limits
     problem = MotionProblem(model, obstacles, ctx.gripper_points, start, goal, cfg.v_max, cfg.a_max, cfg.t_step,
-                            q_min, q_max, cfg.qp_solver, extent, partial(project_onto, ctx))
+                            q_min, q_max, cfg.qp_solver, extent, partial(project_onto, ctx), TABLE_FRAMES)
     q_lift, q_over, lift, lower = _vias(ctx, raw, q_start, q_goal)
     direct = smooth_path([q_start, q_goal], 64, cfg.t_step)[0]
     v_direct = violations(problem, direct)
@@ -348,5 +350,7 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     )
     if not report.ok:
         return done(Status.CHECK_FAILED, f"trajectory failed the check: {report.message}", **common)
-    ctx.cache["warm"] = (search.best.q, search.best.v, search.best.t_step)
+    library = ctx.cache.setdefault("warm", [])
+    library.insert(0, (search.best.q, search.best.v, search.best.t_step))
+    del library[WARM_LIBRARY:]
     return done(Status.SUCCESS, "", trajectory=traj, **common)

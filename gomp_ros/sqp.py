@@ -34,6 +34,8 @@ TRUST_MIN = 1e-3
 # how far the points moved in the last step is left out of the QP (the first QP of a horizon has them all)
 SCREEN = 0.03
 SCREEN_STEPS = 2.0
+TABLE_CLEARANCE = 0.005  # m, the arm's link origins above the table
+LINK_REACH = 0.15  # m: a link this far above the table has no row in a horizon's first QP
 MAX_ITERATIONS = 15
 PROJECT_ACCEPT = 5e-3  # rad, an end point projected by at most this counts as on its set
 
@@ -48,6 +50,7 @@ class MotionProblem:
     the pose rows' linearization error does not have to be iterated away.
     object_extent: m; the held object's bottom hangs this far straight down from the TCP at the pick and is
     rigid in the gripper from then on, so its offset follows the start configuration (``points_for``).
+    links: frames of the arm whose origins stay TABLE_CLEARANCE above the table (z = 0).
     """
 
     model: RobotModel
@@ -63,6 +66,7 @@ class MotionProblem:
     solver: str = "osqp"
     object_extent: float = 0.0
     project: Callable[[np.ndarray, PoseSet], np.ndarray | None] | None = None
+    links: tuple[str, ...] = ()
 
     @property
     def n(self) -> int:
@@ -70,7 +74,13 @@ class MotionProblem:
 
     @property
     def n_points(self) -> int:
+        """Collision points (gripper and held object), each kept above the obstacle model."""
         return len(self.points) + (1 if self.object_extent > 0 else 0)
+
+    @property
+    def n_rows(self) -> int:
+        """Constraint rows per waypoint: the collision points', then the links' (above the table)."""
+        return self.n_points + len(self.links)
 
     def points_for(self, q_start: np.ndarray) -> tuple[tuple[str, tuple[float, float, float]], ...]:
         """Collision points with the held object as grasped at start configuration q_start (n,)."""
@@ -95,19 +105,20 @@ class Violations:
     goal_angle: float
     obstacle: float  # m below the required height (<= 0 is clear)
     box: float  # m inside the clearance of a box (<= 0 is clear)
+    table: float = -np.inf  # m that a link is lower than TABLE_CLEARANCE (<= 0 is clear)
 
     @property
     def ok(self) -> bool:
         return (max(self.start_pos, self.goal_pos) <= POS_TOL
                 and max(self.start_angle, self.goal_angle) <= ANGLE_TOL
-                and max(self.obstacle, self.box) <= OBSTACLE_TOL)
+                and max(self.obstacle, self.box, self.table) <= OBSTACLE_TOL)
 
     @property
     def merit(self) -> float:
         """A scalar, 1 at the tolerances."""
         return (max(self.start_pos, self.goal_pos) / POS_TOL
                 + max(self.start_angle, self.goal_angle) / ANGLE_TOL
-                + max(self.obstacle, self.box, 0.0) / OBSTACLE_TOL)
+                + max(self.obstacle, self.box, self.table, 0.0) / OBSTACLE_TOL)
 
 
 @dataclass
@@ -134,9 +145,9 @@ class SQPResult:
 class Linearization:
     """The nonlinear constraints at waypoints q (H+1, n): their violations and what the QP rows need.
 
-    pos (H+1, P, 3) m, jac (H+1, P, 3, n) m/rad (None when not asked for), r (H+1, P) m required heights
-    and g (H+1, P, 2) their lateral gradients, sd (H+1, P) m distance to the nearest box and its normal
-    nrm (H+1, P, 3).
+    pos (H+1, R, 3) m, jac (H+1, R, 3, n) m/rad (None when not asked for) of the P collision points and
+    then the links (R = P + L); r (H+1, P) m required heights and g (H+1, P, 2) their lateral gradients,
+    sd (H+1, P) m distance to the nearest box and its normal nrm (H+1, P, 3).
     """
 
     q: np.ndarray
@@ -155,15 +166,18 @@ def linearize(problem: MotionProblem, q: np.ndarray, jacobians: bool = True) -> 
     th = problem.model.fk(q[-1])
     sp_, sa, _ = problem.start.errors(t0)
     gp, ga, _ = problem.goal.errors(th)
-    points = object_points(problem.model, problem.points, problem.object_extent, t0)
+    points = (*object_points(problem.model, problem.points, problem.object_extent, t0),
+              *((f, (0.0, 0.0, 0.0)) for f in problem.links))
     if jacobians:
         pos, jac = problem.model.points_and_jacobians(q, points)
     else:
         pos, jac = problem.model.point_positions(q, points), None
-    r, g = problem.obstacles.required(pos)
-    sd, nrm = problem.obstacles.box_distance(pos)
+    p = problem.n_points
+    r, g = problem.obstacles.required(pos[:, :p])
+    sd, nrm = problem.obstacles.box_distance(pos[:, :p])
     box = float(np.max(problem.obstacles.clearance - sd)) if np.isfinite(sd).any() else -np.inf
-    viol = Violations(sp_, sa, gp, ga, float(np.max(r - pos[..., 2])), box)
+    table = float(np.max(TABLE_CLEARANCE - pos[:, p:, 2])) if problem.links else -np.inf
+    viol = Violations(sp_, sa, gp, ga, float(np.max(r - pos[:, :p, 2])), box, table)
     return Linearization(q, viol, pos, jac, r, g, sd, nrm)
 
 
@@ -277,7 +291,7 @@ class HorizonQP:
         n, h = problem.n, horizon
         self.nq = (h + 1) * n
         self.nx = 2 * self.nq
-        self.n_points = problem.n_points
+        self.n_points = problem.n_rows
         self.has_boxes = len(problem.obstacles.boxes) > 0
         st = _structure(n, h, self.n_points, float(problem.t_step), tuple(problem.a_max), tuple(problem.v_max),
                         tuple(problem.q_min), tuple(problem.q_max))
@@ -293,6 +307,7 @@ class HorizonQP:
         self.b = np.zeros(st.n_eq)
         self.c = np.zeros(self.nx)
         self.screened = np.zeros(len(self.obs_wp), dtype=bool)
+        self.is_link = np.tile(np.arange(self.n_points) >= problem.n_points, h + 1)
         self._pattern_key: bytes | None = None
         self._last_pos: np.ndarray | None = None
         self._ineq: Pattern | None = None
@@ -331,20 +346,26 @@ class HorizonQP:
             g_u[row] = hi - val + a_free @ q_k[wp]
         if lin is None or lin.q is not q_k or lin.jac is None:
             lin = linearize(pb, q_k)
-        pos, jac = lin.pos, lin.jac
+        p = pb.n_points
+        pos, jac = lin.pos[:, :p], lin.jac[:, :p]
         coef, lower = pb.obstacles.height_rows(pos, jac, (lin.r, lin.g))
         if self.has_boxes:
             coef_b, lower_b = pb.obstacles.box_rows(pos, jac, (lin.sd, lin.nrm))
             boxed = lower_b > lower
             coef = np.where(boxed[..., None], coef_b, coef)
             lower = np.where(boxed, lower_b, lower)
+        if pb.links:
+            # the links above the table: J_z dq >= TABLE_CLEARANCE - z
+            coef = np.concatenate([coef, lin.jac[:, p:, 2, :]], axis=1)
+            lower = np.concatenate([lower, TABLE_CLEARANCE - lin.pos[:, p:, 2]], axis=1)
         coef = coef.reshape(-1, n)
         lower = lower.ravel()
         # a row far from binding at q_k stays out: farther than twice the points moved in the last step (the
         # first QP of a horizon takes them all); once in, it stays for this horizon (no flip-flop)
         self.screened |= lower > -SCREEN
         if self._last_pos is None:
-            keep = np.ones_like(self.screened)
+            # (a link is far from the table almost always: its rows come in only when near)
+            keep = ~self.is_link | (lower > -LINK_REACH)
         else:
             moved = float(np.abs(pos - self._last_pos).max())
             keep = self.screened | (lower > -SCREEN_STEPS * moved)

@@ -178,23 +178,34 @@ class _Search:
         return best, lo
 
 
-def adapt(q: np.ndarray, v: np.ndarray, t_step: float, q_start: np.ndarray, q_goal: np.ndarray
-          ) -> tuple[np.ndarray, np.ndarray] | None:
-    """Another candidate's trajectory bent to new end points (a linear blend of the end offsets), or None
-    when its end points are more than ADAPT_REACH away: neighbouring grasps have neighbouring solutions."""
+def adapt(q: np.ndarray, v: np.ndarray, t_step: float, q_start: np.ndarray, q_goal: np.ndarray,
+          q_min: np.ndarray | None = None, q_max: np.ndarray | None = None
+          ) -> tuple[np.ndarray, np.ndarray, float] | None:
+    """Another candidate's trajectory bent to new end points (a linear blend of the end offsets), and how
+    far they are (rad); None when more than ADAPT_REACH: neighbouring grasps have neighbouring solutions.
+
+    A joint whose both ends are the same whole number of turns away is shifted by those turns first (a
+    revolute joint's 2pi equivalents move the arm the same way), when the shifted path stays in [q_min, q_max].
+    """
+    turns = np.round((q_start - q[0]) / (2 * math.pi))
+    if q_min is not None and q_max is not None and np.any(turns != 0):
+        shift = np.where(turns == np.round((q_goal - q[-1]) / (2 * math.pi)), turns, 0.0) * 2 * math.pi
+        inside = ((q + shift).min(axis=0) >= q_min) & ((q + shift).max(axis=0) <= q_max)
+        q = q + np.where(inside, shift, 0.0)
     d0, d1 = q_start - q[0], q_goal - q[-1]
-    if max(float(np.abs(d0).max()), float(np.abs(d1).max())) > ADAPT_REACH:
+    reach = max(float(np.abs(d0).max()), float(np.abs(d1).max()))
+    if reach > ADAPT_REACH:
         return None
     s = np.linspace(0.0, 1.0, q.shape[0])[:, None]
     qa = q + (1 - s) * d0 + s * d1
     va = v + (d1 - d0) / ((q.shape[0] - 1) * t_step)
     va[0] = va[-1] = 0.0
-    return qa, va
+    return qa, va, reach
 
 
 def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.ndarray,
                      vias: list[np.ndarray], deadline: float,
-                     warm: tuple[np.ndarray, np.ndarray, float] | None = None) -> SearchResult:
+                     warm: list[tuple[np.ndarray, np.ndarray, float]] | None = None) -> SearchResult:
     """Find the shortest feasible horizon from the IK end points, within ``deadline`` (monotonic s).
 
     The search runs on a grid COARSE times the controller's period (a QP half the size), bracketing from
@@ -203,8 +214,9 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
     it there when the check finds it too close between coarse waypoints. Every feasible trajectory is kept
     (anytime).
     vias: joint-space waypoints between q_start and q_goal for the first initial guess.
-    warm: (q, v, t_step) of a solved neighbouring candidate: when its end points are near, it is bent to
-    these and tried first right at the bound of the end points, which usually ends the search at once.
+    warm: (q, v, t_step) of solved candidates of the same scene: the one whose end points are nearest (after
+    whole-turn shifts), if within ADAPT_REACH, is bent to these and tried first right at the bound of the
+    end points, which usually ends the search at once.
     """
     fine_dt = problem.t_step
     factor = COARSE if COARSE * fine_dt <= MAX_COARSE_STEP else 1
@@ -216,10 +228,14 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
     h_lb = max(2, math.ceil(t_lb / dt))
     h_max = max(h_lb + 2, math.ceil(MAX_DURATION / dt))
     lo = max(1, math.floor(LOWEST * h_lb))  # assumed infeasible: end rotations rarely gain more
-    bent = adapt(*warm[:2], warm[2], q_start, q_goal) if warm is not None else None
+    bent, bent_dt = None, dt
+    for wq, wv, wdt in warm or []:
+        b = adapt(wq, wv, wdt, q_start, q_goal, problem.q_min, problem.q_max)
+        if b is not None and (bent is None or b[2] < bent[2]):
+            bent, bent_dt = b, wdt
     if bent is not None:
         h = min(h_max, h_lb + 1)
-        q0, v0 = retime(bent[0], bent[1], warm[2], h, dt)
+        q0, v0 = retime(bent[0], bent[1], bent_dt, h, dt)
         r = search.run(coarse, h, q0, v0)
         if r.feasible:
             out.best = r

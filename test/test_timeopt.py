@@ -276,10 +276,53 @@ def test_adapt_bends_a_neighbouring_trajectory_onto_new_end_points():
 
     q, v = smooth_path([np.zeros(6), np.full(6, 1.0)], 40, 0.024)
     new_start, new_goal = np.full(6, 0.1), np.full(6, 0.8)
-    qa, va = adapt(q, v, 0.024, new_start, new_goal)
+    qa, va, reach = adapt(q, v, 0.024, new_start, new_goal)
+    assert reach == pytest.approx(0.2)
     np.testing.assert_allclose(qa[0], new_start)
     np.testing.assert_allclose(qa[-1], new_goal)
     assert np.all(va[0] == 0.0) and np.all(va[-1] == 0.0)
     # the shape survives: the bent path differs from the original by at most the end offsets
     assert np.abs(qa - q).max() <= 0.2 + 1e-12
     assert adapt(q, v, 0.024, np.zeros(6), np.full(6, 1.0 + ADAPT_REACH + 0.01)) is None
+
+
+def test_adapt_shifts_joints_that_are_whole_turns_away():
+    from gomp_ros.timeopt import adapt, smooth_path
+
+    q, v = smooth_path([np.zeros(6), np.full(6, 1.0)], 40, 0.024)
+    turn = np.zeros(6)
+    turn[0] = 2 * np.pi
+    lo, hi = np.full(6, -2 * np.pi), np.full(6, 3 * np.pi)
+    qa, _, reach = adapt(q, v, 0.024, turn + 0.05, np.full(6, 1.0) + turn, lo, hi)
+    assert reach == pytest.approx(0.05)
+    np.testing.assert_allclose(qa[:, 0], q[:, 0] + 2 * np.pi + 0.05 * (1 - np.linspace(0, 1, len(q))), atol=1e-12)
+    # a shift that would leave the limits is not made: then the ends are simply too far
+    assert adapt(q, v, 0.024, turn + 0.05, np.full(6, 1.0) + turn, lo, np.full(6, 6.5)) is None
+    # without limits nothing is shifted
+    assert adapt(q, v, 0.024, turn + 0.05, np.full(6, 1.0) + turn) is None
+
+
+
+def test_the_arm_links_are_kept_above_the_table(ctx: PlannerContext) -> None:
+    """Reaching down with the forearm pointing past vertical: at both ends the wrist is 12 mm above the
+    table, half way it would be 12 mm below it on the straight joint path (what the QP's objective wants)."""
+    from gomp_ros.planner import TABLE_FRAMES
+    from gomp_ros.sqp import OBSTACLE_TOL, TABLE_CLEARANCE
+
+    ends = []
+    for base, tilt in ((0.0, -0.35), (0.5, 0.35)):
+        fold = math.pi / 2 + tilt  # shoulder + elbow: the forearm's angle below the horizontal
+        ends.append(np.array([base, -0.755, fold + 0.755, -math.pi / 2 - fold, -1.57, 0.0]))
+    frames = [(f, (0.0, 0.0, 0.0)) for f in TABLE_FRAMES]
+    base = free_problem(ctx, SQP_DT)
+    t0, t1 = ctx.model.fk(ends[0]), ctx.model.fk(ends[1])
+    problem = dataclasses.replace(base, start=PoseSet(t0[:3, :3], t0[:3, 3], 0, 0.5),
+                                  goal=PoseSet(t1[:3, :3], t1[:3, 3], 2, 0.5))
+    q0, v0 = smooth_path(ends, 150, SQP_DT)
+    lowest = {}
+    for links in ((), TABLE_FRAMES):
+        r = solve_horizon(dataclasses.replace(problem, links=links), 150, q0, v0)
+        assert r.feasible
+        lowest[links] = float(ctx.model.point_positions(r.q, frames)[..., 2].min())
+    assert lowest[()] < 0.0  # without the rows the wrist goes through the table
+    assert lowest[TABLE_FRAMES] >= TABLE_CLEARANCE - OBSTACLE_TOL
