@@ -17,6 +17,6 @@ float64 duration                  # s, execution time of this candidate's trajec
 float64 planning_time             # s, wall time spent on this candidate
 float64 grasp_rotation            # rad, chosen rotation about the grasp axis (TCP x)
 float64 place_rotation            # rad, chosen rotation about the place approach axis (TCP z)
-float64 baseline_duration         # s, lift/move/lower at UR default speed for the same endpoints (0 when none)
+float64 baseline_duration         # s, lift/move/lower at UR default speed, grasp and place pose as given (0 when none)
 float64 lower_bound               # s, bang-bang bound for this trajectory's own endpoints (0 when none)
 string message                    # why, in words, when status is not success
