@@ -140,6 +140,7 @@ class RobotModel:
         self._base_inv = invert_transform(self._model.frames[base_id].placement.homogeneous)
         self._chain = _build_chain(self._model, self._idx, self._base_inv)
         self._point_specs: dict[tuple[tuple[str, tuple[float, ...]], ...], _PointSpec] = {}
+        self._point_layouts: dict[tuple[str, ...], tuple] = {}
 
     def _set_limits(self, q_min: ArrayLike | None, q_max: ArrayLike | None) -> None:
         """Write position-limit overrides (n,) rad into the pinocchio model; ValueError if malformed."""
@@ -339,26 +340,43 @@ class RobotModel:
     def _make_point_spec(self, key: tuple[tuple[str, tuple[float, ...]], ...]) -> _PointSpec:
         if not key:
             raise ValueError("points must not be empty")
+        names = tuple(name for name, _ in key)
+        layout = self._point_layouts.get(names)
+        if layout is None:
+            if len(self._point_layouts) >= _MAX_POINT_SPECS:
+                self._point_layouts.clear()
+            layout = self._point_layouts[names] = self._make_point_layout(names)
+        joint, column, rot, trans, template, mask = layout
+        offsets = np.array([offset for _, offset in key], dtype=float)  # (P, 3)
+        vectors = template.copy()
+        vectors[joint, :3, column] = np.einsum("pij,pj->pi", rot, offsets) + trans
+        vectors[joint, 3, column] = 1.0
+        return _PointSpec(vectors=vectors, joint=joint, column=column, mask=mask)
+
+    def _make_point_layout(self, names: tuple[str, ...]) -> tuple:
+        """What a points list's spec has whatever its offsets: per point its joint, its column, its frame's
+        placement in the joint (rotation (P, 3, 3), translation (P, 3)); the vectors' axis and origin
+        columns; the Jacobian mask."""
         ch = self._chain
-        joint, local = [], []
-        for name, offset in key:
+        joint, rot, trans = [], [], []
+        for name in names:
             frame = self._model.frames[self.frame_id(name)]
             if frame.parentJoint == 0:
                 raise ValueError(f"frame {name!r} does not move with any joint")
             joint.append(frame.parentJoint - 1)
-            local.append(frame.placement.act(np.array(offset)))
+            rot.append(frame.placement.rotation.copy())
+            trans.append(frame.placement.translation.copy())
         counts = np.bincount(joint, minlength=len(ch.parent))
-        vectors = np.zeros((len(ch.parent), 4, 2 + int(counts.max())))
-        vectors[:, :3, 0] = ch.axis
-        vectors[:, 3, 1] = 1.0
-        column = np.empty(len(key), dtype=np.int64)
+        template = np.zeros((len(ch.parent), 4, 2 + int(counts.max())))
+        template[:, :3, 0] = ch.axis
+        template[:, 3, 1] = 1.0
+        column = np.empty(len(names), dtype=np.int64)
         used = np.full(len(ch.parent), 2)
-        for p, (k, point) in enumerate(zip(joint, local, strict=True)):
+        for p, k in enumerate(joint):
             column[p] = used[k]
-            vectors[k, :, used[k]] = [*point, 1.0]
             used[k] += 1
         mask = np.repeat(ch.support[joint], 3, axis=0).astype(float)
-        return _PointSpec(vectors=vectors, joint=np.array(joint, dtype=np.int64), column=column, mask=mask)
+        return (np.array(joint, dtype=np.int64), column, np.array(rot), np.array(trans), template, mask)
 
 
 def _reduced_model(model: pin.Model, joint_names: Sequence[str]) -> pin.Model:
