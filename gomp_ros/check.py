@@ -90,7 +90,8 @@ def _limit_failures(traj: Trajectory, cm: CheckModel, failures: list[str]) -> tu
 def _clearance(traj: Trajectory, cm: CheckModel, failures: list[str]) -> float:
     q, _, _ = hermite(traj, np.arange(SUBSTEPS) / SUBSTEPS)
     qs = np.concatenate([q.reshape(-1, q.shape[-1]), traj.q[-1:]])
-    pos = cm.model.point_positions(qs, cm.points)
+    every = cm.model.point_positions(qs, [*cm.points, *((f, (0.0, 0.0, 0.0)) for f in LINK_FRAMES)])
+    pos, links = every[:, : len(cm.points)], every[:, len(cm.points):]
     hm = cm.height
     iy, ix, inside = hm.index(pos[..., :2])
     floor = np.where(inside, hm.z[iy, ix], FLOOR_Z)
@@ -110,7 +111,6 @@ def _clearance(traj: Trajectory, cm: CheckModel, failures: list[str]) -> float:
         if float(sd.min()) <= 0.0:
             failures.append(f"inside a static box by {-float(sd.min()) * 1000:.1f} mm")
         worst = min(worst, float(sd.min()))
-    links = cm.model.point_positions(qs, [(f, (0.0, 0.0, 0.0)) for f in LINK_FRAMES])
     if float(links[..., 2].min()) < FLOOR_Z:
         failures.append("a link goes below the table")
     return worst
