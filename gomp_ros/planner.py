@@ -16,7 +16,7 @@ import numpy as np
 from gomp_ros.baseline import Baseline, baseline_times
 from gomp_ros.check import CheckModel, check_trajectory
 from gomp_ros.config import PlannerConfig
-from gomp_ros.geometry import invert_transform
+from gomp_ros.geometry import invert_transform, pose_to_matrix
 from gomp_ros.heightmap import HeightMap
 from gomp_ros.ik import ARM_FRAMES, kinematics_for
 from gomp_ros.obstacles import Envelope, ObstacleModel, build_obstacles, scene_envelope, without_picked
@@ -354,3 +354,21 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     library.insert(0, (search.best.q, search.best.v, search.best.t_step))
     del library[WARM_LIBRARY:]
     return done(Status.SUCCESS, "", trajectory=traj, **common)
+
+
+def warm_up(ctx: PlannerContext) -> None:
+    """Plan one made-up candidate (a grasp 10 cm above the place pose, over an empty table) so that a
+    worker's first real request does not pay for first calls: the place pose's IK branches (cached), the
+    solvers' and filters' first use. What it leaves in the caches for the made-up scene is dropped."""
+    place = pose_to_matrix(ctx.cfg.place_pose)
+    grasp = place.copy()
+    grasp[2, 3] += 0.1
+    n = 41
+    origin = place[:2, 3] - 0.1
+    table = HeightMap(origin, 0.005, np.zeros((n, n)), np.ones((n, n), dtype=bool))
+    try:
+        plan_candidate(ctx, table, 0, grasp, place, time.monotonic() + 1.0)
+    except Exception as exc:  # a warm-up must never keep a worker from starting
+        log.debug("warm-up plan failed: %s", exc)
+    for key in ("warm", "envelope"):
+        ctx.cache.pop(key, None)

@@ -39,12 +39,13 @@ class Task:
 
 def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
     # imported here so the parent does not pay for what only workers use
-    from gomp_ros.planner import PlannerContext, plan_candidate
+    from gomp_ros.planner import PlannerContext, plan_candidate, warm_up
 
     # Ctrl-C in a terminal reaches the whole process group: the parent decides when workers stop
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     logging.basicConfig(level=logging.WARNING)
     ctx = PlannerContext.create(cfg)
+    warm_up(ctx)
     conn.send(("ready", None, None))
     maps: dict[int, HeightMap] = {}
     while True:

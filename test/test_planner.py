@@ -248,3 +248,27 @@ def test_summarize_the_real_failures(scene: Scene) -> None:
     assert choose(cands) == -1
     assert "ik_failed" in text
     assert cands[0].message in text
+
+
+def test_warm_up_plans_and_leaves_only_the_place_cache(scene: Scene) -> None:
+    from gomp_ros import planner
+
+    ctx = PlannerContext.create(scene.cfg)
+    seen: list[CandidateOutcome] = []
+    original = planner.plan_candidate
+
+    def spy(*args, **kwargs) -> CandidateOutcome:
+        seen.append(original(*args, **kwargs))
+        return seen[-1]
+
+    planner.plan_candidate = spy
+    try:
+        planner.warm_up(ctx)
+    finally:
+        planner.plan_candidate = original
+    assert len(seen) == 1 and seen[0].ok, seen  # the made-up candidate ran the whole pipeline
+    assert set(ctx.cache) == {"goals"}  # the place pose's branches stay; the made-up scene's state does not
+    # and a real candidate planned afterwards is the same as without the warm-up
+    fresh = plan(scene, scene.grasps[0], ctx=PlannerContext.create(scene.cfg))
+    after = plan(scene, scene.grasps[0], ctx=ctx)
+    assert after.status == fresh.status and after.duration == pytest.approx(fresh.duration)
