@@ -161,11 +161,13 @@ def _visibility_bound(pts: np.ndarray, eye: np.ndarray, lo: np.ndarray, cell: fl
     rate = (stop - t0) / (steps - 1)
     ray = np.repeat(np.arange(len(d)), count)
     k = np.arange(len(ray)) - np.repeat(np.cumsum(count) - count, count)
-    # per ray, each coordinate is affine in k: start + k * slope
+    # per ray, each coordinate is affine in k: start + k * slope (x, y in cells from the map's origin)
     start = eye + t0[:, None] * d
     slope = rate[:, None] * d
-    ix = np.rint((start[ray, 0] - lo[0] + k * slope[ray, 0]) / cell).astype(np.int64)
-    iy = np.rint((start[ray, 1] - lo[1] + k * slope[ray, 1]) / cell).astype(np.int64)
+    cx, cy = (start[:, 0] - lo[0]) / cell, (start[:, 1] - lo[1]) / cell
+    sx, sy = slope[:, 0] / cell, slope[:, 1] / cell
+    ix = np.rint(cx[ray] + k * sx[ray]).astype(np.int64)
+    iy = np.rint(cy[ray] + k * sy[ray]).astype(np.int64)
     ok = (ix >= 0) & (ix < shape[1]) & (iy >= 0) & (iy < shape[0])
     flat = iy * shape[1] + ix
     if wanted is not None:
