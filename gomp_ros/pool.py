@@ -7,12 +7,14 @@ started with 'spawn' (never fork a process that may run DDS threads).
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import multiprocessing as mp
+import os
 import signal
 import time
 import traceback
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from multiprocessing.connection import Connection, wait
 
@@ -25,6 +27,7 @@ from gomp_ros.results import CandidateOutcome, Status
 log = logging.getLogger(__name__)
 
 GRACE = 0.05  # s past the deadline to collect answers from workers that are finishing
+THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 MIN_SHARE = 0.12  # s, the least a candidate is given (a typical plan): better some planned than all cut
 
 
@@ -75,13 +78,28 @@ def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
         conn.send(("done", task.request, out))
 
 
+@contextlib.contextmanager
+def _one_thread_per_worker() -> Iterator[None]:
+    """Start processes whose BLAS/OpenMP use one thread (unless the user chose): each worker is one core's
+    work already, more threads in it only compete with the other workers."""
+    added = [k for k in THREAD_VARIABLES if k not in os.environ]
+    for k in added:
+        os.environ[k] = "1"
+    try:
+        yield
+    finally:
+        for k in added:
+            os.environ.pop(k, None)
+
+
 class _Worker:
     """One process and its own pipe: a worker killed mid-message breaks nothing but its own pipe."""
 
     def __init__(self, ctx: mp.context.SpawnContext, cfg: PlannerConfig, cfg_version: int = 0) -> None:
         self.conn, child = ctx.Pipe(duplex=True)
         self.proc = ctx.Process(target=_worker_main, args=(cfg, child), daemon=True)
-        self.proc.start()
+        with _one_thread_per_worker():
+            self.proc.start()
         child.close()
         self.busy: Task | None = None
         self.ready = False

@@ -251,3 +251,27 @@ def test_close_while_a_worker_is_planning(scene: Scene) -> None:
         for q in pids:  # never leave a stopped worker behind (pytest would wait for it at exit)
             if alive(q):
                 os.kill(q, signal.SIGKILL)
+
+
+def _report_threads(q) -> None:
+    q.put({k: os.environ.get(k) for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")})
+
+
+def test_workers_start_with_one_blas_thread_and_the_parent_keeps_its_environment(monkeypatch) -> None:
+    import multiprocessing as mp
+
+    from gomp_ros.pool import THREAD_VARIABLES, _one_thread_per_worker
+
+    for k in THREAD_VARIABLES:
+        monkeypatch.delenv(k, raising=False)
+    monkeypatch.setenv("MKL_NUM_THREADS", "3")  # a user's choice is kept
+    ctx = mp.get_context("spawn")
+    q = ctx.Queue()
+    proc = ctx.Process(target=_report_threads, args=(q,))
+    with _one_thread_per_worker():
+        proc.start()
+    seen = q.get(timeout=60)
+    proc.join(10)
+    assert seen == {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "3"}
+    assert "OPENBLAS_NUM_THREADS" not in os.environ and "OMP_NUM_THREADS" not in os.environ
+    assert os.environ["MKL_NUM_THREADS"] == "3"
