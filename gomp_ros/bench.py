@@ -1,11 +1,12 @@
 """``make bench``: plan every scene of the suite through the worker pool and print a table per scene.
 
 Per scene: candidates, success rate, per-candidate planning time (median, p90; one core each), the whole
-request's wall time, motion time of the successes (mean) and of the chosen one, and the median ratios to the
-motion time of: the paper's lift/move/lower baseline (the grasp and the place pose as given, no rotation) at
-UR default speed and at the robot's limits, the same at the limits from the motion's own end
-configurations (``x own ends``), and the motion over the bang-bang bound of its own end points. Every
-success is also checked against the scene's ground truth (``truth ok``).
+request's wall time (median of ``--repeat`` requests of the scene on the same pool, as a running node sees
+them; the other columns are the first request's), motion time of the successes (mean) and of the chosen
+one, and the median ratios to the motion time of: the paper's lift/move/lower baseline (the grasp and the
+place pose as given, no rotation) at UR default speed and at the robot's limits, the same at the limits
+from the motion's own end configurations (``x own ends``), and the motion over the bang-bang bound of its
+own end points. Every success is also checked against the scene's ground truth (``truth ok``).
 """
 
 from __future__ import annotations
@@ -33,7 +34,8 @@ COLUMNS = ("scene", "cands", "ok", "t/cand med", "t/cand p90", "scene t", "motio
            "x UR default", "x limits", "x own ends", "/ bound", "truth ok")
 
 
-def run_scene(spec, seed: int, budget: float | None, solver: str | None, workers: int | None) -> dict:
+def run_scene(spec, seed: int, budget: float | None, solver: str | None, workers: int | None,
+              repeat: int = 1) -> dict:
     truth = generate(spec, seed)
     depth = render_scene_depth(truth, spec)
     cfg = PlannerConfig.from_params(flatten(params_dict(spec, truth)["gomp_planner"]["ros__parameters"]))
@@ -43,10 +45,13 @@ def run_scene(spec, seed: int, budget: float | None, solver: str | None, workers
         cfg = dataclasses.replace(cfg, time_budget=budget)
     req = PlanRequest(depth, np.array(truth.intrinsics.k).reshape(3, 3), truth.camera_matrix(),
                       list(truth.candidate_matrices()), pose_to_matrix(cfg.place_pose))
+    walls, outs = [], []
     with PlannerPool(cfg, size=workers) as pool:
-        t0 = time.perf_counter()
-        out = plan(pool, req, cfg)
-        wall = time.perf_counter() - t0
+        for _ in range(max(1, repeat)):
+            t0 = time.perf_counter()
+            outs.append(plan(pool, req, cfg))
+            walls.append(time.perf_counter() - t0)
+    out, wall = outs[0], statistics.median(walls)
     model = RobotModel(joint_names=cfg.joint_names, tcp_offset=cfg.tcp_offset)
     ok = [c for c in out.candidates if c.ok]
     truth_ok = sum(
@@ -89,13 +94,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--solver", default=None, help="QP solver (osqp or piqp); default: params")
     ap.add_argument("--workers", type=int, default=None)
     ap.add_argument("--only", default=None, help="run only the suite specs whose name contains this")
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="requests per scene on the same pool; 'scene t' is their median wall time")
     args = ap.parse_args(argv)
     rows = []
     for spec in scene_suite():
         if args.only and args.only not in spec.name:
             continue
         for k in range(args.seeds):
-            row = run_scene(spec, spec.seed + 100 * k, args.budget, args.solver, args.workers)
+            row = run_scene(spec, spec.seed + 100 * k, args.budget, args.solver, args.workers, args.repeat)
             rows.append(row)
             print(f"{row['scene']}: {row['ok']} planned, scene {row['scene t']} s", file=sys.stderr, flush=True)
     all_times = [t for r in rows for t in r["_times"]]
