@@ -221,8 +221,17 @@ def choose_endpoints(ctx: PlannerContext, start: PoseSet, goal: PoseSet, obstacl
     t = bang_bang_times(qs[:, None, :], np.where(np.isnan(qg), np.inf, qg), cfg.v_max, cfg.a_max)
     t += ROTATION_PENALTY * np.abs(np.array([s[0] for s in starts]))[:, None]
     rises: dict[tuple[str, int], bool] = {}
+    # the place configurations are the same for every candidate: their answers are kept per worker
+    goal_rises = ctx.cache.setdefault("goal_rises", {})
 
     def rises_ok(kind: str, k: int, q: np.ndarray, pose: np.ndarray) -> bool:
+        if kind == "g":
+            key = (q.tobytes(), pose.tobytes())
+            if key not in goal_rises:
+                if len(goal_rises) > 512:
+                    goal_rises.clear()
+                goal_rises[key] = can_rise(ctx, q, pose)
+            return goal_rises[key]
         if (kind, k) not in rises:
             rises[(kind, k)] = can_rise(ctx, q, pose)
         return rises[(kind, k)]
@@ -256,24 +265,37 @@ def _vias(ctx: PlannerContext, raw: HeightMap, q_start: np.ndarray, q_goal: np.n
         tops.append(float((cfg.boxes[:, 2] + cfg.boxes[:, 5] / 2).max()))
     safe = max(tops) + cfg.object_extent + cfg.clearance + SAFE_MARGIN
     out = []
+    lifted = ctx.cache.setdefault("lifted", {})  # the place end is often the same configuration
     for q_end in (q_start, q_goal):
-        up = ctx.model.fk(q_end)
-        rise = max(0.0, safe - up[2, 3])
-        up[2, 3] += rise
-        near = nearest_branch(ctx, up, q_end) if rise > 0.01 else None
-        out.append((near[0], rise) if near is not None else (q_end, 0.0))
+        key = (q_end.tobytes(), safe)
+        if key not in lifted:
+            if len(lifted) > 256:
+                lifted.clear()
+            up = ctx.model.fk(q_end)
+            rise = max(0.0, safe - up[2, 3])
+            up[2, 3] += rise
+            near = nearest_branch(ctx, up, q_end) if rise > 0.01 else None
+            lifted[key] = (near[0], rise) if near is not None else (q_end, 0.0)
+        out.append(lifted[key])
     return out[0][0], out[1][0], out[0][1], out[1][1]
 
 
-def _nominal_baseline(ctx: PlannerContext, raw: HeightMap, grasp: np.ndarray, place: np.ndarray,
+def _nominal_baseline(ctx: PlannerContext, raw: HeightMap, grasp: np.ndarray, goal: PoseSet,
                       q_pick: np.ndarray, q_place: np.ndarray) -> Baseline | None:
     """The paper's baseline: lift/move/lower from the grasp (4, 4) as the grasp planner gave it to the
-    place pose (4, 4) as given -- no rotation about either free axis -- in the IK branches of the planned
-    motion's ends q_pick, q_place (n,); None when either pose has no IK solution there."""
-    ends = [nearest_branch(ctx, t, q) for t, q in ((grasp, q_pick), (place, q_place))]
-    if ends[0] is None or ends[1] is None:
+    place pose as given (the goal set's member 0) -- no rotation about either free axis -- in the IK branches
+    of the planned motion's ends q_pick, q_place (n,); None when either pose has no IK solution there."""
+    pick = nearest_branch(ctx, grasp, q_pick)
+    # the place pose's own branches are the goal set's unrotated members, solved once per worker
+    placed = [q for a, q, _ in _goal_branches(ctx, goal) if a == 0.0]
+    if pick is None or not placed:
         return None
-    q0, q1 = ends[0][0], ends[1][0]
+    q_min, q_max = ctx.q_limits
+    near = _nearest_equivalent(np.array(placed), np.broadcast_to(q_place, (len(placed), len(q_place))), q_min, q_max)
+    near = near[~np.isnan(near).any(axis=1)]
+    if len(near) == 0:
+        return None
+    q0, q1 = pick[0], near[int(np.argmin(np.abs(near - q_place).max(axis=1)))]
     q_lift, q_over, lift, lower = _vias(ctx, raw, q0, q1)
     return baseline_times(q0, q_lift, q_over, q1, lift, lower, ctx.cfg.v_max, ctx.cfg.a_max)
 
@@ -336,7 +358,7 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
         report = check_trajectory(traj, cm)
     t_start, t_goal = model.fk(traj.q[0]), model.fk(traj.q[-1])
     own = baseline_times(traj.q[0], q_lift, q_over, traj.q[-1], lift, lower, cfg.v_max, cfg.a_max)
-    base = _nominal_baseline(ctx, raw, grasp, place, traj.q[0], traj.q[-1]) or own
+    base = _nominal_baseline(ctx, raw, grasp, goal, traj.q[0], traj.q[-1]) or own
     common = dict(
         grasp_rotation=start.nearest_angle(t_start[:3, :3]),
         place_rotation=goal.nearest_angle(t_goal[:3, :3]),
@@ -358,8 +380,9 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
 
 def warm_up(ctx: PlannerContext) -> None:
     """Plan one made-up candidate (a grasp 10 cm above the place pose, over an empty table) so that a
-    worker's first real request does not pay for first calls: the place pose's IK branches (cached), the
-    solvers' and filters' first use. What it leaves in the caches for the made-up scene is dropped."""
+    worker's first real request does not pay for first calls: the place pose's IK branches and their lift
+    checks (cached), the solvers' and filters' first use. What it leaves in the caches for the made-up
+    scene is dropped."""
     place = pose_to_matrix(ctx.cfg.place_pose)
     grasp = place.copy()
     grasp[2, 3] += 0.1
@@ -370,5 +393,5 @@ def warm_up(ctx: PlannerContext) -> None:
         plan_candidate(ctx, table, 0, grasp, place, time.monotonic() + 1.0)
     except Exception as exc:  # a warm-up must never keep a worker from starting
         log.debug("warm-up plan failed: %s", exc)
-    for key in ("warm", "envelope"):
+    for key in ("warm", "envelope", "lifted"):
         ctx.cache.pop(key, None)

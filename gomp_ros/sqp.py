@@ -31,11 +31,12 @@ TRUST_MAX = 1.0
 TRUST_ENDS = 0.05  # rad, at q_0 and q_H
 TRUST_MIN = 1e-3
 # an obstacle row with more slack at the linearization point than SCREEN (m) and than SCREEN_STEPS times
-# how far the points moved in the last step is left out of the QP (the first QP of a horizon has them all)
+# how far the points moved in the last step is left out of the QP (the first QP of a horizon: FIRST_REACH)
 SCREEN = 0.03
 SCREEN_STEPS = 2.0
 TABLE_CLEARANCE = 0.005  # m, the arm's link origins above the table
 LINK_REACH = 0.15  # m: a link this far above the table has no row in a horizon's first QP
+FIRST_REACH = 0.5  # m: a collision point this far above what it must clear has no row in the first QP
 MAX_ITERATIONS = 15
 PROJECT_ACCEPT = 5e-3  # rad, an end point projected by at most this counts as on its set
 
@@ -361,11 +362,11 @@ class HorizonQP:
         coef = coef.reshape(-1, n)
         lower = lower.ravel()
         # a row far from binding at q_k stays out: farther than twice the points moved in the last step (the
-        # first QP of a horizon takes them all); once in, it stays for this horizon (no flip-flop)
+        # first QP of a horizon: FIRST_REACH, LINK_REACH); once in, it stays for this horizon (no flip-flop)
         self.screened |= lower > -SCREEN
         if self._last_pos is None:
-            # (a link is far from the table almost always: its rows come in only when near)
-            keep = ~self.is_link | (lower > -LINK_REACH)
+            # the first QP: every row that the step (up to the trust region) could bring near binding
+            keep = (lower > -np.where(self.is_link, LINK_REACH, FIRST_REACH))
         else:
             moved = float(np.abs(pos - self._last_pos).max())
             keep = self.screened | (lower > -SCREEN_STEPS * moved)

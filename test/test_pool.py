@@ -130,12 +130,12 @@ def test_skipped_candidates_are_passed_through(pool: PlannerPool, scene: Scene,
 
 
 def test_short_deadline(pool: PlannerPool, scene: Scene) -> None:
-    grasps = scene.grasps * 8  # 32 candidates on two workers: far from all fit in 0.2 s
+    grasps = scene.grasps * 24  # 96 candidates on two workers: far from all fit in 0.2 s
     t0 = time.monotonic()
     out = pool.plan(scene.raw, grasps, scene.place, t0 + 0.2)
     elapsed = time.monotonic() - t0
     assert elapsed < 0.2 + 1.0
-    assert [c.index for c in out] == list(range(32))
+    assert [c.index for c in out] == list(range(96))
     statuses = {c.status for c in out}
     assert statuses <= {Status.SUCCESS, Status.TIMED_OUT}, [(c.status, c.message) for c in out]
     for c in out:
@@ -144,7 +144,7 @@ def test_short_deadline(pool: PlannerPool, scene: Scene) -> None:
         else:
             assert c.trajectory is not None
     # most were never handed to a worker: the request did not wait for them
-    assert sum(c.message == "not started before the deadline" for c in out) >= 8
+    assert sum(c.message == "not started before the deadline" for c in out) >= 32
     # the pool is still usable afterwards, whatever was still running
     again = pool.plan(scene.raw, scene.grasps[:2], scene.place, deadline())
     assert [c.status for c in again] == [Status.SUCCESS, Status.SUCCESS]
