@@ -220,7 +220,7 @@ class _Structure:
 
 
 @functools.lru_cache(maxsize=64)
-def _structure(n: int, h: int, n_points: int, dt: float, a_max: tuple, v_max: tuple, q_min: tuple,
+def _structure(n: int, h: int, n_rows: int, dt: float, a_max: tuple, v_max: tuple, q_min: tuple,
                q_max: tuple) -> _Structure:
     nq = (h + 1) * n
     nx = 2 * nq
@@ -274,8 +274,9 @@ def _structure(n: int, h: int, n_points: int, dt: float, a_max: tuple, v_max: tu
     w = sp.diags(1.0 / (a * dt) ** 2)
     pv = sp.kron(d.T @ d, w)
     p = sp.block_diag([sp.csc_matrix((nq, nq)), pv], format="csc")
-    # obstacle rows, one per (waypoint, point): the height map's or the nearest box's, whichever binds
-    obs_wp = np.repeat(np.arange(h + 1), n_points)
+    # obstacle rows, one per (waypoint, point): the height map's or the nearest box's, whichever binds;
+    # then one per (waypoint, link) above the table
+    obs_wp = np.repeat(np.arange(h + 1), n_rows)
     obs_cols = obs_wp[:, None] * n + np.arange(n)[None, :]
     return _Structure(Pattern(np.concatenate(eq_rows), np.concatenate(eq_cols), (n_eq, nx)),
                       np.concatenate(eq_vals), eq_pose0, 4 * h * n + 2 * n, n_eq, np.concatenate(in_rows),
@@ -292,9 +293,9 @@ class HorizonQP:
         n, h = problem.n, horizon
         self.nq = (h + 1) * n
         self.nx = 2 * self.nq
-        self.n_points = problem.n_rows
+        self.n_rows = problem.n_rows  # constraint rows per waypoint
         self.has_boxes = len(problem.obstacles.boxes) > 0
-        st = _structure(n, h, self.n_points, float(problem.t_step), tuple(problem.a_max), tuple(problem.v_max),
+        st = _structure(n, h, self.n_rows, float(problem.t_step), tuple(problem.a_max), tuple(problem.v_max),
                         tuple(problem.q_min), tuple(problem.q_max))
         self.eq, self.eq_pose0, self.eq_dyn_nnz = st.eq, st.eq_pose0, st.eq_dyn_nnz
         self.n_fixed, self.in_free0, self.acc_nnz = st.n_fixed, st.in_free0, st.acc_nnz
@@ -308,7 +309,7 @@ class HorizonQP:
         self.b = np.zeros(st.n_eq)
         self.c = np.zeros(self.nx)
         self.screened = np.zeros(len(self.obs_wp), dtype=bool)
-        self.is_link = np.tile(np.arange(self.n_points) >= problem.n_points, h + 1)
+        self.is_link = np.tile(np.arange(self.n_rows) >= problem.n_points, h + 1)
         self._pattern_key: bytes | None = None
         self._last_pos: np.ndarray | None = None
         self._ineq: Pattern | None = None
