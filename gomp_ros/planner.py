@@ -97,12 +97,21 @@ def _nearest_equivalent(q: np.ndarray, ref: np.ndarray, q_min: np.ndarray, q_max
     return best
 
 
+def _arm_above_table(ctx: PlannerContext, q: np.ndarray) -> np.ndarray:
+    """(K,) bool: every arm frame of configurations q (K, n) is TABLE_CLEARANCE above the table."""
+    pos = ctx.model.point_positions(q, [(f, (0.0, 0.0, 0.0)) for f in ARM_FRAMES])
+    return (pos[..., 2] > TABLE_CLEARANCE).all(axis=1)
+
+
+def _analytic_branches(ctx: PlannerContext, t_tcp: np.ndarray) -> np.ndarray:
+    """The analytic IK branches (K, n) for a TCP pose (4, 4), wrapped, limits not applied."""
+    return kinematics_for(ctx.model).ik_branches(t_tcp @ invert_transform(ctx.model.tcp_offset))
+
+
 def ik_branches(ctx: PlannerContext, t_tcp: np.ndarray, ref: np.ndarray | None = None) -> np.ndarray:
     """IK solutions (K, n) for a TCP pose (4, 4): each analytic branch, every joint taken at its
     2pi-equivalent nearest ``ref`` (default 0) within the joint limits, with the arm above the table."""
-    kin = kinematics_for(ctx.model)
-    t_tool0 = t_tcp @ invert_transform(ctx.model.tcp_offset)
-    q = kin.ik_branches(t_tool0)
+    q = _analytic_branches(ctx, t_tcp)
     if len(q) == 0:
         return q
     q_min, q_max = ctx.q_limits
@@ -110,8 +119,7 @@ def ik_branches(ctx: PlannerContext, t_tcp: np.ndarray, ref: np.ndarray | None =
     q = q[~np.isnan(q).any(axis=1)]
     if len(q) == 0:
         return q
-    pos = ctx.model.point_positions(q, [(f, (0.0, 0.0, 0.0)) for f in ARM_FRAMES])
-    return q[(pos[..., 2] > TABLE_CLEARANCE).all(axis=1)]
+    return q[_arm_above_table(ctx, q)]
 
 
 def _members(pset: PoseSet, samples: int) -> list[tuple[float, np.ndarray]]:
@@ -140,19 +148,23 @@ def clear_of(problem_obstacles: ObstacleModel, ctx: PlannerContext, q: np.ndarra
 def nearest_branch(ctx: PlannerContext, t: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, float] | None:
     """The IK solution for TCP pose t (4, 4) nearest q (n,), and its largest joint change (rad); None when
     the pose has no valid solution (within the joint limits, the arm above the table)."""
-    kin = kinematics_for(ctx.model)
-    raw = kin.ik_branches(t @ invert_transform(ctx.model.tcp_offset))
-    if len(raw) == 0:
+    return _nearest_of(ctx, _analytic_branches(ctx, t), q)
+
+
+def _nearest_of(ctx: PlannerContext, branches: np.ndarray, q: np.ndarray, above_table: bool = False
+                ) -> tuple[np.ndarray, float] | None:
+    """Of IK branches (K, n), the 2pi-equivalent (within the joint limits) nearest q (n,), with the arm above
+    the table (``above_table``: the branches are known to be), and its largest joint change (rad)."""
+    if len(branches) == 0:
         return None
     q_min, q_max = ctx.q_limits
-    near = _nearest_equivalent(raw, np.broadcast_to(q, raw.shape), q_min, q_max)
+    near = _nearest_equivalent(branches, np.broadcast_to(q, branches.shape), q_min, q_max)
     jumps = np.where(np.isnan(near).any(axis=1), np.inf, np.abs(near - q).max(axis=1))
     # nearest first; the arm-above-table test (forward kinematics) only as far as needed
     for k in np.argsort(jumps, kind="stable"):
         if not np.isfinite(jumps[k]):
             return None
-        pos = ctx.model.point_positions(near[k][None], [(f, (0.0, 0.0, 0.0)) for f in ARM_FRAMES])
-        if (pos[..., 2] > TABLE_CLEARANCE).all():
+        if above_table or _arm_above_table(ctx, near[k][None])[0]:
             return near[k], float(jumps[k])
     return None
 
@@ -287,15 +299,11 @@ def _nominal_baseline(ctx: PlannerContext, raw: HeightMap, grasp: np.ndarray, go
     of the planned motion's ends q_pick, q_place (n,); None when either pose has no IK solution there."""
     pick = nearest_branch(ctx, grasp, q_pick)
     # the place pose's own branches are the goal set's unrotated members, solved once per worker
-    placed = [q for a, q, _ in _goal_branches(ctx, goal) if a == 0.0]
-    if pick is None or not placed:
+    placed = np.array([q for a, q, _ in _goal_branches(ctx, goal) if a == 0.0])
+    put = _nearest_of(ctx, placed, q_place, above_table=True)
+    if pick is None or put is None:
         return None
-    q_min, q_max = ctx.q_limits
-    near = _nearest_equivalent(np.array(placed), np.broadcast_to(q_place, (len(placed), len(q_place))), q_min, q_max)
-    near = near[~np.isnan(near).any(axis=1)]
-    if len(near) == 0:
-        return None
-    q0, q1 = pick[0], near[int(np.argmin(np.abs(near - q_place).max(axis=1)))]
+    q0, q1 = pick[0], put[0]
     q_lift, q_over, lift, lower = _vias(ctx, raw, q0, q1)
     return baseline_times(q0, q_lift, q_over, q1, lift, lower, ctx.cfg.v_max, ctx.cfg.a_max)
 
