@@ -110,8 +110,7 @@ class Violations:
 
     @property
     def ok(self) -> bool:
-        return (max(self.start_pos, self.goal_pos) <= POS_TOL
-                and max(self.start_angle, self.goal_angle) <= ANGLE_TOL
+        return (_on_sets(self.start_pos, self.start_angle, self.goal_pos, self.goal_angle)
                 and max(self.obstacle, self.box, self.table) <= OBSTACLE_TOL)
 
     @property
@@ -161,12 +160,23 @@ class Linearization:
     nrm: np.ndarray
 
 
+def _on_sets(start_pos: float, start_angle: float, goal_pos: float, goal_angle: float) -> bool:
+    """End-pose errors (m, rad) within the tolerances."""
+    return max(start_pos, goal_pos) <= POS_TOL and max(start_angle, goal_angle) <= ANGLE_TOL
+
+
+def _pose_errors(problem: MotionProblem, q: np.ndarray) -> tuple[np.ndarray, float, float, float, float]:
+    """The TCP pose at q[0] (4, 4) and the end waypoints' distances to their sets: start position (m) and
+    angle (rad), goal position and angle."""
+    t0 = problem.model.fk(q[0])
+    sp_, sa, _ = problem.start.errors(t0)
+    gp, ga, _ = problem.goal.errors(problem.model.fk(q[-1]))
+    return t0, sp_, sa, gp, ga
+
+
 def linearize(problem: MotionProblem, q: np.ndarray, jacobians: bool = True) -> Linearization:
     """Evaluate the nonlinear constraints at waypoints q (H+1, n) once, for the check and the next QP."""
-    t0 = problem.model.fk(q[0])
-    th = problem.model.fk(q[-1])
-    sp_, sa, _ = problem.start.errors(t0)
-    gp, ga, _ = problem.goal.errors(th)
+    t0, sp_, sa, gp, ga = _pose_errors(problem, q)
     points = (*object_points(problem.model, problem.points, problem.object_extent, t0),
               *((f, (0.0, 0.0, 0.0)) for f in problem.links))
     if jacobians:
@@ -189,9 +199,7 @@ def violations(problem: MotionProblem, q: np.ndarray) -> Violations:
 
 def poses_ok(problem: MotionProblem, q: np.ndarray) -> bool:
     """Whether the end waypoints of q (H+1, n) are on their pose sets within tolerance."""
-    sp_, sa, _ = problem.start.errors(problem.model.fk(q[0]))
-    gp, ga, _ = problem.goal.errors(problem.model.fk(q[-1]))
-    return max(sp_, gp) <= POS_TOL and max(sa, ga) <= ANGLE_TOL
+    return _on_sets(*_pose_errors(problem, q)[1:])
 
 
 @dataclass(frozen=True, eq=False)
@@ -293,23 +301,17 @@ class HorizonQP:
         n, h = problem.n, horizon
         self.nq = (h + 1) * n
         self.nx = 2 * self.nq
-        self.n_rows = problem.n_rows  # constraint rows per waypoint
         self.has_boxes = len(problem.obstacles.boxes) > 0
-        st = _structure(n, h, self.n_rows, float(problem.t_step), tuple(problem.a_max), tuple(problem.v_max),
-                        tuple(problem.q_min), tuple(problem.q_max))
-        self.eq, self.eq_pose0, self.eq_dyn_nnz = st.eq, st.eq_pose0, st.eq_dyn_nnz
-        self.n_fixed, self.in_free0, self.acc_nnz = st.n_fixed, st.in_free0, st.acc_nnz
-        self.fixed_rows, self.fixed_cols = st.fixed_rows, st.fixed_cols
-        self.obs_wp, self.obs_cols = st.obs_wp, st.obs_cols
-        self.x_l, self.x_u, self.p = st.x_l, st.x_u, st.p
+        self.st = st = _structure(n, h, problem.n_rows, float(problem.t_step), tuple(problem.a_max),
+                                  tuple(problem.v_max), tuple(problem.q_min), tuple(problem.q_max))
         # the rows a linearization writes into are this QP's own
         self.eq_data = st.eq_data.copy()
         self.fixed_data = st.fixed_data.copy()
         self.g_l, self.g_u = st.g_l.copy(), st.g_u.copy()
         self.b = np.zeros(st.n_eq)
         self.c = np.zeros(self.nx)
-        self.screened = np.zeros(len(self.obs_wp), dtype=bool)
-        self.is_link = np.tile(np.arange(self.n_rows) >= problem.n_points, h + 1)
+        self.screened = np.zeros(len(st.obs_wp), dtype=bool)
+        self.is_link = np.tile(np.arange(problem.n_rows) >= problem.n_points, h + 1)
         self._pattern_key: bytes | None = None
         self._last_pos: np.ndarray | None = None
         self._ineq: Pattern | None = None
@@ -320,11 +322,10 @@ class HorizonQP:
         """The inequality pattern with the obstacle rows ``keep`` (bool per row); cached while unchanged."""
         key = keep.tobytes()
         if key != self._pattern_key or self._ineq is None:
-            k = int(keep.sum())
-            n = self.pb.n
-            rows = np.concatenate([self.fixed_rows, self.n_fixed + np.repeat(np.arange(k), n)])
-            cols = np.concatenate([self.fixed_cols, self.obs_cols[keep].ravel()])
-            self._ineq = Pattern(rows, cols, (self.n_fixed + k, self.nx))
+            st, k = self.st, int(keep.sum())
+            rows = np.concatenate([st.fixed_rows, st.n_fixed + np.repeat(np.arange(k), self.pb.n)])
+            cols = np.concatenate([st.fixed_cols, st.obs_cols[keep].ravel()])
+            self._ineq = Pattern(rows, cols, (st.n_fixed + k, self.nx))
             self._pattern_key = key
             self._set_up = False  # a new structure: the solver sets up anew
         return self._ineq
@@ -332,18 +333,18 @@ class HorizonQP:
     def qp(self, q_k: np.ndarray, trust: float, lin: Linearization | None = None) -> QPData:
         """The QP linearized at waypoints q_k (H+1, n) with trust radius ``trust`` rad; ``lin``: the
         constraints already evaluated there (``linearize(problem, q_k)``), else they are here."""
-        pb, n, h = self.pb, self.pb.n, self.h
+        pb, st, n, h = self.pb, self.st, self.pb.n, self.h
         eq_data, b = self.eq_data, self.b
         ineq_data, g_l, g_u = self.fixed_data, self.g_l, self.g_u
         for k, (wp, pset) in enumerate(((0, pb.start), (h, pb.goal))):
             tcp, jac = pb.model.tcp_pose_and_jacobian(q_k[wp])
             a_eq, b_eq, a_free, val, lo, hi = pset.rows(tcp, jac)
-            o = self.eq_dyn_nnz + 5 * n * k
+            o = st.eq_dyn_nnz + 5 * n * k
             eq_data[o: o + 5 * n] = a_eq.ravel()
-            b[self.eq_pose0 + 5 * k: self.eq_pose0 + 5 * k + 5] = b_eq + a_eq @ q_k[wp]
-            o = self.acc_nnz + n * k
+            b[st.eq_pose0 + 5 * k: st.eq_pose0 + 5 * k + 5] = b_eq + a_eq @ q_k[wp]
+            o = st.acc_nnz + n * k
             ineq_data[o: o + n] = a_free
-            row = self.in_free0 + k
+            row = st.in_free0 + k
             g_l[row] = lo - val + a_free @ q_k[wp]
             g_u[row] = hi - val + a_free @ q_k[wp]
         if lin is None or lin.q is not q_k or lin.jac is None:
@@ -374,10 +375,10 @@ class HorizonQP:
         self._last_pos = pos
         ineq = self._rows(keep)
         data = np.concatenate([ineq_data, coef[keep].ravel()])
-        lo = np.concatenate([g_l, lower[keep] + np.einsum("mj,mj->m", coef[keep], q_k[self.obs_wp[keep]])])
+        lo = np.concatenate([g_l, lower[keep] + np.einsum("mj,mj->m", coef[keep], q_k[st.obs_wp[keep]])])
         hi = np.concatenate([g_u, np.full(int(keep.sum()), INF)])
-        x_l = self.x_l.copy()
-        x_u = self.x_u.copy()
+        x_l = st.x_l.copy()
+        x_u = st.x_u.copy()
         # the pose-set rows are the most nonlinear: the end waypoints get a tighter region
         radius = np.full((h + 1, 1), trust)
         radius[[0, h]] = min(trust, TRUST_ENDS)
@@ -385,7 +386,7 @@ class HorizonQP:
         rf = np.broadcast_to(radius, q_k.shape).ravel()
         x_l[: self.nq] = np.maximum(x_l[: self.nq], qf - rf)
         x_u[: self.nq] = np.minimum(x_u[: self.nq], qf + rf)
-        return QPData(self.p, self.c, self.eq, eq_data, b, ineq, data, lo, hi, x_l, x_u)
+        return QPData(st.p, self.c, st.eq, eq_data, b, ineq, data, lo, hi, x_l, x_u)
 
     def solve(self, q_k: np.ndarray, v_k: np.ndarray, trust: float, lin: Linearization | None = None):
         data = self.qp(q_k, trust, lin)
