@@ -161,6 +161,11 @@ class _Search:
             self.out.history.append(r)
         return r
 
+    def retimed(self, problem: MotionProblem, src: SQPResult, h: int) -> SQPResult:
+        """Run horizon h warm-started from the feasible ``src`` time-scaled to it."""
+        q0, v0 = retime(src.q, src.v, src.t_step, h, problem.t_step)
+        return self.run(problem, h, q0, v0)
+
     def bisect(self, problem: MotionProblem, best: SQPResult, lo: int, hi: int, max_runs: int = 99
                ) -> tuple[SQPResult, int]:
         """Shortest feasible horizon in (lo, hi], hi feasible with ``best``; warm starts retimed from the best.
@@ -168,8 +173,7 @@ class _Search:
         runs = 0
         while hi - lo > 1 and not self.out.timed_out and runs < max_runs:
             mid = (lo + hi) // 2
-            q0, v0 = retime(best.q, best.v, best.t_step, mid, problem.t_step)
-            r = self.run(problem, mid, q0, v0)
+            r = self.retimed(problem, best, mid)
             runs += 1
             if r.feasible:
                 hi, best = mid, r
@@ -208,7 +212,7 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
                      warm: list[tuple[np.ndarray, np.ndarray, float]] | None = None) -> SearchResult:
     """Find the shortest feasible horizon from the IK end points, within ``deadline`` (monotonic s).
 
-    The search runs on a grid COARSE times the controller's period (a QP half the size), bracketing from
+    The search runs on a grid COARSE times the controller's period (a QP COARSE times smaller), bracketing from
     the bang-bang bound of the end points, trying the bound of the first solution's own end points, and
     bisecting. The result is exact on the controller's grid (``to_controller_grid``); ``refine`` re-solves
     it there when the check finds it too close between coarse waypoints. Every feasible trajectory is kept
@@ -257,8 +261,7 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
     # try right there first, then bisect what is left
     own = math.ceil(bang_bang_time(r.q[0], r.q[-1], problem.v_max, problem.a_max) / dt)
     if lo + 1 < own < h:
-        q0, v0 = retime(r.q, r.v, r.t_step, own, dt)
-        r2 = search.run(coarse, own, q0, v0)
+        r2 = search.retimed(coarse, r, own)
         if r2.feasible:
             # below its own end points' bound a trajectory cannot go; other end points rarely gain a step
             r, h, lo = r2, own, own - 1
@@ -267,8 +270,7 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
             # the optimum is usually a few percent above that bound: look there before halving the gap
             near = max(own + 1, math.ceil(own * GALLOP))
             if near < h:
-                q0, v0 = retime(r.q, r.v, r.t_step, near, dt)
-                r3 = search.run(coarse, near, q0, v0)
+                r3 = search.retimed(coarse, r, near)
                 if r3.feasible:
                     r, h = r3, near
                 else:
