@@ -40,6 +40,12 @@ class HeightMap:
         ys = self.origin[1] + np.arange(ny) * self.cell
         return np.meshgrid(xs, ys)
 
+    def crop(self, window: tuple[slice, slice]) -> HeightMap:
+        """The cells of ``window`` (row and column slices, with starts) as a map of their own."""
+        rows, cols = window
+        origin = self.origin + np.array([cols.start, rows.start]) * self.cell
+        return HeightMap(origin, self.cell, self.z[window], self.observed[window])
+
     def index(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Nearest cell of points xy (..., 2): (iy, ix, inside)."""
         f = (xy - self.origin) / self.cell

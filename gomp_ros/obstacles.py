@@ -175,15 +175,11 @@ def picked_region(raw: HeightMap, grasp: np.ndarray, jaw_half_width: float) -> n
     """
     mask = np.zeros(raw.shape, dtype=bool)
     f = (grasp[:2, 3] - raw.origin) / raw.cell
-    r = int(np.ceil(OBJECT_RADIUS / raw.cell)) + 3
-    ny, nx = raw.shape
-    y0, y1 = max(0, int(np.floor(f[1])) - r), min(ny, int(np.ceil(f[1])) + r + 1)
-    x0, x1 = max(0, int(np.floor(f[0])) - r), min(nx, int(np.ceil(f[0])) + r + 1)
-    if y0 >= y1 or x0 >= x1:
+    cell = (slice(int(np.floor(f[1])), int(np.ceil(f[1])) + 1), slice(int(np.floor(f[0])), int(np.ceil(f[0])) + 1))
+    disk = _grow(cell, int(np.ceil(OBJECT_RADIUS / raw.cell)) + 3, raw.shape)
+    if disk[0].start >= disk[0].stop or disk[1].start >= disk[1].stop:
         return mask
-    origin = raw.origin + np.array([x0, y0]) * raw.cell
-    sub = HeightMap(origin, raw.cell, raw.z[y0:y1, x0:x1], raw.observed[y0:y1, x0:x1])
-    mask[y0:y1, x0:x1] = _picked_region_on(sub, grasp, jaw_half_width)
+    mask[disk] = _picked_region_on(raw.crop(disk), grasp, jaw_half_width)
     return mask
 
 
@@ -264,14 +260,17 @@ def _support(cell: float) -> int:
     return (int(np.ceil(DILATE_FAR / cell)) + int(round(SMOOTH / cell)) + int(round(2 * EDGE / cell)) + 2)
 
 
+def _grow(window: tuple[slice, slice], grow: int, shape: tuple[int, int]) -> tuple[slice, slice]:
+    """``window`` (row and column slices) grown by ``grow`` cells on every side, clipped to a map of shape."""
+    return tuple(slice(max(0, w.start - grow), min(n, w.stop + grow)) for w, n in zip(window, shape, strict=True))
+
+
 def _window(mask: np.ndarray, grow: int) -> tuple[slice, slice] | None:
     """Bounding box of mask's cells grown by ``grow`` cells, clipped to the map (None when mask is empty)."""
     ys, xs = np.nonzero(mask)
     if len(ys) == 0:
         return None
-    ny, nx = mask.shape
-    return (slice(max(0, ys.min() - grow), min(ny, ys.max() + grow + 1)),
-            slice(max(0, xs.min() - grow), min(nx, xs.max() + grow + 1)))
+    return _grow((slice(ys.min(), ys.max() + 1), slice(xs.min(), xs.max() + 1)), grow, mask.shape)
 
 
 def build_obstacles(base: HeightMap, region: np.ndarray, grasp: np.ndarray, caps: np.ndarray,
@@ -302,15 +301,9 @@ def build_obstacles(base: HeightMap, region: np.ndarray, grasp: np.ndarray, caps
     window = (0, 0)
     if inner is not None:
         # the window, computed on a crop that reaches the filters' support further (exact inside it)
-        ny, nx = base.shape
-        grow = _support(base.cell)
-        crop = (slice(max(0, inner[0].start - grow), min(ny, inner[0].stop + grow)),
-                slice(max(0, inner[1].start - grow), min(nx, inner[1].stop + grow)))
-        inside = (slice(inner[0].start - crop[0].start, inner[0].stop - crop[0].start),
-                  slice(inner[1].start - crop[1].start, inner[1].stop - crop[1].start))
-        origin = base.origin + np.array([crop[1].start, crop[0].start]) * base.cell
-        sub = HeightMap(origin, base.cell, base.z[crop], base.observed[crop])
-        z_maps, z_guides = _envelope_maps(sub, region[crop], zone[crop], caps, clearance, lowest)
+        crop = _grow(inner, _support(base.cell), base.shape)
+        inside = tuple(slice(i.start - c.start, i.stop - c.start) for i, c in zip(inner, crop, strict=True))
+        z_maps, z_guides = _envelope_maps(base.crop(crop), region[crop], zone[crop], caps, clearance, lowest)
         maps = z_maps[(slice(None), *inside)]
         guides = z_guides[(slice(None), *inside)]
         window = (inner[0].start, inner[1].start)
