@@ -59,22 +59,27 @@ def run_scene(spec, seed: int, budget: float | None, solver: str | None, workers
                cfg.grasp_rotation_limit, cfg.place_rotation_limit, cfg.gripper_half_width, cfg.finger_length).ok
         for c in ok)
     times = [c.planning_time for c in out.candidates]
+    return {
+        "scene": spec.name, **figures(times, ok), "scene t": f"{wall:.2f}",
+        "chosen": f"{out.best.duration:.3f}" if out.best else "-", "truth ok": f"{truth_ok}/{len(ok)}",
+        "_times": times, "_ok": ok,
+    }
+
+
+def figures(times: list[float], ok: list) -> dict[str, str]:
+    """The columns over candidates: counts, planning times, motion times and the medians of the ratios."""
 
     def med(xs: list[float]) -> float:
         return statistics.median(xs) if xs else float("nan")
 
     return {
-        "scene": spec.name, "cands": len(out.candidates), "ok": f"{len(ok)}/{len(out.candidates)}",
+        "cands": str(len(times)), "ok": f"{len(ok)}/{len(times)}",
         "t/cand med": f"{med(times):.3f}", "t/cand p90": f"{np.percentile(times, 90):.3f}",
-        "scene t": f"{wall:.2f}",
         "motion mean": f"{statistics.fmean([c.duration for c in ok]):.3f}" if ok else "-",
-        "chosen": f"{out.best.duration:.3f}" if out.best else "-",
         "x UR default": f"{med([c.baseline_duration / c.duration for c in ok]):.2f}",
         "x limits": f"{med([c.baseline_limits_duration / c.duration for c in ok]):.2f}",
         "x own ends": f"{med([c.baseline_own_ends_duration / c.duration for c in ok]):.2f}",
         "/ bound": f"{med([c.duration / c.lower_bound for c in ok]):.3f}",
-        "truth ok": f"{truth_ok}/{len(ok)}",
-        "_times": times, "_ok": ok, "_out": out,
     }
 
 
@@ -107,15 +112,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{row['scene']}: {row['ok']} planned, scene {row['scene t']} s", file=sys.stderr, flush=True)
     all_times = [t for r in rows for t in r["_times"]]
     all_ok = [c for r in rows for c in r["_ok"]]
-    total = {"scene": "ALL", "cands": len(all_times), "ok": f"{len(all_ok)}/{len(all_times)}",
-             "t/cand med": f"{statistics.median(all_times):.3f}",
-             "t/cand p90": f"{np.percentile(all_times, 90):.3f}", "scene t": "", "motion mean":
-             f"{statistics.fmean([c.duration for c in all_ok]):.3f}" if all_ok else "-", "chosen": "",
-             "x UR default": f"{statistics.median([c.baseline_duration / c.duration for c in all_ok]):.2f}",
-             "x limits": f"{statistics.median([c.baseline_limits_duration / c.duration for c in all_ok]):.2f}",
-             "x own ends": f"{statistics.median([c.baseline_own_ends_duration / c.duration for c in all_ok]):.2f}",
-             "/ bound": f"{statistics.median([c.duration / c.lower_bound for c in all_ok]):.3f}",
-             "truth ok": ""}
+    total = {"scene": "ALL", **figures(all_times, all_ok), "scene t": "", "chosen": "", "truth ok": ""}
     print(f"gomp_ros benchmark, {datetime.date.today()}, {platform.machine()} {platform.processor() or ''}, "
           f"python {platform.python_version()}")
     print(table([*rows, total]))
