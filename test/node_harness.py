@@ -7,10 +7,8 @@ test talks to it through one rclpy client node, in a context of its own, spun by
 from __future__ import annotations
 
 import os
-import shutil
 import signal
 import subprocess
-import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -18,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 import rclpy
+from helpers import console_script
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import SetParametersResult
 from rcl_interfaces.srv import GetParameters, SetParameters
@@ -32,12 +31,7 @@ NODE = "gomp_planner"
 
 def planner_exe() -> str:
     """The ``gomp_planner`` console script of the interpreter running the tests (the repo venv)."""
-    exe = Path(sys.executable).parent / "gomp_planner"
-    if exe.is_file():
-        return str(exe)
-    found = shutil.which("gomp_planner")
-    assert found, f"gomp_planner console script not found next to {sys.executable} nor on PATH"
-    return found
+    return console_script("gomp_planner")
 
 
 def node_env() -> dict[str, str]:

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
+from helpers import with_boxes
 
 from gomp_ros.config import PlannerConfig
 from gomp_ros.geometry import pose_to_matrix
@@ -68,15 +69,6 @@ def not_planned(c: CandidateOutcome, *statuses: Status) -> None:
     assert not c.ok and c.trajectory is None
     assert c.message
     assert c.duration == 0.0
-
-
-def with_boxes(cfg: PlannerConfig, boxes: np.ndarray) -> PlannerConfig:
-    """cfg with ``boxes`` (K, 6) added to its ``obstacles.boxes`` parameter."""
-    values = dict(cfg.extra)
-    values["obstacles.boxes"] = [float(b) for b in np.concatenate([cfg.boxes.ravel(), np.ravel(boxes)])]
-    out = PlannerConfig.from_params(values)
-    assert len(out.boxes) == len(cfg.boxes) + len(np.reshape(boxes, (-1, 6)))
-    return out
 
 
 # --- every candidate of the scene ----------------------------------------------------------------------------

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
+from helpers import with_boxes
 
 from gomp_ros.config import PlannerConfig
 from gomp_ros.geometry import pose_to_matrix
@@ -81,15 +82,6 @@ def alive(pid: int) -> bool:
 
 def deadline(seconds: float = BUDGET) -> float:
     return time.monotonic() + seconds
-
-
-def with_boxes(cfg: PlannerConfig, boxes: np.ndarray) -> PlannerConfig:
-    """cfg with ``boxes`` (K, 6) added to its ``obstacles.boxes`` parameter."""
-    values = dict(cfg.extra)
-    values["obstacles.boxes"] = [float(b) for b in np.concatenate([cfg.boxes.ravel(), np.ravel(boxes)])]
-    out = PlannerConfig.from_params(values)
-    assert len(out.boxes) == len(cfg.boxes) + len(np.reshape(boxes, (-1, 6)))
-    return out
 
 
 # --- planning through the pool --------------------------------------------------------------------------------

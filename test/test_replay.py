@@ -11,9 +11,7 @@ from __future__ import annotations
 
 import json
 import math
-import shutil
 import subprocess
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -21,6 +19,7 @@ from typing import Any
 import numpy as np
 import pytest
 import yaml
+from helpers import console_script
 from scipy.spatial.transform import Rotation
 
 from gomp_ros.bagio import BagWriter, bag_info, make_typestore, read_bag
@@ -48,18 +47,8 @@ RUN_TIMEOUT = 240  # s per gomp_replay run
 MS = 10**6
 
 
-def _replay_exe() -> str:
-    """The ``gomp_replay`` console script of the interpreter running the tests (the repo venv)."""
-    exe = Path(sys.executable).parent / "gomp_replay"
-    if exe.is_file():
-        return str(exe)
-    found = shutil.which("gomp_replay")
-    assert found, f"gomp_replay console script not found next to {sys.executable} nor on PATH"
-    return found
-
-
 def run_replay(in_bag: Path, out_bag: Path, params: Path | None) -> subprocess.CompletedProcess[str]:
-    cmd = [_replay_exe(), str(in_bag), str(out_bag)]
+    cmd = [console_script("gomp_replay"), str(in_bag), str(out_bag)]
     if params is not None:
         cmd += ["--params-file", str(params)]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=RUN_TIMEOUT, check=False)
