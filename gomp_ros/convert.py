@@ -14,6 +14,7 @@ import numpy as np
 
 from gomp_ros.config import PlannerConfig
 from gomp_ros.geometry import matrix_to_quat, pose_to_matrix, quat_to_matrix
+from gomp_ros.request import PlanRequest
 from gomp_ros.results import CandidateOutcome, InvalidInput, PlanOutcome, Trajectory
 
 MsgTypes = Callable[[str], Any]
@@ -113,6 +114,19 @@ def grasps_from_pose_array(msg: Any, cfg: PlannerConfig) -> list[np.ndarray | In
         except InvalidInput as exc:
             out.append(exc)
     return out
+
+
+def plan_request(depth: Any, info: Any, grasps: Any, cfg: PlannerConfig, place: Any = None) -> PlanRequest:
+    """A PlanRequest from an Image, its CameraInfo, a PoseArray of candidates and a PoseStamped place (None:
+    the ``place.pose`` parameter); InvalidInput when the scene itself is unusable."""
+    image = depth_from_image(depth)
+    k = intrinsics(info, image.shape)
+    candidates = grasps_from_pose_array(grasps, cfg)
+    if place is None:
+        place_t = pose_to_matrix(cfg.place_pose)
+    else:
+        place_t = frame_transform(place.header.frame_id, cfg) @ pose_matrix(place.pose, "place pose")
+    return PlanRequest(image, k, pose_to_matrix(cfg.camera_pose), candidates, place_t)
 
 
 def _pose_msg(t: np.ndarray | None, types: MsgTypes) -> Any:

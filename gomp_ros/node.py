@@ -33,17 +33,7 @@ from visualization_msgs.msg import MarkerArray
 from gomp_interfaces.msg import PlanResult
 from gomp_interfaces.srv import PlanPick
 from gomp_ros.config import PlannerConfig
-from gomp_ros.convert import (
-    depth_from_image,
-    frame_transform,
-    grasps_from_pose_array,
-    intrinsics,
-    plan_result_msg,
-    pose_matrix,
-    stamp_ns,
-    trajectory_msg,
-)
-from gomp_ros.geometry import pose_to_matrix
+from gomp_ros.convert import plan_request, plan_result_msg, stamp_ns, trajectory_msg
 from gomp_ros.markers import plan_markers
 from gomp_ros.params import NODE_NAME, ParameterError, validate
 from gomp_ros.pool import PlannerPool
@@ -185,14 +175,7 @@ class GompPlanner(Node):
             info, _ = self.info.get()
             if info is None:
                 raise InvalidInput(f"no camera_info received on {TOPIC_INFO}")
-        image = depth_from_image(depth)
-        k = intrinsics(info, image.shape)
-        candidates = grasps_from_pose_array(grasps, cfg)
-        if place is None:
-            place_t = pose_to_matrix(cfg.place_pose)
-        else:
-            place_t = frame_transform(place.header.frame_id, cfg) @ pose_matrix(place.pose, "place pose")
-        return PlanRequest(image, k, pose_to_matrix(cfg.camera_pose), candidates, place_t)
+        return plan_request(depth, info, grasps, cfg, place)
 
     def _handle(self, grasps: Any, depth: Any, info: Any, place: Any, budget: float, execute: bool,
                 arrival: float) -> PlanResult:

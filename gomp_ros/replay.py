@@ -17,15 +17,7 @@ from typing import Any
 
 from gomp_ros.bagio import BagError, BagWriter, bag_info, make_typestore, read_bag
 from gomp_ros.config import PlannerConfig
-from gomp_ros.convert import (
-    depth_from_image,
-    grasps_from_pose_array,
-    intrinsics,
-    plan_result_msg,
-    stamp_ns,
-    trajectory_msg,
-)
-from gomp_ros.geometry import pose_to_matrix
+from gomp_ros.convert import plan_request, plan_result_msg, stamp_ns, trajectory_msg
 from gomp_ros.params import ParameterError, load_params_file
 from gomp_ros.pool import PlannerPool
 from gomp_ros.request import PlanRequest, failed, plan
@@ -56,10 +48,7 @@ def build_request(depth_msg: Any, info_msg: Any, grasps_msg: Any, cfg: PlannerCo
         raise InvalidInput("no depth image was recorded before this request")
     if info_msg is None:
         raise InvalidInput("no camera_info was recorded before this request")
-    depth = depth_from_image(depth_msg)
-    k = intrinsics(info_msg, depth.shape)
-    grasps = grasps_from_pose_array(grasps_msg, cfg)
-    return PlanRequest(depth, k, pose_to_matrix(cfg.camera_pose), grasps, pose_to_matrix(cfg.place_pose))
+    return plan_request(depth_msg, info_msg, grasps_msg, cfg)
 
 
 def summary_line(index: int, stamp: int, outcome: PlanOutcome) -> str:
