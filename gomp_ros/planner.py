@@ -108,14 +108,14 @@ def _analytic_branches(ctx: PlannerContext, t_tcp: np.ndarray) -> np.ndarray:
     return kinematics_for(ctx.model).ik_branches(t_tcp @ invert_transform(ctx.model.tcp_offset))
 
 
-def ik_branches(ctx: PlannerContext, t_tcp: np.ndarray, ref: np.ndarray | None = None) -> np.ndarray:
+def ik_branches(ctx: PlannerContext, t_tcp: np.ndarray) -> np.ndarray:
     """IK solutions (K, n) for a TCP pose (4, 4): each analytic branch, every joint taken at its
-    2pi-equivalent nearest ``ref`` (default 0) within the joint limits, with the arm above the table."""
+    2pi-equivalent nearest 0 within the joint limits, with the arm above the table."""
     q = _analytic_branches(ctx, t_tcp)
     if len(q) == 0:
         return q
     q_min, q_max = ctx.q_limits
-    q = _nearest_equivalent(q, np.zeros_like(q) if ref is None else ref, q_min, q_max)
+    q = _nearest_equivalent(q, np.zeros_like(q), q_min, q_max)
     q = q[~np.isnan(q).any(axis=1)]
     if len(q) == 0:
         return q
