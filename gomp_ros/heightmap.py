@@ -134,20 +134,21 @@ def build_height_map(depth: np.ndarray, k: np.ndarray, cam_pose: np.ndarray, cel
     np.maximum.at(z, (iy[keep], ix[keep]), pts[keep, 2])
     observed = np.isfinite(z)
     z = _fill_unobserved(z, observed)
-    bound = _visibility_bound(pts, cam_pose[:3, 3], lo, cell, z.shape, float(z.max()), wanted=~observed)
+    bound = _visibility_bound(pts, cam_pose[:3, 3], lo, cell, ~observed, float(z.max()))
     z = np.where(observed, z, np.minimum(z, bound))
     return HeightMap(lo.copy(), cell, np.maximum(z, FLOOR_Z), observed)
 
 
-def _visibility_bound(pts: np.ndarray, eye: np.ndarray, lo: np.ndarray, cell: float, shape: tuple[int, int],
-                      z_top: float, max_rays: int = 20000, wanted: np.ndarray | None = None) -> np.ndarray:
+def _visibility_bound(pts: np.ndarray, eye: np.ndarray, lo: np.ndarray, cell: float, wanted: np.ndarray,
+                      z_top: float, max_rays: int = 20000) -> np.ndarray:
     """Upper bound on each cell's height from free space: every ray from the camera to a sensed point
     passed above the cells under it (space carving). +inf where no ray passed.
 
     pts: (N, 3) sensed points, eye: (3,) camera centre, both base_link m. Only ray samples below
     ``z_top`` (the highest sensed cell) can bound anything. wanted: (ny, nx) bool, the cells whose bound is
-    needed (default all; the others stay +inf).
+    needed (the others stay +inf).
     """
+    shape = wanted.shape
     bound = np.full(shape, np.inf)
     if len(pts) > max_rays:
         pts = pts[:: int(np.ceil(len(pts) / max_rays))]
@@ -176,8 +177,7 @@ def _visibility_bound(pts: np.ndarray, eye: np.ndarray, lo: np.ndarray, cell: fl
     iy = np.rint(cy[ray] + k * sy[ray]).astype(np.int64)
     ok = (ix >= 0) & (ix < shape[1]) & (iy >= 0) & (iy < shape[0])
     flat = iy * shape[1] + ix
-    if wanted is not None:
-        ok &= wanted.ravel()[np.where(ok, flat, 0)]
+    ok &= wanted.ravel()[np.where(ok, flat, 0)]
     ray, k = ray[ok], k[ok]
     np.minimum.at(bound.ravel(), flat[ok], start[ray, 2] + k * slope[ray, 2])
     return bound
