@@ -1,8 +1,15 @@
 """Worker processes that plan candidates in parallel; started once, model loaded once per worker.
 
-Each worker has its own task queue, so the parent always knows which candidate a worker holds: a worker
-that dies is replaced and its candidate reported as WORKER_FAILED, the others go on. Processes are
-started with 'spawn' (never fork a process that may run DDS threads).
+Each worker has its own task queue, so the parent always knows which candidates a worker holds: a worker
+that dies is replaced and the candidate it was planning reported as WORKER_FAILED (the ones queued behind
+it go to the others), the others go on. Processes are started with 'spawn' (never fork a process that may
+run DDS threads).
+
+A worker never waits idle between two candidates of a request: while enough candidates are left, each
+holds the next one queued behind the one it plans, and after an answer it polls for the next task for a
+few milliseconds before blocking. On this project's machines a process that sleeps even 0.2 ms between
+candidates plans the next one 15-20 % slower (measured: the same candidates, the same process, with and
+without a sleep between them).
 """
 
 from __future__ import annotations
@@ -29,6 +36,8 @@ log = logging.getLogger(__name__)
 GRACE = 0.05  # s past the deadline to collect answers from workers that are finishing
 THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 MIN_SHARE = 0.12  # s, the least a candidate is given (a typical plan): better some planned than all cut
+QUEUE = 2  # candidates a worker holds while more are pending than workers: the one it plans, the next
+SPIN = 0.005  # s a worker polls for its next task before it blocks
 
 
 @dataclass(frozen=True)
@@ -37,7 +46,8 @@ class Task:
     index: int
     grasp: np.ndarray  # (4, 4)
     place: np.ndarray  # (4, 4)
-    deadline: float  # time.monotonic()
+    deadline: float  # time.monotonic(), the request's
+    share: float  # s, the most this candidate may take from when its worker starts it
 
 
 def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
@@ -53,6 +63,7 @@ def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
     maps: dict[int, HeightMap] = {}
     while True:
         try:
+            _spin_until_readable(conn, SPIN)
             item = conn.recv()
         except (EOFError, OSError):
             return  # the parent is gone
@@ -68,14 +79,22 @@ def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
             continue
         task: Task = payload
         t0 = time.perf_counter()
+        deadline = min(task.deadline, time.monotonic() + task.share)
         try:
-            out = plan_candidate(ctx, maps[task.request], task.index, task.grasp, task.place, task.deadline)
+            out = plan_candidate(ctx, maps[task.request], task.index, task.grasp, task.place, deadline)
         except Exception as exc:  # a bug must cost one candidate, not the request
             log.error("candidate %d failed: %s", task.index, traceback.format_exc())
             out = CandidateOutcome(index=task.index, status=Status.WORKER_FAILED,
                                    message=f"planner error: {type(exc).__name__}: {exc}",
                                    planning_time=time.perf_counter() - t0)
         conn.send(("done", task.request, out))
+
+
+def _spin_until_readable(conn: Connection, seconds: float) -> None:
+    """Poll ``conn`` without sleeping for up to ``seconds`` (then the caller's recv blocks)."""
+    end = time.perf_counter() + seconds
+    while not conn.poll() and time.perf_counter() < end:
+        pass
 
 
 @contextlib.contextmanager
@@ -101,7 +120,7 @@ class _Worker:
         with _one_thread_per_worker():
             self.proc.start()
         child.close()
-        self.busy: Task | None = None
+        self.held: list[Task] = []  # sent and not answered, in the order the worker takes them
         self.ready = False
         self.map_request = -1
         self.cfg_version = cfg_version
@@ -167,7 +186,7 @@ class PlannerPool:
         out: dict[int, CandidateOutcome] = dict(skip or {})
         pending = [i for i, g in enumerate(grasps) if g is not None and i not in out]
         pending.reverse()
-        while pending or any(w.busy is not None for w in self._workers):
+        while pending or any(w.held for w in self._workers):
             self._assign(req, hmap, pending, grasps, place, deadline)
             timeout = deadline + GRACE - time.monotonic()
             if timeout <= 0:
@@ -180,58 +199,66 @@ class PlannerPool:
                 try:
                     kind, r, outcome = conn.recv()
                 except (EOFError, OSError):
-                    self._replace(w, req, out)
+                    self._replace(w, req, out, pending)
                     continue
                 if kind == "ready":
                     w.ready = True
                     continue
-                if w.busy is not None and w.busy.request == r and w.busy.index == outcome.index:
-                    w.busy = None
+                w.held = [t for t in w.held if (t.request, t.index) != (r, outcome.index)]
                 if r == req:
                     out[outcome.index] = outcome
                     if on_result is not None:
                         on_result(outcome)
             for w in list(self._workers):
                 if not w.proc.is_alive() and not w.conn.poll():
-                    self._replace(w, req, out)
+                    self._replace(w, req, out, pending)
         for i in pending:
             out[i] = CandidateOutcome(index=i, status=Status.TIMED_OUT, message="not started before the deadline")
         for w in self._workers:
-            if w.busy is not None and w.busy.request == req and w.busy.index not in out:
-                out[w.busy.index] = CandidateOutcome(index=w.busy.index, status=Status.TIMED_OUT,
-                                                     message="still planning at the deadline")
+            for t in w.held:
+                if t.request == req and t.index not in out:
+                    out[t.index] = CandidateOutcome(index=t.index, status=Status.TIMED_OUT,
+                                                    message="still planning at the deadline")
         return [out[i] for i in range(len(grasps))]
 
     def _assign(self, req: int, hmap: HeightMap, pending: list[int], grasps: Sequence[np.ndarray | None],
                 place: np.ndarray, deadline: float) -> None:
-        for w in self._workers:
-            if not pending:
-                return
-            if w.busy is not None or not w.proc.is_alive():
-                continue
-            if w.map_request != req:
-                new_cfg = self.cfg if w.cfg_version != self._cfg_version else None
-                if not w.send(("map", (req, hmap, new_cfg))):
-                    continue
-                w.map_request, w.cfg_version = req, self._cfg_version
-            # a fair share of what is left, so one slow candidate cannot starve the others; each stops
-            # at its share with the best trajectory it has
-            now = time.monotonic()
-            share = (deadline - now) * self.size / max(1, len(pending))
-            task = Task(req, pending[-1], grasps[pending[-1]], place, min(deadline, now + max(share, MIN_SHARE)))
-            if w.send(("task", task)):
-                pending.pop()
-                w.busy = task
+        # first every free worker one candidate, then (while more are left than workers) one queued each
+        for depth in range(1, QUEUE + 1):
+            for w in self._workers:
+                if not pending or (depth > 1 and len(pending) <= self.size):
+                    return
+                if len(w.held) < depth and w.proc.is_alive():
+                    self._send_task(w, req, hmap, pending, grasps, place, deadline)
 
-    def _replace(self, w: _Worker, req: int, out: dict[int, CandidateOutcome]) -> None:
-        """A dead worker: report the candidate it held and start a new one in its place."""
+    def _send_task(self, w: _Worker, req: int, hmap: HeightMap, pending: list[int],
+                   grasps: Sequence[np.ndarray | None], place: np.ndarray, deadline: float) -> None:
+        """Send worker ``w`` the next pending candidate (and the request's map first, once)."""
+        if w.map_request != req:
+            new_cfg = self.cfg if w.cfg_version != self._cfg_version else None
+            if not w.send(("map", (req, hmap, new_cfg))):
+                return
+            w.map_request, w.cfg_version = req, self._cfg_version
+        # a fair share of what is left, so one slow candidate cannot starve the others; each stops at its
+        # share (counted from when its worker starts it) with the best trajectory it has
+        share = (deadline - time.monotonic()) * self.size / max(1, len(pending))
+        task = Task(req, pending[-1], grasps[pending[-1]], place, deadline, max(share, MIN_SHARE))
+        if w.send(("task", task)):
+            pending.pop()
+            w.held.append(task)
+
+    def _replace(self, w: _Worker, req: int, out: dict[int, CandidateOutcome], pending: list[int]) -> None:
+        """A dead worker: report the candidate it was planning, give back the ones queued behind it, and
+        start a new worker in its place."""
         if w not in self._workers:
             return
         w.proc.join(1.0)
-        if w.busy is not None and w.busy.request == req:
-            out[w.busy.index] = CandidateOutcome(
-                index=w.busy.index, status=Status.WORKER_FAILED,
+        mine = [t for t in w.held if t.request == req and t.index not in out]
+        if mine:
+            out[mine[0].index] = CandidateOutcome(
+                index=mine[0].index, status=Status.WORKER_FAILED,
                 message=f"worker process died (exit code {w.proc.exitcode}); it was replaced")
+            pending.extend(t.index for t in reversed(mine[1:]))  # queued behind it: planned by the others
         k = self._workers.index(w)
         log.warning("worker %d died with exit code %s; starting a new one", k, w.proc.exitcode)
         w.conn.close()

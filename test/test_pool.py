@@ -110,6 +110,18 @@ def test_same_results_as_in_process(pool: PlannerPool, scene: Scene, in_process:
     assert pool.restarts == 0
 
 
+def test_each_worker_holds_its_next_candidate_while_enough_are_left(pool: PlannerPool, scene: Scene) -> None:
+    grasps = scene.grasps * 3  # 12 candidates on two workers
+    held: list[list[int]] = []
+    out = pool.plan(scene.raw, grasps, scene.place, deadline(),
+                    on_result=lambda c: held.append(sorted(len(w.held) for w in pool._workers)))
+    assert [c.status for c in out] == [Status.SUCCESS] * 12
+    # at the first answer the worker that gave it is already on its queued candidate, the other one
+    # holds the candidate it plans and the next
+    assert held[0] == [1, 2]
+    assert max(max(h) for h in held) == 2  # never more than the one planned and the next
+
+
 def test_skipped_candidates_are_passed_through(pool: PlannerPool, scene: Scene,
                                                in_process: list[CandidateOutcome]) -> None:
     bad = CandidateOutcome(index=1, status=Status.INVALID_INPUT, message="grasp pose has a NaN")
