@@ -89,17 +89,17 @@ class ObstacleModel:
         # across the edge of its free cells would invent a slope there (at the grasp, a fingertip one
         # cell from a neighbour would look buried)
         r = self._at(self.req, self.shared_req, p, np.rint(fy).astype(int), np.rint(fx).astype(int))
-        z, zs = self.guide, self.shared_guide
-        z00, z01 = self._at(z, zs, p, iy, ix), self._at(z, zs, p, iy, ix + 1)
-        z10, z11 = self._at(z, zs, p, iy + 1, ix), self._at(z, zs, p, iy + 1, ix + 1)
+        # the guide's four cells around each point in one lookup: (iy, ix), (iy, ix+1), (iy+1, ix), (iy+1, ix+1)
+        dy, dx = np.array([0, 0, 1, 1]), np.array([0, 1, 0, 1])
+        grow = (4, *(1,) * iy.ndim)
+        z00, z01, z10, z11 = self._at(self.guide, self.shared_guide, p, iy + dy.reshape(grow),
+                                      ix + dx.reshape(grow))
         gx = ((1 - ty) * (z01 - z00) + ty * (z11 - z10)) / self.cell
         gy = ((1 - tx) * (z10 - z00) + tx * (z11 - z01)) / self.cell
         inside = (f[..., 0] >= 0) & (f[..., 0] <= nx - 1) & (f[..., 1] >= 0) & (f[..., 1] <= ny - 1)
-        g = np.stack([gx, gy], axis=-1)
         # a wall's slope is a poor linear model over a step: cap it so steps stay sane
-        norm = np.linalg.norm(g, axis=-1, keepdims=True)
-        g = g * np.minimum(1.0, MAX_SLOPE / np.maximum(norm, 1e-12))
-        g = np.where(inside[..., None], g, 0.0)
+        cap = np.where(inside, np.minimum(1.0, MAX_SLOPE / np.maximum(np.sqrt(gx * gx + gy * gy), 1e-12)), 0.0)
+        g = np.stack([gx * cap, gy * cap], axis=-1)
         r = np.where(inside, r, FLOOR_Z + self.clearance)
         return r, g
 

@@ -22,14 +22,17 @@ class Pattern:
     """CSC structure of a COO pattern (rows, cols) with no duplicates; ``csc(data)`` builds the matrix."""
 
     def __init__(self, rows: np.ndarray, cols: np.ndarray, shape: tuple[int, int]) -> None:
-        tag = np.arange(1, len(rows) + 1, dtype=float)
-        m = sp.csc_matrix((tag, (rows, cols)), shape=shape)
-        m.sort_indices()
-        if m.nnz != len(rows):
+        rows = np.asarray(rows, dtype=np.int64)
+        cols = np.asarray(cols, dtype=np.int64)
+        if len(rows) and (rows.min() < 0 or rows.max() >= shape[0] or cols.min() < 0 or cols.max() >= shape[1]):
+            raise ValueError(f"a QP pattern entry is outside its shape {shape}")
+        # CSC order: by column, then row; perm[k] is the COO entry at CSC position k
+        self.perm = np.lexsort((rows, cols))
+        r, c = rows[self.perm], cols[self.perm]
+        if np.any((r[1:] == r[:-1]) & (c[1:] == c[:-1])):
             raise ValueError("duplicate entries in a QP pattern")
-        self.perm = m.data.astype(np.int64) - 1
-        self.indices = m.indices.copy()
-        self.indptr = m.indptr.copy()
+        self.indices = r.astype(np.int32)
+        self.indptr = np.concatenate([[0], np.cumsum(np.bincount(c, minlength=shape[1]))]).astype(np.int32)
         self.shape = shape
 
     def csc(self, data: np.ndarray) -> sp.csc_matrix:
@@ -54,6 +57,11 @@ class QPData:
     g_u: np.ndarray
     x_l: np.ndarray
     x_u: np.ndarray
+    p_upper: bool = False  # p holds only its upper triangle already (sorted CSC)
+
+    def objective_upper(self) -> sp.csc_matrix:
+        """P's upper triangle, as the solvers take it."""
+        return self.p if self.p_upper else sp.triu(self.p, format="csc")
 
 
 @dataclass(frozen=True)
@@ -108,7 +116,7 @@ class OSQPSolver:
         self._pattern = Pattern(rows, cols, (ne + ni + n, n))
         data, lo, hi = self._stack(qp)
         self._solver = osqp.OSQP()
-        self._solver.setup(sp.triu(qp.p, format="csc"), qp.c, self._pattern.csc(data), lo, hi,
+        self._solver.setup(qp.objective_upper(), qp.c, self._pattern.csc(data), lo, hi,
                            **self.settings)
         self._y = None
 
@@ -163,7 +171,7 @@ class PIQPSolver:
         # condensed KKT system (equalities and inequalities folded into the banded Hessian) factors faster
         st.preconditioner_iter = PIQP_PRECONDITIONER_ITER
         st.kkt_solver = piqp.KKTSolver.sparse_ldlt_cond
-        self._solver.setup(sp.triu(qp.p, format="csc"), qp.c, qp.eq.csc(qp.eq_data), qp.b,
+        self._solver.setup(qp.objective_upper(), qp.c, qp.eq.csc(qp.eq_data), qp.b,
                            qp.ineq.csc(qp.ineq_data), _clip(qp.g_l), _clip(qp.g_u), _clip(qp.x_l),
                            _clip(qp.x_u))
 

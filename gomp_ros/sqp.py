@@ -222,7 +222,7 @@ class _Structure:
     g_u: np.ndarray
     x_l: np.ndarray
     x_u: np.ndarray
-    p: sp.csc_matrix
+    p: sp.csc_matrix  # the objective's upper triangle
     obs_wp: np.ndarray
     obs_cols: np.ndarray
 
@@ -277,11 +277,9 @@ def _structure(n: int, h: int, n_rows: int, dt: float, a_max: tuple, v_max: tupl
     vmax = np.tile(np.asarray(v_max) * LIMIT_MARGIN, h + 1)
     x_l = np.concatenate([np.tile(q_min, h + 1), -vmax])
     x_u = np.concatenate([np.tile(q_max, h + 1), vmax])
-    # objective: sum over joints of ((v_{i+1} - v_i) / (a dt))^2
-    d = sp.diags([-np.ones(h), np.ones(h)], [0, 1], shape=(h, h + 1))
-    w = sp.diags(1.0 / (a * dt) ** 2)
-    pv = sp.kron(d.T @ d, w)
-    p = sp.block_diag([sp.csc_matrix((nq, nq)), pv], format="csc")
+    # objective: sum over joints of ((v_{i+1} - v_i) / (a dt))^2 = x'Px with P = kron(D'D, W) on the v block
+    # (D the (h, h+1) difference matrix, W = diag(1 / (a dt)^2)); the solvers minimize 1/2 x'Px
+    p = _objective_upper(n, h, 1.0 / (a * dt) ** 2)
     # obstacle rows, one per (waypoint, point): the height map's or the nearest box's, whichever binds;
     # then one per (waypoint, link) above the table
     obs_wp = np.repeat(np.arange(h + 1), n_rows)
@@ -290,6 +288,29 @@ def _structure(n: int, h: int, n_rows: int, dt: float, a_max: tuple, v_max: tupl
                       np.concatenate(eq_vals), eq_pose0, 4 * h * n + 2 * n, n_eq, np.concatenate(in_rows),
                       np.concatenate(in_cols), np.concatenate(in_vals), n_fixed, in_free0, 2 * h * n, g_l, g_u,
                       x_l, x_u, p, obs_wp, obs_cols)
+
+
+def _objective_upper(n: int, h: int, w: np.ndarray) -> sp.csc_matrix:
+    """Upper triangle (CSC, sorted) of the objective's P for h steps of n joints, weights w (n,) per joint:
+    per v column (k, j) the entry of v_{k-1, j} (k > 0), then the diagonal."""
+    nq = (h + 1) * n
+    k = np.arange(h + 1)
+    dtd = np.where((k == 0) | (k == h), 1.0, 2.0)  # diagonal of D'D; its off-diagonals are -1
+    col = nq + np.arange(nq)
+    # per column (k, j): the entry above (k > 0), then the diagonal
+    above = np.repeat(k > 0, n)
+    counts = above.astype(np.int64) + 1
+    indptr = np.concatenate([np.zeros(nq + 1, dtype=np.int64), np.cumsum(counts)])
+    rows = np.empty(int(counts.sum()), dtype=np.int64)
+    data = np.empty(len(rows))
+    start = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    wj = np.tile(w, h + 1)
+    rows[start[above]] = col[above] - n
+    data[start[above]] = -wj[above]
+    diag_at = start + counts - 1
+    rows[diag_at] = col
+    data[diag_at] = np.repeat(dtd, n) * wj
+    return sp.csc_matrix((data, rows, indptr), shape=(2 * nq, 2 * nq))
 
 
 class HorizonQP:
@@ -386,7 +407,7 @@ class HorizonQP:
         rf = np.broadcast_to(radius, q_k.shape).ravel()
         x_l[: self.nq] = np.maximum(x_l[: self.nq], qf - rf)
         x_u[: self.nq] = np.minimum(x_u[: self.nq], qf + rf)
-        return QPData(st.p, self.c, st.eq, eq_data, b, ineq, data, lo, hi, x_l, x_u)
+        return QPData(st.p, self.c, st.eq, eq_data, b, ineq, data, lo, hi, x_l, x_u, p_upper=True)
 
     def solve(self, q_k: np.ndarray, v_k: np.ndarray, trust: float, lin: Linearization | None = None):
         data = self.qp(q_k, trust, lin)

@@ -155,3 +155,26 @@ def test_larger_random_projection_matches_the_clipped_point(name: str) -> None:
     sol = solve(name, qp)
     assert sol.solved
     np.testing.assert_allclose(sol.x, np.clip(y, -1.0, 1.0), atol=TOL[name])
+
+
+def test_pattern_refuses_entries_outside_its_shape() -> None:
+    with pytest.raises(ValueError, match="outside"):
+        Pattern(np.array([0, 2]), np.array([0, 1]), (2, 2))
+
+
+@pytest.mark.parametrize(("n", "h"), [(1, 2), (2, 3), (6, 36)])
+def test_the_objective_is_the_sum_of_squared_scaled_accelerations(n: int, h: int) -> None:
+    from gomp_ros.sqp import _objective_upper
+
+    w = np.linspace(0.5, 2.0, n)
+    upper = _objective_upper(n, h, w)
+    nq = (h + 1) * n
+    assert upper.shape == (2 * nq, 2 * nq) and upper.has_sorted_indices
+    full = (upper + sp.triu(upper, k=1).T).toarray()
+    np.testing.assert_array_equal(np.tril(upper.toarray(), k=-1), 0.0)
+    # x'Px = sum over steps and joints of w_j (v_{i+1,j} - v_{i,j})^2, and nothing of q
+    rng = np.random.default_rng(4)
+    x = rng.normal(size=2 * nq)
+    v = x[nq:].reshape(h + 1, n)
+    assert x @ full @ x == pytest.approx(float((w * np.diff(v, axis=0) ** 2).sum()), rel=1e-12)
+    np.testing.assert_array_equal(full[:nq], 0.0)
