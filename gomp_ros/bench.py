@@ -30,7 +30,7 @@ from gomp_ros.robot import RobotModel
 from gomp_ros.scenegen import generate, params_dict, render_scene_depth, scene_suite
 from gomp_ros.scenegen.verify import verify
 
-COLUMNS = ("scene", "cands", "ok", "t/cand med", "t/cand p90", "scene t", "motion mean", "chosen",
+COLUMNS = ("scene", "cands", "ok", "settled", "t/cand med", "t/cand p90", "scene t", "motion mean", "chosen",
            "x UR default", "x limits", "x own ends", "/ bound", "truth ok")
 
 
@@ -74,6 +74,7 @@ def figures(times: list[float], ok: list) -> dict[str, str]:
 
     return {
         "cands": str(len(times)), "ok": f"{len(ok)}/{len(times)}",
+        "settled": str(sum(bool(c.stats.get("settled")) for c in ok)),
         "t/cand med": f"{med(times):.3f}", "t/cand p90": f"{np.percentile(times, 90):.3f}",
         "motion mean": f"{statistics.fmean([c.duration for c in ok]):.3f}" if ok else "-",
         "x UR default": f"{med([c.baseline_duration / c.duration for c in ok]):.2f}",

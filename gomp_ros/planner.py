@@ -317,10 +317,13 @@ def _envelope(ctx: PlannerContext, raw: HeightMap) -> Envelope:
 
 
 def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.ndarray, place: np.ndarray,
-                   deadline: float) -> CandidateOutcome:
+                   deadline: float, beat: float = math.inf) -> CandidateOutcome:
     """Plan candidate ``index`` whose TCP pose at the pick is ``grasp`` (4, 4) to ``place`` (4, 4).
 
     deadline: time.monotonic() by which to return (the best trajectory found by then is kept).
+    beat: the fastest motion (s) another candidate of the request already has; once this one provably
+    cannot be faster, its horizon is not shortened further (branch and bound: it is still planned and
+    checked, its motion is feasible but not minimal, and the message says so).
     """
     t0 = time.perf_counter()
     cfg, model = ctx.cfg, ctx.model
@@ -347,7 +350,7 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     direct = smooth_path([q_start, q_goal], 64, cfg.t_step)[0]
     v_direct = violations(problem, direct)
     guess = [] if max(v_direct.obstacle, v_direct.box) <= 0.0 else [q_lift, q_over]
-    search = minimize_horizon(problem, q_start, q_goal, guess, deadline, ctx.cache.get("warm"))
+    search = minimize_horizon(problem, q_start, q_goal, guess, deadline, ctx.cache.get("warm"), beat)
     tried = tuple(search.tried)
     if search.best is None:
         status = Status.TIMED_OUT if search.timed_out else Status.INFEASIBLE
@@ -383,7 +386,9 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     library = ctx.cache.setdefault("warm", [])
     library.insert(0, (search.best.q, search.best.v, search.best.t_step))
     del library[WARM_LIBRARY:]
-    return done(Status.SUCCESS, "", trajectory=traj, **common)
+    note = (f"stopped at {traj.duration:.3f} s: no shorter horizon left could beat the {beat:.3f} s motion "
+            "already planned" if search.stats.get("settled") else "")
+    return done(Status.SUCCESS, note, trajectory=traj, **common)
 
 
 def warm_up(ctx: PlannerContext) -> None:

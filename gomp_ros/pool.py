@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import math
 import multiprocessing as mp
 import os
 import signal
@@ -48,6 +49,7 @@ class Task:
     place: np.ndarray  # (4, 4)
     deadline: float  # time.monotonic(), the request's
     share: float  # s, the most this candidate may take from when its worker starts it
+    beat: float = math.inf  # s, the fastest motion of the request known when the task was sent
 
 
 def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
@@ -61,6 +63,7 @@ def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
     warm_up(ctx)
     conn.send(("ready", None, None))
     maps: dict[int, HeightMap] = {}
+    fastest: dict[int, float] = {}  # per request, the fastest motion this worker planned
     while True:
         try:
             _spin_until_readable(conn, SPIN)
@@ -73,6 +76,7 @@ def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
         if kind == "map":
             request, hmap, new_cfg = payload
             maps = {request: hmap}
+            fastest = {request: math.inf}
             ctx.cache.pop("warm", None)  # another scene: its trajectories are no warm start here
             if new_cfg is not None:
                 ctx = PlannerContext.create(new_cfg)  # parameters changed: model and limits anew (~1 ms)
@@ -81,7 +85,10 @@ def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
         t0 = time.perf_counter()
         deadline = min(task.deadline, time.monotonic() + task.share)
         try:
-            out = plan_candidate(ctx, maps[task.request], task.index, task.grasp, task.place, deadline)
+            beat = min(task.beat, fastest.get(task.request, math.inf))
+            out = plan_candidate(ctx, maps[task.request], task.index, task.grasp, task.place, deadline, beat)
+            if out.ok:
+                fastest[task.request] = min(out.duration, fastest.get(task.request, math.inf))
         except Exception as exc:  # a bug must cost one candidate, not the request
             log.error("candidate %d failed: %s", task.index, traceback.format_exc())
             out = CandidateOutcome(index=task.index, status=Status.WORKER_FAILED,
@@ -187,7 +194,9 @@ class PlannerPool:
         pending = [i for i, g in enumerate(grasps) if g is not None and i not in out]
         pending.reverse()
         while pending or any(w.held for w in self._workers):
-            self._assign(req, hmap, pending, grasps, place, deadline)
+            # branch and bound: every task carries the fastest motion planned so far (see plan_candidate)
+            beat = min((c.duration for c in out.values() if c.ok), default=math.inf)
+            self._assign(req, hmap, pending, grasps, place, deadline, beat)
             timeout = deadline + GRACE - time.monotonic()
             if timeout <= 0:
                 break
@@ -222,17 +231,18 @@ class PlannerPool:
         return [out[i] for i in range(len(grasps))]
 
     def _assign(self, req: int, hmap: HeightMap, pending: list[int], grasps: Sequence[np.ndarray | None],
-                place: np.ndarray, deadline: float) -> None:
+                place: np.ndarray, deadline: float, beat: float = math.inf) -> None:
         # first every free worker one candidate, then (while more are left than workers) one queued each
         for depth in range(1, QUEUE + 1):
             for w in self._workers:
                 if not pending or (depth > 1 and len(pending) <= self.size):
                     return
                 if len(w.held) < depth and w.proc.is_alive():
-                    self._send_task(w, req, hmap, pending, grasps, place, deadline)
+                    self._send_task(w, req, hmap, pending, grasps, place, deadline, beat)
 
     def _send_task(self, w: _Worker, req: int, hmap: HeightMap, pending: list[int],
-                   grasps: Sequence[np.ndarray | None], place: np.ndarray, deadline: float) -> None:
+                   grasps: Sequence[np.ndarray | None], place: np.ndarray, deadline: float,
+                   beat: float = math.inf) -> None:
         """Send worker ``w`` the next pending candidate (and the request's map first, once)."""
         if w.map_request != req:
             new_cfg = self.cfg if w.cfg_version != self._cfg_version else None
@@ -242,7 +252,7 @@ class PlannerPool:
         # a fair share of what is left, so one slow candidate cannot starve the others; each stops at its
         # share (counted from when its worker starts it) with the best trajectory it has
         share = (deadline - time.monotonic()) * self.size / max(1, len(pending))
-        task = Task(req, pending[-1], grasps[pending[-1]], place, deadline, max(share, MIN_SHARE))
+        task = Task(req, pending[-1], grasps[pending[-1]], place, deadline, max(share, MIN_SHARE), beat)
         if w.send(("task", task)):
             pending.pop()
             w.held.append(task)

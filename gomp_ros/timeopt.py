@@ -1,12 +1,15 @@
 """Time minimization: the shortest horizon H for which the SQP is feasible (paper, IV-E), found by
 bracketing from the bang-bang bound and bisecting, each horizon warm-started from the best trajectory so far
 time-scaled to it. Anytime: the best feasible trajectory is kept and returned when the deadline comes.
+Branch and bound: given the fastest motion another candidate already has, the bisection stops once it could
+only end above it.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -22,6 +25,7 @@ GALLOP = 1.04  # after the own-bound horizon fails, the next one tried, times th
 LOWEST = 0.85  # horizon assumed infeasible, times the bound
 COARSE = 3  # search grid, times the controller's period
 MAX_COARSE_STEP = 0.025  # s
+SETTLE = 1.0  # a search stops once none of its horizons left can be shorter than this times ``beat``
 ADAPT_REACH = 0.5  # rad, how far another candidate's end points may be for its trajectory to warm-start
 
 
@@ -166,12 +170,13 @@ class _Search:
         q0, v0 = retime(src.q, src.v, src.t_step, h, problem.t_step)
         return self.run(problem, h, q0, v0)
 
-    def bisect(self, problem: MotionProblem, best: SQPResult, lo: int, hi: int, max_runs: int = 99
-               ) -> tuple[SQPResult, int]:
+    def bisect(self, problem: MotionProblem, best: SQPResult, lo: int, hi: int, max_runs: int = 99,
+               stop: Callable[[int], bool] | None = None) -> tuple[SQPResult, int]:
         """Shortest feasible horizon in (lo, hi], hi feasible with ``best``; warm starts retimed from the best.
-        Returns the best result and the largest horizon found infeasible."""
+        ``stop(lo)``: end early when it says so. Returns the best result and the largest horizon found
+        infeasible."""
         runs = 0
-        while hi - lo > 1 and not self.out.timed_out and runs < max_runs:
+        while hi - lo > 1 and not self.out.timed_out and runs < max_runs and not (stop and stop(lo)):
             mid = (lo + hi) // 2
             r = self.retimed(problem, best, mid)
             runs += 1
@@ -209,7 +214,8 @@ def adapt(q: np.ndarray, v: np.ndarray, t_step: float, q_start: np.ndarray, q_go
 
 def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.ndarray,
                      vias: list[np.ndarray], deadline: float,
-                     warm: list[tuple[np.ndarray, np.ndarray, float]] | None = None) -> SearchResult:
+                     warm: list[tuple[np.ndarray, np.ndarray, float]] | None = None,
+                     beat: float = math.inf) -> SearchResult:
     """Find the shortest feasible horizon from the IK end points, within ``deadline`` (monotonic s).
 
     The search runs on a grid COARSE times the controller's period (a QP COARSE times smaller), bracketing from
@@ -221,6 +227,9 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
     warm: (q, v, t_step) of solved candidates of the same scene: the one whose end points are nearest (after
     whole-turn shifts), if within ADAPT_REACH, is bent to these and tried first right at the bound of the
     end points, which usually ends the search at once.
+    beat: a motion time (s) already planned for another candidate of the request. Once every horizon still
+    open to this search is at least that long, the search stops with the feasible trajectory it has
+    (``stats['settled']``): shortening it further could not make it the fastest candidate.
     """
     fine_dt = problem.t_step
     factor = COARSE if COARSE * fine_dt <= MAX_COARSE_STEP else 1
@@ -232,6 +241,11 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
     h_lb = max(2, math.ceil(t_lb / dt))
     h_max = max(h_lb + 2, math.ceil(MAX_DURATION / dt))
     lo = max(1, math.floor(LOWEST * h_lb))  # assumed infeasible: end rotations rarely gain more
+
+    def settled(lo: int) -> bool:
+        """No horizon above lo (the search's answer is always one) can be shorter than ``beat``."""
+        return (lo + 1) * dt > SETTLE * beat + 1e-9
+
     bent, bent_dt = None, dt
     for wq, wv, wdt in warm or []:
         b = adapt(wq, wv, wdt, q_start, q_goal, problem.q_min, problem.q_max)
@@ -258,7 +272,8 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
         lo = max(lo, h)
         h = min(h_max, math.ceil(h * GROW))
     # the optimum sits just above the bang-bang bound of its own end points (the rotations move them):
-    # try right there first, then bisect what is left
+    # try right there first, then bisect what is left (these two runs are made even when ``beat`` is out
+    # of reach: cheap, they usually end the search near the optimum; the bisection is what ``beat`` cuts)
     own = math.ceil(bang_bang_time(r.q[0], r.q[-1], problem.v_max, problem.a_max) / dt)
     if lo + 1 < own < h:
         r2 = search.retimed(coarse, r, own)
@@ -275,7 +290,9 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
                     r, h = r3, near
                 else:
                     lo = near
-    best, lo = search.bisect(coarse, r, lo, h)
+    best, lo = search.bisect(coarse, r, lo, h, stop=settled)
+    if settled(lo) and best.horizon - lo > 1:  # stopped short for ``beat``
+        out.stats["settled"] = 1.0
     out.best = best
     out.stats["coarse_lo"] = float(lo)
     return out

@@ -133,6 +133,24 @@ def test_end_poses_and_rotations(scene: Scene, outcomes: list[CandidateOutcome])
 # --- candidates that cannot be planned --------------------------------------------------------------------------
 
 
+def test_a_candidate_that_cannot_beat_a_faster_motion_keeps_a_checked_longer_one(scene: Scene) -> None:
+    cfg = scene.cfg
+    # each from a fresh context (no warm starts from other candidates); the one whose search bisected most
+    refs = [plan(scene, g, i, ctx=PlannerContext.create(cfg)) for i, g in enumerate(scene.grasps)]
+    ref = max(refs, key=lambda c: len(c.horizons))
+    assert ref.ok and len(ref.horizons) >= 4, [c.horizons for c in refs]
+    # told of a motion far faster than it could ever be, it does not bisect towards its bound
+    c = plan_candidate(PlannerContext.create(cfg), scene.raw, ref.index, scene.grasps[ref.index], scene.place,
+                       time.monotonic() + BUDGET, beat=0.5 * ref.duration)
+    assert c.status == Status.SUCCESS and c.check.ok
+    assert c.message.startswith(f"stopped at {c.duration:.3f} s")
+    assert c.duration > ref.duration and len(c.horizons) < len(ref.horizons)
+    t = c.trajectory
+    report = verify(scene.truth, c.index, t.q, t.v, t.t_step, scene.ctx.model, cfg.v_max, cfg.a_max,
+                    cfg.grasp_rotation_limit, cfg.place_rotation_limit, cfg.gripper_half_width, cfg.finger_length)
+    assert report.ok, report.failures
+
+
 def test_grasp_out_of_reach_is_ik_failed(scene: Scene) -> None:
     far = scene.grasps[0].copy()
     far[0, 3] += 2.0  # 2 m further out than the bin

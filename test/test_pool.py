@@ -101,12 +101,19 @@ def test_same_results_as_in_process(pool: PlannerPool, scene: Scene, in_process:
     assert len(out) == len(scene.grasps) == 4
     assert [c.index for c in out] == [0, 1, 2, 3]
     assert sorted(seen) == [0, 1, 2, 3]  # each reported once, as it came
+    fastest = min(range(4), key=lambda i: in_process[i].duration)
     for c, ref in zip(out, in_process, strict=True):
-        assert c.status == ref.status, (c.index, c.status, c.message)
+        assert c.status == ref.status == Status.SUCCESS, (c.index, c.status, c.message)
+        if c.message.startswith("stopped at"):
+            # branch and bound: a candidate that could no longer beat one already planned is not shortened
+            assert c.index != fastest
+            assert c.duration >= ref.duration and c.duration > in_process[fastest].duration
+            continue
         assert c.duration == ref.duration
-        assert c.status == Status.SUCCESS
         np.testing.assert_array_equal(c.trajectory.q, ref.trajectory.q)
         np.testing.assert_array_equal(c.trajectory.v, ref.trajectory.v)
+    # the request's answer is the one planning every candidate to its minimum gives
+    assert out[fastest].duration == min(c.duration for c in out)
     assert pool.restarts == 0
 
 

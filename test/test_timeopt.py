@@ -25,6 +25,7 @@ from gomp_ros.sqp import ANGLE_TOL, POS_TOL, PROJECT_ACCEPT, MotionProblem, solv
 from gomp_ros.timeopt import (
     COARSE,
     MAX_COARSE_STEP,
+    _Search,
     bang_bang_time,
     make_consistent,
     minimize_horizon,
@@ -251,6 +252,29 @@ def test_minimize_horizon_bookkeeping(search) -> None:
     assert len(search.history) == sum(ok for _, ok in tried)
     assert search.history[-1] is best
     assert search.stats["horizons"] == len(tried)
+
+
+def test_bisection_stops_where_it_is_told(ctx: PlannerContext, search) -> None:
+    problem = free_problem(ctx, DT)
+    coarse = dataclasses.replace(problem, t_step=search.best.t_step)
+    first = search.history[0]  # feasible, well above the bound
+    lo = first.horizon // 2
+    runs = _Search(time.monotonic() + 30.0, DT)
+    best, got_lo = runs.bisect(coarse, first, lo, first.horizon, stop=lambda lo: True)
+    assert best is first and got_lo == lo and not runs.out.tried
+    # told to stop once the largest infeasible horizon passes a mark: it never bisects past it
+    mark = (lo + first.horizon) // 2
+    runs = _Search(time.monotonic() + 30.0, DT)
+    best, got_lo = runs.bisect(coarse, first, lo, first.horizon, stop=lambda lo: lo >= mark)
+    assert best.feasible and best.horizon <= first.horizon and (got_lo >= mark or best.horizon - got_lo <= 1)
+
+
+def test_minimize_horizon_with_a_beat_it_can_reach_is_unchanged(ctx: PlannerContext, search) -> None:
+    minimal = search.best.horizon * search.best.t_step
+    same = minimize_horizon(free_problem(ctx, DT), Q_START, Q_GOAL, [], time.monotonic() + 30.0,
+                            beat=1.5 * minimal)
+    assert same.tried == search.tried and "settled" not in same.stats
+    np.testing.assert_array_equal(same.best.q, search.best.q)
 
 
 def test_minimize_horizon_past_its_deadline(ctx: PlannerContext) -> None:
