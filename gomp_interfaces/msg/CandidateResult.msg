@@ -19,4 +19,5 @@ float64 grasp_rotation            # rad, chosen rotation about the grasp axis (T
 float64 place_rotation            # rad, chosen rotation about the place approach axis (TCP z)
 float64 baseline_duration         # s, lift/move/lower at UR default speed, grasp and place pose as given (0 when none)
 float64 lower_bound               # s, bang-bang bound for this trajectory's own endpoints (0 when none)
-string message                    # why, in words, when status is not success
+string message                    # why, in words, when status is not success; a success's is empty
+                                  # unless branch and bound stopped shortening it ("stopped at ... s: ...")
