@@ -28,6 +28,7 @@ class HeightMap:
     cell: float  # m
     z: np.ndarray  # (ny, nx) m
     observed: np.ndarray  # (ny, nx) bool, the camera saw the cell
+    top_xy: np.ndarray | None = None  # (ny, nx, 2) m, where in an observed cell its highest point lies (NaN: none)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -44,7 +45,8 @@ class HeightMap:
         """The cells of ``window`` (row and column slices, with starts) as a map of their own."""
         rows, cols = window
         origin = self.origin + np.array([cols.start, rows.start]) * self.cell
-        return HeightMap(origin, self.cell, self.z[window], self.observed[window])
+        top = None if self.top_xy is None else self.top_xy[window]
+        return HeightMap(origin, self.cell, self.z[window], self.observed[window], top)
 
     def index(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Nearest cell of points xy (..., 2): (iy, ix, inside)."""
@@ -131,12 +133,17 @@ def build_height_map(depth: np.ndarray, k: np.ndarray, cam_pose: np.ndarray, cel
     iy = np.rint((pts[:, 1] - lo[1]) / cell).astype(int)
     keep = (ix >= 0) & (ix < n[0]) & (iy >= 0) & (iy < n[1])
     z = np.full((n[1], n[0]), -np.inf)
-    np.maximum.at(z, (iy[keep], ix[keep]), pts[keep, 2])
+    iy, ix, pts = iy[keep], ix[keep], pts[keep]
+    np.maximum.at(z, (iy, ix), pts[:, 2])
     observed = np.isfinite(z)
+    # where each observed cell's highest point is (one of them, if several are as high)
+    top_xy = np.full((n[1], n[0], 2), np.nan)
+    highest = pts[:, 2] == z[iy, ix]
+    top_xy[iy[highest], ix[highest]] = pts[highest, :2]
     z = _fill_unobserved(z, observed)
     bound = _visibility_bound(pts, cam_pose[:3, 3], lo, cell, ~observed, float(z.max()))
     z = np.where(observed, z, np.minimum(z, bound))
-    return HeightMap(lo.copy(), cell, np.maximum(z, FLOOR_Z), observed)
+    return HeightMap(lo.copy(), cell, np.maximum(z, FLOOR_Z), observed, top_xy)
 
 
 def _visibility_bound(pts: np.ndarray, eye: np.ndarray, lo: np.ndarray, cell: float, wanted: np.ndarray,

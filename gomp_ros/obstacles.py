@@ -201,7 +201,14 @@ def _picked_region_on(raw: HeightMap, grasp: np.ndarray, jaw_half_width: float) 
     if np.linalg.norm(axis) > 0.3:
         axis = axis / np.linalg.norm(axis)
         across = np.abs(dx * axis[0] + dy * axis[1])
-        near &= across <= jaw_half_width
+        between = across <= jaw_half_width
+        if raw.top_xy is not None:
+            # a cell on the jaw line also belongs when its highest sensed point is between the jaws (the rim
+            # of an object the fingers go down beside); a neighbour's cell there has its points beyond
+            tx, ty = raw.top_xy[..., 0] - xy[0], raw.top_xy[..., 1] - xy[1]
+            with np.errstate(invalid="ignore"):
+                between |= np.abs(tx * axis[0] + ty * axis[1]) <= jaw_half_width
+        near &= between
         jaws &= across <= jaw_half_width + JAW_SHADOW
     band = near & (np.abs(raw.z - top) <= TOP_TOLERANCE)
     labels, _ = ndimage.label(band)

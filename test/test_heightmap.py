@@ -103,6 +103,25 @@ def test_raw_map_heights(straight_map: HeightMap) -> None:
         assert at(hm, 0.5 + 0.058 * dx, 0.058 * dy)[0] == pytest.approx(0.0, abs=0.002), (dx, dy)
 
 
+def test_each_observed_cell_knows_where_its_highest_point_is(straight_map: HeightMap) -> None:
+    hm = straight_map
+    top = hm.top_xy
+    assert top is not None and top.shape == (*hm.shape, 2)
+    seen = hm.observed
+    assert np.all(np.isfinite(top[seen])) and np.all(np.isnan(top[~seen]))
+    # the point lies in its own cell
+    X, Y = hm.cell_xy()
+    assert np.all(np.abs(top[seen][:, 0] - X[seen]) <= hm.cell / 2 + 1e-9)
+    assert np.all(np.abs(top[seen][:, 1] - Y[seen]) <= hm.cell / 2 + 1e-9)
+    # in a cell on the box's edge the highest point is on the box (within 5 cm of its centre), not the floor
+    edge = seen & (np.abs(hm.z - BOX_TOP) < 0.002) & (np.abs(X - 0.5) > 0.045)
+    assert edge.any()
+    assert np.all(np.abs(top[edge][:, 0] - 0.5) <= 0.05 + 1e-9)
+    # a crop keeps them
+    window = (slice(3, 20), slice(5, 30))
+    np.testing.assert_array_equal(hm.crop(window).top_xy, top[window])
+
+
 def test_map_covers_the_image_footprint(straight_map: HeightMap) -> None:
     X, Y = straight_map.cell_xy()
     half_x, half_y = HEIGHT * (W / 2) / FX, HEIGHT * (H / 2) / FY

@@ -127,6 +127,41 @@ def test_neighbour_touching_at_the_same_height_across_the_jaw_line_is_kept() -> 
     assert np.all(base.z[beyond] == BOX_TOP)
 
 
+def rim_scene(rim_point_x: float) -> tuple[HeightMap, np.ndarray]:
+    """A box whose face ends 0.5 mm inside the +x jaw line: the cells whose centres lie just past the line
+    (x = 0.5425) read the box's top, from a highest point at ``rim_point_x``; every other cell's highest point
+    is its centre. Returns the map and those rim cells."""
+    face = GRASP_XY[0] + JAW - 0.0005
+    hm = HeightMap(ORIGIN.copy(), CELL, np.full((NY, NX), FLOOR), np.ones((NY, NX), dtype=bool))
+    X, Y = hm.cell_xy()
+    z = hm.z.copy()
+    z[cells_in(hm, (BOX[0], face, BOX[2], BOX[3]))] = BOX_TOP
+    rim = np.isclose(X, 0.5425) & (Y > BOX[2]) & (Y < BOX[3])
+    z[rim] = BOX_TOP
+    top = np.stack([X, Y], axis=-1)
+    top[rim, 0] = rim_point_x
+    return HeightMap(hm.origin, hm.cell, z, hm.observed, top), rim
+
+
+def test_a_rim_cell_on_the_jaw_line_goes_with_the_object_when_its_points_are_between_the_jaws() -> None:
+    hm, rim = rim_scene(GRASP_XY[0] + JAW - 0.001)
+    assert rim.sum() == 12
+    assert np.all(picked_region(hm, grasp_pose(), JAW)[rim])
+    # by the cell centres alone it would stay (the centre is past the jaw line): a fingertip beside the box
+    # would read the box's top
+    no_points = HeightMap(hm.origin, hm.cell, hm.z, hm.observed)
+    assert not np.any(picked_region(no_points, grasp_pose(), JAW)[rim])
+
+
+def test_a_cell_on_the_jaw_line_whose_points_are_beyond_it_stays() -> None:
+    # the same height right there, but sensed past the jaw line: a neighbour flush with the box
+    hm, rim = rim_scene(GRASP_XY[0] + JAW + 0.0015)
+    region = picked_region(hm, grasp_pose(), JAW)
+    assert not np.any(region[rim])
+    base, _, _ = without_picked(hm, grasp_pose(), JAW)
+    assert np.all(base.z[rim] == BOX_TOP)
+
+
 def test_nothing_sensed_at_the_grasp_gives_an_empty_region(raw: HeightMap) -> None:
     high = grasp_pose(z=BOX_TOP + 0.2)  # 20 cm above anything under it
     assert not picked_region(raw, high, JAW).any()
