@@ -224,10 +224,10 @@ class PlannerPool:
         for i in pending:
             out[i] = CandidateOutcome(index=i, status=Status.TIMED_OUT, message="not started before the deadline")
         for w in self._workers:
-            for t in w.held:
+            for k, t in enumerate(w.held):  # the worker plans its first; the others wait behind it
                 if t.request == req and t.index not in out:
-                    out[t.index] = CandidateOutcome(index=t.index, status=Status.TIMED_OUT,
-                                                    message="still planning at the deadline")
+                    why = "still planning at the deadline" if k == 0 else "queued, not started before the deadline"
+                    out[t.index] = CandidateOutcome(index=t.index, status=Status.TIMED_OUT, message=why)
         return [out[i] for i in range(len(grasps))]
 
     def _assign(self, req: int, hmap: HeightMap, pending: list[int], grasps: Sequence[np.ndarray | None],
