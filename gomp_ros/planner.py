@@ -43,6 +43,7 @@ PLACE_SAMPLES = 12
 CHECK_DILATE = 0.0  # m, the check takes the raw max-pooled cells (the planner's envelope is wider)
 RISE_CHECK = 0.1  # m, an end configuration must be able to move this far up in its own branch
 RISE_JUMP = 0.6  # rad, largest joint change allowed for that rise
+VIA_JUMP = 1.0  # rad, largest joint change from an end point to its via that the initial guess goes through
 PROJECT_JUMP = 0.2  # rad, largest joint change accepted from projecting an end point onto its set
 MAX_PAIRS = 64  # end point pairs tried, fastest first, for can_rise
 TABLE_FRAMES = ("forearm_link", "wrist_1_link", "wrist_2_link", "wrist_3_link")  # kept above the table
@@ -349,7 +350,10 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     q_lift, q_over, lift, lower = _vias(ctx, raw, q_start, q_goal)
     direct = smooth_path([q_start, q_goal], 64, cfg.t_step)[0]
     v_direct = violations(problem, direct)
-    guess = [] if max(v_direct.obstacle, v_direct.box) <= 0.0 else [q_lift, q_over]
+    # a via in another IK branch than its end point (the lift left the branch's reach) is no guide: the
+    # path through it swings the arm around
+    guess = [] if max(v_direct.obstacle, v_direct.box) <= 0.0 else \
+        [via for via, end in ((q_lift, q_start), (q_over, q_goal)) if np.abs(via - end).max() <= VIA_JUMP]
     search = minimize_horizon(problem, q_start, q_goal, guess, deadline, ctx.cache.get("warm"), beat)
     tried = tuple(search.tried)
     if search.best is None:

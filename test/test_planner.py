@@ -151,6 +151,31 @@ def test_a_candidate_that_cannot_beat_a_faster_motion_keeps_a_checked_longer_one
     assert report.ok, report.failures
 
 
+def test_a_lift_via_in_another_ik_branch_is_not_the_initial_guess() -> None:
+    # UR default speeds, no rotation freedom: the configuration above each grasp at the safe height is in
+    # another IK branch (the arm would swing around to reach it); a guess through it made every horizon's
+    # first QP infeasible, up to 6 s
+    from gomp_ros.planner import _vias
+    from gomp_ros.scenegen import scene_suite
+
+    spec = next(s for s in scene_suite() if s.name == "few_grasps_slow_fixed")
+    truth = generate(spec, spec.seed + 700)
+    cfg = PlannerConfig.from_params(flatten(params_dict(spec, truth)["gomp_planner"]["ros__parameters"]))
+    ctx = PlannerContext.create(cfg)
+    raw = build_height_map(render_scene_depth(truth, spec), np.array(truth.intrinsics.k).reshape(3, 3),
+                           truth.camera_matrix())
+    grasp = truth.candidate_matrices()[0]
+    c = plan_candidate(ctx, raw, 0, grasp, pose_to_matrix(cfg.place_pose), time.monotonic() + BUDGET)
+    assert c.status == Status.SUCCESS, c.message
+    q_lift, _, lift, _ = _vias(ctx, raw, c.trajectory.q[0], c.trajectory.q[-1])
+    assert lift > 0.1 and np.abs(q_lift - c.trajectory.q[0]).max() > 2.0  # the far via is still there
+    assert c.duration <= 1.05 * c.lower_bound
+    t = c.trajectory
+    report = verify(truth, 0, t.q, t.v, t.t_step, ctx.model, cfg.v_max, cfg.a_max, cfg.grasp_rotation_limit,
+                    cfg.place_rotation_limit, cfg.gripper_half_width, cfg.finger_length)
+    assert report.ok, report.failures
+
+
 def test_grasp_out_of_reach_is_ik_failed(scene: Scene) -> None:
     far = scene.grasps[0].copy()
     far[0, 3] += 2.0  # 2 m further out than the bin
