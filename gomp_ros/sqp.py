@@ -174,9 +174,11 @@ def _pose_errors(problem: MotionProblem, q: np.ndarray) -> tuple[np.ndarray, flo
     return t0, sp_, sa, gp, ga
 
 
-def linearize(problem: MotionProblem, q: np.ndarray, jacobians: bool = True) -> Linearization:
-    """Evaluate the nonlinear constraints at waypoints q (H+1, n) once, for the check and the next QP."""
-    t0, sp_, sa, gp, ga = _pose_errors(problem, q)
+def linearize(problem: MotionProblem, q: np.ndarray, jacobians: bool = True,
+              pose_errors: tuple[np.ndarray, float, float, float, float] | None = None) -> Linearization:
+    """Evaluate the nonlinear constraints at waypoints q (H+1, n) once, for the check and the next QP;
+    pose_errors: ``_pose_errors(problem, q)`` when already known."""
+    t0, sp_, sa, gp, ga = _pose_errors(problem, q) if pose_errors is None else pose_errors
     points = (*object_points(problem.model, problem.points, problem.object_extent, t0),
               *((f, (0.0, 0.0, 0.0)) for f in problem.links))
     if jacobians:
@@ -195,11 +197,6 @@ def linearize(problem: MotionProblem, q: np.ndarray, jacobians: bool = True) -> 
 def violations(problem: MotionProblem, q: np.ndarray) -> Violations:
     """Nonlinear violations of waypoints q (H+1, n)."""
     return linearize(problem, q, jacobians=False).violations
-
-
-def poses_ok(problem: MotionProblem, q: np.ndarray) -> bool:
-    """Whether the end waypoints of q (H+1, n) are on their pose sets within tolerance."""
-    return _on_sets(*_pose_errors(problem, q)[1:])
 
 
 @dataclass(frozen=True, eq=False)
@@ -456,9 +453,10 @@ def solve_horizon(problem: MotionProblem, horizon: int, q_init: np.ndarray, v_in
                 break
             continue
         q_raw, v_new = hqp.split(sol.x)
-        if problem.project is None or poses_ok(problem, q_raw):
+        errors = _pose_errors(problem, q_raw)
+        if problem.project is None or _on_sets(*errors[1:]):
             # (the whole check only when the cheap part of it passes: the ends are on their sets)
-            lin_raw = linearize(problem, q_raw)
+            lin_raw = linearize(problem, q_raw, pose_errors=errors)
             if lin_raw.violations.ok:
                 # the QP's own solution: consistent with its dynamics rows to the solver's tolerance
                 res.status, res.q, res.v, res.violations = "feasible", q_raw, v_new, lin_raw.violations

@@ -25,7 +25,6 @@ GALLOP = 1.04  # after the own-bound horizon fails, the next one tried, times th
 LOWEST = 0.85  # horizon assumed infeasible, times the bound
 COARSE = 3  # search grid, times the controller's period
 MAX_COARSE_STEP = 0.025  # s
-SETTLE = 1.0  # a search stops once none of its horizons left can be shorter than this times ``beat``
 ADAPT_REACH = 0.5  # rad, how far another candidate's end points may be for its trajectory to warm-start
 
 
@@ -244,7 +243,7 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
 
     def settled(lo: int) -> bool:
         """No horizon above lo (the search's answer is always one) can be shorter than ``beat``."""
-        return (lo + 1) * dt > SETTLE * beat + 1e-9
+        return (lo + 1) * dt > beat + 1e-9
 
     bent, bent_dt = None, dt
     for wq, wv, wdt in warm or []:
