@@ -21,14 +21,14 @@ from gomp_ros.heightmap import HeightMap
 from gomp_ros.ik import ARM_FRAMES, kinematics_for
 from gomp_ros.obstacles import Envelope, ObstacleModel, build_obstacles, scene_envelope, without_picked
 from gomp_ros.posesets import PoseSet
-from gomp_ros.results import CandidateOutcome, Status
+from gomp_ros.results import CandidateOutcome, CheckReport, Status, Trajectory
 from gomp_ros.robot import RobotModel
-from gomp_ros.sqp import TABLE_CLEARANCE, MotionProblem, object_points, violations
+from gomp_ros.sqp import TABLE_CLEARANCE, MotionProblem, SQPResult, object_points, violations
 from gomp_ros.timeopt import (
     bang_bang_time,
     bang_bang_times,
     minimize_horizon,
-    refine,
+    repair,
     smooth_path,
     to_controller_grid,
 )
@@ -365,12 +365,23 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     cm = CheckModel(model, base_map.dilated(CHECK_DILATE), region, caps - 0.001, cfg.boxes,
                     problem.points_for(traj.q[0]), start, goal, q_min, q_max, cfg.v_max, cfg.a_max)
     report = check_trajectory(traj, cm)
-    if not report.ok and search.best.t_step > cfg.t_step:
-        # too close between the coarse waypoints: constrain every controller step
-        search = refine(problem, search, deadline)
-        traj = to_controller_grid(search.best, cfg.t_step)
-        cm = dataclasses.replace(cm, points=problem.points_for(traj.q[0]))
-        report = check_trajectory(traj, cm)
+    repaired = ""
+    if not report.ok:
+        # a point dipped into an obstacle between waypoints: constrain every controller step, then longer
+        checked: dict[int, tuple[Trajectory, CheckReport]] = {}
+
+        def passes(r: SQPResult) -> bool:
+            t = to_controller_grid(r, cfg.t_step)
+            checked[id(r)] = t, check_trajectory(t, dataclasses.replace(cm, points=problem.points_for(t.q[0])))
+            return checked[id(r)][1].ok
+
+        fixed = repair(problem, search, deadline, passes)
+        if fixed is not None:
+            repaired = (f"the {traj.duration:.3f} s motion failed the check ({report.message}); this longer one "
+                        "passes")
+            traj, report = checked[id(fixed)]
+            search.stats["repaired"] = 1.0
+    tried = tuple(search.tried)
     t_start, t_goal = model.fk(traj.q[0]), model.fk(traj.q[-1])
     own = baseline_times(traj.q[0], q_lift, q_over, traj.q[-1], lift, lower, cfg.v_max, cfg.a_max)
     base = _nominal_baseline(ctx, raw, grasp, goal, traj.q[0], traj.q[-1]) or own
@@ -390,9 +401,9 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     library = ctx.cache.setdefault("warm", [])
     library.insert(0, (search.best.q, search.best.v, search.best.t_step))
     del library[WARM_LIBRARY:]
-    note = (f"stopped at {traj.duration:.3f} s: no shorter horizon left could beat the {beat:.3f} s motion "
-            "already planned" if search.stats.get("settled") else "")
-    return done(Status.SUCCESS, note, trajectory=traj, **common)
+    settled = (f"stopped at {traj.duration:.3f} s: no shorter horizon left could beat the {beat:.3f} s motion "
+               "already planned" if search.stats.get("settled") else "")
+    return done(Status.SUCCESS, "; ".join(m for m in (settled, repaired) if m), trajectory=traj, **common)
 
 
 def warm_up(ctx: PlannerContext) -> None:

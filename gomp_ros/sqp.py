@@ -52,6 +52,8 @@ class MotionProblem:
     object_extent: m; the held object's bottom hangs this far straight down from the TCP at the pick and is
     rigid in the gripper from then on, so its offset follows the start configuration (``points_for``).
     links: frames of the arm whose origins stay TABLE_CLEARANCE above the table (z = 0).
+    swept: each waypoint also keeps the required height halfway to its neighbours (a point crossing the
+    cliff at the edge of its free cells between two waypoints must already be up at both).
     """
 
     model: RobotModel
@@ -68,6 +70,7 @@ class MotionProblem:
     object_extent: float = 0.0
     project: Callable[[np.ndarray, PoseSet], np.ndarray | None] | None = None
     links: tuple[str, ...] = ()
+    swept: bool = False
 
     @property
     def n(self) -> int:
@@ -187,11 +190,26 @@ def linearize(problem: MotionProblem, q: np.ndarray, jacobians: bool = True,
         pos, jac = problem.model.point_positions(q, points), None
     p = problem.n_points
     r, g = problem.obstacles.required(pos[:, :p])
+    if problem.swept and len(q) > 1:
+        r, g = _swept(problem.obstacles, pos[:, :p], r, g)
     sd, nrm = problem.obstacles.box_distance(pos[:, :p])
     box = float(np.max(problem.obstacles.clearance - sd)) if np.isfinite(sd).any() else -np.inf
     table = float(np.max(TABLE_CLEARANCE - pos[:, p:, 2])) if problem.links else -np.inf
     viol = Violations(sp_, sa, gp, ga, float(np.max(r - pos[:, :p, 2])), box, table)
     return Linearization(q, viol, pos, jac, r, g, sd, nrm)
+
+
+def _swept(obstacles: ObstacleModel, pos: np.ndarray, r: np.ndarray, g: np.ndarray
+           ) -> tuple[np.ndarray, np.ndarray]:
+    """Required heights (H+1, P) and gradients (H+1, P, 2) at points pos (H+1, P, 3), each raised to the
+    largest of its own and those halfway to the previous and the next waypoint (gradient of the largest)."""
+    r_mid, g_mid = obstacles.required(0.5 * (pos[1:] + pos[:-1]))
+    r, g = r.copy(), g.copy()
+    for own, mid in ((slice(1, None), slice(None)), (slice(None, -1), slice(None))):
+        higher = r_mid[mid] > r[own]
+        r[own] = np.where(higher, r_mid[mid], r[own])
+        g[own] = np.where(higher[..., None], g_mid[mid], g[own])
+    return r, g
 
 
 def violations(problem: MotionProblem, q: np.ndarray) -> Violations:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -25,6 +26,8 @@ GALLOP = 1.04  # after the own-bound horizon fails, the next one tried, times th
 LOWEST = 0.85  # horizon assumed infeasible, times the bound
 COARSE = 3  # search grid, times the controller's period
 MAX_COARSE_STEP = 0.025  # s
+REPAIR_GROWTHS = 2  # horizons, each GALLOP times longer than the last, that a repair may add
+REPAIR_TRIES = 3  # longer horizons a repair tries
 ADAPT_REACH = 0.5  # rad, how far another candidate's end points may be for its trajectory to warm-start
 
 
@@ -297,16 +300,68 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
     return out
 
 
-def refine(problem: MotionProblem, out: SearchResult, deadline: float) -> SearchResult:
-    """Re-solve the best (coarse) trajectory of ``out`` on the controller's grid, for when its exact
-    upsampling fails the check between the coarse waypoints: the same duration, constraints at every
-    controller step. ``out`` is updated in place (its best stays the coarse one if this fails)."""
+def repair(problem: MotionProblem, out: SearchResult, deadline: float,
+           accept: Callable[[SQPResult], bool]) -> SQPResult | None:
+    """A trajectory ``accept`` (the independent check) takes, for when the best of ``out`` fails it:
+    feasible at its waypoints, a point dipped into an obstacle between them (the cliff at the edge of its
+    free cells, crossed in one step). Tried in order: the best re-solved on the controller's grid with the
+    swept heights (``MotionProblem.swept``); then the REPAIR_TRIES shortest longer horizons among the
+    search's feasible ones and REPAIR_GROWTHS horizons each GALLOP times longer than the last, on the
+    search's grid, each as it is, then re-solved. Returns the first accepted (it becomes ``out.best``), or
+    None; every run is recorded in ``out`` (``tried``, ``stats``; accepted ones in ``history``)."""
+    fine = dataclasses.replace(problem, swept=True)
+    search = _Search(deadline, problem.t_step, out)
+    found = out.history.copy()  # the search's own, before any repair run adds to it
+
+    def take(r: SQPResult) -> bool:
+        if not accept(r):
+            return False
+        out.best = r
+        if r not in out.history:
+            out.history.append(r)
+        out.history.sort(key=lambda x: -x.horizon * x.t_step)
+        return True
+
+    def resolve(src: SQPResult, h_fine: int) -> SQPResult | None:
+        """src re-solved on the controller's grid over h_fine steps; the result when feasible."""
+        factor = max(1, int(round(src.t_step / problem.t_step)))
+        if h_fine == src.horizon * factor:
+            q0, v0 = upsample(src.q, src.v, src.t_step, factor)
+        else:
+            q0, v0 = retime(src.q, src.v, src.t_step, h_fine, problem.t_step)
+        r = search.run(fine, h_fine, q0, v0)
+        return r if r.feasible else None
+
+    def fine_steps(r: SQPResult) -> int:
+        return r.horizon * max(1, int(round(r.t_step / problem.t_step)))
+
     best = out.best
     factor = max(1, int(round(best.t_step / problem.t_step)))
-    search = _Search(deadline, problem.t_step, out)
-    h = best.horizon * factor
-    q0, v0 = upsample(best.q, best.v, best.t_step, factor)
-    r = search.run(problem, h, q0, v0)
-    if r.feasible:
-        out.best = r
-    return out
+    r = resolve(best, best.horizon * factor)
+    if r is not None and take(r):
+        return r
+    # longer: the search's own feasible trajectories and horizons GALLOP times longer on its grid (their
+    # waypoints fall elsewhere), shortest first, each as it is and then re-solved
+    options: dict[int, SQPResult | None] = {}
+    for x in found:
+        if x.t_step == best.t_step and x.horizon > best.horizon:
+            options[x.horizon] = x
+    h = best.horizon
+    for _ in range(REPAIR_GROWTHS):
+        h = max(h + 1, math.ceil(h * GALLOP))
+        options.setdefault(h, None)
+    coarse = dataclasses.replace(problem, t_step=best.t_step)
+    src = best
+    for h in sorted(options)[:REPAIR_TRIES]:
+        if out.timed_out or time.monotonic() > deadline:
+            return None
+        r = options[h] or search.retimed(coarse, src, h)
+        if not r.feasible:
+            continue
+        if take(r):
+            return r
+        src = r
+        r = resolve(src, h * factor)
+        if r is not None and take(r):
+            return r
+    return None

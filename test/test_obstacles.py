@@ -423,3 +423,22 @@ def test_no_boxes_is_infinitely_far() -> None:
     d, n = obs.box_distance(pos)
     assert d.shape == (4, 3) and np.all(np.isposinf(d))
     assert n.shape == (4, 3, 3) and np.all(n == 0.0)
+
+
+def test_swept_heights_keep_a_waypoint_up_before_the_cliff_it_crosses() -> None:
+    from gomp_ros.sqp import _swept
+
+    # a cliff at x = 0.095 m: 0 before it, 0.1 m after; one point, four waypoints moving 4 cm a step
+    req = np.zeros((1, 4, 30))
+    req[:, :, 10:] = 0.1
+    model = ObstacleModel(origin=np.zeros(2), cell=0.01, req=req, guide=req, boxes=np.zeros((0, 6)),
+                          clearance=0.0)
+    x = np.array([0.002, 0.042, 0.082, 0.122])
+    pos = np.stack([x, np.full(4, 0.015), np.zeros(4)], axis=1)[:, None, :]
+    r, g = model.required(pos)
+    assert r[:, 0].tolist() == pytest.approx([0.0, 0.0, 0.0, 0.1])  # waypoint 2 is on the low side
+    rs, gs = _swept(model, pos, r, g)
+    # halfway from waypoint 2 to 3 is past the cliff: 2 must already be up; 0 and 1 see only low cells
+    assert rs[:, 0].tolist() == pytest.approx([0.0, 0.0, 0.1, 0.1])
+    assert gs.shape == g.shape and np.all(rs >= r)
+    assert r[2, 0] == 0.0  # the inputs are not changed in place

@@ -9,6 +9,7 @@ successful trajectory is checked against the scene's ground truth with
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -151,29 +152,63 @@ def test_a_candidate_that_cannot_beat_a_faster_motion_keeps_a_checked_longer_one
     assert report.ok, report.failures
 
 
+def suite_scene(name: str, offset: int):
+    """A suite scene generated from its seed plus ``offset``: (truth, config, context, raw height map)."""
+    from gomp_ros.scenegen import scene_suite
+
+    spec = next(s for s in scene_suite() if s.name == name)
+    truth = generate(spec, spec.seed + offset)
+    cfg = PlannerConfig.from_params(flatten(params_dict(spec, truth)["gomp_planner"]["ros__parameters"]))
+    raw = build_height_map(render_scene_depth(truth, spec), np.array(truth.intrinsics.k).reshape(3, 3),
+                           truth.camera_matrix())
+    return truth, cfg, PlannerContext.create(cfg), raw
+
+
+def truth_ok(truth, cfg: PlannerConfig, ctx: PlannerContext, c: CandidateOutcome) -> bool:
+    """The candidate's trajectory passes the scene's ground truth (failures printed)."""
+    t = c.trajectory
+    report = verify(truth, c.index, t.q, t.v, t.t_step, ctx.model, cfg.v_max, cfg.a_max,
+                    cfg.grasp_rotation_limit, cfg.place_rotation_limit, cfg.gripper_half_width, cfg.finger_length)
+    print(report.failures)
+    return report.ok
+
+
 def test_a_lift_via_in_another_ik_branch_is_not_the_initial_guess() -> None:
     # UR default speeds, no rotation freedom: the configuration above each grasp at the safe height is in
     # another IK branch (the arm would swing around to reach it); a guess through it made every horizon's
     # first QP infeasible, up to 6 s
     from gomp_ros.planner import _vias
-    from gomp_ros.scenegen import scene_suite
 
-    spec = next(s for s in scene_suite() if s.name == "few_grasps_slow_fixed")
-    truth = generate(spec, spec.seed + 700)
-    cfg = PlannerConfig.from_params(flatten(params_dict(spec, truth)["gomp_planner"]["ros__parameters"]))
-    ctx = PlannerContext.create(cfg)
-    raw = build_height_map(render_scene_depth(truth, spec), np.array(truth.intrinsics.k).reshape(3, 3),
-                           truth.camera_matrix())
+    truth, cfg, ctx, raw = suite_scene("few_grasps_slow_fixed", 700)
     grasp = truth.candidate_matrices()[0]
     c = plan_candidate(ctx, raw, 0, grasp, pose_to_matrix(cfg.place_pose), time.monotonic() + BUDGET)
     assert c.status == Status.SUCCESS, c.message
     q_lift, _, lift, _ = _vias(ctx, raw, c.trajectory.q[0], c.trajectory.q[-1])
     assert lift > 0.1 and np.abs(q_lift - c.trajectory.q[0]).max() > 2.0  # the far via is still there
     assert c.duration <= 1.05 * c.lower_bound
-    t = c.trajectory
-    report = verify(truth, 0, t.q, t.v, t.t_step, ctx.model, cfg.v_max, cfg.a_max, cfg.grasp_rotation_limit,
-                    cfg.place_rotation_limit, cfg.gripper_half_width, cfg.finger_length)
-    assert report.ok, report.failures
+    assert truth_ok(truth, cfg, ctx, c)
+
+
+def test_a_motion_that_fails_the_check_between_waypoints_is_repaired() -> None:
+    # candidates 8 and 12 of this scene: the shortest feasible motion lets the held object's bottom (8) and
+    # a fingertip (12) cross the edge of their free cells between two waypoints, 6-8 mm under the map; the
+    # same duration on the controller's grid is not feasible. Planned as a request plans them (the
+    # fastest motion so far as the bound, the warm starts), each gets a slightly longer motion that passes.
+    truth, cfg, ctx, raw = suite_scene("deep_place_clean", 500)
+    place, beat = pose_to_matrix(cfg.place_pose), math.inf
+    for i, grasp in enumerate(truth.candidate_matrices()[:13]):
+        c = plan_candidate(ctx, raw, i, grasp, place, time.monotonic() + BUDGET, beat)
+        assert c.status == Status.SUCCESS, (i, c.message)
+        beat = min(beat, c.duration)
+        assert truth_ok(truth, cfg, ctx, c), i
+        if i in (8, 12):
+            # the repair's runs are in the record: a horizon tried again after the feasible shortest one
+            shortest = min(h for h, ok in c.horizons if ok)
+            assert round(c.duration / cfg.t_step) > shortest
+            assert [h for h, _ in c.horizons].count(shortest) >= 2
+            assert c.duration <= 1.15 * c.lower_bound
+            assert "failed the check" in c.message and "this longer one passes" in c.message
+            assert c.stats["repaired"] == 1.0
 
 
 def test_grasp_out_of_reach_is_ik_failed(scene: Scene) -> None:

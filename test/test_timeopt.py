@@ -24,11 +24,15 @@ from gomp_ros.posesets import PoseSet
 from gomp_ros.sqp import ANGLE_TOL, POS_TOL, PROJECT_ACCEPT, MotionProblem, solve_horizon
 from gomp_ros.timeopt import (
     COARSE,
+    GALLOP,
     MAX_COARSE_STEP,
+    REPAIR_TRIES,
+    SearchResult,
     _Search,
     bang_bang_time,
     make_consistent,
     minimize_horizon,
+    repair,
     retime,
     smooth_path,
     upsample,
@@ -275,6 +279,53 @@ def test_minimize_horizon_with_a_beat_it_can_reach_is_unchanged(ctx: PlannerCont
                             beat=1.5 * minimal)
     assert same.tried == search.tried and "settled" not in same.stats
     np.testing.assert_array_equal(same.best.q, search.best.q)
+
+
+def _copy(search: SearchResult) -> SearchResult:
+    return dataclasses.replace(search, tried=list(search.tried), history=list(search.history),
+                               stats=dict(search.stats))
+
+
+def duration(r) -> float:
+    return r.horizon * r.t_step
+
+
+def test_repair_takes_the_shortest_longer_motion_the_check_accepts(ctx: PlannerContext, search) -> None:
+    out = _copy(search)
+    best = out.best
+    # a check that takes nothing shorter than 3 % above the best (the best's own re-solve included)
+    floor = 1.03 * duration(best)
+    got = repair(free_problem(ctx, DT), out, time.monotonic() + 30.0, lambda r: duration(r) >= floor - 1e-9)
+    assert got is not None and got.feasible and out.best is got
+    assert duration(got) >= floor - 1e-9
+    # the shortest such horizon on the search's grid: at most GALLOP (rounded up a step) above the best
+    assert got.t_step == pytest.approx(best.t_step)
+    assert got.horizon <= max(best.horizon + 1, math.ceil(GALLOP * best.horizon))
+    # every run is in the bookkeeping: the re-solve at the best's duration first, on the controller's grid
+    assert out.tried[: len(search.tried)] == search.tried
+    assert out.tried[len(search.tried)][0] == FACTOR * best.horizon
+    assert out.stats["horizons"] == len(out.tried)
+    assert got in out.history and [duration(r) for r in out.history] == sorted(
+        (duration(r) for r in out.history), reverse=True)
+
+
+def test_repair_re_solves_on_the_controller_grid_first(ctx: PlannerContext, search) -> None:
+    out = _copy(search)
+    best = out.best
+    # a check that only takes motions constrained at every controller step
+    got = repair(free_problem(ctx, DT), out, time.monotonic() + 30.0, lambda r: r.t_step == pytest.approx(DT))
+    assert got is not None and got.t_step == pytest.approx(DT)
+    assert got.horizon == FACTOR * best.horizon  # the same duration
+    assert len(out.tried) == len(search.tried) + 1
+
+
+def test_repair_gives_up_after_a_bounded_number_of_runs(ctx: PlannerContext, search) -> None:
+    out = _copy(search)
+    best = out.best
+    assert repair(free_problem(ctx, DT), out, time.monotonic() + 30.0, lambda r: False) is None
+    assert out.best is best  # unchanged
+    runs = len(out.tried) - len(search.tried)
+    assert 1 <= runs <= 1 + 2 * REPAIR_TRIES
 
 
 def test_minimize_horizon_past_its_deadline(ctx: PlannerContext) -> None:
