@@ -173,20 +173,21 @@ def _visibility_bound(pts: np.ndarray, eye: np.ndarray, lo: np.ndarray, cell: fl
     stop = 1.0 - 1.5 * cell / np.maximum(np.linalg.norm(d[:, :2], axis=1), 1e-9)
     count = np.where(stop > t0, steps - 1, 0)
     rate = (stop - t0) / (steps - 1)
-    ray = np.repeat(np.arange(len(d)), count)
-    k = np.arange(len(ray)) - np.repeat(np.cumsum(count) - count, count)
-    # per ray, each coordinate is affine in k: start + k * slope (x, y in cells from the map's origin)
+    total = int(count.sum())
+    k = np.arange(total) - np.repeat(np.cumsum(count) - count, count)
+    # per ray, each coordinate is affine in k: start + k * slope (x, y in cells from the map's origin); the
+    # per-ray values repeated along its samples (a repeat streams, an index gather does not)
     start = eye + t0[:, None] * d
     slope = rate[:, None] * d
     cx, cy = (start[:, 0] - lo[0]) / cell, (start[:, 1] - lo[1]) / cell
     sx, sy = slope[:, 0] / cell, slope[:, 1] / cell
-    ix = np.rint(cx[ray] + k * sx[ray]).astype(np.int64)
-    iy = np.rint(cy[ray] + k * sy[ray]).astype(np.int64)
+    ix = np.rint(np.repeat(cx, count) + k * np.repeat(sx, count)).astype(np.int64)
+    iy = np.rint(np.repeat(cy, count) + k * np.repeat(sy, count)).astype(np.int64)
     ok = (ix >= 0) & (ix < shape[1]) & (iy >= 0) & (iy < shape[0])
     flat = iy * shape[1] + ix
     ok &= wanted.ravel()[np.where(ok, flat, 0)]
-    ray, k = ray[ok], k[ok]
-    np.minimum.at(bound.ravel(), flat[ok], start[ray, 2] + k * slope[ray, 2])
+    z = (np.repeat(start[:, 2], count) + k * np.repeat(slope[:, 2], count))[ok]
+    np.minimum.at(bound.ravel(), flat[ok], z)
     return bound
 
 
