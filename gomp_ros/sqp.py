@@ -31,7 +31,8 @@ TRUST_MAX = 1.0
 TRUST_ENDS = 0.05  # rad, at q_0 and q_H
 TRUST_MIN = 1e-3
 # an obstacle row with more slack at the linearization point than SCREEN (m) and than SCREEN_STEPS times
-# how far the points moved in the last step is left out of the QP (the first QP of a horizon: FIRST_REACH)
+# how far the points moved in the last step is left out of the QP (the first QP of a horizon: FIRST_REACH),
+# until it has been in one of the horizon's QPs
 SCREEN = 0.03
 SCREEN_STEPS = 2.0
 TABLE_CLEARANCE = 0.005  # m, the arm's link origins above the table
@@ -400,7 +401,10 @@ class HorizonQP:
         coef = coef.reshape(-1, n)
         lower = lower.ravel()
         # a row far from binding at q_k stays out: farther than twice the points moved in the last step (the
-        # first QP of a horizon: FIRST_REACH, LINK_REACH); once in, it stays for this horizon (no flip-flop)
+        # first QP of a horizon: FIRST_REACH, LINK_REACH); once in, it stays for this horizon. (Letting the
+        # first QP's wide rows go again once the steps got small let the next step push those points into
+        # what they had cleared, and the SQP circled: 15 iterations at each of four horizons, then a motion
+        # 3.9x its bound.)
         self.screened |= lower > -SCREEN
         if self._last_pos is None:
             # the first QP: every row that the step (up to the trust region) could bring near binding
@@ -408,6 +412,7 @@ class HorizonQP:
         else:
             moved = float(np.abs(pos - self._last_pos).max())
             keep = self.screened | (lower > -SCREEN_STEPS * moved)
+        self.screened |= keep
         self._last_pos = pos
         ineq = self._rows(keep)
         data = np.concatenate([ineq_data, coef[keep].ravel()])

@@ -189,6 +189,18 @@ def test_a_lift_via_in_another_ik_branch_is_not_the_initial_guess() -> None:
     assert truth_ok(truth, cfg, ctx, c)
 
 
+def test_an_sqp_keeps_its_obstacle_rows_and_does_not_circle() -> None:
+    # the straight joint path to this candidate's place passes over the neighbours: with the first QP's wide
+    # rows dropped again once its steps got small, every horizon's SQP circled (points pushed back into what
+    # they had cleared) up to 2.5 s, and the motion was 3.4x its bound
+    truth, cfg, ctx, raw = suite_scene("deep_place_clean", 100)
+    c = plan_candidate(ctx, raw, 9, truth.candidate_matrices()[9], pose_to_matrix(cfg.place_pose),
+                       time.monotonic() + BUDGET)
+    assert c.status == Status.SUCCESS, c.message
+    assert c.duration <= 1.6 * c.lower_bound
+    assert truth_ok(truth, cfg, ctx, c)
+
+
 def test_a_motion_that_fails_the_check_between_waypoints_is_repaired() -> None:
     # candidates 8 and 12 of this scene: the shortest feasible motion lets the held object's bottom (8) and
     # a fingertip (12) cross the edge of their free cells between two waypoints, 6-8 mm under the map; the

@@ -21,7 +21,17 @@ from gomp_ros.heightmap import HeightMap
 from gomp_ros.obstacles import build_obstacles
 from gomp_ros.planner import PlannerContext, project_onto
 from gomp_ros.posesets import PoseSet
-from gomp_ros.sqp import ANGLE_TOL, POS_TOL, PROJECT_ACCEPT, MotionProblem, solve_horizon
+from gomp_ros.sqp import (
+    ANGLE_TOL,
+    FIRST_REACH,
+    POS_TOL,
+    PROJECT_ACCEPT,
+    SCREEN,
+    HorizonQP,
+    MotionProblem,
+    linearize,
+    solve_horizon,
+)
 from gomp_ros.timeopt import (
     COARSE,
     GALLOP,
@@ -53,11 +63,12 @@ def ctx() -> PlannerContext:
     return PlannerContext.create(PlannerConfig.from_params(PARAMS))
 
 
-def free_problem(ctx: PlannerContext, t_step: float, solver: str | None = None) -> MotionProblem:
+def free_problem(ctx: PlannerContext, t_step: float, solver: str | None = None, floor: float = -1.0
+                 ) -> MotionProblem:
     cfg, model = ctx.cfg, ctx.model
     t0, t1 = model.fk(Q_START), model.fk(Q_GOAL)
     n = 121  # 2.4 m square, 2 cm cells
-    hm = HeightMap(np.array([-1.2, -1.2]), 0.02, np.full((n, n), -1.0), np.ones((n, n), dtype=bool))
+    hm = HeightMap(np.array([-1.2, -1.2]), 0.02, np.full((n, n), floor), np.ones((n, n), dtype=bool))
     points = ctx.gripper_points
     obstacles = build_obstacles(hm, np.zeros((n, n), dtype=bool), t0, np.full(len(points), -1.0),
                                 np.zeros((0, 6)), cfg.clearance, pick_radius=cfg.gripper_half_width + 0.03)
@@ -211,6 +222,27 @@ def test_sqp_at_one_and_a_half_times_the_bound_is_feasible(ctx: PlannerContext, 
     assert np.max(residual) < PROJECT_ACCEPT + 1e-4
     assert np.all(r.q >= model.q_min - 1e-6) and np.all(r.q <= model.q_max + 1e-6)
     assert r.violations is not None and r.violations.ok
+
+
+def test_an_obstacle_row_once_in_a_horizons_qp_stays_in_it(ctx: PlannerContext) -> None:
+    # a floor the gripper passes 0.35-0.7 m above: the first QP has the rows within FIRST_REACH; later
+    # steps are small (screening by how far the points moved would drop the far ones again)
+    problem = free_problem(ctx, SQP_DT, floor=-0.2)
+    h = math.ceil(1.5 * bound(ctx) / SQP_DT)
+    q, _ = smooth_path([Q_START, Q_GOAL], h, SQP_DT)
+    hqp = HorizonQP(problem, h)
+    first = linearize(problem, q)
+    hqp.qp(q, 0.4, first)
+    in_first = hqp.screened.copy()
+    lower = (first.r - first.pos[:, : problem.n_points, 2]).ravel()
+    assert in_first.any() and not in_first.all()
+    assert np.array_equal(in_first, lower > -FIRST_REACH)
+    assert (in_first & (lower < -SCREEN)).any()  # rows that plain screening would leave out
+    q2 = q.copy()
+    q2[1:-1] += 1e-4  # a tiny step: no row is within twice what the points moved
+    hqp.qp(q2, 0.4)
+    assert np.all(hqp.screened[in_first])
+    assert hqp._ineq.shape[0] - hqp.st.n_fixed == int(hqp.screened.sum())
 
 
 def test_sqp_past_its_deadline_times_out(ctx: PlannerContext) -> None:
