@@ -317,7 +317,7 @@ def repair(problem: MotionProblem, out: SearchResult, deadline: float,
         if not accept(r):
             return False
         out.best = r
-        if r not in out.history:
+        if not any(x is r for x in out.history):  # (by identity: results hold arrays)
             out.history.append(r)
         out.history.sort(key=lambda x: -x.horizon * x.t_step)
         return True

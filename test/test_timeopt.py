@@ -351,6 +351,17 @@ def test_repair_re_solves_on_the_controller_grid_first(ctx: PlannerContext, sear
     assert len(out.tried) == len(search.tried) + 1
 
 
+def test_repair_with_a_controller_as_coarse_as_the_search_grid(ctx: PlannerContext) -> None:
+    # a 16 ms controller: the search runs on its grid, so the re-solve has the best's own horizon and step
+    dt = 0.016
+    out = minimize_horizon(free_problem(ctx, dt), Q_START, Q_GOAL, [], time.monotonic() + 30.0)
+    best = out.best
+    assert best.t_step == pytest.approx(dt)
+    got = repair(free_problem(ctx, dt), out, time.monotonic() + 30.0, lambda r: r is not best)
+    assert got is not None and got is not best and got.horizon == best.horizon
+    assert sum(r is got for r in out.history) == 1
+
+
 def test_repair_gives_up_after_a_bounded_number_of_runs(ctx: PlannerContext, search) -> None:
     out = _copy(search)
     best = out.best
