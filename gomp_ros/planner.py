@@ -355,32 +355,31 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     guess = [] if max(v_direct.obstacle, v_direct.box) <= 0.0 else \
         [via for via, end in ((q_lift, q_start), (q_over, q_goal)) if np.abs(via - end).max() <= VIA_JUMP]
     search = minimize_horizon(problem, q_start, q_goal, guess, deadline, ctx.cache.get("warm"), beat)
-    tried = tuple(search.tried)
     if search.best is None:
+        tried = tuple(search.tried)
         status = Status.TIMED_OUT if search.timed_out else Status.INFEASIBLE
         why = "the time budget ran out before a feasible horizon" if search.timed_out else \
             f"no feasible trajectory up to {max(h for h, _ in tried) * cfg.t_step:.2f} s"
         return done(status, why, horizons=tried, stats=search.stats)
-    traj = to_controller_grid(search.best, cfg.t_step)
-    cm = CheckModel(model, base_map.dilated(CHECK_DILATE), region, caps - 0.001, cfg.boxes,
-                    problem.points_for(traj.q[0]), start, goal, q_min, q_max, cfg.v_max, cfg.a_max)
-    report = check_trajectory(traj, cm)
-    repaired = ""
-    if not report.ok:
-        # a point dipped into an obstacle between waypoints: constrain every controller step, then longer
-        checked: dict[int, tuple[Trajectory, CheckReport]] = {}
+    cm = CheckModel(model, base_map.dilated(CHECK_DILATE), region, caps - 0.001, cfg.boxes, (), start, goal,
+                    q_min, q_max, cfg.v_max, cfg.a_max)
+    checked: dict[int, tuple[Trajectory, CheckReport]] = {}
 
-        def passes(r: SQPResult) -> bool:
-            t = to_controller_grid(r, cfg.t_step)
-            checked[id(r)] = t, check_trajectory(t, dataclasses.replace(cm, points=problem.points_for(t.q[0])))
-            return checked[id(r)][1].ok
+    def passes(r: SQPResult) -> bool:
+        """r on the controller's grid passes the check (the held object as grasped at its start)."""
+        t = to_controller_grid(r, cfg.t_step)
+        checked[id(r)] = t, check_trajectory(t, dataclasses.replace(cm, points=problem.points_for(t.q[0])))
+        return checked[id(r)][1].ok
 
-        fixed = repair(problem, search, deadline, passes)
-        if fixed is not None:
-            repaired = (f"the {traj.duration:.3f} s motion failed the check ({report.message}); this longer one "
-                        "passes")
-            traj, report = checked[id(fixed)]
-            search.stats["repaired"] = 1.0
+    first, repaired = search.best, ""
+    if not passes(first) and repair(problem, search, deadline, passes) is not None:
+        # a point dipped into an obstacle between waypoints: constrained at every controller step, or longer
+        (old, why), (new, _) = checked[id(first)], checked[id(search.best)]
+        how = "this longer one passes" if new.duration > old.duration else \
+            "re-solved at every controller step, the same duration passes"
+        repaired = f"the {old.duration:.3f} s motion failed the check ({why.message}); {how}"
+        search.stats["repaired"] = 1.0
+    traj, report = checked[id(search.best)]
     tried = tuple(search.tried)
     t_start, t_goal = model.fk(traj.q[0]), model.fk(traj.q[-1])
     own = baseline_times(traj.q[0], q_lift, q_over, traj.q[-1], lift, lower, cfg.v_max, cfg.a_max)

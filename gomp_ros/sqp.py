@@ -206,10 +206,10 @@ def _swept(obstacles: ObstacleModel, pos: np.ndarray, r: np.ndarray, g: np.ndarr
     largest of its own and those halfway to the previous and the next waypoint (gradient of the largest)."""
     r_mid, g_mid = obstacles.required(0.5 * (pos[1:] + pos[:-1]))
     r, g = r.copy(), g.copy()
-    for own, mid in ((slice(1, None), slice(None)), (slice(None, -1), slice(None))):
-        higher = r_mid[mid] > r[own]
-        r[own] = np.where(higher, r_mid[mid], r[own])
-        g[own] = np.where(higher[..., None], g_mid[mid], g[own])
+    for own in (slice(1, None), slice(None, -1)):  # midpoint k raises waypoints k + 1 and k
+        higher = r_mid > r[own]
+        r[own] = np.where(higher, r_mid, r[own])
+        g[own] = np.where(higher[..., None], g_mid, g[own])
     return r, g
 
 

@@ -308,36 +308,27 @@ def repair(problem: MotionProblem, out: SearchResult, deadline: float,
     swept heights (``MotionProblem.swept``); then the REPAIR_TRIES shortest longer horizons among the
     search's feasible ones and REPAIR_GROWTHS horizons each GALLOP times longer than the last, on the
     search's grid, each as it is, then re-solved. Returns the first accepted (it becomes ``out.best``), or
-    None; every run is recorded in ``out`` (``tried``, ``stats``; accepted ones in ``history``)."""
+    None; every run is recorded in ``out`` (``tried``, ``stats``, the feasible ones in ``history``)."""
     fine = dataclasses.replace(problem, swept=True)
     search = _Search(deadline, problem.t_step, out)
-    found = out.history.copy()  # the search's own, before any repair run adds to it
+    found = out.history.copy()  # the search's own, before the repair's runs add to it
+    best = out.best
+    factor = max(1, int(round(best.t_step / problem.t_step)))
 
     def take(r: SQPResult) -> bool:
         if not accept(r):
             return False
         out.best = r
-        if not any(x is r for x in out.history):  # (by identity: results hold arrays)
-            out.history.append(r)
-        out.history.sort(key=lambda x: -x.horizon * x.t_step)
+        out.history.sort(key=lambda x: -x.horizon * x.t_step)  # (it is there: every feasible run is)
         return True
 
-    def resolve(src: SQPResult, h_fine: int) -> SQPResult | None:
-        """src re-solved on the controller's grid over h_fine steps; the result when feasible."""
-        factor = max(1, int(round(src.t_step / problem.t_step)))
-        if h_fine == src.horizon * factor:
-            q0, v0 = upsample(src.q, src.v, src.t_step, factor)
-        else:
-            q0, v0 = retime(src.q, src.v, src.t_step, h_fine, problem.t_step)
-        r = search.run(fine, h_fine, q0, v0)
+    def resolve(src: SQPResult) -> SQPResult | None:
+        """src (on the search's grid) re-solved on the controller's grid, same duration; None if infeasible."""
+        q0, v0 = upsample(src.q, src.v, src.t_step, factor)
+        r = search.run(fine, src.horizon * factor, q0, v0)
         return r if r.feasible else None
 
-    def fine_steps(r: SQPResult) -> int:
-        return r.horizon * max(1, int(round(r.t_step / problem.t_step)))
-
-    best = out.best
-    factor = max(1, int(round(best.t_step / problem.t_step)))
-    r = resolve(best, best.horizon * factor)
+    r = resolve(best)
     if r is not None and take(r):
         return r
     # longer: the search's own feasible trajectories and horizons GALLOP times longer on its grid (their
@@ -361,7 +352,7 @@ def repair(problem: MotionProblem, out: SearchResult, deadline: float,
         if take(r):
             return r
         src = r
-        r = resolve(src, h * factor)
+        r = resolve(src)
         if r is not None and take(r):
             return r
     return None

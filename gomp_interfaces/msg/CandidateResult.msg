@@ -21,5 +21,6 @@ float64 baseline_duration         # s, lift/move/lower at UR default speed, gras
 float64 lower_bound               # s, bang-bang bound for this trajectory's own endpoints (0 when none)
 string message                    # why, in words, when status is not success; a success's is empty
                                   # unless branch and bound stopped shortening it ("stopped at ... s: ...")
-                                  # or its shortest motion failed the check and a longer one is returned
-                                  # ("the ... s motion failed the check (...); this longer one passes")
+                                  # or its shortest motion failed the check and a repaired one is returned
+                                  # ("the ... s motion failed the check (...); this longer one passes", or
+                                  # "...; re-solved at every controller step, the same duration passes")
