@@ -222,9 +222,9 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
 
     The search runs on a grid COARSE times the controller's period (a QP COARSE times smaller), bracketing from
     the bang-bang bound of the end points, trying the bound of the first solution's own end points, and
-    bisecting. The result is exact on the controller's grid (``to_controller_grid``); ``refine`` re-solves
-    it there when the check finds it too close between coarse waypoints. Every feasible trajectory is kept
-    (anytime).
+    bisecting. The result is exact on the controller's grid (``to_controller_grid``); ``repair`` re-solves
+    it there (or takes a longer one) when the check finds it too close between waypoints. Every feasible
+    trajectory is kept (anytime).
     vias: joint-space waypoints between q_start and q_goal for the first initial guess.
     warm: (q, v, t_step) of solved candidates of the same scene: the one whose end points are nearest (after
     whole-turn shifts), if within ADAPT_REACH, is bent to these and tried first right at the bound of the
