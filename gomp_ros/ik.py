@@ -95,12 +95,6 @@ def _sample_link(params: URParams, i: int, theta: float, inverse: bool) -> Float
     return (invert_transform(link) if inverse else link).ravel()
 
 
-def _link(params: URParams, i: int, theta: float, inverse: bool = False) -> FloatArray:
-    """A_i(θ) (4, 4), or its inverse, from ``_link_coeffs``."""
-    coeffs = _link_coeffs(params)[1 if inverse else 0][i]
-    return (np.array([1.0, math.cos(theta), math.sin(theta)]) @ coeffs).reshape(4, 4)
-
-
 def dh_fk(params: URParams, q: ArrayLike) -> FloatArray:
     """DH flange pose in the DH base at q (K, 6) rad in UR order (shoulder_pan … wrist_3); (K, 4, 4)."""
     q = np.atleast_2d(np.asarray(q, dtype=float))
@@ -112,67 +106,87 @@ def dh_fk(params: URParams, q: ArrayLike) -> FloatArray:
     return out
 
 
-def _clipped_acos(c: float) -> float | None:
-    """acos of a cosine, clipped when round-off put it just outside [-1, 1]; None when truly outside."""
-    if abs(c) > 1.0 + COS_TOLERANCE:
-        return None
-    return math.acos(min(1.0, max(-1.0, c)))
-
-
 def _wrap(q: FloatArray) -> FloatArray:
     """Angles wrapped into [-π, π)."""
     return (q + math.pi) % TWO_PI - math.pi
+
+
+def _links(params: URParams, i: int, theta: FloatArray, inverse: bool = False) -> FloatArray:
+    """A_i(θ) (..., 4, 4), or its inverse, at angles θ (...) rad, from ``_link_coeffs``."""
+    coeffs = _link_coeffs(params)[1 if inverse else 0][i]
+    return (coeffs[0] + np.cos(theta)[..., None] * coeffs[1] + np.sin(theta)[..., None] * coeffs[2]
+            ).reshape(*np.shape(theta), 4, 4)
+
+
+def _clipped_acos(c: FloatArray) -> tuple[FloatArray, np.ndarray]:
+    """acos of cosines (...), clipped where round-off put them just outside [-1, 1]; and (...) bool: the
+    cosine is within ``COS_TOLERANCE`` of [-1, 1] (elsewhere the angle means nothing)."""
+    return np.arccos(np.clip(c, -1.0, 1.0)), np.abs(c) <= 1.0 + COS_TOLERANCE
+
+
+def _both(first: FloatArray, ok: np.ndarray, coincide: np.ndarray) -> tuple[FloatArray, np.ndarray]:
+    """The ± roots (..., 2) of angles ``first`` (...) and which are solutions: both where ``ok``, the
+    second not where the two coincide (an angle of exactly 0 or π)."""
+    roots = np.empty((*first.shape, 2))
+    roots[..., 0], roots[..., 1] = first, -first
+    valid = np.empty((*first.shape, 2), dtype=bool)
+    valid[..., 0], valid[..., 1] = ok, ok & ~coincide
+    return roots, valid
 
 
 def dh_ik(params: URParams, t06: ArrayLike, q6_ref: float = 0.0) -> FloatArray:
     """All analytic IK branches (K, 6) rad, K <= 8, UR order, wrapped to [-π, π), for the DH flange pose
     t06 (4, 4) in the DH base. K = 0 when the pose is out of reach. At a wrist singularity (sin q5 ≈ 0) q6
     is set to q6_ref (rad). Every branch is checked by forward kinematics (``IK_TOLERANCE``)."""
-    t = np.asarray(t06, dtype=float)
-    p06, z6 = t[:3, 3], t[:3, 2]
-    p05 = p06 - params.d6 * z6
-    radius = math.hypot(p05[0], p05[1])
-    if radius < 1e-12 or abs(params.d4) > radius * (1.0 + COS_TOLERANCE):
-        return np.empty((0, 6))  # wrist centre inside the cylinder of radius d4 about the base axis
-    phi = math.atan2(p05[1], p05[0])
-    beta = math.asin(min(1.0, params.d4 / radius))
-    sols: list[list[float]] = []
-    for q1 in _pair(phi + beta, phi + math.pi - beta, beta == math.pi / 2):
-        s1, c1 = math.sin(q1), math.cos(q1)
-        q5_abs = _clipped_acos((p06[0] * s1 - p06[1] * c1 - params.d4) / params.d6)
-        if q5_abs is None:
-            continue
-        vx, vy, _ = t[:3, :3].T @ np.array([s1, -c1, 0.0])  # z1 in frame 6 = (s5 c6, -s5 s6, c5)
-        singular = math.hypot(vx, vy) < WRIST_SINGULAR_EPS  # |s5| from the data, not from acos(c5)
-        for q5 in _pair(q5_abs, -q5_abs, q5_abs in (0.0, math.pi)):
-            sign = math.copysign(1.0, math.sin(q5))
-            q6 = q6_ref if singular else math.atan2(-vy * sign, vx * sign)
-            sols.extend(_arm_branches(params, t, q1, q5, q6))
-    if not sols:
-        return np.empty((0, 6))
-    q = _wrap(np.array(sols))
-    err = np.abs(dh_fk(params, q) - t).max(axis=(1, 2))
-    return q[err <= IK_TOLERANCE]
+    q, ok = dh_ik_many(params, np.asarray(t06, dtype=float)[None], q6_ref)
+    return q[0, ok[0]]
 
 
-def _arm_branches(params: URParams, t06: FloatArray, q1: float, q5: float, q6: float) -> list[list[float]]:
-    """The (up to two) elbow branches [q1..q6] for given q1, q5, q6 rad: planar 2-link IK of joints 2-4."""
-    t14 = _link(params, 0, q1, True) @ t06 @ _link(params, 5, q6, True) @ _link(params, 4, q5, True)
-    px, py = t14[0, 3], t14[1, 3]
-    q234 = math.atan2(t14[1, 0], t14[0, 0])
-    q3_abs = _clipped_acos((px * px + py * py - params.a2**2 - params.a3**2) / (2.0 * params.a2 * params.a3))
-    if q3_abs is None:
-        return []
-    out = []
-    for q3 in _pair(q3_abs, -q3_abs, q3_abs in (0.0, math.pi)):
-        q2 = math.atan2(py, px) - math.atan2(params.a3 * math.sin(q3), params.a2 + params.a3 * math.cos(q3))
-        out.append([q1, q2, q3, q234 - q2 - q3, q5, q6])
-    return out
-
-
-def _pair(first: float, second: float, same: bool) -> tuple[float, ...]:
-    """Both roots of a ± choice, or one where they coincide (a cosine clipped to ±1, exactly)."""
-    return (first,) if same else (first, second)
+def dh_ik_many(params: URParams, t06: ArrayLike, q6_ref: float = 0.0) -> tuple[FloatArray, np.ndarray]:
+    """``dh_ik`` for M poses t06 (M, 4, 4) at once: q (M, 8, 6) rad and ok (M, 8) bool; pose m's branches
+    are q[m, ok[m]], in the order shoulder, then wrist, then elbow choice. Rows not ok mean nothing."""
+    t = np.asarray(t06, dtype=float).reshape(-1, 4, 4)
+    m = len(t)
+    p06 = t[:, :3, 3]
+    p05 = p06 - params.d6 * t[:, :3, 2]
+    radius = np.hypot(p05[:, 0], p05[:, 1])
+    # the wrist centre must be outside the cylinder of radius d4 about the base axis
+    reach = (radius >= 1e-12) & (abs(params.d4) <= radius * (1.0 + COS_TOLERANCE))
+    beta = np.arcsin(np.minimum(1.0, params.d4 / np.where(reach, radius, 1.0)))
+    phi = np.arctan2(p05[:, 1], p05[:, 0])
+    q1 = np.empty((m, 2))
+    q1[:, 0], q1[:, 1] = phi + beta, phi + math.pi - beta
+    ok1 = np.empty((m, 2), dtype=bool)
+    ok1[:, 0], ok1[:, 1] = reach, reach & (beta != math.pi / 2)
+    s1, c1 = np.sin(q1), np.cos(q1)
+    c5 = (p06[:, None, 0] * s1 - p06[:, None, 1] * c1 - params.d4) / params.d6
+    # z1 in frame 6 = R^T (s1, -c1, 0) = (s5 c6, -s5 s6, c5): |s5| from the data, not from acos(c5), and q5
+    # from both (acos alone is ill-conditioned near the singularity, where sin q5 ≈ 0 and q5 is 0 or π)
+    vx = t[:, None, 0, 0] * s1 - t[:, None, 1, 0] * c1
+    vy = t[:, None, 0, 1] * s1 - t[:, None, 1, 1] * c1
+    s5 = np.hypot(vx, vy)
+    singular = s5 < WRIST_SINGULAR_EPS
+    q5_abs = np.where(singular, np.where(c5 < 0.0, math.pi, 0.0), np.arctan2(s5, c5))
+    q5, ok15 = _both(q5_abs, ok1 & (np.abs(c5) <= 1.0 + COS_TOLERANCE), singular)  # (M, 2, 2)
+    sign = np.copysign(1.0, np.sin(q5))
+    q6 = np.where(singular[..., None], q6_ref, np.arctan2(-vy[..., None] * sign, vx[..., None] * sign))
+    # joints 2-4: planar 2-link IK in frame 1 -> 4
+    t14 = _links(params, 0, q1, True)[:, :, None] @ t[:, None, None] @ _links(params, 5, q6, True) \
+        @ _links(params, 4, q5, True)
+    px, py = t14[..., 0, 3], t14[..., 1, 3]
+    c3 = (px * px + py * py - params.a2**2 - params.a3**2) / (2.0 * params.a2 * params.a3)
+    q3_abs, ok3 = _clipped_acos(c3)
+    q3, ok = _both(q3_abs, ok15 & ok3, (q3_abs == 0.0) | (q3_abs == math.pi))  # (M, 2, 2, 2)
+    q = np.empty((*q3.shape, 6))
+    q[..., 0] = q1[:, :, None, None]
+    q[..., 1] = np.arctan2(py, px)[..., None] - np.arctan2(params.a3 * np.sin(q3), params.a2 + params.a3 * np.cos(q3))
+    q[..., 2] = q3
+    q[..., 3] = np.arctan2(t14[..., 1, 0], t14[..., 0, 0])[..., None] - q[..., 1] - q3
+    q[..., 4] = q5[..., None]
+    q[..., 5] = q6[..., None]
+    q = _wrap(q.reshape(m, 8, 6))
+    err = np.abs(dh_fk(params, q.reshape(-1, 6)).reshape(m, 8, 4, 4) - t[:, None]).max(axis=(2, 3))
+    return q, ok.reshape(m, 8) & (err <= IK_TOLERANCE)
 
 
 def expand_within_limits(
@@ -265,9 +279,15 @@ class URKinematics:
     def ik_branches(self, t_tool0: ArrayLike, q6_ref: float = 0.0) -> FloatArray:
         """The analytic branches (K, 6) rad, K <= 8, model order, wrapped to [-π, π), limits not applied,
         for a tool0 pose t_tool0 (4, 4) in base_link. q6_ref: wrist_3 value (rad) at a wrist singularity."""
-        t_tool0 = np.asarray(t_tool0, dtype=float)
-        t06 = invert_transform(self._base()) @ t_tool0 @ invert_transform(self.flange)
-        return dh_ik(self.params, t06, q6_ref)[:, list(self.to_model)]
+        q, ok = self.ik_branches_many(np.asarray(t_tool0, dtype=float)[None], q6_ref)
+        return q[0, ok[0]]
+
+    def ik_branches_many(self, t_tool0: ArrayLike, q6_ref: float = 0.0) -> tuple[FloatArray, np.ndarray]:
+        """``ik_branches`` for M tool0 poses (M, 4, 4) at once: q (M, 8, 6) rad (model order) and ok (M, 8)
+        bool, pose m's branches being q[m, ok[m]] (``dh_ik_many``)."""
+        t06 = invert_transform(self._base()) @ np.asarray(t_tool0, dtype=float) @ invert_transform(self.flange)
+        q, ok = dh_ik_many(self.params, t06, q6_ref)
+        return q[..., list(self.to_model)], ok
 
     def ik_all(self, t_tool0: ArrayLike, q6_ref: float = 0.0) -> FloatArray:
         """All solutions (K, 6) rad (model order) for a tool0 pose (4, 4) in base_link: each analytic branch

@@ -109,18 +109,19 @@ def _analytic_branches(ctx: PlannerContext, t_tcp: np.ndarray) -> np.ndarray:
     return kinematics_for(ctx.model).ik_branches(t_tcp @ invert_transform(ctx.model.tcp_offset))
 
 
-def ik_branches(ctx: PlannerContext, t_tcp: np.ndarray) -> np.ndarray:
-    """IK solutions (K, n) for a TCP pose (4, 4): each analytic branch, every joint taken at its
-    2pi-equivalent nearest 0 within the joint limits, with the arm above the table."""
-    q = _analytic_branches(ctx, t_tcp)
-    if len(q) == 0:
-        return q
+def ik_branches_many(ctx: PlannerContext, t_tcp: np.ndarray) -> list[np.ndarray]:
+    """IK solutions of M TCP poses (M, 4, 4), one (K_m, n) array per pose: each analytic branch, every joint
+    taken at its 2pi-equivalent nearest 0 within the joint limits, with the arm above the table."""
+    q, ok = kinematics_for(ctx.model).ik_branches_many(t_tcp @ invert_transform(ctx.model.tcp_offset))
+    owner = np.nonzero(ok)[0]
     q_min, q_max = ctx.q_limits
-    q = _nearest_equivalent(q, np.zeros_like(q), q_min, q_max)
-    q = q[~np.isnan(q).any(axis=1)]
-    if len(q) == 0:
-        return q
-    return q[_arm_above_table(ctx, q)]
+    q = _nearest_equivalent(q[ok], np.zeros((len(owner), q.shape[-1])), q_min, q_max)
+    keep = ~np.isnan(q).any(axis=1)
+    q, owner = q[keep], owner[keep]
+    if len(q):
+        keep = _arm_above_table(ctx, q)
+        q, owner = q[keep], owner[keep]
+    return [q[owner == m] for m in range(len(t_tcp))]
 
 
 def _members(pset: PoseSet, samples: int) -> list[tuple[float, np.ndarray]]:
@@ -132,6 +133,13 @@ def _members(pset: PoseSet, samples: int) -> list[tuple[float, np.ndarray]]:
         angles = np.linspace(-pset.limit, pset.limit, samples)
     angles = sorted(set(np.round(np.concatenate([[0.0], angles]), 12)), key=abs)
     return [(float(a), pset.member(float(a))) for a in angles]
+
+
+def _member_branches(ctx: PlannerContext, pset: PoseSet, samples: int) -> list[tuple[float, np.ndarray, np.ndarray]]:
+    """(angle, q, member pose) for every sampled member of a pose set and each of its ``ik_branches_many``."""
+    members = _members(pset, samples)
+    branches = ik_branches_many(ctx, np.array([t for _, t in members]))
+    return [(a, q, t) for (a, t), qs in zip(members, branches, strict=True) for q in qs]
 
 
 def clear_of(problem_obstacles: ObstacleModel, ctx: PlannerContext, q: np.ndarray,
@@ -195,7 +203,7 @@ def _goal_branches(ctx: PlannerContext, goal: PoseSet) -> list[tuple[float, np.n
     if key not in cache:
         if len(cache) > 8:
             cache.clear()
-        cache[key] = [(a, q, t) for a, t in _members(goal, PLACE_SAMPLES) for q in ik_branches(ctx, t)]
+        cache[key] = _member_branches(ctx, goal, PLACE_SAMPLES)
     return cache[key]
 
 
@@ -209,7 +217,7 @@ def choose_endpoints(ctx: PlannerContext, start: PoseSet, goal: PoseSet, obstacl
     Returns (q_start, q_goal, grasp angle, place angle, status, message); q None when none is valid.
     """
     cfg = ctx.cfg
-    starts = [(a, q, t) for a, t in _members(start, GRASP_SAMPLES) for q in ik_branches(ctx, t)]
+    starts = _member_branches(ctx, start, GRASP_SAMPLES)
     if not starts:
         return None, None, 0.0, 0.0, Status.IK_FAILED, \
             "no IK solution for the grasp within joint limits with the arm above the table"

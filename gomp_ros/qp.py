@@ -148,14 +148,20 @@ class OSQPSolver:
 
 
 PIQP_PRECONDITIONER_ITER = 1
+#: PIQP's KKT backend. GOMP's QPs (variables stage by stage, every row within one or two stages) have a
+#: block-tridiagonal KKT system, which the multistage backend factors ~25 % faster than the general sparse
+#: LDL' with the rows condensed in ('sparse_ldlt_cond', measured on 119 of the planner's own QPs: 2.1 against
+#: 2.7-3.0 ms a solve, the same iterations). On QPs without that structure it is much slower: use 'sparse_ldlt_cond'.
+PIQP_KKT = "sparse_multistage"
 
 
 class PIQPSolver:
     """PIQP (proximal interior point, sparse). Equalities, inequalities and bounds kept apart."""
 
-    def __init__(self, eps: float = 1e-5, max_iter: int = 200) -> None:
+    def __init__(self, eps: float = 1e-5, max_iter: int = 200, kkt: str | None = None) -> None:
         self.eps = eps
         self.max_iter = max_iter
+        self.kkt = kkt or PIQP_KKT
         self._solver = None
 
     def setup(self, qp: QPData) -> None:
@@ -167,10 +173,9 @@ class PIQPSolver:
         st.eps_rel = self.eps
         st.max_iter = self.max_iter
         st.verbose = False
-        # GOMP's rows are already scaled to O(1) (limits, metres): one equilibration pass is enough, and the
-        # condensed KKT system (equalities and inequalities folded into the banded Hessian) factors faster
+        # GOMP's rows are already scaled to O(1) (limits, metres): one equilibration pass is enough
         st.preconditioner_iter = PIQP_PRECONDITIONER_ITER
-        st.kkt_solver = piqp.KKTSolver.sparse_ldlt_cond
+        st.kkt_solver = getattr(piqp.KKTSolver, self.kkt)
         self._solver.setup(qp.objective_upper(), qp.c, qp.eq.csc(qp.eq_data), qp.b,
                            qp.ineq.csc(qp.ineq_data), _clip(qp.g_l), _clip(qp.g_u), _clip(qp.x_l),
                            _clip(qp.x_u))

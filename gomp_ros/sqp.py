@@ -250,11 +250,12 @@ def _structure(n: int, h: int, n_rows: int, dt: float, a_max: tuple, v_max: tupl
     nx = 2 * nq
     a = np.asarray(a_max) * LIMIT_MARGIN
 
+    # stage-wise layout (``stage_layout``): waypoint i's q, then its v
     def qi(i: int | np.ndarray, j: int | np.ndarray) -> np.ndarray:
-        return np.asarray(i) * n + np.asarray(j)
+        return np.asarray(i) * 2 * n + np.asarray(j)
 
     def vi(i: int | np.ndarray, j: int | np.ndarray) -> np.ndarray:
-        return nq + np.asarray(i) * n + np.asarray(j)
+        return np.asarray(i) * 2 * n + n + np.asarray(j)
 
     ii, jj = np.meshgrid(np.arange(h), np.arange(n), indexing="ij")
     ii, jj = ii.ravel(), jj.ravel()
@@ -290,16 +291,16 @@ def _structure(n: int, h: int, n_rows: int, dt: float, a_max: tuple, v_max: tupl
     g_u = np.full(n_fixed, INF)
     g_l[: h * n] = -1.0
     g_u[: h * n] = 1.0
-    vmax = np.tile(np.asarray(v_max) * LIMIT_MARGIN, h + 1)
-    x_l = np.concatenate([np.tile(q_min, h + 1), -vmax])
-    x_u = np.concatenate([np.tile(q_max, h + 1), vmax])
+    vmax = np.asarray(v_max) * LIMIT_MARGIN
+    x_l = np.tile(np.concatenate([q_min, -vmax]), h + 1)
+    x_u = np.tile(np.concatenate([q_max, vmax]), h + 1)
     # objective: sum over joints of ((v_{i+1} - v_i) / (a dt))^2 = x'Px with P = kron(D'D, W) on the v block
     # (D the (h, h+1) difference matrix, W = diag(1 / (a dt)^2)); the solvers minimize 1/2 x'Px
     p = _objective_upper(n, h, 1.0 / (a * dt) ** 2)
     # obstacle rows, one per (waypoint, point): the height map's or the nearest box's, whichever binds;
     # then one per (waypoint, link) above the table
     obs_wp = np.repeat(np.arange(h + 1), n_rows)
-    obs_cols = obs_wp[:, None] * n + np.arange(n)[None, :]
+    obs_cols = qi(obs_wp[:, None], np.arange(n)[None, :])
     return _Structure(Pattern(np.concatenate(eq_rows), np.concatenate(eq_cols), (n_eq, nx)),
                       np.concatenate(eq_vals), eq_pose0, 4 * h * n + 2 * n, n_eq, np.concatenate(in_rows),
                       np.concatenate(in_cols), np.concatenate(in_vals), n_fixed, in_free0, 2 * h * n, g_l, g_u,
@@ -307,26 +308,27 @@ def _structure(n: int, h: int, n_rows: int, dt: float, a_max: tuple, v_max: tupl
 
 
 def _objective_upper(n: int, h: int, w: np.ndarray) -> sp.csc_matrix:
-    """Upper triangle (CSC, sorted) of the objective's P for h steps of n joints, weights w (n,) per joint:
-    per v column (k, j) the entry of v_{k-1, j} (k > 0), then the diagonal."""
-    nq = (h + 1) * n
-    k = np.arange(h + 1)
+    """Upper triangle (CSC, sorted) of the objective's P for h steps of n joints in the stage-wise layout,
+    weights w (n,) per joint: per v column (k, j) the entry of v_{k-1, j} (k > 0), then the diagonal."""
+    k = np.repeat(np.arange(h + 1), n)
+    j = np.tile(np.arange(n), h + 1)
+    col = k * 2 * n + n + j  # v_{k, j}
     dtd = np.where((k == 0) | (k == h), 1.0, 2.0)  # diagonal of D'D; its off-diagonals are -1
-    col = nq + np.arange(nq)
-    # per column (k, j): the entry above (k > 0), then the diagonal
-    above = np.repeat(k > 0, n)
-    counts = above.astype(np.int64) + 1
-    indptr = np.concatenate([np.zeros(nq + 1, dtype=np.int64), np.cumsum(counts)])
-    rows = np.empty(int(counts.sum()), dtype=np.int64)
-    data = np.empty(len(rows))
-    start = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    wj = np.tile(w, h + 1)
-    rows[start[above]] = col[above] - n
-    data[start[above]] = -wj[above]
-    diag_at = start + counts - 1
-    rows[diag_at] = col
-    data[diag_at] = np.repeat(dtd, n) * wj
-    return sp.csc_matrix((data, rows, indptr), shape=(2 * nq, 2 * nq))
+    above = k > 0
+    rows = np.concatenate([col[above] - 2 * n, col])
+    cols = np.concatenate([col[above], col])
+    data = np.concatenate([-w[j[above]], dtd * w[j]])
+    nx = 2 * (h + 1) * n
+    upper = sp.csc_matrix((data, (rows, cols)), shape=(nx, nx))
+    upper.sort_indices()
+    return upper
+
+
+def stage_layout(x: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """q (H+1, n) and v (H+1, n) of a QP solution x in the stage-wise layout (waypoint i's q, then its v:
+    the KKT system is block-banded in this order, which PIQP's multistage backend factors fastest)."""
+    x = x.reshape(-1, 2 * n)
+    return np.ascontiguousarray(x[:, :n]), np.ascontiguousarray(x[:, n:])
 
 
 class HorizonQP:
@@ -423,10 +425,9 @@ class HorizonQP:
         # the pose-set rows are the most nonlinear: the end waypoints get a tighter region
         radius = np.full((h + 1, 1), trust)
         radius[[0, h]] = min(trust, TRUST_ENDS)
-        qf = q_k.ravel()
-        rf = np.broadcast_to(radius, q_k.shape).ravel()
-        x_l[: self.nq] = np.maximum(x_l[: self.nq], qf - rf)
-        x_u[: self.nq] = np.minimum(x_u[: self.nq], qf + rf)
+        xl_q, xu_q = x_l.reshape(h + 1, 2 * n)[:, :n], x_u.reshape(h + 1, 2 * n)[:, :n]  # views
+        np.maximum(xl_q, q_k - radius, out=xl_q)
+        np.minimum(xu_q, q_k + radius, out=xu_q)
         return QPData(st.p, self.c, st.eq, eq_data, b, ineq, data, lo, hi, x_l, x_u, p_upper=True)
 
     def solve(self, q_k: np.ndarray, v_k: np.ndarray, trust: float, lin: Linearization | None = None):
@@ -436,11 +437,10 @@ class HorizonQP:
             self._set_up = True
         else:
             self.solver.update(data)
-        return self.solver.solve(np.concatenate([q_k.ravel(), v_k.ravel()]))
+        return self.solver.solve(np.concatenate([q_k, v_k], axis=1).ravel())
 
     def split(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        n = self.pb.n
-        return x[: self.nq].reshape(-1, n), x[self.nq:].reshape(-1, n)
+        return stage_layout(x, self.pb.n)
 
 
 def solve_horizon(problem: MotionProblem, horizon: int, q_init: np.ndarray, v_init: np.ndarray,

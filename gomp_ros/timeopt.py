@@ -64,9 +64,15 @@ def smooth_path(vias: list[np.ndarray], horizon: int, t_step: float) -> tuple[np
     tau = np.linspace(0.0, 1.0, horizon + 1)
     s = tau**3 * (10 - 15 * tau + 6 * tau**2) * total
     ds = 30 * tau**2 * (1 - tau) ** 2 / (horizon * t_step) * total
-    spline = CubicSpline(cum, pts, bc_type="clamped", axis=0)
-    q = spline(s)
-    v = spline(s, 1) * ds[:, None]
+    if len(pts) == 2:
+        # the clamped spline through two points is the cubic smoothstep along the segment (exactly)
+        u = s / total
+        q = pts[0] + np.outer(u * u * (3.0 - 2.0 * u), pts[1] - pts[0])
+        v = np.outer(6.0 * u * (1.0 - u) / total * ds, pts[1] - pts[0])
+    else:
+        spline = CubicSpline(cum, pts, bc_type="clamped", axis=0)
+        q = spline(s)
+        v = spline(s, 1) * ds[:, None]
     q[0], q[-1] = pts[0], pts[-1]
     v[0] = v[-1] = 0.0
     return q, v

@@ -338,3 +338,26 @@ def test_flange_target_conversion_matches_tool0(model: RobotModel) -> None:
     target_tcp = model.fk(Q_TYPICAL)
     t_tool0 = target_tcp @ invert_transform(pose_to_matrix(TCP_OFFSET))
     np.testing.assert_allclose(t_tool0, model.tool0(Q_TYPICAL), atol=1e-14)
+
+
+def test_many_poses_at_once_give_each_poses_branches(model: RobotModel) -> None:
+    """The batched IK (one call for every sampled rotation of a grasp) answers each pose as the one-pose
+    call does, in the same order, with unreachable and singular poses among them."""
+    kin = kinematics_for(model)
+    q = np.concatenate([Q_RANDOM[:40], [Q_TYPICAL, [0.4, -1.0, 1.2, -0.3, 0.0, 0.7],
+                                        [0.4, -1.0, 1.2, -0.3, math.pi, 0.7]]])
+    targets = np.array([model.tool0(x) for x in q])
+    far = np.arange(0, 40, 7)
+    targets[far, 0, 3] += 2.0  # out of reach
+    many, ok = kin.ik_branches_many(targets, q6_ref=0.25)
+    assert many.shape == (len(q), 8, 6) and ok.shape == (len(q), 8)
+    assert not ok[far].any() and np.delete(ok, far, axis=0).any(axis=1).all()
+    for target, rows, valid in zip(targets, many, ok, strict=True):
+        np.testing.assert_array_equal(rows[valid], kin.ik_branches(target, q6_ref=0.25))
+        for s in rows[valid]:
+            pos_err, rot_err = _pose_error(model.tool0(s), target)
+            assert pos_err < 1e-9 and rot_err < 1e-9
+    # the wrist-singular poses keep their singular branches (q5 exactly 0 or π, q6 the reference)
+    for k in (-2, -1):
+        singular = many[k][ok[k]]
+        assert np.isclose(np.abs(np.sin(singular[:, model.joint_names.index("wrist_2_joint")])), 0.0).any()

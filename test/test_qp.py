@@ -164,7 +164,7 @@ def test_pattern_refuses_entries_outside_its_shape() -> None:
 
 @pytest.mark.parametrize(("n", "h"), [(1, 2), (2, 3), (6, 36)])
 def test_the_objective_is_the_sum_of_squared_scaled_accelerations(n: int, h: int) -> None:
-    from gomp_ros.sqp import _objective_upper
+    from gomp_ros.sqp import _objective_upper, stage_layout
 
     w = np.linspace(0.5, 2.0, n)
     upper = _objective_upper(n, h, w)
@@ -175,6 +175,9 @@ def test_the_objective_is_the_sum_of_squared_scaled_accelerations(n: int, h: int
     # x'Px = sum over steps and joints of w_j (v_{i+1,j} - v_{i,j})^2, and nothing of q
     rng = np.random.default_rng(4)
     x = rng.normal(size=2 * nq)
-    v = x[nq:].reshape(h + 1, n)
+    q, v = stage_layout(x, n)
     assert x @ full @ x == pytest.approx(float((w * np.diff(v, axis=0) ** 2).sum()), rel=1e-12)
-    np.testing.assert_array_equal(full[:nq], 0.0)
+    # the q entries (the first n of each stage's 2n) appear nowhere in P
+    q_cols = (np.arange(h + 1)[:, None] * 2 * n + np.arange(n)).ravel()
+    np.testing.assert_array_equal(full[q_cols], 0.0)
+    np.testing.assert_array_equal(q, x.reshape(h + 1, 2 * n)[:, :n])

@@ -31,6 +31,7 @@ from gomp_ros.sqp import (
     MotionProblem,
     linearize,
     solve_horizon,
+    stage_layout,
 )
 from gomp_ros.timeopt import (
     COARSE,
@@ -126,6 +127,21 @@ def test_smooth_path_of_two_points_is_the_straight_line() -> None:
     np.testing.assert_allclose(s, np.repeat(s[:, :1], s.shape[1], axis=1), atol=1e-12)
     assert np.all(np.diff(s[:, 0]) >= 0.0)
     np.testing.assert_array_equal(q[:, MOVING == 0], np.broadcast_to(Q_START[MOVING == 0], (51, 1)))
+
+
+def test_smooth_path_of_two_points_is_the_clamped_spline() -> None:
+    # two vias take a closed form: the clamped cubic through them, as for more vias, to round-off
+    from scipy.interpolate import CubicSpline
+
+    h = 37
+    q, v = smooth_path([Q_START, Q_GOAL], h, DT)
+    total = np.abs(Q_GOAL - Q_START).max()
+    tau = np.linspace(0.0, 1.0, h + 1)
+    s = tau**3 * (10 - 15 * tau + 6 * tau**2) * total
+    ds = 30 * tau**2 * (1 - tau) ** 2 / (h * DT) * total
+    spline = CubicSpline([0.0, total], np.array([Q_START, Q_GOAL]), bc_type="clamped", axis=0)
+    np.testing.assert_allclose(q, spline(s), atol=1e-12)
+    np.testing.assert_allclose(v[1:-1], (spline(s, 1) * ds[:, None])[1:-1], atol=1e-12)
 
 
 def test_smooth_path_drops_repeated_vias_and_stays_for_one_point() -> None:
@@ -243,6 +259,28 @@ def test_an_obstacle_row_once_in_a_horizons_qp_stays_in_it(ctx: PlannerContext) 
     hqp.qp(q2, 0.4)
     assert np.all(hqp.screened[in_first])
     assert hqp._ineq.shape[0] - hqp.st.n_fixed == int(hqp.screened.sum())
+
+
+def test_the_multistage_kkt_backend_solves_a_horizons_qp_as_the_general_one(ctx: PlannerContext) -> None:
+    # PIQP's multistage backend relies on the stage-wise layout (a block-banded KKT system); on the same
+    # QP (floor rows, pose rows, limits) it must find what the general sparse backend finds
+    from gomp_ros.qp import PIQPSolver
+
+    problem = free_problem(ctx, SQP_DT, floor=-0.2)
+    h = math.ceil(1.2 * bound(ctx) / SQP_DT)
+    q, v = smooth_path([Q_START, Q_GOAL], h, SQP_DT)
+    data = HorizonQP(problem, h).qp(q, 0.4, linearize(problem, q))
+    solutions = []
+    for kkt in ("sparse_multistage", "sparse_ldlt_cond"):
+        solver = PIQPSolver(kkt=kkt)
+        solver.setup(data)
+        sol = solver.solve()
+        assert sol.solved, kkt
+        solutions.append(sol.x)
+    np.testing.assert_allclose(solutions[0], solutions[1], atol=1e-4)
+    qs, vs = stage_layout(solutions[0], problem.n)
+    np.testing.assert_allclose(qs[0], q[0], atol=0.4)  # within the trust region
+    assert np.abs(vs[0]).max() < 1e-6 and np.abs(vs[-1]).max() < 1e-6  # rest to rest
 
 
 def test_sqp_past_its_deadline_times_out(ctx: PlannerContext) -> None:
