@@ -66,16 +66,14 @@ class HeightMap:
         iy, ix, _ = self.index(xy)
         f = (xy - self.origin) / self.cell
         ny, nx = self.shape
-        for dy, dx in offs:
-            jy, jx = iy + dy, ix + dx
-            ok = (jy >= 0) & (jy < ny) & (jx >= 0) & (jx < nx)
-            # a cell counts when its nearest corner is within the radius of the point
-            cy = np.abs(jy - f[:, 1]) - 0.5
-            cx = np.abs(jx - f[:, 0]) - 0.5
-            near = (np.maximum(cy, 0) ** 2 + np.maximum(cx, 0) ** 2) * self.cell**2 <= radius**2
-            sel = ok & near
-            out[sel] = np.maximum(out[sel], self.z[jy[sel], jx[sel]])
-        return out
+        jy, jx = iy[:, None] + offs[:, 0], ix[:, None] + offs[:, 1]  # (N, K) the cells around each point
+        ok = (jy >= 0) & (jy < ny) & (jx >= 0) & (jx < nx)
+        # a cell counts when its nearest corner is within the radius of the point
+        cy = np.abs(jy - f[:, 1:2]) - 0.5
+        cx = np.abs(jx - f[:, 0:1]) - 0.5
+        near = (np.maximum(cy, 0) ** 2 + np.maximum(cx, 0) ** 2) * self.cell**2 <= radius**2
+        z = np.where(ok & near, self.z[np.clip(jy, 0, ny - 1), np.clip(jx, 0, nx - 1)], FLOOR_Z)
+        return np.maximum(out, z.max(axis=1))
 
     def dilated(self, radius: float) -> HeightMap:
         """Each cell takes the maximum over a disk of ``radius`` m (an upper envelope)."""

@@ -326,14 +326,15 @@ def _envelope_maps(base: HeightMap, region: np.ndarray, zone: np.ndarray, caps: 
     near = base.dilated(DILATE_NEAR).z
     env = HeightMap(base.origin, base.cell, np.where(zone, near, far), base.observed).smoothed(SMOOTH).z
     env = env + clearance
-    maps, guides = [], []
-    for cap in caps:
+    maps = np.empty((len(caps), *env.shape))
+    for k, cap in enumerate(caps):
         free = region | (zone & (base.z <= cap))
         if cap < lowest:
             # below the floor it stands on (the held object's bottom): the edge of its free cells is a
             # cliff, which it must not cut between waypoints: they shrink by a cell
             free = ndimage.binary_erosion(free, iterations=1)
-        z = np.where(free & (env > cap), cap, env)
-        maps.append(z)
-        guides.append(HeightMap(base.origin, base.cell, z, base.observed).smoothed(2 * EDGE).z)
-    return np.stack(maps), np.stack(guides)
+        maps[k] = np.where(free & (env > cap), cap, env)
+    # each point's guide: its map smoothed as ``HeightMap.smoothed(2 * EDGE)`` does, all in one filter call
+    size = 2 * int(round(2 * EDGE / base.cell)) + 1
+    guides = maps if size <= 1 else ndimage.uniform_filter(maps, size=(1, size, size), mode="nearest")
+    return maps, guides

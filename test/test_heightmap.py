@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from gomp_ros.geometry import rot_x, rot_y
-from gomp_ros.heightmap import HeightMap, build_height_map
+from gomp_ros.heightmap import FLOOR_Z, HeightMap, build_height_map
 from gomp_ros.results import InvalidInput
 
 BOX_LO = np.array([0.45, -0.05, 0.0])
@@ -244,3 +244,25 @@ def test_tilted_camera_occlusion_shadow_is_bounded_by_visibility() -> None:
     # and it falls off away from the box
     near = in_shadow & (behind < 0.008)
     assert hm.z[far].mean() < hm.z[near].mean()
+
+
+def test_max_in_disk_is_the_highest_cell_whose_nearest_corner_is_within_the_radius() -> None:
+    rng = np.random.default_rng(8)
+    cell = 0.005
+    z = rng.uniform(0.0, 0.2, (23, 31))
+    hm = HeightMap(np.array([0.1, -0.2]), cell, z, np.ones(z.shape, dtype=bool))
+    xy = hm.origin + rng.uniform(-0.03, 0.18, (40, 2))  # some near or off the edges of the map
+    radius = 0.0137
+    got = hm.max_in_disk(xy, radius)
+    iy, ix = np.mgrid[0: z.shape[0], 0: z.shape[1]]
+    for p, value in zip(xy, got, strict=True):
+        f = (p - hm.origin) / cell
+        # every cell whose square (side one cell, centred on the cell) comes within the radius of p
+        gap = np.hypot(np.maximum(np.abs(ix - f[0]) - 0.5, 0.0), np.maximum(np.abs(iy - f[1]) - 0.5, 0.0))
+        near = gap * cell <= radius
+        # (the disk of cells is centred on the point's nearest cell, whose offsets reach the radius)
+        reach = np.hypot(iy - np.clip(np.rint(f[1]), 0, z.shape[0] - 1),
+                         ix - np.clip(np.rint(f[0]), 0, z.shape[1] - 1)) * cell <= radius + 1e-12
+        cells = z[near & reach]
+        assert value == (max(FLOOR_Z, cells.max()) if len(cells) else FLOOR_Z)
+    assert np.all(hm.max_in_disk(np.array([[5.0, 5.0]]), radius) == FLOOR_Z)  # off the map
