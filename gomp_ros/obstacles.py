@@ -63,14 +63,18 @@ class ObstacleModel:
     def _at(self, own: np.ndarray, shared: np.ndarray | None, p: np.ndarray, iy: np.ndarray, ix: np.ndarray
             ) -> np.ndarray:
         """Point p's map value at cells (iy, ix) (in the map's grid)."""
-        if shared is None:
-            return own[p, iy, ix]
+        # (gathers by flat index: numpy's take is ~3x faster than indexing with three index arrays)
         _, wy, wx = own.shape
+        if shared is None:
+            return own.ravel().take((p * wy + iy) * wx + ix)
+        at_shared = shared.ravel().take(iy * shared.shape[1] + ix)
         if wy == 0 or wx == 0:
-            return shared[iy, ix]
+            return at_shared
         jy, jx = iy - self.window[0], ix - self.window[1]
         inside = (jy >= 0) & (jy < wy) & (jx >= 0) & (jx < wx)
-        return np.where(inside, own[p, np.clip(jy, 0, wy - 1), np.clip(jx, 0, wx - 1)], shared[iy, ix])
+        jy = np.minimum(np.maximum(jy, 0), wy - 1)
+        jx = np.minimum(np.maximum(jx, 0), wx - 1)
+        return np.where(inside, own.ravel().take((p * wy + jy) * wx + jx), at_shared)
 
     def required(self, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Required height and its gradient at points pos (..., P, 3) (the first P collision points).
