@@ -145,12 +145,16 @@ def _member_branches(ctx: PlannerContext, pset: PoseSet, samples: int) -> list[t
 def clear_of(problem_obstacles: ObstacleModel, ctx: PlannerContext, q: np.ndarray,
              points: tuple[tuple[str, tuple[float, float, float]], ...]) -> np.ndarray:
     """(M,) how far (m) the worst collision point is inside the obstacle model at each q (M, n); <= 0 clear."""
-    pos = ctx.model.point_positions(q, points)
-    r, _ = problem_obstacles.required(pos)
+    return _depth(problem_obstacles, ctx.model.point_positions(q, points))
+
+
+def _depth(obstacles: ObstacleModel, pos: np.ndarray) -> np.ndarray:
+    """(M,) how far (m) the worst of the points pos (M, P, 3) is inside the obstacle model; <= 0 clear."""
+    r, _ = obstacles.required(pos)
     worst = (r - pos[..., 2]).max(axis=1)
-    sd, _ = problem_obstacles.box_distance(pos)
+    sd, _ = obstacles.box_distance(pos)
     if np.isfinite(sd).any():
-        worst = np.maximum(worst, (problem_obstacles.clearance - sd).max(axis=1))
+        worst = np.maximum(worst, (obstacles.clearance - sd).max(axis=1))
     return worst
 
 
@@ -195,16 +199,41 @@ def project_onto(ctx: PlannerContext, q: np.ndarray, pset: PoseSet) -> np.ndarra
     return near[0] if near is not None and near[1] <= PROJECT_JUMP else None
 
 
+def _goal_key(goal: PoseSet) -> tuple:
+    return (goal.rotation.tobytes(), goal.position.tobytes(), goal.axis, goal.limit)
+
+
 def _goal_branches(ctx: PlannerContext, goal: PoseSet) -> list[tuple[float, np.ndarray, np.ndarray]]:
     """(angle, q, member pose) for every sampled member of the place set and IK branch; the place is the
     same for every candidate of a request, so this is cached per place pose."""
-    key = (goal.rotation.tobytes(), goal.position.tobytes(), goal.axis, goal.limit)
+    key = _goal_key(goal)
     cache = ctx.cache.setdefault("goals", {})
     if key not in cache:
         if len(cache) > 8:
             cache.clear()
         cache[key] = _member_branches(ctx, goal, PLACE_SAMPLES)
     return cache[key]
+
+
+def _goal_positions(ctx: PlannerContext, goal: PoseSet, points: tuple[tuple[str, tuple[float, float, float]], ...]
+                    ) -> np.ndarray:
+    """Positions (G, P, 3) m of body points at every configuration of ``_goal_branches(ctx, goal)``; the
+    frames' poses there are computed once per worker and place pose, the points (the held object's differ
+    by candidate) placed in them."""
+    goals = _goal_branches(ctx, goal)
+    frames = ctx.cache.setdefault("goal_frames", {})
+    key = _goal_key(goal)
+    if key not in frames:
+        if len(frames) > 8:
+            frames.clear()
+        frames[key] = {}
+    poses = frames[key]
+    out = np.empty((len(goals), len(points), 3))
+    for k, (name, offset) in enumerate(points):
+        if name not in poses:
+            poses[name] = ctx.model.frame_poses(np.array([g[1] for g in goals]), name)
+        out[:, k] = poses[name][:, :3, :3] @ np.asarray(offset, dtype=float) + poses[name][:, :3, 3]
+    return out
 
 
 def choose_endpoints(ctx: PlannerContext, start: PoseSet, goal: PoseSet, obstacles: ObstacleModel,
@@ -231,7 +260,7 @@ def choose_endpoints(ctx: PlannerContext, start: PoseSet, goal: PoseSet, obstacl
     goals = _goal_branches(ctx, goal)
     if not goals:
         return None, None, 0.0, 0.0, Status.GOAL_IK_FAILED, "no IK solution for the place pose within joint limits"
-    depth = clear_of(obstacles, ctx, np.array([g[1] for g in goals]), ctx.points_holding(start.member(0.0), extent))
+    depth = _depth(obstacles, _goal_positions(ctx, goal, ctx.points_holding(start.member(0.0), extent)))
     if depth.min() > 0.0:
         return None, None, 0.0, 0.0, Status.INFEASIBLE, \
             f"the held object at the place pose is {1000 * depth.min():.1f} mm or more into obstacles"

@@ -349,9 +349,25 @@ def test_warm_up_plans_and_leaves_only_the_place_cache(scene: Scene) -> None:
     finally:
         planner.plan_candidate = original
     assert len(seen) == 1 and seen[0].ok, seen  # the made-up candidate ran the whole pipeline
-    # the place pose's branches and whether they can rise stay; the made-up scene's state does not
-    assert set(ctx.cache) == {"goals", "goal_rises"}
+    # the place pose's branches, their frames and whether they can rise stay; the made-up scene's state does not
+    assert set(ctx.cache) == {"goals", "goal_rises", "goal_frames"}
     # and a real candidate planned afterwards is the same as without the warm-up
     fresh = plan(scene, scene.grasps[0], ctx=PlannerContext.create(scene.cfg))
     after = plan(scene, scene.grasps[0], ctx=ctx)
     assert after.status == fresh.status and after.duration == pytest.approx(fresh.duration)
+
+
+def test_place_configurations_keep_their_frames_for_every_candidates_points(scene: Scene) -> None:
+    # the place configurations are the same for every candidate: their frames are computed once, the
+    # points (the held object's differ by candidate) placed in them, as forward kinematics would
+    from gomp_ros.planner import _goal_branches, _goal_positions
+    from gomp_ros.posesets import PoseSet
+
+    ctx = PlannerContext.create(scene.cfg)
+    goal = PoseSet(scene.place[:3, :3], scene.place[:3, 3], 2, scene.cfg.place_rotation_limit)
+    q = np.array([g[1] for g in _goal_branches(ctx, goal)])
+    assert len(q) > 1
+    for grasp, extent in ((scene.grasps[0], 0.03), (scene.grasps[1], 0.06)):
+        points = ctx.points_holding(grasp, extent)
+        np.testing.assert_allclose(_goal_positions(ctx, goal, points), ctx.model.point_positions(q, points),
+                                   atol=1e-12)
