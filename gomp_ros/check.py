@@ -8,6 +8,7 @@ boxes, and the end points against their pose sets.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -87,6 +88,22 @@ def _limit_failures(traj: Trajectory, cm: CheckModel, failures: list[str]) -> tu
     return vr, ar
 
 
+def _nearest_box_distance(pos: np.ndarray, boxes: np.ndarray) -> float:
+    """The smallest signed distance (m) of any point pos (..., 3) to any box (K, 6) (centre, size), negative
+    inside one.
+
+    Per pair the signed distance is ||max(d, 0)|| outside and max(d) inside, d the per-axis distances
+    beyond the box's faces; outside it lies between max(d) and sqrt(3) max(d). So when no pair is inside, the
+    nearest pair is among those whose max(d) is within sqrt(3) of the smallest: only those take the norm."""
+    d = np.abs(pos[..., None, :] - boxes[:, :3]) - boxes[:, 3:] / 2
+    d_max = d.max(axis=-1)
+    low = float(d_max.min())
+    if low <= 0.0:
+        return low  # inside (or on) a box: its max(d) is the signed distance, and the least of all
+    out = np.maximum(d[d_max <= low * (math.sqrt(3.0) + 1e-9)], 0.0)
+    return float(np.sqrt((out * out).sum(axis=-1)).min())
+
+
 def _clearance(traj: Trajectory, cm: CheckModel, failures: list[str]) -> float:
     q, _, _ = hermite(traj, np.arange(SUBSTEPS) / SUBSTEPS)
     qs = np.concatenate([q.reshape(-1, q.shape[-1]), traj.q[-1:]])
@@ -104,13 +121,10 @@ def _clearance(traj: Trajectory, cm: CheckModel, failures: list[str]) -> float:
         failures.append(f"point {cm.points[k[1]][0]}{tuple(cm.points[k[1]][1])} {-worst * 1000:.1f} mm below "
                         f"the height map at t={k[0] / SUBSTEPS * traj.t_step:.3f} s")
     if len(cm.boxes):
-        c, e = cm.boxes[:, :3], cm.boxes[:, 3:] / 2
-        d = np.abs(pos[..., None, :] - c) - e
-        outside = np.linalg.norm(np.maximum(d, 0.0), axis=-1)
-        sd = np.where(outside > 0, outside, d.max(axis=-1)).min(axis=-1)
-        if float(sd.min()) <= 0.0:
-            failures.append(f"inside a static box by {-float(sd.min()) * 1000:.1f} mm")
-        worst = min(worst, float(sd.min()))
+        sd = _nearest_box_distance(pos, cm.boxes)
+        if sd <= 0.0:
+            failures.append(f"inside a static box by {-sd * 1000:.1f} mm")
+        worst = min(worst, sd)
     if float(links[..., 2].min()) < FLOOR_Z:
         failures.append("a link goes below the table")
     return worst

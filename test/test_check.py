@@ -311,3 +311,18 @@ def test_make_consistent() -> None:
     assert np.max(np.abs(t.q - q)) < 5e-3
     # the input is left alone
     assert v_noisy[0, 0] == 0.02
+
+
+def test_nearest_box_distance_is_the_least_signed_distance_of_all_pairs() -> None:
+    # only the pairs that can be nearest take the norm: the answer must be the brute-force one
+    from gomp_ros.check import _nearest_box_distance
+
+    rng = np.random.default_rng(12)
+    for k in range(300):
+        n_boxes = int(rng.integers(1, 6))
+        boxes = np.concatenate([rng.uniform(-0.5, 0.5, (n_boxes, 3)), rng.uniform(0.01, 0.6, (n_boxes, 3))], axis=1)
+        pos = rng.uniform(-0.8, 0.8, (int(rng.integers(1, 30)), 4, 3)) * (3.0 if k % 2 else 1.0)
+        d = np.abs(pos[..., None, :] - boxes[:, :3]) - boxes[:, 3:] / 2  # beyond each face pair, per axis
+        inside = (d <= 0).all(axis=-1)
+        signed = np.where(inside, d.max(axis=-1), np.sqrt((np.maximum(d, 0.0) ** 2).sum(axis=-1)))
+        assert _nearest_box_distance(pos, boxes) == pytest.approx(float(signed.min()), abs=1e-15)
