@@ -271,6 +271,11 @@ class URKinematics:
         base[:3, :3] = rot_z(self.base_yaw)
         return base
 
+    @functools.cached_property
+    def _to_dh(self) -> tuple[FloatArray, FloatArray]:
+        """(base^-1, flange^-1): a tool0 pose in base_link to the DH flange pose in the DH base."""
+        return invert_transform(self._base()), invert_transform(self.flange)
+
     def fk(self, q: ArrayLike) -> FloatArray:
         """tool0 pose (4, 4) in base_link at q (6,) rad (model order), from the DH model."""
         q_ur = np.asarray(q, dtype=float)[np.argsort(self.to_model)]
@@ -285,8 +290,8 @@ class URKinematics:
     def ik_branches_many(self, t_tool0: ArrayLike, q6_ref: float = 0.0) -> tuple[FloatArray, np.ndarray]:
         """``ik_branches`` for M tool0 poses (M, 4, 4) at once: q (M, 8, 6) rad (model order) and ok (M, 8)
         bool, pose m's branches being q[m, ok[m]] (``dh_ik_many``)."""
-        t06 = invert_transform(self._base()) @ np.asarray(t_tool0, dtype=float) @ invert_transform(self.flange)
-        q, ok = dh_ik_many(self.params, t06, q6_ref)
+        inv_base, inv_flange = self._to_dh
+        q, ok = dh_ik_many(self.params, inv_base @ np.asarray(t_tool0, dtype=float) @ inv_flange, q6_ref)
         return q[..., list(self.to_model)], ok
 
     def ik_all(self, t_tool0: ArrayLike, q6_ref: float = 0.0) -> FloatArray:

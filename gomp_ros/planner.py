@@ -9,7 +9,7 @@ import logging
 import math
 import time
 from dataclasses import dataclass, field
-from functools import partial
+from functools import cached_property, partial
 
 import numpy as np
 
@@ -78,6 +78,11 @@ class PlannerContext:
         e = self.cfg.object_extent if extent is None else extent
         return object_points(self.model, self.gripper_points, e, tcp_at_pick)
 
+    @cached_property
+    def tcp_to_tool0(self) -> np.ndarray:
+        """(4, 4) the tool0 pose of a TCP pose t is t @ this (the TCP offset's inverse)."""
+        return invert_transform(self.model.tcp_offset)
+
     @property
     def q_limits(self) -> tuple[np.ndarray, np.ndarray]:
         return self.model.q_min, self.model.q_max
@@ -106,13 +111,13 @@ def _arm_above_table(ctx: PlannerContext, q: np.ndarray) -> np.ndarray:
 
 def _analytic_branches(ctx: PlannerContext, t_tcp: np.ndarray) -> np.ndarray:
     """The analytic IK branches (K, n) for a TCP pose (4, 4), wrapped, limits not applied."""
-    return kinematics_for(ctx.model).ik_branches(t_tcp @ invert_transform(ctx.model.tcp_offset))
+    return kinematics_for(ctx.model).ik_branches(t_tcp @ ctx.tcp_to_tool0)
 
 
 def ik_branches_many(ctx: PlannerContext, t_tcp: np.ndarray) -> list[np.ndarray]:
     """IK solutions of M TCP poses (M, 4, 4), one (K_m, n) array per pose: each analytic branch, every joint
     taken at its 2pi-equivalent nearest 0 within the joint limits, with the arm above the table."""
-    q, ok = kinematics_for(ctx.model).ik_branches_many(t_tcp @ invert_transform(ctx.model.tcp_offset))
+    q, ok = kinematics_for(ctx.model).ik_branches_many(t_tcp @ ctx.tcp_to_tool0)
     owner = np.nonzero(ok)[0]
     q_min, q_max = ctx.q_limits
     q = _nearest_equivalent(q[ok], np.zeros((len(owner), q.shape[-1])), q_min, q_max)
