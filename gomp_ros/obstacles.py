@@ -266,6 +266,22 @@ def scene_envelope(raw: HeightMap, clearance: float) -> Envelope:
     return Envelope(raw, clearance, env, guide)
 
 
+def _disk(hmap: HeightMap, xy: np.ndarray, radius: float) -> np.ndarray:
+    """(ny, nx) bool: the cells whose centres are within ``radius`` m of xy (2,), worked out only over the
+    disk's bounding box (the same test as over the whole map's ``cell_xy``)."""
+    ny, nx = hmap.shape
+    lo = np.floor((xy - radius - hmap.origin) / hmap.cell).astype(int) - 1
+    hi = np.ceil((xy + radius - hmap.origin) / hmap.cell).astype(int) + 2
+    x0, x1 = max(int(lo[0]), 0), min(int(hi[0]), nx)
+    y0, y1 = max(int(lo[1]), 0), min(int(hi[1]), ny)
+    mask = np.zeros((ny, nx), dtype=bool)
+    if x0 < x1 and y0 < y1:
+        xs = hmap.origin[0] + np.arange(x0, x1) * hmap.cell
+        ys = hmap.origin[1] + np.arange(y0, y1) * hmap.cell
+        mask[y0:y1, x0:x1] = (xs[None, :] - xy[0]) ** 2 + (ys[:, None] - xy[1]) ** 2 <= radius**2
+    return mask
+
+
 def _support(cell: float) -> int:
     """Cells over which the envelope's filters reach (dilation, smoothing, guide smoothing, erosion)."""
     return (int(np.ceil(DILATE_FAR / cell)) + int(round(SMOOTH / cell)) + int(round(2 * EDGE / cell)) + 2)
@@ -297,9 +313,7 @@ def build_obstacles(base: HeightMap, region: np.ndarray, grasp: np.ndarray, caps
     window around the grasp zone and the picked object is computed here, the rest is taken from it (the
     result is the same as without it).
     """
-    xy = grasp[:2, 3]
-    X, Y = base.cell_xy()
-    zone = (X - xy[0]) ** 2 + (Y - xy[1]) ** 2 <= pick_radius**2
+    zone = _disk(base, grasp[:2, 3], pick_radius)
     caps = np.asarray(caps, float)
     boxes = np.asarray(boxes, float).reshape(-1, 6)
     lowest = float(base.z[region].min()) if region.any() else float(base.z.min())  # the picked object's floor
