@@ -104,11 +104,11 @@ def depth_to_points(depth: np.ndarray, k: np.ndarray, cam_pose: np.ndarray, stri
     if not (np.isfinite([fx, fy, cx, cy]).all() and fx > 0 and fy > 0):
         raise InvalidInput(f"camera intrinsics are unusable (fx={fx}, fy={fy})")
     d = depth[::stride, ::stride]
-    vv, uu = np.mgrid[0: depth.shape[0]: stride, 0: depth.shape[1]: stride]
     valid = np.isfinite(d) & (d > 0) & (d < MAX_RANGE)
-    z = d[valid]
-    x = (uu[valid] - cx) * z / fx
-    y = (vv[valid] - cy) * z / fy
+    vv, uu = np.nonzero(valid)  # the valid pixels' rows and columns, in d's order
+    z = d[vv, uu]
+    x = (uu * stride - cx) * z / fx
+    y = (vv * stride - cy) * z / fy
     pts = np.stack([x, y, z], axis=1)
     return pts @ cam_pose[:3, :3].T + cam_pose[:3, 3]
 
@@ -122,8 +122,8 @@ def build_height_map(depth: np.ndarray, k: np.ndarray, cam_pose: np.ndarray, cel
     pts = depth_to_points(depth, k, cam_pose)
     if len(pts) < max(16, 0.01 * depth.size):
         raise InvalidInput(f"depth image has too few valid pixels ({len(pts)} of {depth.size})")
-    lo = np.percentile(pts[:, :2], 0.1, axis=0) - pad
-    hi = np.percentile(pts[:, :2], 99.9, axis=0) + pad
+    lo, hi = np.percentile(pts[:, :2], [0.1, 99.9], axis=0)  # (one partition for both)
+    lo, hi = lo - pad, hi + pad
     n = np.ceil((hi - lo) / cell).astype(int) + 1
     if n.prod() > 4_000_000:
         raise InvalidInput(f"depth image spans {hi - lo} m, too large for a bin height map")
