@@ -478,8 +478,9 @@ def solve_horizon(problem: MotionProblem, horizon: int, q_init: np.ndarray, v_in
         q_raw, v_new = hqp.split(sol.x)
         errors = _pose_errors(problem, q_raw)
         if problem.project is None or _on_sets(*errors[1:]):
-            # (the whole check only when the cheap part of it passes: the ends are on their sets)
-            lin_raw = linearize(problem, q_raw, pose_errors=errors)
+            # (the whole check only when the cheap part of it passes: the ends are on their sets; the next
+            # QP's rows are linearized where the projection puts the ends, so no Jacobians here then)
+            lin_raw = linearize(problem, q_raw, jacobians=problem.project is None, pose_errors=errors)
             if lin_raw.violations.ok:
                 # the QP's own solution: consistent with its dynamics rows to the solver's tolerance
                 res.status, res.q, res.v, res.violations = "feasible", q_raw, v_new, lin_raw.violations
