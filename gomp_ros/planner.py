@@ -433,7 +433,8 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
         baseline_duration=base.default_speed, baseline_limits_duration=base.at_limits,
         baseline_own_ends_duration=own.at_limits,
         lower_bound=bang_bang_time(traj.q[0], traj.q[-1], cfg.v_max, cfg.a_max),
-        horizons=tried, history=tuple(to_controller_grid(r, cfg.t_step) for r in search.history),
+        horizons=tried, history=tuple(checked[id(r)][0] if id(r) in checked else to_controller_grid(r, cfg.t_step)
+                                      for r in search.history),
         check=report, stats={**search.stats, "initial_grasp_rotation": th, "initial_place_rotation": ph,
                               "initial_lower_bound": bang_bang_time(q_start, q_goal, cfg.v_max, cfg.a_max)},
     )
