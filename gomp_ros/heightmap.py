@@ -87,11 +87,17 @@ class HeightMap:
 
     def smoothed(self, radius: float) -> HeightMap:
         """Box mean over a (2r+1) cell square; below the input by at most the input's variation there."""
-        size = 2 * int(round(radius / self.cell)) + 1
-        if size <= 1:
-            return self
-        z = ndimage.uniform_filter(self.z, size=size, mode="nearest")
-        return HeightMap(self.origin, self.cell, z, self.observed)
+        z = box_mean(self.z, radius, self.cell)
+        return self if z is self.z else HeightMap(self.origin, self.cell, z, self.observed)
+
+
+def box_mean(z: np.ndarray, radius: float, cell: float) -> np.ndarray:
+    """Mean of each map of z (..., ny, nx) over a (2r+1)-cell square, r = radius / cell rounded, edges
+    repeated (``HeightMap.smoothed``; a stack of maps in one filter call); z itself when r is 0."""
+    size = 2 * int(round(radius / cell)) + 1
+    if size <= 1:
+        return z
+    return ndimage.uniform_filter(z, size=(1,) * (z.ndim - 2) + (size, size), mode="nearest")
 
 
 def depth_to_points(depth: np.ndarray, k: np.ndarray, cam_pose: np.ndarray, stride: int = 1) -> np.ndarray:

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from gomp_ros.heightmap import FLOOR_Z, HeightMap
+from gomp_ros.heightmap import FLOOR_Z, HeightMap, box_mean
 
 DILATE_FAR = 0.02  # m, envelope radius away from the grasp
 DILATE_NEAR = 0.01  # m, envelope radius in the pick zone (fingers go between objects)
@@ -352,7 +352,4 @@ def _envelope_maps(base: HeightMap, region: np.ndarray, zone: np.ndarray, caps: 
             # cliff, which it must not cut between waypoints: they shrink by a cell
             free = ndimage.binary_erosion(free, iterations=1)
         maps[k] = np.where(free & (env > cap), cap, env)
-    # each point's guide: its map smoothed as ``HeightMap.smoothed(2 * EDGE)`` does, all in one filter call
-    size = 2 * int(round(2 * EDGE / base.cell)) + 1
-    guides = maps if size <= 1 else ndimage.uniform_filter(maps, size=(1, size, size), mode="nearest")
-    return maps, guides
+    return maps, box_mean(maps, 2 * EDGE, base.cell)  # each point's guide, all in one filter call
