@@ -204,20 +204,29 @@ def project_onto(ctx: PlannerContext, q: np.ndarray, pset: PoseSet) -> np.ndarra
     return near[0] if near is not None and near[1] <= PROJECT_JUMP else None
 
 
-def _goal_key(goal: PoseSet) -> tuple:
-    return (goal.rotation.tobytes(), goal.position.tobytes(), goal.axis, goal.limit)
+@dataclass
+class _PlaceCache:
+    """What every candidate of a place pose shares, per worker: (angle, q, member pose) for every sampled
+    member of the place set and IK branch, and the frames' poses at those configurations, by frame name."""
+
+    branches: list[tuple[float, np.ndarray, np.ndarray]]
+    frames: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+def _place_cache(ctx: PlannerContext, goal: PoseSet) -> _PlaceCache:
+    key = (goal.rotation.tobytes(), goal.position.tobytes(), goal.axis, goal.limit)
+    cache = ctx.cache.setdefault("goals", {})
+    if key not in cache:
+        if len(cache) > 8:
+            cache.clear()
+        cache[key] = _PlaceCache(_member_branches(ctx, goal, PLACE_SAMPLES))
+    return cache[key]
 
 
 def _goal_branches(ctx: PlannerContext, goal: PoseSet) -> list[tuple[float, np.ndarray, np.ndarray]]:
     """(angle, q, member pose) for every sampled member of the place set and IK branch; the place is the
     same for every candidate of a request, so this is cached per place pose."""
-    key = _goal_key(goal)
-    cache = ctx.cache.setdefault("goals", {})
-    if key not in cache:
-        if len(cache) > 8:
-            cache.clear()
-        cache[key] = _member_branches(ctx, goal, PLACE_SAMPLES)
-    return cache[key]
+    return _place_cache(ctx, goal).branches
 
 
 def _goal_positions(ctx: PlannerContext, goal: PoseSet, points: tuple[tuple[str, tuple[float, float, float]], ...]
@@ -225,19 +234,13 @@ def _goal_positions(ctx: PlannerContext, goal: PoseSet, points: tuple[tuple[str,
     """Positions (G, P, 3) m of body points at every configuration of ``_goal_branches(ctx, goal)``; the
     frames' poses there are computed once per worker and place pose, the points (the held object's differ
     by candidate) placed in them."""
-    goals = _goal_branches(ctx, goal)
-    frames = ctx.cache.setdefault("goal_frames", {})
-    key = _goal_key(goal)
-    if key not in frames:
-        if len(frames) > 8:
-            frames.clear()
-        frames[key] = {}
-    poses = frames[key]
-    out = np.empty((len(goals), len(points), 3))
+    place = _place_cache(ctx, goal)
+    out = np.empty((len(place.branches), len(points), 3))
     for k, (name, offset) in enumerate(points):
-        if name not in poses:
-            poses[name] = ctx.model.frame_poses(np.array([g[1] for g in goals]), name)
-        out[:, k] = poses[name][:, :3, :3] @ np.asarray(offset, dtype=float) + poses[name][:, :3, 3]
+        if name not in place.frames:
+            place.frames[name] = ctx.model.frame_poses(np.array([g[1] for g in place.branches]), name)
+        pose = place.frames[name]
+        out[:, k] = pose[:, :3, :3] @ np.asarray(offset, dtype=float) + pose[:, :3, 3]
     return out
 
 

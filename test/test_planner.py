@@ -349,8 +349,8 @@ def test_warm_up_plans_and_leaves_only_the_place_cache(scene: Scene) -> None:
     finally:
         planner.plan_candidate = original
     assert len(seen) == 1 and seen[0].ok, seen  # the made-up candidate ran the whole pipeline
-    # the place pose's branches, their frames and whether they can rise stay; the made-up scene's state does not
-    assert set(ctx.cache) == {"goals", "goal_rises", "goal_frames"}
+    # the place pose's branches (and their frames) and whether they can rise stay; the made-up scene's state does not
+    assert set(ctx.cache) == {"goals", "goal_rises"}
     # and a real candidate planned afterwards is the same as without the warm-up
     fresh = plan(scene, scene.grasps[0], ctx=PlannerContext.create(scene.cfg))
     after = plan(scene, scene.grasps[0], ctx=ctx)
