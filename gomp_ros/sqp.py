@@ -338,8 +338,7 @@ class HorizonQP:
         self.pb = problem
         self.h = horizon
         n, h = problem.n, horizon
-        self.nq = (h + 1) * n
-        self.nx = 2 * self.nq
+        self.nx = 2 * (h + 1) * n
         self.has_boxes = len(problem.obstacles.boxes) > 0
         self.st = st = _structure(n, h, problem.n_rows, float(problem.t_step), tuple(problem.a_max),
                                   tuple(problem.v_max), tuple(problem.q_min), tuple(problem.q_max))
