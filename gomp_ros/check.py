@@ -94,14 +94,24 @@ def _nearest_box_distance(pos: np.ndarray, boxes: np.ndarray) -> float:
 
     Per pair the signed distance is ||max(d, 0)|| outside and max(d) inside, d the per-axis distances
     beyond the box's faces; outside it lies between max(d) and sqrt(3) max(d). So when no pair is inside, the
-    nearest pair is among those whose max(d) is within sqrt(3) of the smallest: only those take the norm."""
-    d = np.abs(pos[..., None, :] - boxes[:, :3]) - boxes[:, 3:] / 2
-    d_max = d.max(axis=-1)
-    low = float(d_max.min())
+    nearest pair is among those whose max(d) is within sqrt(3) of the smallest: only those take the norm.
+    (Worked one box and one axis at a time on contiguous coordinates: numpy's reductions over a last axis of
+    3 are an order of magnitude slower than elementwise maxima of three arrays.)"""
+    xyz = np.ascontiguousarray(pos.reshape(-1, 3).T)
+    per_box = []
+    for centre, size in zip(boxes[:, :3], boxes[:, 3:], strict=True):
+        d = [np.abs(xyz[a] - centre[a]) - size[a] / 2 for a in range(3)]
+        per_box.append((np.maximum(np.maximum(d[0], d[1]), d[2]), d))
+    low = min(float(d_max.min()) for d_max, _ in per_box)
     if low <= 0.0:
         return low  # inside (or on) a box: its max(d) is the signed distance, and the least of all
-    out = np.maximum(d[d_max <= low * (math.sqrt(3.0) + 1e-9)], 0.0)
-    return float(np.sqrt((out * out).sum(axis=-1)).min())
+    best = math.inf
+    for d_max, d in per_box:
+        near = d_max <= low * (math.sqrt(3.0) + 1e-9)
+        if near.any():
+            ox, oy, oz = (np.maximum(a[near], 0.0) for a in d)
+            best = min(best, float(np.sqrt(ox * ox + oy * oy + oz * oz).min()))
+    return best
 
 
 def _clearance(traj: Trajectory, cm: CheckModel, failures: list[str]) -> float:

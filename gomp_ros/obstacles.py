@@ -83,8 +83,8 @@ class ObstacleModel:
         """
         f = (pos[..., :2] - self.origin) / self.cell
         ny, nx = self.grid_shape
-        fx = np.clip(f[..., 0], 0.0, nx - 1.000001)
-        fy = np.clip(f[..., 1], 0.0, ny - 1.000001)
+        fx = np.minimum(np.maximum(f[..., 0], 0.0), nx - 1.000001)
+        fy = np.minimum(np.maximum(f[..., 1], 0.0), ny - 1.000001)
         ix = np.floor(fx).astype(int)
         iy = np.floor(fy).astype(int)
         tx, ty = fx - ix, fy - iy
@@ -132,7 +132,7 @@ class ObstacleModel:
         lo = (self.boxes[:, :3] - self.boxes[:, 3:] / 2).min(axis=0)
         hi = (self.boxes[:, :3] + self.boxes[:, 3:] / 2).max(axis=0)
         gap = np.maximum(np.maximum(lo - p, p - hi), 0.0)
-        sd = np.linalg.norm(gap, axis=-1)
+        sd = np.sqrt(gap[:, 0] * gap[:, 0] + gap[:, 1] * gap[:, 1] + gap[:, 2] * gap[:, 2])
         n = np.where(p < lo, -1.0, 1.0) * gap / np.maximum(sd, 1e-12)[:, None]
         near = sd < BOX_NEAR
         if near.any():
@@ -149,23 +149,36 @@ class ObstacleModel:
 
 
 def _nearest_box(pos: np.ndarray, boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Signed distance (m) to the nearest of ``boxes`` (K, 6) and its outward normal, for points (N, 3)."""
-    c = boxes[:, :3]
-    e = boxes[:, 3:] / 2
-    rel = pos[:, None, :] - c  # (N, K, 3)
-    d = np.abs(rel) - e
-    out = np.maximum(d, 0.0)
-    norm_out = np.linalg.norm(out, axis=-1)
-    sd = np.where(norm_out > 0, norm_out, d.max(axis=-1))
-    k = np.argmin(sd, axis=-1)
-    rows = np.arange(len(pos))
-    sd_k, out_k, d_k, rel_k = sd[rows, k], out[rows, k], d[rows, k], rel[rows, k]
-    sign = np.where(rel_k >= 0, 1.0, -1.0)
-    n_out = sign * out_k / np.maximum(np.linalg.norm(out_k, axis=-1, keepdims=True), 1e-12)
-    axis = np.argmax(d_k, axis=-1)
-    n_in = np.zeros_like(rel_k)
-    n_in[rows, axis] = sign[rows, axis]
-    return sd_k, np.where((sd_k > 0)[:, None], n_out, n_in)
+    """Signed distance (m) to the nearest of ``boxes`` (K, 6) and its outward normal, for points (N, 3).
+
+    Worked one box at a time on each coordinate's contiguous array (numpy's reductions over a last axis of
+    3 are many times slower than elementwise work on three arrays); the first of equally near boxes wins."""
+    xyz = np.ascontiguousarray(pos.T)
+    best_sd = best_rel = best_d = None
+    for centre, size in zip(boxes[:, :3], boxes[:, 3:], strict=True):
+        rel = [xyz[a] - centre[a] for a in range(3)]
+        d = [np.abs(rel[a]) - size[a] / 2 for a in range(3)]
+        out = [np.maximum(x, 0.0) for x in d]
+        norm_out = np.sqrt(out[0] * out[0] + out[1] * out[1] + out[2] * out[2])
+        sd = np.where(norm_out > 0, norm_out, np.maximum(np.maximum(d[0], d[1]), d[2]))
+        if best_sd is None:
+            best_sd, best_rel, best_d = sd, rel, d
+            continue
+        nearer = sd < best_sd
+        best_sd = np.where(nearer, sd, best_sd)
+        best_rel = [np.where(nearer, r, b) for r, b in zip(rel, best_rel, strict=True)]
+        best_d = [np.where(nearer, x, b) for x, b in zip(d, best_d, strict=True)]
+    sign = [np.where(r >= 0, 1.0, -1.0) for r in best_rel]
+    out = [np.maximum(x, 0.0) for x in best_d]
+    scale = np.maximum(np.sqrt(out[0] * out[0] + out[1] * out[1] + out[2] * out[2]), 1e-12)
+    # inside: the normal of the face whose distance is largest (the first of equal ones)
+    d0, d1, d2 = best_d
+    axis = np.where((d0 >= d1) & (d0 >= d2), 0, np.where(d1 >= d2, 1, 2))
+    outside = best_sd > 0
+    normal = np.empty((len(pos), 3))
+    for a in range(3):
+        normal[:, a] = np.where(outside, sign[a] * out[a] / scale, np.where(axis == a, sign[a], 0.0))
+    return best_sd, normal
 
 
 def picked_region(raw: HeightMap, grasp: np.ndarray, jaw_half_width: float) -> np.ndarray:
