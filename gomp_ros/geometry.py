@@ -62,24 +62,30 @@ def matrix_to_quat(rot: ArrayLike) -> FloatArray:
     Shepperd's method: the largest of the four squared components is taken from the diagonal, so the
     result stays accurate for every rotation, including half turns.
     """
-    r = _finite_array(rot, (3, 3), "rotation")
-    tr = r[0, 0] + r[1, 1] + r[2, 2]
-    diag = (tr, r[0, 0], r[1, 1], r[2, 2])
-    k = int(np.argmax(diag))
+    r = np.asarray(rot, dtype=float)
+    if r.shape != (3, 3):
+        raise ValueError(f"rotation must have shape (3, 3), got {r.shape}")
+    # (plain floats: this runs for every pose error the planner evaluates, numpy's per-element cost dominated)
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rows = r.tolist()
+    if not all(math.isfinite(x) for row in rows for x in row):
+        raise ValueError(f"rotation must be finite, got {rows}")
+    tr = r00 + r11 + r22
+    diag = (tr, r00, r11, r22)
+    k = max(range(4), key=diag.__getitem__)  # the first of equal ones, as argmax
     if k == 0:
         s = 2.0 * math.sqrt(max(1.0 + tr, 0.0))
-        q = [(r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s, s / 4]
+        q = [(r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s, s / 4]
     elif k == 1:
-        s = 2.0 * math.sqrt(max(1.0 + r[0, 0] - r[1, 1] - r[2, 2], 0.0))
-        q = [s / 4, (r[0, 1] + r[1, 0]) / s, (r[0, 2] + r[2, 0]) / s, (r[2, 1] - r[1, 2]) / s]
+        s = 2.0 * math.sqrt(max(1.0 + r00 - r11 - r22, 0.0))
+        q = [s / 4, (r01 + r10) / s, (r02 + r20) / s, (r21 - r12) / s]
     elif k == 2:
-        s = 2.0 * math.sqrt(max(1.0 - r[0, 0] + r[1, 1] - r[2, 2], 0.0))
-        q = [(r[0, 1] + r[1, 0]) / s, s / 4, (r[1, 2] + r[2, 1]) / s, (r[0, 2] - r[2, 0]) / s]
+        s = 2.0 * math.sqrt(max(1.0 - r00 + r11 - r22, 0.0))
+        q = [(r01 + r10) / s, s / 4, (r12 + r21) / s, (r02 - r20) / s]
     else:
-        s = 2.0 * math.sqrt(max(1.0 - r[0, 0] - r[1, 1] + r[2, 2], 0.0))
-        q = [(r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, s / 4, (r[1, 0] - r[0, 1]) / s]
+        s = 2.0 * math.sqrt(max(1.0 - r00 - r11 + r22, 0.0))
+        q = [(r02 + r20) / s, (r12 + r21) / s, s / 4, (r10 - r01) / s]
     quat = np.asarray(q)
-    quat /= np.linalg.norm(quat)
+    quat /= math.sqrt(quat.dot(quat))  # (np.linalg.norm's own arithmetic, without its overhead)
     return -quat if quat[3] < 0 else quat
 
 
@@ -152,7 +158,8 @@ def rotation_angle_between(r1: ArrayLike, r2: ArrayLike) -> float:
 def rotation_log(rot: ArrayLike) -> FloatArray:
     """Rotation vector (3,) (axis × angle, rad) of a rotation (3, 3), the inverse of Rodrigues' formula."""
     quat = matrix_to_quat(rot)
-    vec_norm = float(np.linalg.norm(quat[:3]))
+    vec = quat[:3]
+    vec_norm = math.sqrt(vec.dot(vec))
     if vec_norm < 1e-300:
         return np.zeros(3)
     angle = 2.0 * math.atan2(vec_norm, quat[3])

@@ -55,7 +55,7 @@ class HeightMap:
         iy = np.rint(f[..., 1]).astype(int)
         ny, nx = self.shape
         inside = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
-        return np.clip(iy, 0, ny - 1), np.clip(ix, 0, nx - 1), inside
+        return np.minimum(np.maximum(iy, 0), ny - 1), np.minimum(np.maximum(ix, 0), nx - 1), inside
 
     def max_in_disk(self, xy: np.ndarray, radius: float) -> np.ndarray:
         """Highest cell within ``radius`` of each point xy (N, 2); FLOOR_Z where the disk is off the map."""
@@ -72,7 +72,8 @@ class HeightMap:
         cy = np.abs(jy - f[:, 1:2]) - 0.5
         cx = np.abs(jx - f[:, 0:1]) - 0.5
         near = (np.maximum(cy, 0) ** 2 + np.maximum(cx, 0) ** 2) * self.cell**2 <= radius**2
-        z = np.where(ok & near, self.z[np.clip(jy, 0, ny - 1), np.clip(jx, 0, nx - 1)], FLOOR_Z)
+        z = np.where(ok & near, self.z[np.minimum(np.maximum(jy, 0), ny - 1), np.minimum(np.maximum(jx, 0), nx - 1)],
+                     FLOOR_Z)
         return np.maximum(out, z.max(axis=1))
 
     def dilated(self, radius: float) -> HeightMap:

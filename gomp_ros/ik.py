@@ -121,7 +121,7 @@ def _links(params: URParams, i: int, theta: FloatArray, inverse: bool = False) -
 def _clipped_acos(c: FloatArray) -> tuple[FloatArray, np.ndarray]:
     """acos of cosines (...), clipped where round-off put them just outside [-1, 1]; and (...) bool: the
     cosine is within ``COS_TOLERANCE`` of [-1, 1] (elsewhere the angle means nothing)."""
-    return np.arccos(np.clip(c, -1.0, 1.0)), np.abs(c) <= 1.0 + COS_TOLERANCE
+    return np.arccos(np.minimum(np.maximum(c, -1.0), 1.0)), np.abs(c) <= 1.0 + COS_TOLERANCE
 
 
 def _both(first: FloatArray, ok: np.ndarray, coincide: np.ndarray) -> tuple[FloatArray, np.ndarray]:
@@ -210,7 +210,7 @@ def expand_within_limits(
     for j in range(q.shape[1]):  # mixed-radix digits of each row's index within its product
         digits[:, j] = rest % radix[:, j]
         rest //= radix[:, j]
-    rows = np.clip(q[origin] + TWO_PI * (k_lo[origin] + digits), lo, hi)
+    rows = np.minimum(np.maximum(q[origin] + TWO_PI * (k_lo[origin] + digits), lo), hi)
     return rows, origin
 
 

@@ -94,12 +94,12 @@ def _nearest_equivalent(q: np.ndarray, ref: np.ndarray, q_min: np.ndarray, q_max
     base = ref + np.mod(q - ref + math.pi, two_pi) - math.pi
     ok = (base >= q_min - 1e-9) & (base <= q_max + 1e-9)
     if ok.all():
-        return np.clip(base, q_min, q_max)
-    best = np.where(ok, np.clip(base, q_min, q_max), np.nan)
+        return np.minimum(np.maximum(base, q_min), q_max)
+    best = np.where(ok, np.minimum(np.maximum(base, q_min), q_max), np.nan)
     for k in (-1, 1, -2, 2):
         c = base + k * two_pi
         ok = (c >= q_min - 1e-9) & (c <= q_max + 1e-9) & np.isnan(best)
-        best = np.where(ok, np.clip(c, q_min, q_max), best)
+        best = np.where(ok, np.minimum(np.maximum(c, q_min), q_max), best)
     return best
 
 
@@ -393,12 +393,17 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     problem = MotionProblem(model, obstacles, ctx.gripper_points, start, goal, cfg.v_max, cfg.a_max, cfg.t_step,
                             q_min, q_max, cfg.qp_solver, extent, partial(project_onto, ctx), TABLE_FRAMES)
     q_lift, q_over, lift, lower = _vias(ctx, raw, q_start, q_goal)
-    direct = smooth_path([q_start, q_goal], 64, cfg.t_step)[0]
-    v_direct = violations(problem, direct)
-    # a via in another IK branch than its end point (the lift left the branch's reach) is no guide: the
-    # path through it swings the arm around
-    guess = [] if max(v_direct.obstacle, v_direct.box) <= 0.0 else \
-        [via for via, end in ((q_lift, q_start), (q_over, q_goal)) if np.abs(via - end).max() <= VIA_JUMP]
+
+    def guess() -> list[np.ndarray]:
+        """The vias of the search's first initial guess: none when the straight joint-space path is clear
+        (asked for only when no warm start ends the search first)."""
+        v_direct = violations(problem, smooth_path([q_start, q_goal], 64, cfg.t_step)[0])
+        if max(v_direct.obstacle, v_direct.box) <= 0.0:
+            return []
+        # a via in another IK branch than its end point (the lift left the branch's reach) is no guide: the
+        # path through it swings the arm around
+        return [via for via, end in ((q_lift, q_start), (q_over, q_goal)) if np.abs(via - end).max() <= VIA_JUMP]
+
     search = minimize_horizon(problem, q_start, q_goal, guess, deadline, ctx.cache.get("warm"), beat)
     if search.best is None:
         tried = tuple(search.tried)

@@ -39,7 +39,7 @@ class PoseSet:
         m = self.rotation.T @ r
         i, j = [(1, 2), (2, 0), (0, 1)][self.axis]
         theta = math.atan2(m[j, i] - m[i, j], m[i, i] + m[j, j])
-        return float(np.clip(theta, -self.limit, self.limit))
+        return float(min(max(theta, -self.limit), self.limit))
 
     def member(self, theta: float) -> np.ndarray:
         """(4, 4) the member pose at angle theta."""

@@ -128,6 +128,7 @@ class RobotModel:
         if len(set(self._joint_names)) != len(self._joint_names):
             raise ValueError(f"duplicate joint names: {self._joint_names}")
         self._model = _reduced_model(pin.buildModelFromUrdf(str(self._urdf_path)), self._joint_names)
+        self._frame_ids: dict[str, int] = {}  # frames are only ever added: an id once found stays valid
         self._idx = _joint_indices(self._model, self._joint_names)
         self._set_limits(q_min, q_max)
         self._tool_frame = tool_frame
@@ -206,9 +207,12 @@ class RobotModel:
 
     def frame_id(self, frame_name: str) -> int:
         """Pinocchio id of a frame; ValueError when the model has no such frame."""
-        if not self._model.existFrame(frame_name):
-            raise ValueError(f"no frame {frame_name!r} in {self._urdf_path.name}")
-        return self._model.getFrameId(frame_name)
+        fid = self._frame_ids.get(frame_name)
+        if fid is None:
+            if not self._model.existFrame(frame_name):
+                raise ValueError(f"no frame {frame_name!r} in {self._urdf_path.name}")
+            fid = self._frame_ids[frame_name] = self._model.getFrameId(frame_name)
+        return fid
 
     def add_frame(self, name: str, parent_frame: str, placement: ArrayLike) -> None:
         """Add a frame rigidly attached to ``parent_frame`` at ``placement`` (4, 4) in it.
@@ -328,6 +332,12 @@ class RobotModel:
         return transforms
 
     def _point_spec(self, points: Sequence[BodyPoint]) -> _PointSpec:
+        try:  # points given as tuples of floats are their own key (the planner's always are)
+            spec = self._point_specs.get(points if isinstance(points, tuple) else tuple(points))
+        except TypeError:  # an offset given as an array or a list
+            spec = None
+        if spec is not None:
+            return spec
         key = tuple((name, tuple(np.asarray(off, dtype=float).reshape(3).tolist())) for name, off in points)
         spec = self._point_specs.get(key)
         if spec is None:

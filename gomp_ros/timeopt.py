@@ -221,7 +221,7 @@ def adapt(q: np.ndarray, v: np.ndarray, t_step: float, q_start: np.ndarray, q_go
 
 
 def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.ndarray,
-                     vias: list[np.ndarray], deadline: float,
+                     vias: list[np.ndarray] | Callable[[], list[np.ndarray]], deadline: float,
                      warm: list[tuple[np.ndarray, np.ndarray, float]] | None = None,
                      beat: float = math.inf) -> SearchResult:
     """Find the shortest feasible horizon from the IK end points, within ``deadline`` (monotonic s).
@@ -231,7 +231,8 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
     bisecting. The result is exact on the controller's grid (``to_controller_grid``); ``repair`` re-solves
     it there (or takes a longer one) when the check finds it too close between waypoints. Every feasible
     trajectory is kept (anytime).
-    vias: joint-space waypoints between q_start and q_goal for the first initial guess.
+    vias: joint-space waypoints between q_start and q_goal for the first initial guess (or a function that
+    gives them, called only when the search gets that far).
     warm: (q, v, t_step) of solved candidates of the same scene: the one whose end points are nearest (after
     whole-turn shifts), if within ADAPT_REACH, is bent to these and tried first right at the bound of the
     end points, which usually ends the search at once.
@@ -270,8 +271,9 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
             return out
     # bracket: from a little above the bound, growing until feasible
     h = min(h_max, math.ceil(FIRST * h_lb) + 1)
+    path = [q_start, *(vias() if callable(vias) else vias), q_goal]
     while True:
-        q0, v0 = smooth_path([q_start, *vias, q_goal], h, dt)
+        q0, v0 = smooth_path(path, h, dt)
         r = search.run(coarse, h, q0, v0)
         if r.feasible:
             break
