@@ -49,22 +49,26 @@ class CheckModel:
     a_max: np.ndarray
 
 
-def hermite(traj: Trajectory, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def hermite(traj: Trajectory, s: np.ndarray, which: str = "qva") -> tuple[np.ndarray, ...]:
     """Cubic Hermite interpolation at fractions s (k,) of every segment.
 
-    Returns q (H, k, n), v (H, k, n), a (H, k, n).
+    Returns q (H, k, n), v (H, k, n), a (H, k, n), or those of them that ``which`` names, in that order.
     """
     dt = traj.t_step
     q0, q1 = traj.q[:-1, None], traj.q[1:, None]
     v0, v1 = traj.v[:-1, None] * dt, traj.v[1:, None] * dt
     s = s[None, :, None]
-    h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
-    d00, d10, d01, d11 = 6 * s**2 - 6 * s, 3 * s**2 - 4 * s + 1, -6 * s**2 + 6 * s, 3 * s**2 - 2 * s
-    a00, a10, a01, a11 = 12 * s - 6, 6 * s - 4, -12 * s + 6, 6 * s - 2
-    q = h00 * q0 + h10 * v0 + h01 * q1 + h11 * v1
-    v = (d00 * q0 + d10 * v0 + d01 * q1 + d11 * v1) / dt
-    a = (a00 * q0 + a10 * v0 + a01 * q1 + a11 * v1) / dt**2
-    return q, v, a
+    out = []
+    if "q" in which:
+        h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
+        out.append(h00 * q0 + h10 * v0 + h01 * q1 + h11 * v1)
+    if "v" in which:
+        d00, d10, d01, d11 = 6 * s**2 - 6 * s, 3 * s**2 - 4 * s + 1, -6 * s**2 + 6 * s, 3 * s**2 - 2 * s
+        out.append((d00 * q0 + d10 * v0 + d01 * q1 + d11 * v1) / dt)
+    if "a" in which:
+        a00, a10, a01, a11 = 12 * s - 6, 6 * s - 4, -12 * s + 6, 6 * s - 2
+        out.append((a00 * q0 + a10 * v0 + a01 * q1 + a11 * v1) / dt**2)
+    return tuple(out)
 
 
 def _limit_failures(traj: Trajectory, cm: CheckModel, failures: list[str]) -> tuple[float, float]:
@@ -74,9 +78,9 @@ def _limit_failures(traj: Trajectory, cm: CheckModel, failures: list[str]) -> tu
     if np.any(traj.v[0] != 0.0) or np.any(traj.v[-1] != 0.0):
         failures.append("start or end velocity is not exactly zero")
     # acceleration of a cubic is linear: its extremes are at the segment ends
-    _, _, a = hermite(traj, np.array([0.0, 1.0]))
+    (a,) = hermite(traj, np.array([0.0, 1.0]), "a")
     # velocity is quadratic: ends plus the vertex, sampled densely enough to catch it
-    q, v, _ = hermite(traj, np.linspace(0.0, 1.0, 9))
+    q, v = hermite(traj, np.linspace(0.0, 1.0, 9), "qv")
     vr = float(np.max(np.abs(v) / cm.v_max))
     ar = float(np.max(np.abs(a) / cm.a_max))
     if vr > 1 + LIMIT_TOL:
@@ -115,7 +119,7 @@ def _nearest_box_distance(pos: np.ndarray, boxes: np.ndarray) -> float:
 
 
 def _clearance(traj: Trajectory, cm: CheckModel, failures: list[str]) -> float:
-    q, _, _ = hermite(traj, np.arange(SUBSTEPS) / SUBSTEPS)
+    (q,) = hermite(traj, np.arange(SUBSTEPS) / SUBSTEPS, "q")
     qs = np.concatenate([q.reshape(-1, q.shape[-1]), traj.q[-1:]])
     every = cm.model.point_positions(qs, [*cm.points, *((f, (0.0, 0.0, 0.0)) for f in LINK_FRAMES)])
     pos, links = every[:, : len(cm.points)], every[:, len(cm.points):]

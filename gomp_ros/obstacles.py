@@ -88,7 +88,7 @@ class ObstacleModel:
         ix = np.floor(fx).astype(int)
         iy = np.floor(fy).astype(int)
         tx, ty = fx - ix, fy - iy
-        p = np.broadcast_to(np.arange(pos.shape[-2]), ix.shape)
+        p = np.arange(pos.shape[-2])  # each point's own map (broadcast against the cells)
         # the value of the point's own cell: the map already holds the envelope, and interpolating
         # across the edge of its free cells would invent a slope there (at the grasp, a fingertip one
         # cell from a neighbour would look buried)
@@ -103,7 +103,9 @@ class ObstacleModel:
         inside = (f[..., 0] >= 0) & (f[..., 0] <= nx - 1) & (f[..., 1] >= 0) & (f[..., 1] <= ny - 1)
         # a wall's slope is a poor linear model over a step: cap it so steps stay sane
         cap = np.where(inside, np.minimum(1.0, MAX_SLOPE / np.maximum(np.sqrt(gx * gx + gy * gy), 1e-12)), 0.0)
-        g = np.stack([gx * cap, gy * cap], axis=-1)
+        g = np.empty((*gx.shape, 2))
+        np.multiply(gx, cap, out=g[..., 0])
+        np.multiply(gy, cap, out=g[..., 1])
         r = np.where(inside, r, FLOOR_Z + self.clearance)
         return r, g
 
