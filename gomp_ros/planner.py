@@ -196,12 +196,17 @@ def can_rise(ctx: PlannerContext, q: np.ndarray, t: np.ndarray, rise: float = RI
     return near is not None and near[1] <= RISE_JUMP
 
 
-def project_onto(ctx: PlannerContext, q: np.ndarray, pset: PoseSet) -> np.ndarray | None:
-    """The configuration in q's IK branch whose TCP is exactly on the set member nearest q's TCP pose
-    (None when that member has no IK solution near q)."""
-    member = pset.member(pset.nearest_angle(ctx.model.fk(q)[:3, :3]))
-    near = nearest_branch(ctx, member, q)
-    return near[0] if near is not None and near[1] <= PROJECT_JUMP else None
+def project_ends(ctx: PlannerContext, q: np.ndarray, psets: tuple[PoseSet, ...]) -> list[np.ndarray | None]:
+    """For each configuration q[k] (K, n), the configuration in its IK branch whose TCP is exactly on the
+    member of psets[k] nearest its TCP pose (None when that member has no IK solution near it); the K poses'
+    IK in one batched call."""
+    members = np.array([p.member(p.nearest_angle(ctx.model.fk(qk)[:3, :3])) for qk, p in zip(q, psets, strict=True)])
+    branches, ok = kinematics_for(ctx.model).ik_branches_many(members @ ctx.tcp_to_tool0)
+    out: list[np.ndarray | None] = []
+    for k in range(len(q)):
+        near = _nearest_of(ctx, branches[k, ok[k]], q[k])
+        out.append(near[0] if near is not None and near[1] <= PROJECT_JUMP else None)
+    return out
 
 
 @dataclass
@@ -391,7 +396,7 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
         return done(status, msg)
     q_min, q_max = ctx.q_limits
     problem = MotionProblem(model, obstacles, ctx.gripper_points, start, goal, cfg.v_max, cfg.a_max, cfg.t_step,
-                            q_min, q_max, cfg.qp_solver, extent, partial(project_onto, ctx), TABLE_FRAMES)
+                            q_min, q_max, cfg.qp_solver, extent, partial(project_ends, ctx), TABLE_FRAMES)
     q_lift, q_over, lift, lower = _vias(ctx, raw, q_start, q_goal)
 
     def guess() -> list[np.ndarray]:

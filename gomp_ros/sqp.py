@@ -47,9 +47,10 @@ class MotionProblem:
     """Everything fixed for one candidate: robot, obstacles, pose sets, limits.
 
     points: gripper collision points as (frame name, offset (3,) m in that frame).
-    project: optional exact projection of a configuration onto a pose set (analytic IK of the nearest
-    member, in the same branch); the end waypoints of every QP step are moved onto their sets with it, so
-    the pose rows' linearization error does not have to be iterated away.
+    project: optional exact projection of configurations (K, n) onto pose sets, one each (analytic IK of
+    the nearest member, in the same branch; None where there is none); the end waypoints of every QP step
+    are moved onto their sets with it, so the pose rows' linearization error does not have to be iterated
+    away.
     object_extent: m; the held object's bottom hangs this far straight down from the TCP at the pick and is
     rigid in the gripper from then on, so its offset follows the start configuration (``points_for``).
     links: frames of the arm whose origins stay TABLE_CLEARANCE above the table (z = 0).
@@ -69,7 +70,7 @@ class MotionProblem:
     q_max: np.ndarray
     solver: str = "osqp"
     object_extent: float = 0.0
-    project: Callable[[np.ndarray, PoseSet], np.ndarray | None] | None = None
+    project: Callable[[np.ndarray, tuple[PoseSet, ...]], list[np.ndarray | None]] | None = None
     links: tuple[str, ...] = ()
     swept: bool = False
 
@@ -489,8 +490,8 @@ def solve_horizon(problem: MotionProblem, horizon: int, q_init: np.ndarray, v_in
             # put the end waypoints exactly on their sets and linearize there next: the pose rows then
             # start from zero error and the next (small) step meets them to second order
             q_new = q_raw.copy()
-            for k, pset in ((0, problem.start), (-1, problem.goal)):
-                q_proj = problem.project(q_raw[k], pset)
+            for k, q_proj in zip((0, -1), problem.project(q_raw[[0, -1]], (problem.start, problem.goal)),
+                                 strict=True):
                 if q_proj is not None:
                     q_new[k] = q_proj
             lin_new = linearize(problem, q_new)

@@ -371,3 +371,26 @@ def test_place_configurations_keep_their_frames_for_every_candidates_points(scen
         points = ctx.points_holding(grasp, extent)
         np.testing.assert_allclose(_goal_positions(ctx, goal, points), ctx.model.point_positions(q, points),
                                    atol=1e-12)
+
+
+def test_projecting_both_ends_at_once_puts_each_on_its_set(scene: Scene, outcomes: list[CandidateOutcome]) -> None:
+    from gomp_ros.planner import PROJECT_JUMP, project_ends
+    from gomp_ros.posesets import PoseSet
+
+    cfg, model = scene.cfg, scene.ctx.model
+    rng = np.random.default_rng(3)
+    goal = PoseSet(scene.place[:3, :3], scene.place[:3, 3], 2, cfg.place_rotation_limit)
+    for c in outcomes:
+        start = PoseSet(c.grasp_pose[:3, :3], c.grasp_pose[:3, 3], 0, cfg.grasp_rotation_limit)
+        q = np.stack([c.trajectory.q[0], c.trajectory.q[-1]]) + rng.uniform(-0.02, 0.02, (2, 6))
+        both = project_ends(scene.ctx, q, (start, goal))
+        for k, pset in enumerate((start, goal)):
+            alone = project_ends(scene.ctx, q[k:k + 1], (pset,))[0]
+            assert both[k] is not None and alone is not None
+            np.testing.assert_array_equal(both[k], alone)
+            pos_err, angle_err, _ = pset.errors(model.fk(both[k]))
+            assert pos_err < 1e-9 and angle_err < 1e-9
+            assert np.abs(both[k] - q[k]).max() <= PROJECT_JUMP
+    far = np.stack([outcomes[0].trajectory.q[0] + 1.0, outcomes[0].trajectory.q[-1]])
+    start = PoseSet(outcomes[0].grasp_pose[:3, :3], outcomes[0].grasp_pose[:3, 3], 0, cfg.grasp_rotation_limit)
+    assert project_ends(scene.ctx, far, (start, goal))[0] is None  # no branch within PROJECT_JUMP of it

@@ -19,7 +19,7 @@ import pytest
 from gomp_ros.config import PlannerConfig
 from gomp_ros.heightmap import HeightMap
 from gomp_ros.obstacles import build_obstacles
-from gomp_ros.planner import PlannerContext, project_onto
+from gomp_ros.planner import PlannerContext, project_ends
 from gomp_ros.posesets import PoseSet
 from gomp_ros.sqp import (
     ANGLE_TOL,
@@ -76,7 +76,7 @@ def free_problem(ctx: PlannerContext, t_step: float, solver: str | None = None, 
     start = PoseSet(t0[:3, :3], t0[:3, 3], 0, 0.5)
     goal = PoseSet(t1[:3, :3], t1[:3, 3], 2, 0.5)
     return MotionProblem(model, obstacles, points, start, goal, cfg.v_max, cfg.a_max, t_step, model.q_min,
-                         model.q_max, solver or cfg.qp_solver, 0.0, partial(project_onto, ctx))
+                         model.q_max, solver or cfg.qp_solver, 0.0, partial(project_ends, ctx))
 
 
 MOVING = (Q_GOAL != Q_START).astype(int)  # joint 5 (wrist 2) stays at -1.57
