@@ -23,6 +23,8 @@
   <!-- Python libraries. -->
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
+  <!-- the compiled loops of gomp_ros/kernels.py -->
+  <exec_depend>python3-numba</exec_depend>
   <!-- OSQP (the default QP backend): no rosdep key is known for it; install `osqp` (1.x) with pip.
        The optional PIQP backend (`piqp`) and the bag reader/writer (`rosbags`) are pip-only likewise. -->
   <exec_depend>python3-osqp</exec_depend>

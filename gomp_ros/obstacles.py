@@ -15,6 +15,7 @@ import numpy as np
 from scipy import ndimage
 
 from gomp_ros.heightmap import FLOOR_Z, HeightMap, box_mean
+from gomp_ros.kernels import box_distances, required_heights
 
 DILATE_FAR = 0.02  # m, envelope radius away from the grasp
 DILATE_NEAR = 0.01  # m, envelope radius in the pick zone (fingers go between objects)
@@ -25,6 +26,7 @@ MAX_SLOPE = 3.0  # largest lateral gradient used in a linearized row
 JAW_SHADOW = 0.012  # m past the jaw line that an unseen cell next to the object counts as its shadow
 BOX_NEAR = 0.1  # m: farther than this from every box, only the boxes' bounding box is looked at
 EDGE = 0.005  # m, dilation and smoothing that turn the edge of a point's free cells into a slope
+_NO_MAP = np.zeros((1, 1))  # the compiled lookup's stand-in for absent shared maps
 
 
 @dataclass(frozen=True)
@@ -60,54 +62,31 @@ class ObstacleModel:
     def grid_shape(self) -> tuple[int, int]:
         return self.req.shape[1:] if self.shared_req is None else self.shared_req.shape  # type: ignore[return-value]
 
-    def _at(self, own: np.ndarray, shared: np.ndarray | None, p: np.ndarray, iy: np.ndarray, ix: np.ndarray
-            ) -> np.ndarray:
-        """Point p's map value at cells (iy, ix) (in the map's grid)."""
-        # (gathers by flat index: numpy's take is ~3x faster than indexing with three index arrays)
-        _, wy, wx = own.shape
-        if shared is None:
-            return own.ravel().take((p * wy + iy) * wx + ix)
-        at_shared = shared.ravel().take(iy * shared.shape[1] + ix)
-        if wy == 0 or wx == 0:
-            return at_shared
-        jy, jx = iy - self.window[0], ix - self.window[1]
-        inside = (jy >= 0) & (jy < wy) & (jx >= 0) & (jx < wx)
-        jy = np.minimum(np.maximum(jy, 0), wy - 1)
-        jx = np.minimum(np.maximum(jx, 0), wx - 1)
-        return np.where(inside, own.ravel().take((p * wy + jy) * wx + jx), at_shared)
+    def __post_init__(self) -> None:
+        # the compiled lookups take C-ordered maps (a sliced map would be a second compilation)
+        for name in ("req", "guide", "shared_req", "shared_guide"):
+            value = getattr(self, name)
+            if value is not None and not value.flags.c_contiguous:
+                object.__setattr__(self, name, np.ascontiguousarray(value))
 
     def required(self, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Required height and its gradient at points pos (..., P, 3) (the first P collision points).
 
-        Returns r (..., P) m and g (..., P, 2). Off the map: the table plus clearance, flat.
+        Returns r (..., P) m and g (..., P, 2). Each point takes the value of its own cell of its map (the
+        map already holds the envelope, and interpolating across the edge of its free cells would invent a
+        slope there: at the grasp, a fingertip one cell from a neighbour would look buried) and the slope
+        of its guide, bilinear over the four cells around it, capped at MAX_SLOPE (a wall's slope is a poor
+        linear model over a step). Off the map: the table plus clearance, flat. (``kernels.required_heights``)
         """
-        f = (pos[..., :2] - self.origin) / self.cell
-        ny, nx = self.grid_shape
-        fx = np.minimum(np.maximum(f[..., 0], 0.0), nx - 1.000001)
-        fy = np.minimum(np.maximum(f[..., 1], 0.0), ny - 1.000001)
-        ix = np.floor(fx).astype(int)
-        iy = np.floor(fy).astype(int)
-        tx, ty = fx - ix, fy - iy
-        p = np.arange(pos.shape[-2])  # each point's own map (broadcast against the cells)
-        # the value of the point's own cell: the map already holds the envelope, and interpolating
-        # across the edge of its free cells would invent a slope there (at the grasp, a fingertip one
-        # cell from a neighbour would look buried)
-        r = self._at(self.req, self.shared_req, p, np.rint(fy).astype(int), np.rint(fx).astype(int))
-        # the guide's four cells around each point in one lookup: (iy, ix), (iy, ix+1), (iy+1, ix), (iy+1, ix+1)
-        dy, dx = np.array([0, 0, 1, 1]), np.array([0, 1, 0, 1])
-        grow = (4, *(1,) * iy.ndim)
-        z00, z01, z10, z11 = self._at(self.guide, self.shared_guide, p, iy + dy.reshape(grow),
-                                      ix + dx.reshape(grow))
-        gx = ((1 - ty) * (z01 - z00) + ty * (z11 - z10)) / self.cell
-        gy = ((1 - tx) * (z10 - z00) + tx * (z11 - z01)) / self.cell
-        inside = (f[..., 0] >= 0) & (f[..., 0] <= nx - 1) & (f[..., 1] >= 0) & (f[..., 1] <= ny - 1)
-        # a wall's slope is a poor linear model over a step: cap it so steps stay sane
-        cap = np.where(inside, np.minimum(1.0, MAX_SLOPE / np.maximum(np.sqrt(gx * gx + gy * gy), 1e-12)), 0.0)
-        g = np.empty((*gx.shape, 2))
-        np.multiply(gx, cap, out=g[..., 0])
-        np.multiply(gy, cap, out=g[..., 1])
-        r = np.where(inside, r, FLOOR_Z + self.clearance)
-        return r, g
+        shape = pos.shape[:-1]
+        pts = np.ascontiguousarray(pos, dtype=float).reshape(-1, pos.shape[-2], 3)
+        r = np.empty(pts.shape[:2])
+        g = np.empty((*pts.shape[:2], 2))
+        shared = self.shared_req is not None
+        required_heights(pts, float(self.origin[0]), float(self.origin[1]), float(self.cell), self.req, self.guide,
+                         self.shared_req if shared else _NO_MAP, self.shared_guide if shared else _NO_MAP, shared,
+                         int(self.window[0]), int(self.window[1]), FLOOR_Z + self.clearance, MAX_SLOPE, r, g)
+        return r.reshape(shape), g.reshape(*shape, 2)
 
     def height_rows(self, pos: np.ndarray, jac: np.ndarray,
                     required: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -125,20 +104,15 @@ class ObstacleModel:
 
         Returns sd (...) and n (..., 3); +inf and 0 when there are no boxes. Points farther than BOX_NEAR
         from the boxes' bounding box get the distance to that bounding box (a lower bound, far above any
-        clearance), which saves the per-box work for most of a trajectory.
+        clearance), which saves the per-box work for most of a trajectory. (``kernels.box_distances``)
         """
         if len(self.boxes) == 0:
             return np.full(pos.shape[:-1], np.inf), np.zeros(pos.shape)
         shape = pos.shape[:-1]
-        p = pos.reshape(-1, 3)
-        lo = (self.boxes[:, :3] - self.boxes[:, 3:] / 2).min(axis=0)
-        hi = (self.boxes[:, :3] + self.boxes[:, 3:] / 2).max(axis=0)
-        gap = np.maximum(np.maximum(lo - p, p - hi), 0.0)
-        sd = np.sqrt(gap[:, 0] * gap[:, 0] + gap[:, 1] * gap[:, 1] + gap[:, 2] * gap[:, 2])
-        n = np.where(p < lo, -1.0, 1.0) * gap / np.maximum(sd, 1e-12)[:, None]
-        near = sd < BOX_NEAR
-        if near.any():
-            sd[near], n[near] = _nearest_box(p[near], self.boxes)
+        pts = np.ascontiguousarray(pos, dtype=float).reshape(-1, 3)
+        sd = np.empty(len(pts))
+        n = np.empty((len(pts), 3))
+        box_distances(pts, np.array(self.boxes, dtype=float), BOX_NEAR, sd, n)  # (a writable copy: one compilation)
         return sd.reshape(shape), n.reshape(*shape, 3)
 
     def box_rows(self, pos: np.ndarray, jac: np.ndarray,
@@ -148,39 +122,6 @@ class ObstacleModel:
         sd, n = self.box_distance(pos) if distance is None else distance
         coef = np.einsum("mpk,mpkj->mpj", n, jac)
         return coef, self.clearance - sd
-
-
-def _nearest_box(pos: np.ndarray, boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Signed distance (m) to the nearest of ``boxes`` (K, 6) and its outward normal, for points (N, 3).
-
-    Worked one box at a time on each coordinate's contiguous array (numpy's reductions over a last axis of
-    3 are many times slower than elementwise work on three arrays); the first of equally near boxes wins."""
-    xyz = np.ascontiguousarray(pos.T)
-    best_sd = best_rel = best_d = None
-    for centre, size in zip(boxes[:, :3], boxes[:, 3:], strict=True):
-        rel = [xyz[a] - centre[a] for a in range(3)]
-        d = [np.abs(rel[a]) - size[a] / 2 for a in range(3)]
-        out = [np.maximum(x, 0.0) for x in d]
-        norm_out = np.sqrt(out[0] * out[0] + out[1] * out[1] + out[2] * out[2])
-        sd = np.where(norm_out > 0, norm_out, np.maximum(np.maximum(d[0], d[1]), d[2]))
-        if best_sd is None:
-            best_sd, best_rel, best_d = sd, rel, d
-            continue
-        nearer = sd < best_sd
-        best_sd = np.where(nearer, sd, best_sd)
-        best_rel = [np.where(nearer, r, b) for r, b in zip(rel, best_rel, strict=True)]
-        best_d = [np.where(nearer, x, b) for x, b in zip(d, best_d, strict=True)]
-    sign = [np.where(r >= 0, 1.0, -1.0) for r in best_rel]
-    out = [np.maximum(x, 0.0) for x in best_d]
-    scale = np.maximum(np.sqrt(out[0] * out[0] + out[1] * out[1] + out[2] * out[2]), 1e-12)
-    # inside: the normal of the face whose distance is largest (the first of equal ones)
-    d0, d1, d2 = best_d
-    axis = np.where((d0 >= d1) & (d0 >= d2), 0, np.where(d1 >= d2, 1, 2))
-    outside = best_sd > 0
-    normal = np.empty((len(pos), 3))
-    for a in range(3):
-        normal[:, a] = np.where(outside, sign[a] * out[a] / scale, np.where(axis == a, sign[a], 0.0))
-    return best_sd, normal
 
 
 def picked_region(raw: HeightMap, grasp: np.ndarray, jaw_half_width: float) -> np.ndarray:

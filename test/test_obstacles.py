@@ -442,3 +442,98 @@ def test_swept_heights_keep_a_waypoint_up_before_the_cliff_it_crosses() -> None:
     assert rs[:, 0].tolist() == pytest.approx([0.0, 0.0, 0.1, 0.1])
     assert gs.shape == g.shape and np.all(rs >= r)
     assert r[2, 0] == 0.0  # the inputs are not changed in place
+
+
+def _required_reference(o: ObstacleModel, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The required heights written out in numpy, array by array: each point's own nearest cell of its
+    map (its patch where the window covers the cell, else the shared map), the guide's bilinear slope
+    capped at MAX_SLOPE, the table plus clearance off the map."""
+    from gomp_ros.obstacles import MAX_SLOPE
+
+    ny, nx = o.grid_shape
+    f = (pos[..., :2] - o.origin) / o.cell
+    fx, fy = np.clip(f[..., 0], 0.0, nx - 1.000001), np.clip(f[..., 1], 0.0, ny - 1.000001)
+    ix, iy = np.floor(fx).astype(int), np.floor(fy).astype(int)
+    p = np.broadcast_to(np.arange(pos.shape[-2]), ix.shape)
+
+    def at(own: np.ndarray, shared: np.ndarray | None, cy: np.ndarray, cx: np.ndarray) -> np.ndarray:
+        if shared is None:
+            return own[p, cy, cx]
+        jy, jx = cy - o.window[0], cx - o.window[1]
+        mine = (jy >= 0) & (jy < own.shape[1]) & (jx >= 0) & (jx < own.shape[2])
+        return np.where(mine, own[p, np.clip(jy, 0, max(own.shape[1] - 1, 0)), np.clip(jx, 0, max(own.shape[2] - 1, 0))]
+                        if own.size else 0.0, shared[cy, cx])
+
+    r = at(o.req, o.shared_req, np.rint(fy).astype(int), np.rint(fx).astype(int))
+    z00, z01 = at(o.guide, o.shared_guide, iy, ix), at(o.guide, o.shared_guide, iy, ix + 1)
+    z10, z11 = at(o.guide, o.shared_guide, iy + 1, ix), at(o.guide, o.shared_guide, iy + 1, ix + 1)
+    tx, ty = fx - ix, fy - iy
+    gx = ((1 - ty) * (z01 - z00) + ty * (z11 - z10)) / o.cell
+    gy = ((1 - tx) * (z10 - z00) + tx * (z11 - z01)) / o.cell
+    inside = (f[..., 0] >= 0) & (f[..., 0] <= nx - 1) & (f[..., 1] >= 0) & (f[..., 1] <= ny - 1)
+    cap = np.where(inside, np.minimum(1.0, MAX_SLOPE / np.maximum(np.sqrt(gx * gx + gy * gy), 1e-12)), 0.0)
+    return np.where(inside, r, FLOOR_Z + o.clearance), np.stack([gx * cap, gy * cap], axis=-1)
+
+
+@pytest.mark.parametrize("window", [None, (3, 5, 7, 6), (0, 0, 0, 0), (10, 12, 9, 9)])
+def test_required_is_the_reference_bit_for_bit(window: tuple | None) -> None:
+    """The compiled lookup against the numpy reference, on random maps, with and without shared maps and
+    patch windows (one empty), points on and off the map and exactly on cell centres and edges."""
+    rng = np.random.default_rng(7)
+    n_points, ny, nx = 4, 20, 24
+    shared = None
+    if window is None:
+        req, guide = rng.uniform(0, 0.2, (n_points, ny, nx)), rng.uniform(0, 0.2, (n_points, ny, nx))
+        w = (0, 0)
+    else:
+        y0, x0, wy, wx = window
+        req, guide = rng.uniform(0, 0.2, (n_points, wy, wx)), rng.uniform(0, 0.2, (n_points, wy, wx))
+        shared = rng.uniform(0, 0.2, (ny, nx)), rng.uniform(0, 0.2, (ny, nx))
+        w = (y0, x0)
+    o = ObstacleModel(np.array([0.1, -0.2]), 0.005, req, guide, np.zeros((0, 6)), 0.01,
+                      None if shared is None else shared[0], None if shared is None else shared[1], w)
+    pos = rng.uniform([0.05, -0.25, 0.0], [0.25, -0.05, 0.3], (30, n_points, 3))
+    pos[:5, :, :2] = np.round(pos[:5, :, :2] / 0.0025) * 0.0025 + [0.0, 0.0]  # on centres and edges
+    r, g = o.required(pos)
+    r_ref, g_ref = _required_reference(o, pos)
+    np.testing.assert_array_equal(r, r_ref)
+    np.testing.assert_array_equal(g, g_ref)
+
+
+def test_box_distance_is_the_reference_bit_for_bit() -> None:
+    """The compiled box distances against the per-pair definition in numpy: the bounding box's distance
+    beyond BOX_NEAR, else the nearest box's (the first of equal ones; a duplicate box makes ties), the
+    face normal inside."""
+    from gomp_ros.obstacles import BOX_NEAR
+
+    rng = np.random.default_rng(11)
+    boxes = np.array([[0.5, 0.3, 0.1, 0.6, 0.02, 0.2], [0.5, -0.3, 0.1, 0.6, 0.02, 0.2],
+                      [0.2, 0.0, 0.1, 0.02, 0.6, 0.2], [0.0, 0.6, 0.3, 0.3, 0.3, 0.6],
+                      [0.5, 0.3, 0.1, 0.6, 0.02, 0.2]])
+    o = ObstacleModel(np.zeros(2), 0.005, np.zeros((1, 2, 2)), np.zeros((1, 2, 2)), boxes, 0.01)
+    pos = np.concatenate([rng.uniform([-0.1, -0.5, -0.1], [1.0, 0.8, 0.7], (3000, 3)),
+                          np.round(rng.uniform([-0.1, -0.5, -0.1], [1.0, 0.8, 0.7], (2000, 3)), 2),
+                          rng.uniform([-1.0, -1.5, -1.0], [2.0, 1.8, 1.7], (1000, 3))])
+    sd, n = o.box_distance(pos.reshape(60, 100, 3))
+    lo = (boxes[:, :3] - boxes[:, 3:] / 2).min(axis=0)
+    hi = (boxes[:, :3] + boxes[:, 3:] / 2).max(axis=0)
+    gap = np.maximum(np.maximum(lo - pos, pos - hi), 0.0)
+    sd_ref = np.sqrt(gap[:, 0] * gap[:, 0] + gap[:, 1] * gap[:, 1] + gap[:, 2] * gap[:, 2])
+    n_ref = np.where(pos < lo, -1.0, 1.0) * gap / np.maximum(sd_ref, 1e-12)[:, None]
+    for i in np.nonzero(sd_ref < BOX_NEAR)[0]:
+        rel = pos[i] - boxes[:, :3]
+        d = np.abs(rel) - boxes[:, 3:] / 2
+        out = np.maximum(d, 0.0)
+        norm = np.sqrt(out[:, 0] * out[:, 0] + out[:, 1] * out[:, 1] + out[:, 2] * out[:, 2])
+        per_box = np.where(norm > 0, norm, d.max(axis=1))
+        k = int(np.argmin(per_box))
+        sign = np.where(rel[k] >= 0, 1.0, -1.0)
+        sd_ref[i] = per_box[k]
+        if per_box[k] > 0:
+            n_ref[i] = sign * out[k] / max(norm[k], 1e-12)
+        else:
+            n_ref[i] = 0.0
+            n_ref[i, int(np.argmax(d[k]))] = sign[int(np.argmax(d[k]))]
+    np.testing.assert_array_equal(sd.ravel(), sd_ref)
+    np.testing.assert_array_equal(n.reshape(-1, 3), n_ref)
+    assert (sd_ref < 0).any() and (sd_ref >= BOX_NEAR).any()  # inside, near and far points all tested

@@ -1,0 +1,119 @@
+"""Compiled inner loops of the obstacle model (numba): the same arithmetic as the numpy it replaced, point by
+point, without numpy's per-call cost on the planner's small arrays (a linearization evaluates a few hundred
+points at a time, where each numpy call costs more than its work).
+
+Compiled on first use and cached next to this module (numba's ``cache=True``; set ``NUMBA_CACHE_DIR`` where
+the installation is read-only), so a worker loads them in well under a second, during its warm-up.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+
+@numba.njit(inline="always")
+def _map_value(own: np.ndarray, shared: np.ndarray, has_shared: bool, p: int, iy: int, ix: int,
+               w0: int, w1: int) -> float:
+    """Point p's map value at cell (iy, ix): its own patch ``own`` (P, wy, wx), whose cell (0, 0) is the
+    map's (w0, w1), where that covers the cell, else ``shared`` (ny, nx); without shared maps own is the
+    whole map."""
+    if not has_shared:
+        return own[p, iy, ix]
+    wy, wx = own.shape[1], own.shape[2]
+    jy, jx = iy - w0, ix - w1
+    if 0 <= jy < wy and 0 <= jx < wx:
+        return own[p, jy, jx]
+    return shared[iy, ix]
+
+
+@numba.njit(cache=True, nogil=True)
+def required_heights(pos: np.ndarray, ox: float, oy: float, cell: float, req: np.ndarray, guide: np.ndarray,
+                     shared_req: np.ndarray, shared_guide: np.ndarray, has_shared: bool, w0: int, w1: int,
+                     off_map: float, max_slope: float, r_out: np.ndarray, g_out: np.ndarray) -> None:
+    """``ObstacleModel.required`` for points pos (M, P, 3): writes r_out (M, P) and g_out (M, P, 2).
+
+    Each point takes the value of its own nearest cell of ``req`` and the bilinear gradient of ``guide``
+    around it, capped at ``max_slope`` (the grid: origin (ox, oy), ``cell`` m); off the map, ``off_map`` and
+    no slope."""
+    if has_shared:
+        ny, nx = shared_req.shape
+    else:
+        ny, nx = req.shape[1], req.shape[2]
+    x_top, y_top = nx - 1.000001, ny - 1.000001
+    for m in range(pos.shape[0]):
+        for p in range(pos.shape[1]):
+            fx_raw = (pos[m, p, 0] - ox) / cell
+            fy_raw = (pos[m, p, 1] - oy) / cell
+            fx = min(max(fx_raw, 0.0), x_top)
+            fy = min(max(fy_raw, 0.0), y_top)
+            ix, iy = int(math.floor(fx)), int(math.floor(fy))
+            tx, ty = fx - ix, fy - iy
+            r = _map_value(req, shared_req, has_shared, p, int(np.rint(fy)), int(np.rint(fx)), w0, w1)
+            z00 = _map_value(guide, shared_guide, has_shared, p, iy, ix, w0, w1)
+            z01 = _map_value(guide, shared_guide, has_shared, p, iy, ix + 1, w0, w1)
+            z10 = _map_value(guide, shared_guide, has_shared, p, iy + 1, ix, w0, w1)
+            z11 = _map_value(guide, shared_guide, has_shared, p, iy + 1, ix + 1, w0, w1)
+            gx = ((1 - ty) * (z01 - z00) + ty * (z11 - z10)) / cell
+            gy = ((1 - tx) * (z10 - z00) + tx * (z11 - z01)) / cell
+            if 0 <= fx_raw <= nx - 1 and 0 <= fy_raw <= ny - 1:
+                cap = min(1.0, max_slope / max(math.sqrt(gx * gx + gy * gy), 1e-12))
+                r_out[m, p] = r
+            else:
+                cap = 0.0
+                r_out[m, p] = off_map
+            g_out[m, p, 0] = gx * cap
+            g_out[m, p, 1] = gy * cap
+
+
+@numba.njit(cache=True, nogil=True)
+def box_distances(pos: np.ndarray, boxes: np.ndarray, near: float, sd_out: np.ndarray, n_out: np.ndarray) -> None:
+    """``ObstacleModel.box_distance`` for points pos (N, 3) and boxes (K >= 1, 6) (centre, size): writes the
+    signed distance to the nearest box sd_out (N,) and its outward normal n_out (N, 3).
+
+    A point ``near`` m or more from the boxes' bounding box gets the distance to that bounding box (a lower
+    bound); the others the nearest box's (the first of equally near ones): outside, the norm of the per-axis
+    distances beyond its faces; inside, the largest of them (negative), its normal that of that face."""
+    lo, hi = np.empty(3), np.empty(3)
+    for a in range(3):
+        lo[a] = boxes[0, a] - boxes[0, 3 + a] / 2
+        hi[a] = boxes[0, a] + boxes[0, 3 + a] / 2
+        for k in range(1, boxes.shape[0]):
+            lo[a] = min(lo[a], boxes[k, a] - boxes[k, 3 + a] / 2)
+            hi[a] = max(hi[a], boxes[k, a] + boxes[k, 3 + a] / 2)
+    gap, rel, d, best_rel, best_d = np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3)
+    for i in range(pos.shape[0]):
+        for a in range(3):
+            gap[a] = max(max(lo[a] - pos[i, a], pos[i, a] - hi[a]), 0.0)
+        sd = math.sqrt(gap[0] * gap[0] + gap[1] * gap[1] + gap[2] * gap[2])
+        if sd >= near:
+            scale = max(sd, 1e-12)
+            sd_out[i] = sd
+            for a in range(3):
+                n_out[i, a] = (-1.0 if pos[i, a] < lo[a] else 1.0) * gap[a] / scale
+            continue
+        best = np.inf
+        for k in range(boxes.shape[0]):
+            for a in range(3):
+                rel[a] = pos[i, a] - boxes[k, a]
+                d[a] = abs(rel[a]) - boxes[k, 3 + a] / 2
+            o0, o1, o2 = max(d[0], 0.0), max(d[1], 0.0), max(d[2], 0.0)
+            norm_out = math.sqrt(o0 * o0 + o1 * o1 + o2 * o2)
+            s = norm_out if norm_out > 0 else max(max(d[0], d[1]), d[2])
+            if k == 0 or s < best:
+                best = s
+                best_rel[:] = rel
+                best_d[:] = d
+        sd_out[i] = best
+        if best > 0:
+            o0, o1, o2 = max(best_d[0], 0.0), max(best_d[1], 0.0), max(best_d[2], 0.0)
+            scale = max(math.sqrt(o0 * o0 + o1 * o1 + o2 * o2), 1e-12)
+            n_out[i, 0] = (1.0 if best_rel[0] >= 0 else -1.0) * o0 / scale
+            n_out[i, 1] = (1.0 if best_rel[1] >= 0 else -1.0) * o1 / scale
+            n_out[i, 2] = (1.0 if best_rel[2] >= 0 else -1.0) * o2 / scale
+        else:
+            face = 0 if best_d[0] >= best_d[1] and best_d[0] >= best_d[2] else (1 if best_d[1] >= best_d[2] else 2)
+            for a in range(3):
+                n_out[i, a] = (1.0 if best_rel[a] >= 0 else -1.0) if a == face else 0.0
