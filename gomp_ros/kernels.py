@@ -117,3 +117,59 @@ def box_distances(pos: np.ndarray, boxes: np.ndarray, near: float, sd_out: np.nd
             face = 0 if best_d[0] >= best_d[1] and best_d[0] >= best_d[2] else (1 if best_d[1] >= best_d[2] else 2)
             for a in range(3):
                 n_out[i, a] = (1.0 if best_rel[a] >= 0 else -1.0) if a == face else 0.0
+
+
+@numba.njit(cache=True, nogil=True)
+def point_kinematics(q: np.ndarray, col: np.ndarray, parent: np.ndarray, coeffs: np.ndarray, vectors: np.ndarray,
+                     joint: np.ndarray, column: np.ndarray, support: np.ndarray, user_to_chain: np.ndarray,
+                     pos_out: np.ndarray, jac_out: np.ndarray, jacobians: bool) -> None:
+    """``RobotModel.point_positions`` / ``points_and_jacobians`` for configurations q (M, n): writes pos_out
+    (M, P, 3) and, when ``jacobians``, jac_out (M, P, 3, n).
+
+    The chain's data as in ``robot._Chain`` (chain joint k: q column col[k], parent, Rodrigues coefficients
+    coeffs (J, 3, 16), support (J, n)); the points' as in ``robot._PointSpec`` (vectors (J, 4, K): column 0
+    the joint axis, column 1 its origin, then the points; point p is column column[p] of joint joint[p]).
+    A point's Jacobian column for q column j is a_j x (p - o_j) where q column j moves it, else 0."""
+    n_j, n = coeffs.shape[0], q.shape[1]
+    frames = np.empty((n_j, 4, 4))
+    local = np.empty((4, 4))
+    axes, origins = np.empty((n_j, 3)), np.empty((n_j, 3))
+    for m in range(q.shape[0]):
+        for k in range(n_j):
+            angle = q[m, col[k]]
+            s, c = math.sin(angle), 1.0 - math.cos(angle)
+            for i in range(4):
+                for j in range(4):
+                    local[i, j] = coeffs[k, 0, 4 * i + j] + s * coeffs[k, 1, 4 * i + j] + c * coeffs[k, 2, 4 * i + j]
+            if parent[k] < 0:
+                frames[k] = local
+            else:
+                up = parent[k]
+                for i in range(4):
+                    for j in range(4):
+                        frames[k, i, j] = (frames[up, i, 0] * local[0, j] + frames[up, i, 1] * local[1, j]
+                                           + frames[up, i, 2] * local[2, j] + frames[up, i, 3] * local[3, j])
+            if jacobians:
+                for i in range(3):
+                    axes[k, i] = (frames[k, i, 0] * vectors[k, 0, 0] + frames[k, i, 1] * vectors[k, 1, 0]
+                                  + frames[k, i, 2] * vectors[k, 2, 0])
+                    origins[k, i] = frames[k, i, 3]
+        for p in range(joint.shape[0]):
+            k, v = joint[p], column[p]
+            for i in range(3):
+                pos_out[m, p, i] = (frames[k, i, 0] * vectors[k, 0, v] + frames[k, i, 1] * vectors[k, 1, v]
+                                    + frames[k, i, 2] * vectors[k, 2, v] + frames[k, i, 3] * vectors[k, 3, v])
+            if not jacobians:
+                continue
+            for j in range(n):
+                if not support[k, j]:
+                    jac_out[m, p, 0, j] = jac_out[m, p, 1, j] = jac_out[m, p, 2, j] = 0.0
+                    continue
+                kc = user_to_chain[j]
+                a0, a1, a2 = axes[kc, 0], axes[kc, 1], axes[kc, 2]
+                d0 = pos_out[m, p, 0] - origins[kc, 0]
+                d1 = pos_out[m, p, 1] - origins[kc, 1]
+                d2 = pos_out[m, p, 2] - origins[kc, 2]
+                jac_out[m, p, 0, j] = a1 * d2 - a2 * d1
+                jac_out[m, p, 1, j] = a2 * d0 - a0 * d2
+                jac_out[m, p, 2, j] = a0 * d1 - a1 * d0

@@ -3,9 +3,9 @@
 Everything is expressed in the base frame (``base_link`` for the UR arms, z up) and every joint vector is in
 the order of the ``joint_names`` given to ``RobotModel``, whatever the URDF's own order is. The pinocchio
 model serves the single-configuration queries; the planner's hot path (``points_and_jacobians``, many
-configurations at once) runs a batched numpy product of the same joint placements, which needs only
-revolute joints and is checked against pinocchio in the tests. A model holds one pinocchio ``Data``: use
-one model per thread.
+configurations at once) runs the same joint placements through a compiled loop
+(``kernels.point_kinematics``; ``frame_poses`` in numpy), which needs only revolute joints and is checked
+against pinocchio in the tests. A model holds one pinocchio ``Data``: use one model per thread.
 
 example-robot-data's UR URDFs: the root link is ``world``, fixed to ``base_link`` at identity; UR's
 controller frame ``base`` is ``base_link`` turned by π about z; ``tool0`` has z along the flange's approach
@@ -81,25 +81,17 @@ class _Chain:
 class _PointSpec:
     """Precomputed body points for one ``points`` list.
 
-    ``vectors`` (J, 4, K): homogeneous vectors in each joint frame, multiplied by the joint transforms in
-    one product: column 0 the axis [a, 0], column 1 the origin [0, 0, 0, 1], then the points [l, 1] fixed
-    to that joint. Point p is column ``column[p]`` of joint ``joint[p]``. ``mask`` (3P, n): 1 where q
-    column j moves point p (rows 3p..3p+2).
+    ``vectors`` (J, 4, K): homogeneous vectors in each joint frame, each multiplied by its joint's
+    transform: column 0 the axis [a, 0], column 1 the origin [0, 0, 0, 1], then the points [l, 1] fixed to
+    that joint. Point p is column ``column[p]`` of joint ``joint[p]``.
     """
 
     vectors: FloatArray
     joint: NDArray[np.int64]
     column: NDArray[np.int64]
-    mask: FloatArray
 
 
-# [p, 1] (4,) @ _SKEW_AUG -> the 3×6 matrix [-skew(p) | I], flattened: J_col = -p × a + (o × a) = a × (p - o)
-_SKEW_AUG = np.zeros((4, 3, 6))
-for _i in range(3):
-    _SKEW_AUG[_i, :, :3] = -skew(np.eye(3)[_i])
-_SKEW_AUG[3, :, 3:] = np.eye(3)
-_SKEW_AUG = _SKEW_AUG.reshape(4, 18)
-_ROLL1, _ROLL2 = [1, 2, 0], [2, 0, 1]
+_NO_JACOBIAN = np.empty((0, 0, 3, 0))  # the compiled kinematics' stand-in when no Jacobian is asked for
 _MAX_POINT_SPECS = 64
 
 
@@ -264,7 +256,7 @@ class RobotModel:
         jac = jac[:, self._idx]
         return pose, np.vstack([rot @ jac[:3], rot @ jac[3:]])
 
-    # --- batched (numpy), the planner's hot path ------------------------------------------------------------
+    # --- batched (compiled), the planner's hot path --------------------------------------------------------
     def frame_poses(self, q_batch: ArrayLike, frame_name: str) -> FloatArray:
         """Poses (M, 4, 4) of ``frame_name`` in the base frame at q_batch (M, n) rad."""
         frame = self._model.frames[self.frame_id(frame_name)]
@@ -275,8 +267,7 @@ class RobotModel:
 
     def point_positions(self, q_batch: ArrayLike, points: Sequence[BodyPoint]) -> FloatArray:
         """Base-frame positions (M, P, 3) m of P body-fixed points at M configurations q_batch (M, n) rad."""
-        spec = self._point_spec(points)
-        return self._moved(q_batch, spec)[spec.joint, :, :3, spec.column].transpose(1, 0, 2)
+        return self._kinematics(q_batch, points, jacobians=False)[0]
 
     def points_and_jacobians(
         self, q_batch: ArrayLike, points: Sequence[BodyPoint]
@@ -285,28 +276,24 @@ class RobotModel:
 
         q_batch: (M, n) rad. points: P pairs (frame name, offset (3,) m in that frame), e.g.
         ``("tcp", [0, 0, 0.05])``. Returns pos (M, P, 3) m in the base frame and jac (M, P, 3, n) m/rad,
-        ``jac[m, p] = d pos[m, p] / d q[m]`` (LOCAL_WORLD_ALIGNED: the point's velocity in base axes).
+        ``jac[m, p] = d pos[m, p] / d q[m]`` (LOCAL_WORLD_ALIGNED: the point's velocity in base axes):
+        column j is a_j × (p - o_j) for the joints that move the point (axis a_j through o_j), else 0.
         """
-        spec = self._point_spec(points)
-        moved = self._moved(q_batch, spec)
-        n, m, n_p = self.n_joints, moved.shape[1], len(spec.joint)
-        pos_h = np.ascontiguousarray(moved[spec.joint, :, :, spec.column].transpose(1, 0, 2))  # (M, P, 4)
-        # column j of a point's Jacobian is a_j × (p - o_j) = [-skew(p) | I] @ [a_j; o_j × a_j]
-        lhs = (pos_h.reshape(m * n_p, 4) @ _SKEW_AUG).reshape(m, 3 * n_p, 6)
-        axes = moved[:, :, :3, 0].transpose(1, 2, 0)  # (M, 3, J)
-        origins = moved[:, :, :3, 1].transpose(1, 2, 0)
-        rhs = np.empty((m, 6, n))
-        rhs[:, :3] = axes
-        rhs[:, 3:] = origins[:, _ROLL1] * axes[:, _ROLL2] - origins[:, _ROLL2] * axes[:, _ROLL1]
-        jac = lhs @ rhs[:, :, self._chain.user_to_chain]
-        jac *= spec.mask
-        return pos_h[..., :3], jac.reshape(m, n_p, 3, n)
+        return self._kinematics(q_batch, points, jacobians=True)  # type: ignore[return-value]
 
-    def _moved(self, q_batch: ArrayLike, spec: _PointSpec) -> FloatArray:
-        """``spec.vectors`` in the base frame at q_batch (M, n) rad: (J, M, 4, K), one GEMM per joint."""
-        transforms = self._joint_transforms(q_batch)
-        n_j, m = transforms.shape[:2]
-        return (transforms.reshape(n_j, m * 4, 4) @ spec.vectors).reshape(n_j, m, 4, spec.vectors.shape[2])
+    def _kinematics(self, q_batch: ArrayLike, points: Sequence[BodyPoint], jacobians: bool
+                    ) -> tuple[FloatArray, FloatArray | None]:
+        """The chain's transforms and the points in them, compiled (``kernels.point_kinematics``)."""
+        from gomp_ros.kernels import point_kinematics  # here: a node that only draws markers needs no numba
+
+        spec = self._point_spec(points)
+        q = np.ascontiguousarray(self._as_batch(q_batch))
+        ch = self._chain
+        pos = np.empty((len(q), len(spec.joint), 3))
+        jac = np.empty((len(q), len(spec.joint), 3, self.n_joints)) if jacobians else _NO_JACOBIAN
+        point_kinematics(q, ch.col, ch.parent, ch.coeffs, spec.vectors, spec.joint, spec.column, ch.support,
+                         ch.user_to_chain, pos, jac, jacobians)
+        return pos, jac if jacobians else None
 
     def _as_batch(self, q_batch: ArrayLike) -> FloatArray:
         q = np.asarray(q_batch, dtype=float)
@@ -356,17 +343,17 @@ class RobotModel:
             if len(self._point_layouts) >= _MAX_POINT_SPECS:
                 self._point_layouts.clear()
             layout = self._point_layouts[names] = self._make_point_layout(names)
-        joint, column, rot, trans, template, mask = layout
+        joint, column, rot, trans, template = layout
         offsets = np.array([offset for _, offset in key], dtype=float)  # (P, 3)
         vectors = template.copy()
         vectors[joint, :3, column] = np.einsum("pij,pj->pi", rot, offsets) + trans
         vectors[joint, 3, column] = 1.0
-        return _PointSpec(vectors=vectors, joint=joint, column=column, mask=mask)
+        return _PointSpec(vectors=vectors, joint=joint, column=column)
 
     def _make_point_layout(self, names: tuple[str, ...]) -> tuple:
         """What a points list's spec has whatever its offsets: per point its joint, its column, its frame's
         placement in the joint (rotation (P, 3, 3), translation (P, 3)); the vectors' axis and origin
-        columns; the Jacobian mask."""
+        columns."""
         ch = self._chain
         joint, rot, trans = [], [], []
         for name in names:
@@ -385,8 +372,7 @@ class RobotModel:
         for p, k in enumerate(joint):
             column[p] = used[k]
             used[k] += 1
-        mask = np.repeat(ch.support[joint], 3, axis=0).astype(float)
-        return (np.array(joint, dtype=np.int64), column, np.array(rot), np.array(trans), template, mask)
+        return np.array(joint, dtype=np.int64), column, np.array(rot), np.array(trans), template
 
 
 def _reduced_model(model: pin.Model, joint_names: Sequence[str]) -> pin.Model:
