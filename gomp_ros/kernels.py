@@ -173,3 +173,23 @@ def point_kinematics(q: np.ndarray, col: np.ndarray, parent: np.ndarray, coeffs:
                 jac_out[m, p, 0, j] = a1 * d2 - a2 * d1
                 jac_out[m, p, 1, j] = a2 * d0 - a0 * d2
                 jac_out[m, p, 2, j] = a0 * d1 - a1 * d0
+
+
+@numba.njit(cache=True, nogil=True)
+def nearest_equivalents(q: np.ndarray, ref: np.ndarray, q_min: np.ndarray, q_max: np.ndarray,
+                        out: np.ndarray) -> None:
+    """``planner._nearest_equivalent`` for every pair: out[s, g] (S, G, n) is, per joint, the 2pi-equivalent
+    of q[g] (G, n) nearest ref[s] (S, n) within [q_min, q_max] (1e-9 of slack, clipped to them), else the
+    first of it plus -2pi, 2pi, -4pi, 4pi that is, else NaN."""
+    two_pi = 2 * math.pi
+    for s in range(ref.shape[0]):
+        for g in range(q.shape[0]):
+            for j in range(q.shape[1]):
+                base = ref[s, j] + np.mod(q[g, j] - ref[s, j] + math.pi, two_pi) - math.pi
+                value = np.nan
+                for k in (0.0, -1.0, 1.0, -2.0, 2.0):
+                    c = base + k * two_pi if k != 0.0 else base
+                    if c >= q_min[j] - 1e-9 and c <= q_max[j] + 1e-9:
+                        value = min(max(c, q_min[j]), q_max[j])
+                        break
+                out[s, g, j] = value

@@ -19,6 +19,7 @@ from gomp_ros.config import PlannerConfig
 from gomp_ros.geometry import invert_transform, pose_to_matrix
 from gomp_ros.heightmap import HeightMap
 from gomp_ros.ik import ARM_FRAMES, kinematics_for
+from gomp_ros.kernels import nearest_equivalents
 from gomp_ros.obstacles import Envelope, ObstacleModel, build_obstacles, scene_envelope, without_picked
 from gomp_ros.posesets import PoseSet
 from gomp_ros.results import CandidateOutcome, CheckReport, Status, Trajectory
@@ -280,7 +281,8 @@ def choose_endpoints(ctx: PlannerContext, start: PoseSet, goal: PoseSet, obstacl
     goals = [g for g, d in zip(goals, depth, strict=True) if d <= 0.0]
     qs = np.array([s[1] for s in starts])
     q_min, q_max = ctx.q_limits
-    qg = _nearest_equivalent(np.array([g[1] for g in goals])[None, :, :], qs[:, None, :], q_min, q_max)
+    qg = np.empty((len(qs), len(goals), qs.shape[1]))
+    nearest_equivalents(np.array([g[1] for g in goals]), np.ascontiguousarray(qs), q_min, q_max, qg)
     t = bang_bang_times(qs[:, None, :], np.where(np.isnan(qg), np.inf, qg), cfg.v_max, cfg.a_max)
     t += ROTATION_PENALTY * np.abs(np.array([s[0] for s in starts]))[:, None]
     rises: dict[tuple[str, int], bool] = {}

@@ -44,15 +44,20 @@ class PoseSet:
     def member(self, theta: float) -> np.ndarray:
         """(4, 4) the member pose at angle theta."""
         t = np.eye(4)
-        t[:3, :3] = self.rotation @ rot_axis(self.axis, theta)
+        t[:3, :3] = self.member_rotation(theta)
         t[:3, 3] = self.position
         return t
+
+    def member_rotation(self, theta: float) -> np.ndarray:
+        """(3, 3) the member's rotation at angle theta."""
+        return self.rotation @ rot_axis(self.axis, theta)
 
     def errors(self, tcp: np.ndarray) -> tuple[float, float, float]:
         """Distance of TCP pose tcp (4, 4) to the set: position (m), angle (rad), free angle (rad)."""
         theta = self.nearest_angle(tcp[:3, :3])
-        e = rotation_log(self.member(theta)[:3, :3].T @ tcp[:3, :3])
-        return float(np.linalg.norm(tcp[:3, 3] - self.position)), float(np.linalg.norm(e)), theta
+        e = rotation_log(self.member_rotation(theta).T @ tcp[:3, :3])
+        d = tcp[:3, 3] - self.position
+        return math.sqrt(d.dot(d)), math.sqrt(e.dot(e)), theta  # (np.linalg.norm's arithmetic)
 
     def rows(self, tcp: np.ndarray, jac: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray,
                                                                np.ndarray, float, float]:
@@ -62,7 +67,7 @@ class PoseSet:
         A_eq dq = b_eq and lower_free <= value_free + a_free dq <= upper_free.
         """
         theta = self.nearest_angle(tcp[:3, :3])
-        rs = self.member(theta)[:3, :3]
+        rs = self.member_rotation(theta)
         e = rotation_log(rs.T @ tcp[:3, :3])
         jw = rs.T @ jac[3:6]
         tilt = [k for k in range(3) if k != self.axis]

@@ -394,3 +394,22 @@ def test_projecting_both_ends_at_once_puts_each_on_its_set(scene: Scene, outcome
     far = np.stack([outcomes[0].trajectory.q[0] + 1.0, outcomes[0].trajectory.q[-1]])
     start = PoseSet(outcomes[0].grasp_pose[:3, :3], outcomes[0].grasp_pose[:3, 3], 0, cfg.grasp_rotation_limit)
     assert project_ends(scene.ctx, far, (start, goal))[0] is None  # no branch within PROJECT_JUMP of it
+
+
+@pytest.mark.parametrize("limit", [2 * math.pi, math.pi, 1.0])
+def test_nearest_equivalents_of_all_pairs_are_the_reference_bit_for_bit(limit: float) -> None:
+    """The compiled all-pairs 2pi-equivalents (choose_endpoints) against planner._nearest_equivalent
+    broadcast over the pairs: wide limits (every joint has an equivalent), a half turn and narrow ones (shifts
+    and NaNs where none is within the limits)."""
+    from gomp_ros.kernels import nearest_equivalents
+    from gomp_ros.planner import _nearest_equivalent
+
+    rng = np.random.default_rng(5)
+    goals, starts = rng.uniform(-7.0, 7.0, (40, 6)), rng.uniform(-limit, limit, (9, 6))
+    q_min, q_max = np.full(6, -limit), np.full(6, limit)
+    out = np.empty((9, 40, 6))
+    nearest_equivalents(goals, starts, q_min, q_max, out)
+    ref = _nearest_equivalent(goals[None, :, :], starts[:, None, :], q_min, q_max)
+    np.testing.assert_array_equal(out, ref)
+    assert limit < math.pi or not np.isnan(out).any()
+    assert limit >= math.pi or np.isnan(out).any()
