@@ -25,8 +25,8 @@
   <exec_depend>python3-scipy</exec_depend>
   <!-- the compiled loops of gomp_ros/kernels.py -->
   <exec_depend>python3-numba</exec_depend>
-  <!-- OSQP (the default QP backend): no rosdep key is known for it; install `osqp` (1.x) with pip.
-       The optional PIQP backend (`piqp`) and the bag reader/writer (`rosbags`) are pip-only likewise. -->
+  <!-- OSQP, the second QP backend: no rosdep key is known for it; install `osqp` (1.x) with pip. The
+       default backend PIQP (`piqp`) and the bag reader/writer (`rosbags`) are pip-only likewise. -->
   <exec_depend>python3-osqp</exec_depend>
   <!-- Kinematics: the ROS packages of pinocchio and example-robot-data (the UR5 URDF);
        on PyPI `pin` and `example-robot-data`. -->
