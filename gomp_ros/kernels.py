@@ -1,6 +1,7 @@
-"""Compiled inner loops of the obstacle model (numba): the same arithmetic as the numpy it replaced, point by
-point, without numpy's per-call cost on the planner's small arrays (a linearization evaluates a few hundred
-points at a time, where each numpy call costs more than its work).
+"""Compiled inner loops of the planner (numba): the obstacle model's required heights and box distances, the
+batched point kinematics, the end-point pairs' 2pi-equivalents. The same arithmetic as the numpy they
+replaced, point by point, without numpy's per-call cost on the planner's small arrays (a linearization
+evaluates a few hundred points at a time, where each numpy call costs more than its work).
 
 Compiled on first use and cached next to this module (numba's ``cache=True``; set ``NUMBA_CACHE_DIR`` where
 the installation is read-only), so a worker loads them in well under a second, during its warm-up.
