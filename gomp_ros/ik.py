@@ -106,34 +106,6 @@ def dh_fk(params: URParams, q: ArrayLike) -> FloatArray:
     return out
 
 
-def _wrap(q: FloatArray) -> FloatArray:
-    """Angles wrapped into [-π, π)."""
-    return (q + math.pi) % TWO_PI - math.pi
-
-
-def _links(params: URParams, i: int, theta: FloatArray, inverse: bool = False) -> FloatArray:
-    """A_i(θ) (..., 4, 4), or its inverse, at angles θ (...) rad, from ``_link_coeffs``."""
-    coeffs = _link_coeffs(params)[1 if inverse else 0][i]
-    return (coeffs[0] + np.cos(theta)[..., None] * coeffs[1] + np.sin(theta)[..., None] * coeffs[2]
-            ).reshape(*np.shape(theta), 4, 4)
-
-
-def _clipped_acos(c: FloatArray) -> tuple[FloatArray, np.ndarray]:
-    """acos of cosines (...), clipped where round-off put them just outside [-1, 1]; and (...) bool: the
-    cosine is within ``COS_TOLERANCE`` of [-1, 1] (elsewhere the angle means nothing)."""
-    return np.arccos(np.minimum(np.maximum(c, -1.0), 1.0)), np.abs(c) <= 1.0 + COS_TOLERANCE
-
-
-def _both(first: FloatArray, ok: np.ndarray, coincide: np.ndarray) -> tuple[FloatArray, np.ndarray]:
-    """The ± roots (..., 2) of angles ``first`` (...) and which are solutions: both where ``ok``, the
-    second not where the two coincide (an angle of exactly 0 or π)."""
-    roots = np.empty((*first.shape, 2))
-    roots[..., 0], roots[..., 1] = first, -first
-    valid = np.empty((*first.shape, 2), dtype=bool)
-    valid[..., 0], valid[..., 1] = ok, ok & ~coincide
-    return roots, valid
-
-
 def dh_ik(params: URParams, t06: ArrayLike, q6_ref: float = 0.0) -> FloatArray:
     """All analytic IK branches (K, 6) rad, K <= 8, UR order, wrapped to [-π, π), for the DH flange pose
     t06 (4, 4) in the DH base. K = 0 when the pose is out of reach. At a wrist singularity (sin q5 ≈ 0) q6
@@ -144,49 +116,25 @@ def dh_ik(params: URParams, t06: ArrayLike, q6_ref: float = 0.0) -> FloatArray:
 
 def dh_ik_many(params: URParams, t06: ArrayLike, q6_ref: float = 0.0) -> tuple[FloatArray, np.ndarray]:
     """``dh_ik`` for M poses t06 (M, 4, 4) at once: q (M, 8, 6) rad and ok (M, 8) bool; pose m's branches
-    are q[m, ok[m]], in the order shoulder, then wrist, then elbow choice. Rows not ok mean nothing."""
-    t = np.asarray(t06, dtype=float).reshape(-1, 4, 4)
-    m = len(t)
-    p06 = t[:, :3, 3]
-    p05 = p06 - params.d6 * t[:, :3, 2]
-    radius = np.hypot(p05[:, 0], p05[:, 1])
-    # the wrist centre must be outside the cylinder of radius d4 about the base axis
-    reach = (radius >= 1e-12) & (abs(params.d4) <= radius * (1.0 + COS_TOLERANCE))
-    beta = np.arcsin(np.minimum(1.0, params.d4 / np.where(reach, radius, 1.0)))
-    phi = np.arctan2(p05[:, 1], p05[:, 0])
-    q1 = np.empty((m, 2))
-    q1[:, 0], q1[:, 1] = phi + beta, phi + math.pi - beta
-    ok1 = np.empty((m, 2), dtype=bool)
-    ok1[:, 0], ok1[:, 1] = reach, reach & (beta != math.pi / 2)
-    s1, c1 = np.sin(q1), np.cos(q1)
-    c5 = (p06[:, None, 0] * s1 - p06[:, None, 1] * c1 - params.d4) / params.d6
-    # z1 in frame 6 = R^T (s1, -c1, 0) = (s5 c6, -s5 s6, c5): |s5| from the data, not from acos(c5), and q5
-    # from both (acos alone is ill-conditioned near the singularity, where sin q5 ≈ 0 and q5 is 0 or π)
-    vx = t[:, None, 0, 0] * s1 - t[:, None, 1, 0] * c1
-    vy = t[:, None, 0, 1] * s1 - t[:, None, 1, 1] * c1
-    s5 = np.hypot(vx, vy)
-    singular = s5 < WRIST_SINGULAR_EPS
-    q5_abs = np.where(singular, np.where(c5 < 0.0, math.pi, 0.0), np.arctan2(s5, c5))
-    q5, ok15 = _both(q5_abs, ok1 & (np.abs(c5) <= 1.0 + COS_TOLERANCE), singular)  # (M, 2, 2)
-    sign = np.copysign(1.0, np.sin(q5))
-    q6 = np.where(singular[..., None], q6_ref, np.arctan2(-vy[..., None] * sign, vx[..., None] * sign))
-    # joints 2-4: planar 2-link IK in frame 1 -> 4
-    t14 = _links(params, 0, q1, True)[:, :, None] @ t[:, None, None] @ _links(params, 5, q6, True) \
-        @ _links(params, 4, q5, True)
-    px, py = t14[..., 0, 3], t14[..., 1, 3]
-    c3 = (px * px + py * py - params.a2**2 - params.a3**2) / (2.0 * params.a2 * params.a3)
-    q3_abs, ok3 = _clipped_acos(c3)
-    q3, ok = _both(q3_abs, ok15 & ok3, (q3_abs == 0.0) | (q3_abs == math.pi))  # (M, 2, 2, 2)
-    q = np.empty((*q3.shape, 6))
-    q[..., 0] = q1[:, :, None, None]
-    q[..., 1] = np.arctan2(py, px)[..., None] - np.arctan2(params.a3 * np.sin(q3), params.a2 + params.a3 * np.cos(q3))
-    q[..., 2] = q3
-    q[..., 3] = np.arctan2(t14[..., 1, 0], t14[..., 0, 0])[..., None] - q[..., 1] - q3
-    q[..., 4] = q5[..., None]
-    q[..., 5] = q6[..., None]
-    q = _wrap(q.reshape(m, 8, 6))
-    err = np.abs(dh_fk(params, q.reshape(-1, 6)).reshape(m, 8, 4, 4) - t[:, None]).max(axis=(2, 3))
-    return q, ok.reshape(m, 8) & (err <= IK_TOLERANCE)
+    are q[m, ok[m]], in the order shoulder, then wrist, then elbow choice. Rows not ok mean nothing.
+
+    Per pose (compiled: ``kernels.ur_ik``): the wrist centre p05 = p06 - d6 z6 must lie outside the
+    cylinder of radius d4 about the base axis, which gives q1's two roots; |sin q5| comes from the data
+    (z1 in frame 6 is (s5 c6, -s5 s6, c5)) and q5 from atan2(|s5|, c5), exactly 0 or pi at a singular wrist
+    (acos alone is ill-conditioned there), where q6 is q6_ref; q2-q4 from the planar 2-link problem in
+    frame 1 -> 4. A branch whose cosine leaves [-1, 1] by more than ``COS_TOLERANCE`` is out of reach; the
+    second root of an angle that is exactly 0 or pi is the first one again and is dropped; every branch is
+    checked by forward kinematics (``IK_TOLERANCE``).
+    """
+    from gomp_ros.kernels import ur_ik  # here: importing ik needs no numba until an IK is solved
+
+    t = np.ascontiguousarray(np.asarray(t06, dtype=float).reshape(-1, 4, 4))
+    fwd, inv = _link_coeffs(params)
+    q = np.empty((len(t), 8, 6))
+    ok = np.empty((len(t), 8), dtype=bool)
+    ur_ik(t, params.d4, params.d6, params.a2, params.a3, fwd, inv, float(q6_ref), WRIST_SINGULAR_EPS,
+          COS_TOLERANCE, IK_TOLERANCE, q, ok)
+    return q, ok
 
 
 def expand_within_limits(

@@ -194,3 +194,89 @@ def nearest_equivalents(q: np.ndarray, ref: np.ndarray, q_min: np.ndarray, q_max
                         value = min(max(c, q_min[j]), q_max[j])
                         break
                 out[s, g, j] = value
+
+
+@numba.njit(inline="always")
+def _link(coeffs: np.ndarray, i: int, theta: float, out: np.ndarray) -> None:
+    """out (4, 4) = the DH link matrix (or its inverse) of joint i at theta from ``ik._link_coeffs``."""
+    c, s = math.cos(theta), math.sin(theta)
+    for e in range(16):
+        out[e // 4, e % 4] = coeffs[i, 0, e] + c * coeffs[i, 1, e] + s * coeffs[i, 2, e]
+
+
+@numba.njit(inline="always")
+def _matmul4(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
+    for i in range(4):
+        for j in range(4):
+            out[i, j] = a[i, 0] * b[0, j] + a[i, 1] * b[1, j] + a[i, 2] * b[2, j] + a[i, 3] * b[3, j]
+
+
+@numba.njit(cache=True, nogil=True)
+def ur_ik(t: np.ndarray, d4: float, d6: float, a2: float, a3: float, fwd: np.ndarray, inv: np.ndarray,
+          q6_ref: float, singular_eps: float, cos_tol: float, ik_tol: float, q_out: np.ndarray,
+          ok_out: np.ndarray) -> None:
+    """``ik.dh_ik_many``, pose by pose: the 8 analytic branches q_out (M, 8, 6) of DH flange poses t
+    (M, 4, 4) and which are solutions ok_out (M, 8) (shoulder, then wrist, then elbow choice; every branch
+    checked by forward kinematics to ``ik_tol``). fwd, inv: ``ik._link_coeffs``."""
+    two_pi = 2.0 * math.pi
+    a1i, a5i, a6i, m1, m2 = np.empty((4, 4)), np.empty((4, 4)), np.empty((4, 4)), np.empty((4, 4)), np.empty((4, 4))
+    t14, link, fk = np.empty((4, 4)), np.empty((4, 4)), np.empty((4, 4))
+    q = np.empty(6)
+    for m in range(t.shape[0]):
+        px6, py6 = t[m, 0, 3], t[m, 1, 3]
+        p05x, p05y = px6 - d6 * t[m, 0, 2], py6 - d6 * t[m, 1, 2]
+        radius = math.hypot(p05x, p05y)
+        reach = radius >= 1e-12 and abs(d4) <= radius * (1.0 + cos_tol)
+        beta = math.asin(min(1.0, d4 / (radius if reach else 1.0)))
+        phi = math.atan2(p05y, p05x)
+        for a in range(2):
+            q1 = phi + beta if a == 0 else phi + math.pi - beta
+            ok1 = reach if a == 0 else reach and beta != math.pi / 2
+            s1, c1 = math.sin(q1), math.cos(q1)
+            c5 = (px6 * s1 - py6 * c1 - d4) / d6
+            vx = t[m, 0, 0] * s1 - t[m, 1, 0] * c1
+            vy = t[m, 0, 1] * s1 - t[m, 1, 1] * c1
+            s5 = math.hypot(vx, vy)
+            singular = s5 < singular_eps
+            q5_abs = (math.pi if c5 < 0.0 else 0.0) if singular else math.atan2(s5, c5)
+            ok15 = ok1 and abs(c5) <= 1.0 + cos_tol
+            _link(inv, 0, q1, a1i)
+            for r in range(t.shape[1]):
+                for c in range(4):
+                    m1[r, c] = (a1i[r, 0] * t[m, 0, c] + a1i[r, 1] * t[m, 1, c] + a1i[r, 2] * t[m, 2, c]
+                                + a1i[r, 3] * t[m, 3, c])
+            for b in range(2):
+                q5 = q5_abs if b == 0 else -q5_abs
+                ok5 = ok15 if b == 0 else ok15 and not singular
+                sign = math.copysign(1.0, math.sin(q5))
+                q6 = q6_ref if singular else math.atan2(-vy * sign, vx * sign)
+                _link(inv, 5, q6, a6i)
+                _link(inv, 4, q5, a5i)
+                _matmul4(m1, a6i, m2)
+                _matmul4(m2, a5i, t14)
+                px, py = t14[0, 3], t14[1, 3]
+                c3 = (px * px + py * py - a2 ** 2 - a3 ** 2) / (2.0 * a2 * a3)
+                q3_abs = math.acos(min(max(c3, -1.0), 1.0))
+                ok3 = ok5 and abs(c3) <= 1.0 + cos_tol
+                coincide = q3_abs == 0.0 or q3_abs == math.pi
+                for e in range(2):
+                    k = 4 * a + 2 * b + e
+                    q3 = q3_abs if e == 0 else -q3_abs
+                    ok = ok3 if e == 0 else ok3 and not coincide
+                    q2 = math.atan2(py, px) - math.atan2(a3 * math.sin(q3), a2 + a3 * math.cos(q3))
+                    q[0], q[1], q[2] = q1, q2, q3
+                    q[3] = math.atan2(t14[1, 0], t14[0, 0]) - q2 - q3
+                    q[4], q[5] = q5, q6
+                    for j in range(6):
+                        q[j] = (q[j] + math.pi) % two_pi - math.pi
+                        q_out[m, k, j] = q[j]
+                    # forward kinematics of the branch: A_0 ... A_5
+                    _link(fwd, 0, q[0], fk)
+                    for j in range(1, 6):
+                        _link(fwd, j, q[j], link)
+                        _matmul4(fk, link, m2)
+                        fk[:, :] = m2
+                    within = True  # (a NaN anywhere fails it)
+                    for e2 in range(16):
+                        within = within and abs(fk[e2 // 4, e2 % 4] - t[m, e2 // 4, e2 % 4]) <= ik_tol
+                    ok_out[m, k] = ok and within
