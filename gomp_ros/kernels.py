@@ -120,6 +120,22 @@ def box_distances(pos: np.ndarray, boxes: np.ndarray, near: float, sd_out: np.nd
                 n_out[i, a] = (1.0 if best_rel[a] >= 0 else -1.0) if a == face else 0.0
 
 
+@numba.njit(inline="always")
+def _link(coeffs: np.ndarray, i: int, theta: float, out: np.ndarray) -> None:
+    """out (4, 4) = the DH link matrix (or its inverse) of joint i at theta from ``ik._link_coeffs``."""
+    c, s = math.cos(theta), math.sin(theta)
+    for e in range(16):
+        out[e // 4, e % 4] = coeffs[i, 0, e] + c * coeffs[i, 1, e] + s * coeffs[i, 2, e]
+
+
+@numba.njit(inline="always")
+def _matmul4(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
+    """out (4, 4) = a @ b, the sum over k in order (numpy's own order for small matrices); out not a or b."""
+    for i in range(4):
+        for j in range(4):
+            out[i, j] = a[i, 0] * b[0, j] + a[i, 1] * b[1, j] + a[i, 2] * b[2, j] + a[i, 3] * b[3, j]
+
+
 @numba.njit(cache=True, nogil=True)
 def point_kinematics(q: np.ndarray, col: np.ndarray, parent: np.ndarray, coeffs: np.ndarray, vectors: np.ndarray,
                      joint: np.ndarray, column: np.ndarray, support: np.ndarray, user_to_chain: np.ndarray,
@@ -145,11 +161,7 @@ def point_kinematics(q: np.ndarray, col: np.ndarray, parent: np.ndarray, coeffs:
             if parent[k] < 0:
                 frames[k] = local
             else:
-                up = parent[k]
-                for i in range(4):
-                    for j in range(4):
-                        frames[k, i, j] = (frames[up, i, 0] * local[0, j] + frames[up, i, 1] * local[1, j]
-                                           + frames[up, i, 2] * local[2, j] + frames[up, i, 3] * local[3, j])
+                _matmul4(frames[parent[k]], local, frames[k])
             if jacobians:
                 for i in range(3):
                     axes[k, i] = (frames[k, i, 0] * vectors[k, 0, 0] + frames[k, i, 1] * vectors[k, 1, 0]
@@ -196,21 +208,6 @@ def nearest_equivalents(q: np.ndarray, ref: np.ndarray, q_min: np.ndarray, q_max
                 out[s, g, j] = value
 
 
-@numba.njit(inline="always")
-def _link(coeffs: np.ndarray, i: int, theta: float, out: np.ndarray) -> None:
-    """out (4, 4) = the DH link matrix (or its inverse) of joint i at theta from ``ik._link_coeffs``."""
-    c, s = math.cos(theta), math.sin(theta)
-    for e in range(16):
-        out[e // 4, e % 4] = coeffs[i, 0, e] + c * coeffs[i, 1, e] + s * coeffs[i, 2, e]
-
-
-@numba.njit(inline="always")
-def _matmul4(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
-    for i in range(4):
-        for j in range(4):
-            out[i, j] = a[i, 0] * b[0, j] + a[i, 1] * b[1, j] + a[i, 2] * b[2, j] + a[i, 3] * b[3, j]
-
-
 @numba.njit(cache=True, nogil=True)
 def ur_ik(t: np.ndarray, d4: float, d6: float, a2: float, a3: float, fwd: np.ndarray, inv: np.ndarray,
           q6_ref: float, singular_eps: float, cos_tol: float, ik_tol: float, q_out: np.ndarray,
@@ -241,10 +238,7 @@ def ur_ik(t: np.ndarray, d4: float, d6: float, a2: float, a3: float, fwd: np.nda
             q5_abs = (math.pi if c5 < 0.0 else 0.0) if singular else math.atan2(s5, c5)
             ok15 = ok1 and abs(c5) <= 1.0 + cos_tol
             _link(inv, 0, q1, a1i)
-            for r in range(t.shape[1]):
-                for c in range(4):
-                    m1[r, c] = (a1i[r, 0] * t[m, 0, c] + a1i[r, 1] * t[m, 1, c] + a1i[r, 2] * t[m, 2, c]
-                                + a1i[r, 3] * t[m, 3, c])
+            _matmul4(a1i, t[m], m1)
             for b in range(2):
                 q5 = q5_abs if b == 0 else -q5_abs
                 ok5 = ok15 if b == 0 else ok15 and not singular
