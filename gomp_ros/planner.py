@@ -90,18 +90,12 @@ class PlannerContext:
 
 
 def _nearest_equivalent(q: np.ndarray, ref: np.ndarray, q_min: np.ndarray, q_max: np.ndarray) -> np.ndarray:
-    """Per joint, the 2pi-equivalent of q (..., n) nearest ref (..., n) within the limits (NaN if none)."""
-    two_pi = 2 * math.pi
-    base = ref + np.mod(q - ref + math.pi, two_pi) - math.pi
-    ok = (base >= q_min - 1e-9) & (base <= q_max + 1e-9)
-    if ok.all():
-        return np.minimum(np.maximum(base, q_min), q_max)
-    best = np.where(ok, np.minimum(np.maximum(base, q_min), q_max), np.nan)
-    for k in (-1, 1, -2, 2):
-        c = base + k * two_pi
-        ok = (c >= q_min - 1e-9) & (c <= q_max + 1e-9) & np.isnan(best)
-        best = np.where(ok, np.minimum(np.maximum(c, q_min), q_max), best)
-    return best
+    """Per joint, the 2pi-equivalent of each row of q (K, n) nearest ref (n,) within the limits (NaN if none):
+    ``kernels.nearest_equivalents`` for one reference."""
+    out = np.empty(q.shape)
+    nearest_equivalents(np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(ref, dtype=float).reshape(1, -1),
+                        q_min, q_max, out[None])
+    return out
 
 
 def _arm_above_table(ctx: PlannerContext, q: np.ndarray) -> np.ndarray:
@@ -121,7 +115,7 @@ def ik_branches_many(ctx: PlannerContext, t_tcp: np.ndarray) -> list[np.ndarray]
     q, ok = kinematics_for(ctx.model).ik_branches_many(t_tcp @ ctx.tcp_to_tool0)
     owner = np.nonzero(ok)[0]
     q_min, q_max = ctx.q_limits
-    q = _nearest_equivalent(q[ok], np.zeros((len(owner), q.shape[-1])), q_min, q_max)
+    q = _nearest_equivalent(q[ok], np.zeros(q.shape[-1]), q_min, q_max)
     keep = ~np.isnan(q).any(axis=1)
     q, owner = q[keep], owner[keep]
     if len(q):
@@ -177,7 +171,7 @@ def _nearest_of(ctx: PlannerContext, branches: np.ndarray, q: np.ndarray, above_
     if len(branches) == 0:
         return None
     q_min, q_max = ctx.q_limits
-    near = _nearest_equivalent(branches, np.broadcast_to(q, branches.shape), q_min, q_max)
+    near = _nearest_equivalent(branches, q, q_min, q_max)
     jumps = np.where(np.isnan(near).any(axis=1), np.inf, np.abs(near - q).max(axis=1))
     # nearest first; the arm-above-table test (forward kinematics) only as far as needed
     for k in np.argsort(jumps, kind="stable"):

@@ -396,11 +396,23 @@ def test_projecting_both_ends_at_once_puts_each_on_its_set(scene: Scene, outcome
     assert project_ends(scene.ctx, far, (start, goal))[0] is None  # no branch within PROJECT_JUMP of it
 
 
+def _equivalents_reference(q: np.ndarray, ref: np.ndarray, q_min: np.ndarray, q_max: np.ndarray) -> np.ndarray:
+    """The 2pi-equivalents in numpy, broadcast: q nearest ref, else shifted by -2pi, 2pi, -4pi, 4pi, each
+    within the limits (1e-9 of slack, clipped), else NaN."""
+    base = ref + np.mod(q - ref + math.pi, 2 * math.pi) - math.pi
+    best = np.full(np.broadcast(base, q_min).shape, np.nan)
+    for k in (0, -1, 1, -2, 2):
+        c = base + k * 2 * math.pi if k else base
+        ok = (c >= q_min - 1e-9) & (c <= q_max + 1e-9) & np.isnan(best)
+        best = np.where(ok, np.minimum(np.maximum(c, q_min), q_max), best)
+    return best
+
+
 @pytest.mark.parametrize("limit", [2 * math.pi, math.pi, 1.0])
-def test_nearest_equivalents_of_all_pairs_are_the_reference_bit_for_bit(limit: float) -> None:
-    """The compiled all-pairs 2pi-equivalents (choose_endpoints) against planner._nearest_equivalent
-    broadcast over the pairs: wide limits (every joint has an equivalent), a half turn and narrow ones (shifts
-    and NaNs where none is within the limits)."""
+def test_nearest_equivalents_are_the_reference_bit_for_bit(limit: float) -> None:
+    """The compiled 2pi-equivalents against the numpy reference, for all pairs (choose_endpoints) and for
+    one reference configuration (planner._nearest_equivalent): wide limits (every joint has an equivalent),
+    a half turn and narrow ones (shifts and NaNs where none is within the limits)."""
     from gomp_ros.kernels import nearest_equivalents
     from gomp_ros.planner import _nearest_equivalent
 
@@ -409,7 +421,8 @@ def test_nearest_equivalents_of_all_pairs_are_the_reference_bit_for_bit(limit: f
     q_min, q_max = np.full(6, -limit), np.full(6, limit)
     out = np.empty((9, 40, 6))
     nearest_equivalents(goals, starts, q_min, q_max, out)
-    ref = _nearest_equivalent(goals[None, :, :], starts[:, None, :], q_min, q_max)
-    np.testing.assert_array_equal(out, ref)
+    np.testing.assert_array_equal(out, _equivalents_reference(goals[None, :, :], starts[:, None, :], q_min, q_max))
+    np.testing.assert_array_equal(_nearest_equivalent(goals, starts[0], q_min, q_max),
+                                  _equivalents_reference(goals, starts[0], q_min, q_max))
     assert limit < math.pi or not np.isnan(out).any()
     assert limit >= math.pi or np.isnan(out).any()
