@@ -25,6 +25,11 @@ gomp_planner:
       acceleration_limits: [10.0, 10.0, 10.0, 10.0, 10.0, 10.0]
       # Planning frame: every pose above and below is in it.
       base_frame: base_link
+      # The gripper's body as boxes in the TCP frame, 6 numbers each: centre x y z, size x y z (m); TCP z is
+      # the approach, so the body is at negative z. Here one box from the flange (z = -0.15) to the finger
+      # roots (z = -0.05), 8 cm across the jaws (TCP x) and 5 cm deep. The fingers themselves are points
+      # (planner.gripper_half_width, planner.finger_length).
+      gripper_boxes: [0.0, 0.0, -0.10, 0.08, 0.05, 0.10]
 
     planner:
       # Trajectory time step, s: the UR5 (CB3) control period, 125 Hz.
@@ -39,8 +44,10 @@ gomp_planner:
       time_budget: 2.0
       # Worker processes; 0 = one per CPU core.
       workers: 0
-      # Margin kept above obstacles (depth map and boxes), m.
+      # Margin kept above obstacles (depth map and boxes) by the gripper's points and the held object, m.
       clearance: 0.01
+      # Margin kept from obstacles by the arm's links and the gripper's body (their collision geometry), m.
+      robot_clearance: 0.005
       # Fingertip offset from the TCP along the grasp axis (half the opening), m.
       gripper_half_width: 0.045
       # Finger length above the TCP, m: the fingers must clear the scene too.

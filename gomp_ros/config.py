@@ -41,6 +41,8 @@ class PlannerConfig:
     base_frame: str
     place_pose: np.ndarray  # (7,)
     boxes: np.ndarray  # (K, 6) centre xyz, size xyz
+    gripper_boxes: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))  # (G, 6) in the TCP frame
+    robot_clearance: float = 0.005  # m, kept by the arm's links and the gripper's body
     extra: Mapping[str, Any] = field(default_factory=dict)
 
     @classmethod
@@ -55,6 +57,8 @@ class PlannerConfig:
 
         boxes = np.array(p["obstacles.boxes"], dtype=float).reshape(-1, 6)
         boxes.setflags(write=False)
+        gripper = np.array(p["robot.gripper_boxes"], dtype=float).reshape(-1, 6)
+        gripper.setflags(write=False)
         return cls(
             joint_names=tuple(p["robot.joint_names"]),
             tf_prefix=p["robot.tf_prefix"],
@@ -78,6 +82,8 @@ class PlannerConfig:
             base_frame=p["robot.base_frame"],
             place_pose=arr("place.pose"),
             boxes=boxes,
+            gripper_boxes=gripper,
+            robot_clearance=p["planner.robot_clearance"],
             extra=dict(p),
         )
 

@@ -69,14 +69,9 @@ def required_heights(pos: np.ndarray, ox: float, oy: float, cell: float, req: np
             g_out[m, p, 1] = gy * cap
 
 
-@numba.njit(cache=True, nogil=True)
-def box_distances(pos: np.ndarray, boxes: np.ndarray, near: float, sd_out: np.ndarray, n_out: np.ndarray) -> None:
-    """``ObstacleModel.box_distance`` for points pos (N, 3) and boxes (K >= 1, 6) (centre, size): writes the
-    signed distance to the nearest box sd_out (N,) and its outward normal n_out (N, 3).
-
-    A point ``near`` m or more from the boxes' bounding box gets the distance to that bounding box (a lower
-    bound); the others the nearest box's (the first of equally near ones): outside, the norm of the per-axis
-    distances beyond its faces; inside, the largest of them (negative), its normal that of that face."""
+@numba.njit(inline="always")
+def _bounds(boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The bounding box (lo (3,), hi (3,)) of boxes (K >= 1, 6) (centre, size)."""
     lo, hi = np.empty(3), np.empty(3)
     for a in range(3):
         lo[a] = boxes[0, a] - boxes[0, 3 + a] / 2
@@ -84,40 +79,60 @@ def box_distances(pos: np.ndarray, boxes: np.ndarray, near: float, sd_out: np.nd
         for k in range(1, boxes.shape[0]):
             lo[a] = min(lo[a], boxes[k, a] - boxes[k, 3 + a] / 2)
             hi[a] = max(hi[a], boxes[k, a] + boxes[k, 3 + a] / 2)
-    gap, rel, d, best_rel, best_d = np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3)
+    return lo, hi
+
+
+@numba.njit(inline="always")
+def _nearest_box(px: float, py: float, pz: float, boxes: np.ndarray, lo: np.ndarray, hi: np.ndarray, near: float,
+                 n_out: np.ndarray) -> float:
+    """Signed distance of point (px, py, pz) to the nearest of boxes (K >= 1, 6), its outward normal in n_out
+    (3,). A point ``near`` m or more from the boxes' bounding box (lo, hi) gets the distance to that bounding
+    box (a lower bound); the others the nearest box's (the first of equally near ones): outside, the norm of
+    the per-axis distances beyond its faces; inside, the largest of them (negative), its normal that of that
+    face."""
+    p = (px, py, pz)
+    g0 = max(max(lo[0] - px, px - hi[0]), 0.0)
+    g1 = max(max(lo[1] - py, py - hi[1]), 0.0)
+    g2 = max(max(lo[2] - pz, pz - hi[2]), 0.0)
+    sd = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
+    if sd >= near:
+        scale = max(sd, 1e-12)
+        n_out[0] = (-1.0 if px < lo[0] else 1.0) * g0 / scale
+        n_out[1] = (-1.0 if py < lo[1] else 1.0) * g1 / scale
+        n_out[2] = (-1.0 if pz < lo[2] else 1.0) * g2 / scale
+        return sd
+    best = np.inf
+    br0 = br1 = br2 = bd0 = bd1 = bd2 = 0.0
+    for k in range(boxes.shape[0]):
+        r0, r1, r2 = p[0] - boxes[k, 0], p[1] - boxes[k, 1], p[2] - boxes[k, 2]
+        d0, d1, d2 = abs(r0) - boxes[k, 3] / 2, abs(r1) - boxes[k, 4] / 2, abs(r2) - boxes[k, 5] / 2
+        o0, o1, o2 = max(d0, 0.0), max(d1, 0.0), max(d2, 0.0)
+        norm_out = math.sqrt(o0 * o0 + o1 * o1 + o2 * o2)
+        s = norm_out if norm_out > 0 else max(max(d0, d1), d2)
+        if k == 0 or s < best:
+            best = s
+            br0, br1, br2, bd0, bd1, bd2 = r0, r1, r2, d0, d1, d2
+    if best > 0:
+        o0, o1, o2 = max(bd0, 0.0), max(bd1, 0.0), max(bd2, 0.0)
+        scale = max(math.sqrt(o0 * o0 + o1 * o1 + o2 * o2), 1e-12)
+        n_out[0] = (1.0 if br0 >= 0 else -1.0) * o0 / scale
+        n_out[1] = (1.0 if br1 >= 0 else -1.0) * o1 / scale
+        n_out[2] = (1.0 if br2 >= 0 else -1.0) * o2 / scale
+    else:
+        face = 0 if bd0 >= bd1 and bd0 >= bd2 else (1 if bd1 >= bd2 else 2)
+        n_out[0] = ((1.0 if br0 >= 0 else -1.0) if face == 0 else 0.0)
+        n_out[1] = ((1.0 if br1 >= 0 else -1.0) if face == 1 else 0.0)
+        n_out[2] = ((1.0 if br2 >= 0 else -1.0) if face == 2 else 0.0)
+    return best
+
+
+@numba.njit(cache=True, nogil=True)
+def box_distances(pos: np.ndarray, boxes: np.ndarray, near: float, sd_out: np.ndarray, n_out: np.ndarray) -> None:
+    """``ObstacleModel.box_distance`` for points pos (N, 3) and boxes (K >= 1, 6) (centre, size): writes the
+    signed distance to the nearest box sd_out (N,) and its outward normal n_out (N, 3) (``_nearest_box``)."""
+    lo, hi = _bounds(boxes)
     for i in range(pos.shape[0]):
-        for a in range(3):
-            gap[a] = max(max(lo[a] - pos[i, a], pos[i, a] - hi[a]), 0.0)
-        sd = math.sqrt(gap[0] * gap[0] + gap[1] * gap[1] + gap[2] * gap[2])
-        if sd >= near:
-            scale = max(sd, 1e-12)
-            sd_out[i] = sd
-            for a in range(3):
-                n_out[i, a] = (-1.0 if pos[i, a] < lo[a] else 1.0) * gap[a] / scale
-            continue
-        best = np.inf
-        for k in range(boxes.shape[0]):
-            for a in range(3):
-                rel[a] = pos[i, a] - boxes[k, a]
-                d[a] = abs(rel[a]) - boxes[k, 3 + a] / 2
-            o0, o1, o2 = max(d[0], 0.0), max(d[1], 0.0), max(d[2], 0.0)
-            norm_out = math.sqrt(o0 * o0 + o1 * o1 + o2 * o2)
-            s = norm_out if norm_out > 0 else max(max(d[0], d[1]), d[2])
-            if k == 0 or s < best:
-                best = s
-                best_rel[:] = rel
-                best_d[:] = d
-        sd_out[i] = best
-        if best > 0:
-            o0, o1, o2 = max(best_d[0], 0.0), max(best_d[1], 0.0), max(best_d[2], 0.0)
-            scale = max(math.sqrt(o0 * o0 + o1 * o1 + o2 * o2), 1e-12)
-            n_out[i, 0] = (1.0 if best_rel[0] >= 0 else -1.0) * o0 / scale
-            n_out[i, 1] = (1.0 if best_rel[1] >= 0 else -1.0) * o1 / scale
-            n_out[i, 2] = (1.0 if best_rel[2] >= 0 else -1.0) * o2 / scale
-        else:
-            face = 0 if best_d[0] >= best_d[1] and best_d[0] >= best_d[2] else (1 if best_d[1] >= best_d[2] else 2)
-            for a in range(3):
-                n_out[i, a] = (1.0 if best_rel[a] >= 0 else -1.0) if a == face else 0.0
+        sd_out[i] = _nearest_box(pos[i, 0], pos[i, 1], pos[i, 2], boxes, lo, hi, near, n_out[i])
 
 
 @numba.njit(inline="always")
@@ -274,3 +289,325 @@ def ur_ik(t: np.ndarray, d4: float, d6: float, a2: float, a3: float, fwd: np.nda
                     for e2 in range(16):
                         within = within and abs(fk[e2 // 4, e2 % 4] - t[m, e2 // 4, e2 % 4]) <= ik_tol
                     ok_out[m, k] = ok and within
+
+
+@numba.njit(inline="always")
+def _block_top(x: float, y: float, reach: float, ox: float, oy: float, cell: float, ny: int, nx: int,
+               tops: np.ndarray, block: int, floor_z: float) -> float:
+    """An upper bound on the cells within ``reach`` m of (x, y) (the floor when none is on the map): level k of
+    ``obstacles.block_tops`` at the block of (x, y) (clamped to the map: its neighbourhood then holds every map
+    block the point's would), k blocks being at least reach and a cell; the blocks' own maxima over the square
+    around the point when reach is beyond the levels."""
+    levels, by, bx = tops.shape
+    jx = int(math.floor((x - ox) / cell + 0.5))
+    jy = int(math.floor((y - oy) / cell + 0.5))
+    k = int(math.ceil((reach + cell) / (block * cell)))
+    if k < levels:
+        kx, ky = jx // block, jy // block  # (floor division, also for negative indices)
+        if kx < -k or kx > bx - 1 + k or ky < -k or ky > by - 1 + k:
+            return floor_z
+        return max(floor_z, tops[k, min(max(ky, 0), by - 1), min(max(kx, 0), bx - 1)])
+    ix0 = max(int(math.floor((x - reach - ox) / cell + 0.5)), 0)
+    ix1 = min(int(math.floor((x + reach - ox) / cell + 0.5)), nx - 1)
+    iy0 = max(int(math.floor((y - reach - oy) / cell + 0.5)), 0)
+    iy1 = min(int(math.floor((y + reach - oy) / cell + 0.5)), ny - 1)
+    top = floor_z
+    if ix0 > ix1 or iy0 > iy1:
+        return top
+    for b_y in range(iy0 // block, iy1 // block + 1):
+        for b_x in range(ix0 // block, ix1 // block + 1):
+            top = max(top, tops[0, b_y, b_x])
+    return top
+
+
+@numba.njit(inline="always")
+def _field(x: float, y: float, own: np.ndarray, shared: np.ndarray, has_shared: bool, w0: int, w1: int, ox: float,
+           oy: float, cell: float, ny: int, nx: int, off_map: float, max_slope: float, g_out: np.ndarray) -> float:
+    """A field on the map's grid (its own patch ``own`` (1, wy, wx) from cell (w0, w1), ``shared`` (ny, nx)
+    elsewhere; ``_map_value``) at the nearest cell of (x, y), off the map ``off_map``; its central difference
+    there (capped at ``max_slope``) in g_out (2,)."""
+    ix, iy = int(np.rint((x - ox) / cell)), int(np.rint((y - oy) / cell))
+    g_out[0] = g_out[1] = 0.0
+    if not (0 <= ix < nx and 0 <= iy < ny):
+        return off_map
+    value = _map_value(own, shared, has_shared, 0, iy, ix, w0, w1)
+    if 0 < ix < nx - 1:
+        g_out[0] = (_map_value(own, shared, has_shared, 0, iy, ix + 1, w0, w1)
+                    - _map_value(own, shared, has_shared, 0, iy, ix - 1, w0, w1)) / (2 * cell)
+    if 0 < iy < ny - 1:
+        g_out[1] = (_map_value(own, shared, has_shared, 0, iy + 1, ix, w0, w1)
+                    - _map_value(own, shared, has_shared, 0, iy - 1, ix, w0, w1)) / (2 * cell)
+    norm = math.sqrt(g_out[0] * g_out[0] + g_out[1] * g_out[1])
+    if norm > max_slope:
+        g_out[0] *= max_slope / norm
+        g_out[1] *= max_slope / norm
+    return value
+
+
+@numba.njit(inline="always")
+def _columns(x: float, y: float, reach: float, z: np.ndarray, ox: float, oy: float, cell: float, floor_z: float,
+             max_slope: float, g_out: np.ndarray) -> float:
+    """The lowest height for the centre of a ball of radius ``reach`` at (x, y) clear of the height map's
+    cells taken as columns (each cell's square up to its height, the floor under everything): the largest
+    h + sqrt(reach^2 - d^2) over the cells whose square is d < reach away, at least floor_z + reach. Its
+    lateral gradient (that cell's, capped at ``max_slope``) goes to g_out (2,)."""
+    ny, nx = z.shape
+    req = floor_z + reach
+    g_out[0] = g_out[1] = 0.0
+    half = cell / 2
+    ix0 = max(int(math.floor((x - reach - ox) / cell + 0.5)), 0)
+    ix1 = min(int(math.floor((x + reach - ox) / cell + 0.5)), nx - 1)
+    iy0 = max(int(math.floor((y - reach - oy) / cell + 0.5)), 0)
+    iy1 = min(int(math.floor((y + reach - oy) / cell + 0.5)), ny - 1)
+    r2 = reach * reach
+    for iy in range(iy0, iy1 + 1):
+        ry = y - (oy + iy * cell)
+        dy = max(abs(ry) - half, 0.0)
+        if dy >= reach:
+            continue
+        for ix in range(ix0, ix1 + 1):
+            h = z[iy, ix]
+            if h + reach <= req:
+                continue
+            rx = x - (ox + ix * cell)
+            dx = max(abs(rx) - half, 0.0)
+            d2 = dx * dx + dy * dy
+            if d2 >= r2:
+                continue
+            s = math.sqrt(r2 - d2)
+            if h + s > req:
+                req = h + s
+                g_out[0] = -math.copysign(dx, rx) / max(s, 1e-9)
+                g_out[1] = -math.copysign(dy, ry) / max(s, 1e-9)
+    norm = math.sqrt(g_out[0] * g_out[0] + g_out[1] * g_out[1])
+    if norm > max_slope:
+        g_out[0] *= max_slope / norm
+        g_out[1] *= max_slope / norm
+    return req
+
+
+@numba.njit(inline="always")
+def _apply(f: np.ndarray, p: np.ndarray, i: int, row: int) -> float:
+    """Coordinate ``row`` of point p[i] (a (N, 3) array, in a joint's frame) moved by the joint's frame f."""
+    return f[row, 0] * p[i, 0] + f[row, 1] * p[i, 1] + f[row, 2] * p[i, 2] + f[row, 3]
+
+
+@numba.njit(cache=True, nogil=True)
+def arm_rows(q: np.ndarray, col: np.ndarray, parent: np.ndarray, coeffs: np.ndarray, axis: np.ndarray,
+             support: np.ndarray, user_to_chain: np.ndarray, ball_joint: np.ndarray, ball_pt: np.ndarray,
+             ball_r: np.ndarray, group_start: np.ndarray, group_pt: np.ndarray, group_r: np.ndarray,
+             fine_start: np.ndarray, fine_pt: np.ndarray, delta: float, z: np.ndarray, ox: float, oy: float,
+             cell: float, tops: np.ndarray, block: int, field_own: np.ndarray, field_shared: np.ndarray,
+             has_shared: bool, w0: int, w1: int, boxes: np.ndarray, clearance: float, floor_z: float,
+             near: float, flat: float, max_slope: float, jacobians: bool, coef_out: np.ndarray, lower_out: np.ndarray,
+             centre_out: np.ndarray, which_out: np.ndarray) -> None:
+    """The arm's obstacle rows ``coef . dq >= lower`` at configurations q (M, n), one per coarse ball: writes
+    lower_out (M, B) (m the ball's worst sphere is inside the obstacles with the clearance; <= 0 clear),
+    centre_out (M, B, 3) (the ball's centre), which_out (M, B) (the fine sphere that made the row, -1 the ball
+    itself) and, when ``jacobians``, coef_out (M, B, n).
+
+    The chain's data as in ``robot._Chain`` (axis (J, 3) in each joint's frame). Ball b is fixed to chain joint
+    ball_joint[b] at ball_pt[b] (that joint's frame) with radius ball_r[b]; it holds the groups
+    group_start[b]:group_start[b + 1] (group_pt, group_r), group g the fine spheres (radius delta)
+    fine_pt[fine_start[g]:fine_start[g + 1]]. Obstacles: the height map z (ny, nx) (origin (ox, oy), ``cell``)
+    as columns with the floor under it, tops its ``block_tops``, and the fine spheres' field
+    (``obstacles.sphere_field`` for delta + clearance: field_own (1, wy, wx) from cell (w0, w1), field_shared
+    (ny, nx) elsewhere when has_shared); boxes (K, 6) (K may be 0). Every sphere keeps ``clearance`` from them.
+    A ball more than ``near`` clear of both by its bounds gives its own row; otherwise its fine spheres are
+    evaluated (a group only when its bound could beat the worst so far, a sphere exactly against the columns
+    only when the field says it could; over cells no more than ``flat`` above the floor, the map taken as flat
+    at their highest) and the worst gives the row: a height row's coefficient is J_z - g . J_xy with the
+    columns' lateral gradient g, a box row's n . J with the box's outward normal n."""
+    n_j, n = coeffs.shape[0], q.shape[1]
+    ny, nx = z.shape
+    has_boxes = boxes.shape[0] > 0
+    lo, hi = _bounds(boxes) if has_boxes else (np.zeros(3), np.zeros(3))
+    frames = np.empty((n_j, 4, 4))
+    local = np.empty((4, 4))
+    axes, origins = np.empty((n_j, 3)), np.empty((n_j, 3))
+    g, nrm = np.empty(2), np.empty(3)
+    best_g, best_n, best_p = np.empty(2), np.empty(3), np.empty(3)
+    fine_r = delta + clearance
+    most = 1
+    for b in range(ball_joint.shape[0]):
+        most = max(most, group_start[b + 1] - group_start[b])
+    u_map, u_box = np.empty(most), np.empty(most)
+    highest = floor_z
+    for by in range(tops.shape[1]):
+        for bx in range(tops.shape[2]):
+            highest = max(highest, tops[0, by, bx])
+    for m in range(q.shape[0]):
+        for k in range(n_j):
+            angle = q[m, col[k]]
+            s, c = math.sin(angle), 1.0 - math.cos(angle)
+            for i in range(4):
+                for j in range(4):
+                    local[i, j] = coeffs[k, 0, 4 * i + j] + s * coeffs[k, 1, 4 * i + j] + c * coeffs[k, 2, 4 * i + j]
+            if parent[k] < 0:
+                frames[k] = local
+            else:
+                _matmul4(frames[parent[k]], local, frames[k])
+            for i in range(3):
+                axes[k, i] = frames[k, i, 0] * axis[k, 0] + frames[k, i, 1] * axis[k, 1] + frames[k, i, 2] * axis[k, 2]
+                origins[k, i] = frames[k, i, 3]
+        for b in range(ball_joint.shape[0]):
+            k = ball_joint[b]
+            f = frames[k]
+            cx, cy, cz = _apply(f, ball_pt, b, 0), _apply(f, ball_pt, b, 1), _apply(f, ball_pt, b, 2)
+            centre_out[m, b, 0], centre_out[m, b, 1], centre_out[m, b, 2] = cx, cy, cz
+            reach = ball_r[b] + clearance
+            # above the highest cell of the map by more than ``near``: that bound will do
+            top = highest if cz - reach - highest > near else \
+                _block_top(cx, cy, reach, ox, oy, cell, ny, nx, tops, block, floor_z)
+            v_map = top + reach - cz
+            v_box = -np.inf
+            if has_boxes:
+                v_box = reach - _nearest_box(cx, cy, cz, boxes, lo, hi, reach + near, nrm)
+            # the coarse ball's own row: the more binding of its two bounds
+            best_p[0], best_p[1], best_p[2] = cx, cy, cz
+            kind = 1 if v_box > v_map else 0
+            best = max(v_map, v_box)
+            best_g[0] = best_g[1] = 0.0
+            best_n[:] = nrm
+            which = -1
+            if best >= -near:
+                map_near, box_near = v_map >= -near, v_box >= -near
+                # a bound that is not near stays the row unless a fine sphere is worse
+                if map_near and box_near:
+                    best = -np.inf
+                elif map_near:
+                    best, kind = v_box, 1
+                else:
+                    best, kind = v_map, 0
+                g0, g1 = group_start[b], group_start[b + 1]
+                if map_near and top <= floor_z + flat:
+                    # nothing under the ball but the floor (within ``flat``): the lowest fine sphere is the worst
+                    map_near = False
+                    for fi in range(fine_start[g0], fine_start[g1]):
+                        v = top + fine_r - _apply(f, fine_pt, fi, 2)
+                        if v > best:
+                            best, kind, which = v, 0, fi
+                    if kind == 0 and which >= 0:
+                        best_g[0] = best_g[1] = 0.0
+                        best_p[0], best_p[1] = _apply(f, fine_pt, which, 0), _apply(f, fine_pt, which, 1)
+                        best_p[2] = _apply(f, fine_pt, which, 2)
+                # groups by their bound, highest first: once a group's bound is below the worst found, so are the
+                # rest (every sphere of a group lies in it, and the group in the ball); the map's and the boxes'
+                # bounds apart, so a group near one does not pay for the other
+                for gi in range(g0, g1 if map_near or box_near else g0):
+                    gx, gy, gz = _apply(f, group_pt, gi, 0), _apply(f, group_pt, gi, 1), _apply(f, group_pt, gi, 2)
+                    g_reach = group_r[gi] + clearance
+                    u_map[gi - g0] = -np.inf
+                    u_box[gi - g0] = -np.inf
+                    if map_near:
+                        u_map[gi - g0] = _block_top(gx, gy, g_reach, ox, oy, cell, ny, nx, tops, block, floor_z) \
+                            + g_reach - gz
+                    if box_near:
+                        u_box[gi - g0] = g_reach - _nearest_box(gx, gy, gz, boxes, lo, hi, g_reach + near, nrm)
+                while map_near or box_near:
+                    j, top_bound = -1, best
+                    for jj in range(g1 - g0):
+                        u = max(u_map[jj], u_box[jj])
+                        if u > top_bound:
+                            j, top_bound = jj, u
+                    if j < 0:
+                        break
+                    gi = g0 + j
+                    test_map, test_box = u_map[j] > best, u_box[j] > best
+                    u_map[j] = u_box[j] = -np.inf
+                    for fi in range(fine_start[gi], fine_start[gi + 1]):
+                        px, py, pz = _apply(f, fine_pt, fi, 0), _apply(f, fine_pt, fi, 1), _apply(f, fine_pt, fi, 2)
+                        # the field bounds a sphere anywhere in its cell; only one that could be the worst is
+                        # taken exactly against the columns
+                        if test_map and _field(px, py, field_own, field_shared, has_shared, w0, w1, ox, oy, cell,
+                                               ny, nx, floor_z + fine_r, max_slope, g) - pz > best:
+                            v = _columns(px, py, fine_r, z, ox, oy, cell, floor_z, max_slope, g) - pz
+                            if v > best:
+                                best, kind, which = v, 0, fi
+                                best_g[:] = g
+                                best_p[0], best_p[1], best_p[2] = px, py, pz
+                        if test_box:
+                            v = fine_r - _nearest_box(px, py, pz, boxes, lo, hi, fine_r + near, nrm)
+                            if v > best:
+                                best, kind, which = v, 1, fi
+                                best_n[:] = nrm
+                                best_p[0], best_p[1], best_p[2] = px, py, pz
+            lower_out[m, b] = best
+            which_out[m, b] = which
+            if not jacobians:
+                continue
+            for j in range(n):
+                if not support[k, j]:
+                    coef_out[m, b, j] = 0.0
+                    continue
+                kc = user_to_chain[j]
+                a0, a1, a2 = axes[kc, 0], axes[kc, 1], axes[kc, 2]
+                d0, d1, d2 = best_p[0] - origins[kc, 0], best_p[1] - origins[kc, 1], best_p[2] - origins[kc, 2]
+                jx, jy, jz = a1 * d2 - a2 * d1, a2 * d0 - a0 * d2, a0 * d1 - a1 * d0
+                if kind == 0:
+                    coef_out[m, b, j] = jz - best_g[0] * jx - best_g[1] * jy
+                else:
+                    coef_out[m, b, j] = best_n[0] * jx + best_n[1] * jy + best_n[2] * jz
+
+
+@numba.njit(inline="always")
+def _highest_near(x: float, y: float, radius: float, z: np.ndarray, ox: float, oy: float, cell: float,
+                  floor_z: float) -> float:
+    """The highest cell (or the floor) whose square is within ``radius`` (at most half a cell) of (x, y): its
+    own cell and the neighbours across the sides and the corner it is near."""
+    ny, nx = z.shape
+    fx, fy = (x - ox) / cell, (y - oy) / cell
+    ix, iy = int(np.rint(fx)), int(np.rint(fy))
+    rx, ry = fx - ix, fy - iy  # in [-0.5, 0.5]
+    sx, sy = (1 if rx >= 0 else -1), (1 if ry >= 0 else -1)
+    r = radius / cell
+    near_x, near_y = 0.5 - abs(rx) < r, 0.5 - abs(ry) < r
+    corner = (0.5 - abs(rx)) ** 2 + (0.5 - abs(ry)) ** 2 < r * r
+    top = floor_z
+    for dx in range(2):
+        for dy in range(2):
+            if (dx and not near_x) or (dy and not near_y) or (dx and dy and not corner):
+                continue
+            jx, jy = ix + dx * sx, iy + dy * sy
+            if 0 <= jx < nx and 0 <= jy < ny:
+                top = max(top, z[jy, jx])
+    return top
+
+
+@numba.njit(cache=True, nogil=True)
+def surface_hits(world: np.ndarray, steps: np.ndarray, centres: np.ndarray, radii: np.ndarray, start: np.ndarray,
+                 pts: np.ndarray, z: np.ndarray, ox: float, oy: float, cell: float, reach_tops: np.ndarray,
+                 block: int, floor_z: float, delta: float, tol: float) -> tuple[int, float, int]:
+    """``robotcheck``'s height-map test of one body: at each pose world[s] (S, 4, 4) of the steps, the groups
+    (centres (G, 3), radii (G,), samples pts[start[g]:start[g + 1]] (N, 3), all in the body's frame) whose
+    sphere reaches below the blocks near them (reach_tops (by, bx), block cells each) have every sample
+    tested: it must be above every cell within ``delta`` of it (``_highest_near``), lowered by delta and
+    ``tol``. Returns (the first step with a failing sample or -1, how deep its worst sample is, m; how many
+    samples were tested)."""
+    ny, nx = z.shape
+    by, bx = reach_tops.shape
+    tested = 0
+    for s in steps:
+        f = world[s]
+        worst = 0.0
+        for g in range(centres.shape[0]):
+            cx = f[0, 0] * centres[g, 0] + f[0, 1] * centres[g, 1] + f[0, 2] * centres[g, 2] + f[0, 3]
+            cy = f[1, 0] * centres[g, 0] + f[1, 1] * centres[g, 1] + f[1, 2] * centres[g, 2] + f[1, 3]
+            cz = f[2, 0] * centres[g, 0] + f[2, 1] * centres[g, 1] + f[2, 2] * centres[g, 2] + f[2, 3]
+            jx = int(math.floor((cx - ox) / cell + 0.5)) // block
+            jy = int(math.floor((cy - oy) / cell + 0.5)) // block
+            top = floor_z
+            if 0 <= jx < bx and 0 <= jy < by:
+                top = max(top, reach_tops[jy, jx])
+            if cz - radii[g] - delta >= top + 1e-12:
+                continue
+            for k in range(start[g], start[g + 1]):
+                px = f[0, 0] * pts[k, 0] + f[0, 1] * pts[k, 1] + f[0, 2] * pts[k, 2] + f[0, 3]
+                py = f[1, 0] * pts[k, 0] + f[1, 1] * pts[k, 1] + f[1, 2] * pts[k, 2] + f[1, 3]
+                pz = f[2, 0] * pts[k, 0] + f[2, 1] * pts[k, 1] + f[2, 2] * pts[k, 2] + f[2, 3]
+                tested += 1
+                depth = _highest_near(px, py, delta, z, ox, oy, cell, floor_z) - tol - (pz - delta)
+                worst = max(worst, depth)
+        if worst > 0.0:
+            return s, worst, tested
+    return -1, 0.0, tested

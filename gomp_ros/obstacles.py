@@ -26,7 +26,44 @@ MAX_SLOPE = 3.0  # largest lateral gradient used in a linearized row
 JAW_SHADOW = 0.012  # m past the jaw line that an unseen cell next to the object counts as its shadow
 BOX_NEAR = 0.1  # m: farther than this from every box, only the boxes' bounding box is looked at
 EDGE = 0.005  # m, dilation and smoothing that turn the edge of a point's free cells into a slope
+CLIFF_MARGIN = 0.003  # m a point over its free cells keeps from the cell where its requirement steps up
+CLIFF_TOL = 0.005  # m: a point less than this below a step is as good as above it (the step's height row applies)
+CAP_SLIDE = 0.012  # m above its start that the floor may be for the held object to slide on it (a noisy floor)
+BLOCK = 4  # cells per side of the blocks whose maxima bound the ground map for the robot's spheres
+TOP_LEVELS = 6  # the block maxima grown by 0 to 5 blocks (``block_tops``)
 _NO_MAP = np.zeros((1, 1))  # the compiled lookup's stand-in for absent shared maps
+_TABLE = np.full((1, 1), FLOOR_Z)  # a ground map of the bare table
+_TABLE_TOPS = np.full((TOP_LEVELS, 1, 1), FLOOR_Z)
+
+
+def sphere_field(z: np.ndarray, reach: float, cell: float) -> np.ndarray:
+    """(ny, nx) m, for each cell the lowest height of the centre of a ball of radius ``reach`` anywhere over
+    its square that clears the cells of z (ny, nx) taken as columns (with the floor under them): the largest
+    h + sqrt(reach^2 - d^2) over the cells whose square is d < reach from this cell's square (the nearest
+    points of the two squares: a bound for every point of the cell), and at least the floor's FLOOR_Z +
+    reach."""
+    k = _field_support(reach, cell)
+    di = np.arange(-k, k + 1)
+    gap = np.maximum(np.abs(di) - 1, 0) * cell
+    d2 = gap[:, None] ** 2 + gap[None, :] ** 2
+    footprint = d2 < reach * reach
+    structure = np.where(footprint, np.sqrt(np.maximum(reach * reach - d2, 0.0)), 0.0)
+    out = ndimage.grey_dilation(z, footprint=footprint, structure=structure, mode="constant", cval=FLOOR_Z)
+    return np.maximum(out, FLOOR_Z + reach)
+
+
+def block_tops(z: np.ndarray, block: int = BLOCK, levels: int = TOP_LEVELS) -> np.ndarray:
+    """(levels, ceil(ny / block), ceil(nx / block)): level 0 the maxima of z (ny, nx) over blocks of
+    block x block cells, level k the maxima of level 0 over the (2k + 1) x (2k + 1) blocks around each."""
+    ny, nx = z.shape
+    by, bx = -(-ny // block), -(-nx // block)
+    padded = np.full((by * block, bx * block), -np.inf)
+    padded[:ny, :nx] = z
+    tops = np.empty((levels, by, bx))
+    tops[0] = padded.reshape(by, block, bx, block).max(axis=(1, 3))
+    for k in range(1, levels):
+        tops[k] = ndimage.maximum_filter(tops[0], size=2 * k + 1, mode="nearest")
+    return tops
 
 
 @dataclass(frozen=True)
@@ -46,6 +83,14 @@ class ObstacleModel:
     shared_req, shared_guide: when given, (ny, nx) values every point has outside its own ``req``/``guide``,
     which are then (P, wy, wx) patches whose cell (0, 0) is the map's cell ``window`` (iy, ix): a
     candidate's maps differ from the scene's envelope only around its grasp, so only that part is its own.
+    ground: (ny, nx) m, the cells the robot's spheres keep clear of (the raw map without the picked object,
+    ``arm.ArmModel``); tops: (TOP_LEVELS, by, bx) m, ``block_tops`` of ground (or upper bounds of them).
+    Without them the robot's spheres see only the table. cliff_dist, cliff_top: (P, wy, wx) over ``window``
+    (or the whole map), for each point's free cells the distance (m) to the nearest cell where its requirement
+    steps up and that step's height (``cliff_rows``); 0 elsewhere. robot_clearance: m the robot's spheres keep (None:
+    ``clearance``). sphere_reach: m, the fine spheres' radius with that clearance; sphere_own (1, wy, wx) over
+    ``window`` and sphere_shared (ny, nx) elsewhere (or sphere_own (1, ny, nx) alone): ``sphere_field`` of
+    ground for that reach, the height a fine sphere's centre must keep anywhere in a cell.
     """
 
     origin: np.ndarray
@@ -57,6 +102,14 @@ class ObstacleModel:
     shared_req: np.ndarray | None = None
     shared_guide: np.ndarray | None = None
     window: tuple[int, int] = (0, 0)
+    ground: np.ndarray | None = None
+    tops: np.ndarray | None = None
+    cliff_dist: np.ndarray | None = None
+    cliff_top: np.ndarray | None = None
+    robot_clearance: float | None = None
+    sphere_reach: float = 0.0
+    sphere_own: np.ndarray | None = None
+    sphere_shared: np.ndarray | None = None
 
     @property
     def grid_shape(self) -> tuple[int, int]:
@@ -64,10 +117,25 @@ class ObstacleModel:
 
     def __post_init__(self) -> None:
         # the compiled lookups take C-ordered maps (a sliced map would be a second compilation)
-        for name in ("req", "guide", "shared_req", "shared_guide"):
+        for name in ("req", "guide", "shared_req", "shared_guide", "ground", "tops", "sphere_own", "sphere_shared",
+                     "cliff_dist", "cliff_top"):
             value = getattr(self, name)
             if value is not None and not value.flags.c_contiguous:
                 object.__setattr__(self, name, np.ascontiguousarray(value))
+
+    @property
+    def sphere_clearance(self) -> float:
+        """m, the clearance the robot's spheres keep."""
+        return self.clearance if self.robot_clearance is None else self.robot_clearance
+
+    def ground_map(self) -> tuple[np.ndarray, np.ndarray, int, np.ndarray, np.ndarray]:
+        """(ground (ny, nx) m, tops (TOP_LEVELS, by, bx) m, block cells, the fine spheres' field: own
+        (1, wy, wx), shared (ny, nx) or a stand-in) for the robot's spheres; a single table-level cell when the
+        model has no ground map."""
+        if self.ground is None or self.tops is None or self.sphere_own is None:
+            return _TABLE, _TABLE_TOPS, 1, _TABLE[None] + self.sphere_reach, _NO_MAP
+        return self.ground, self.tops, BLOCK, self.sphere_own, \
+            self.sphere_shared if self.sphere_shared is not None else _NO_MAP
 
     def required(self, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Required height and its gradient at points pos (..., P, 3) (the first P collision points).
@@ -98,6 +166,41 @@ class ObstacleModel:
         r, g = self.required(pos) if required is None else required
         coef = jac[..., 2, :] - g[..., 0:1] * jac[..., 0, :] - g[..., 1:2] * jac[..., 1, :]
         return coef, r - pos[..., 2]
+
+    def cliff_rows(self, pos: np.ndarray, jac: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Rows that keep a point over its free cells off the edge where its requirement steps up, while it is
+        below that step: ``coef . dq >= lower`` with coef the distance's lateral gradient times the point's
+        xy Jacobian, lower = CLIFF_MARGIN - distance. (Across such an edge a height row's slope promises too
+        little: the step is a cliff, and the next linearization would find the point deep inside it.)
+
+        pos: (M, P, 3) m, jac: (M, P, 3, n). Returns use (M, P) bool (where such a row applies), coef (M, P, n),
+        lower (M, P)."""
+        m, p = pos.shape[:2]
+        use = np.zeros((m, p), dtype=bool)
+        coef = np.zeros((m, p, jac.shape[-1]))
+        lower = np.zeros((m, p))
+        if self.cliff_dist is None or self.cliff_dist.size == 0:
+            return use, coef, lower
+        w0, w1 = self.window if self.shared_req is not None else (0, 0)
+        wy, wx = self.cliff_dist.shape[1:]
+        fx = (pos[..., 0] - self.origin[0]) / self.cell - w1
+        fy = (pos[..., 1] - self.origin[1]) / self.cell - w0
+        ix, iy = np.rint(fx).astype(int), np.rint(fy).astype(int)
+        inside = (ix >= 1) & (ix < wx - 1) & (iy >= 1) & (iy < wy - 1)
+        if not inside.any():
+            return use, coef, lower
+        k = np.broadcast_to(np.arange(p), (m, p))
+        jx, jy = np.clip(ix, 1, wx - 2), np.clip(iy, 1, wy - 2)
+        d = self.cliff_dist[k, jy, jx]
+        use = inside & (d > 0) & (pos[..., 2] < self.cliff_top[k, jy, jx] - CLIFF_TOL)
+        if not use.any():
+            return use, coef, lower
+        gx = (self.cliff_dist[k, jy, jx + 1] - self.cliff_dist[k, jy, jx - 1]) / (2 * self.cell)
+        gy = (self.cliff_dist[k, jy + 1, jx] - self.cliff_dist[k, jy - 1, jx]) / (2 * self.cell)
+        # the distance at the point itself: its cell's, moved along the gradient by its offset in the cell
+        dist = d + gx * (fx - ix) * self.cell + gy * (fy - iy) * self.cell
+        coef = gx[..., None] * jac[..., 0, :] + gy[..., None] * jac[..., 1, :]
+        return use, coef, CLIFF_MARGIN - dist
 
     def box_distance(self, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Signed distance (m) to the nearest box and its gradient, at points pos (..., 3).
@@ -214,12 +317,16 @@ class Envelope:
     clearance: float
     env: np.ndarray  # (ny, nx) m
     guide: np.ndarray  # (ny, nx) m
+    tops: np.ndarray  # (TOP_LEVELS, by, bx) m, the raw map's ``block_tops`` (bounds of every candidate's ground)
+    sphere_reach: float = 0.0  # m, the robot's fine spheres' radius with the clearance
+    sphere: np.ndarray | None = None  # (ny, nx) m, ``sphere_field`` of the raw map for that reach
 
 
-def scene_envelope(raw: HeightMap, clearance: float) -> Envelope:
+def scene_envelope(raw: HeightMap, clearance: float, sphere_reach: float = 0.0) -> Envelope:
     env = raw.dilated(DILATE_FAR).smoothed(SMOOTH).z + clearance
     guide = HeightMap(raw.origin, raw.cell, env, raw.observed).smoothed(2 * EDGE).z
-    return Envelope(raw, clearance, env, guide)
+    field = sphere_field(raw.z, sphere_reach, raw.cell) if sphere_reach > 0 else None
+    return Envelope(raw, clearance, env, guide, block_tops(raw.z), sphere_reach, field)
 
 
 def _disk(hmap: HeightMap, xy: np.ndarray, radius: float) -> np.ndarray:
@@ -236,6 +343,11 @@ def _disk(hmap: HeightMap, xy: np.ndarray, radius: float) -> np.ndarray:
         ys = hmap.origin[1] + np.arange(y0, y1) * hmap.cell
         mask[y0:y1, x0:x1] = (xs[None, :] - xy[0]) ** 2 + (ys[:, None] - xy[1]) ** 2 <= radius**2
     return mask
+
+
+def _field_support(reach: float, cell: float) -> int:
+    """Cells over which ``sphere_field`` reaches."""
+    return int(np.ceil(reach / cell)) + 1
 
 
 def _support(cell: float) -> int:
@@ -258,7 +370,8 @@ def _window(mask: np.ndarray, grow: int) -> tuple[slice, slice] | None:
 
 def build_obstacles(base: HeightMap, region: np.ndarray, grasp: np.ndarray, caps: np.ndarray,
                     boxes: np.ndarray, clearance: float, pick_radius: float,
-                    envelope: Envelope | None = None) -> ObstacleModel:
+                    envelope: Envelope | None = None, sphere_reach: float = 0.0,
+                    robot_clearance: float | None = None) -> ObstacleModel:
     """The obstacle model for a candidate whose TCP pose at the pick is ``grasp`` (4, 4).
 
     base, region: the map without the picked object and its cells (``without_picked``).
@@ -267,45 +380,71 @@ def build_obstacles(base: HeightMap, region: np.ndarray, grasp: np.ndarray, caps
     stay at their grasp height.
     envelope: ``scene_envelope`` of the raw map ``base`` was made from, with the same clearance: only the
     window around the grasp zone and the picked object is computed here, the rest is taken from it (the
-    result is the same as without it).
+    result is the same as without it). sphere_reach: m, the robot's fine spheres' radius with their
+    clearance ``robot_clearance`` (0: no sphere field; the envelope's must be for the same reach).
     """
     zone = _disk(base, grasp[:2, 3], pick_radius)
     caps = np.asarray(caps, float)
     boxes = np.asarray(boxes, float).reshape(-1, 6)
     lowest = float(base.z[region].min()) if region.any() else float(base.z.min())  # the picked object's floor
     if envelope is None:
-        maps, guides = _envelope_maps(base, region, zone, caps, clearance, lowest)
+        maps, guides, dists, tops = _envelope_maps(base, region, zone, caps, clearance, lowest)
+        field = sphere_field(base.z, sphere_reach, base.cell)[None] if sphere_reach > 0 else None
         return ObstacleModel(origin=base.origin, cell=base.cell, req=maps, guide=guides, boxes=boxes,
-                             clearance=clearance)
+                             clearance=clearance, ground=base.z, tops=block_tops(base.z), cliff_dist=dists,
+                             cliff_top=tops,
+                             robot_clearance=robot_clearance, sphere_reach=sphere_reach, sphere_own=field)
+    if sphere_reach > 0 and envelope.sphere_reach != sphere_reach:
+        raise ValueError("the envelope's sphere field is for another reach")
     inner = _window(zone | region, _support(base.cell))
-    maps = guides = np.zeros((len(caps), 0, 0))
+    maps = guides = dists = cliffs = np.zeros((len(caps), 0, 0))
+    field = np.zeros((1, 0, 0)) if sphere_reach > 0 else None
     window = (0, 0)
     if inner is not None:
         # the window, computed on a crop that reaches the filters' support further (exact inside it)
-        crop = _grow(inner, _support(base.cell), base.shape)
+        crop = _grow(inner, max(_support(base.cell), _field_support(sphere_reach, base.cell)), base.shape)
         inside = tuple(slice(i.start - c.start, i.stop - c.start) for i, c in zip(inner, crop, strict=True))
-        z_maps, z_guides = _envelope_maps(base.crop(crop), region[crop], zone[crop], caps, clearance, lowest)
-        maps = z_maps[(slice(None), *inside)]
-        guides = z_guides[(slice(None), *inside)]
+        z_maps, z_guides, z_dists, z_cliffs = _envelope_maps(base.crop(crop), region[crop], zone[crop], caps,
+                                                             clearance, lowest)
+        maps, guides, dists, cliffs = (a[(slice(None), *inside)] for a in (z_maps, z_guides, z_dists, z_cliffs))
+        if sphere_reach > 0:
+            field = sphere_field(base.z[crop], sphere_reach, base.cell)[(None, *inside)]
         window = (inner[0].start, inner[1].start)
     return ObstacleModel(origin=base.origin, cell=base.cell, req=maps, guide=guides, boxes=boxes,
-                         clearance=clearance, shared_req=envelope.env, shared_guide=envelope.guide, window=window)
+                         clearance=clearance, shared_req=envelope.env, shared_guide=envelope.guide, window=window,
+                         ground=base.z, tops=envelope.tops, cliff_dist=dists, cliff_top=cliffs,
+                         robot_clearance=robot_clearance,
+                         sphere_reach=sphere_reach, sphere_own=field, sphere_shared=envelope.sphere)
 
 
 def _envelope_maps(base: HeightMap, region: np.ndarray, zone: np.ndarray, caps: np.ndarray, clearance: float,
-                   lowest: float) -> tuple[np.ndarray, np.ndarray]:
-    """Per collision point, the required-height map and its guide over ``base`` (see ObstacleModel);
-    lowest: m, the floor the picked object stands on."""
+                   lowest: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per collision point, the required-height map, its guide and its cliffs (distance, height) over ``base``
+    (see ObstacleModel); lowest: m, the floor the picked object stands on."""
     far = base.dilated(DILATE_FAR).z
     near = base.dilated(DILATE_NEAR).z
     env = HeightMap(base.origin, base.cell, np.where(zone, near, far), base.observed).smoothed(SMOOTH).z
     env = env + clearance
-    maps = np.empty((len(caps), *env.shape))
-    for k, cap in enumerate(caps):
-        free = region | (zone & (base.z <= cap))
+    # points at the same height (the held object's bottom and its corners) have the same maps
+    levels, point_level = np.unique(caps, return_inverse=True)
+    maps = np.empty((len(levels), *env.shape))
+    dists, tops = np.zeros_like(maps), np.zeros_like(maps)
+    for k, cap in enumerate(levels):
         if cap < lowest:
-            # below the floor it stands on (the held object's bottom): the edge of its free cells is a
-            # cliff, which it must not cut between waypoints: they shrink by a cell
-            free = ndimage.binary_erosion(free, iterations=1)
-        maps[k] = np.where(free & (env > cap), cap, env)
-    return maps, box_mean(maps, 2 * EDGE, base.cell)  # each point's guide, all in one filter call
+            # below the floor it stands on (the held object's bottom): it may slide on that floor (cells no
+            # higher than it stands, and the map's noise), not into anything higher; the edge of its free
+            # cells is a cliff, which it must not cut between waypoints: they shrink by a cell
+            free = ndimage.binary_erosion(region | (zone & (base.z <= cap + CAP_SLIDE)), iterations=1)
+        else:
+            free = region | (zone & (base.z <= cap))
+        lowered = free & (env > cap)
+        maps[k] = np.where(lowered, cap, env)
+        # over the lowered cells: how far the nearest cell is where the requirement steps up, and how high
+        step = ~lowered & (env > cap + CLIFF_TOL)
+        if lowered.any() and step.any():
+            dist, (sy, sx) = ndimage.distance_transform_edt(~step, return_indices=True)
+            dists[k] = np.where(lowered, dist * base.cell, 0.0)
+            tops[k] = np.where(lowered, env[sy, sx], 0.0)
+    guides = box_mean(maps, 2 * EDGE, base.cell)  # each level's guide, all in one filter call
+    lv = point_level.ravel()
+    return maps[lv], guides[lv], dists[lv], tops[lv]

@@ -25,6 +25,11 @@ UR_JOINTS = (
 )
 
 NODE_NAME = "gomp_planner"
+#: The gripper's body in the TCP frame (centre xyz, size xyz, m): flange (z = -0.15 with the default TCP offset)
+#: to the finger roots (z = -finger_length), 8 cm across the jaws and 5 cm deep, the size of a common
+#: parallel-jaw gripper's housing.
+DEFAULT_GRIPPER_BOXES = [0.0, 0.0, -0.10, 0.08, 0.05, 0.10]
+BOX_LISTS = ("obstacles.boxes", "robot.gripper_boxes")  # flat lists of boxes, 6 numbers each
 
 
 class ParameterError(ValueError):
@@ -62,6 +67,8 @@ SCHEMA: tuple[ParamSpec, ...] = (
               length=6, positive=True),
     ParamSpec("robot.acceleration_limits", "double[]", [10.0] * 6, "joint acceleration limits (rad/s^2)",
               length=6, positive=True),
+    ParamSpec("robot.gripper_boxes", "double[]", DEFAULT_GRIPPER_BOXES,
+              "the gripper's body as boxes in the TCP frame, 6 numbers each: centre, size (m)"),
     ParamSpec("planner.t_step", "double", 0.008, "trajectory time step (s), the controller period",
               positive=True, max_value=0.1),
     ParamSpec("planner.grasp_rotation_limit", "double", 0.785,
@@ -76,6 +83,9 @@ SCHEMA: tuple[ParamSpec, ...] = (
               max_value=64),
     ParamSpec("planner.clearance", "double", 0.01, "margin kept above obstacles (m)", min_value=0.0,
               max_value=0.2),
+    ParamSpec("planner.robot_clearance", "double", 0.005,
+              "margin kept by the arm's links and the gripper's body from obstacles (m)", min_value=0.0,
+              max_value=0.1),
     ParamSpec("planner.gripper_half_width", "double", 0.045,
               "fingertip offset from the TCP along the grasp axis (m)", min_value=0.0, max_value=0.3),
     ParamSpec("planner.finger_length", "double", 0.05, "finger length above the TCP (m)", min_value=0.0,
@@ -153,7 +163,7 @@ def validate_value(spec: ParamSpec, value: Any) -> Any:
         norm = math.sqrt(sum(c * c for c in out[3:7]))
         if abs(norm - 1.0) > 1e-3:
             raise ParameterError(f"{spec.name}: quaternion [qx qy qz qw] must be unit length, norm is {norm:.6g}")
-    if spec.name == "obstacles.boxes":
+    if spec.name in BOX_LISTS:
         if len(out) % 6 != 0:
             raise ParameterError(f"{spec.name}: needs 6 numbers per box, got {len(out)} values")
         for b in range(len(out) // 6):

@@ -12,9 +12,12 @@ from dataclasses import dataclass, field
 from functools import cached_property, partial
 
 import numpy as np
+from scipy import ndimage
 
+from gomp_ros.arm import ArmModel
 from gomp_ros.baseline import Baseline, baseline_times
 from gomp_ros.check import CheckModel, check_trajectory
+from gomp_ros.collision import robot_spheres
 from gomp_ros.config import PlannerConfig
 from gomp_ros.geometry import invert_transform, pose_to_matrix
 from gomp_ros.heightmap import HeightMap
@@ -24,7 +27,8 @@ from gomp_ros.obstacles import Envelope, ObstacleModel, build_obstacles, scene_e
 from gomp_ros.posesets import PoseSet
 from gomp_ros.results import CandidateOutcome, CheckReport, Status, Trajectory
 from gomp_ros.robot import RobotModel
-from gomp_ros.sqp import TABLE_CLEARANCE, MotionProblem, SQPResult, object_points, violations
+from gomp_ros.robotcheck import HeldObject, RobotGeometry, Scene, check_robot
+from gomp_ros.sqp import MotionProblem, SQPResult, object_points, violations
 from gomp_ros.timeopt import (
     bang_bang_time,
     bang_bang_times,
@@ -47,23 +51,28 @@ RISE_JUMP = 0.6  # rad, largest joint change allowed for that rise
 VIA_JUMP = 1.0  # rad, largest joint change from an end point to its via that the initial guess goes through
 PROJECT_JUMP = 0.2  # rad, largest joint change accepted from projecting an end point onto its set
 MAX_PAIRS = 64  # end point pairs tried, fastest first, for can_rise
-TABLE_FRAMES = ("forearm_link", "wrist_1_link", "wrist_2_link", "wrist_3_link")  # kept above the table
+TABLE_CLEARANCE = 0.005  # m, the arm's link origins above the table (a first filter of IK branches)
 WARM_LIBRARY = 8  # a worker's last solved trajectories of the scene, warm starts for its next candidates
 ROTATION_PENALTY = 0.02  # s per rad, prefer the nominal grasp when the bound ties
+NO_CORNERS = False
+CORNER_IN = 1
+_NO_POINTS = np.zeros((0, 1, 1))  # an obstacle model for the robot's spheres alone has no points' maps
 
 
 @dataclass(frozen=True)
 class PlannerContext:
-    """Per-process state: the configuration and the robot model (loaded once per worker)."""
+    """Per-process state: the configuration, the robot model and the robot's spheres (loaded once per
+    worker)."""
 
     cfg: PlannerConfig
     model: RobotModel
+    arm: ArmModel
     cache: dict = field(default_factory=dict, compare=False)
 
     @classmethod
     def create(cls, cfg: PlannerConfig) -> PlannerContext:
         model = RobotModel(joint_names=cfg.joint_names, tcp_offset=cfg.tcp_offset)
-        return cls(cfg, model)
+        return cls(cfg, model, ArmModel(model, robot_spheres(cfg.gripper_boxes)))
 
     @property
     def gripper_points(self) -> tuple[tuple[str, tuple[float, float, float]], ...]:
@@ -72,12 +81,18 @@ class PlannerContext:
         return (("tcp", (0.0, 0.0, 0.0)), ("tcp", (w, 0.0, 0.0)), ("tcp", (-w, 0.0, 0.0)),
                 ("tcp", (w, 0.0, -length)), ("tcp", (-w, 0.0, -length)), ("tool0", (0.0, 0.0, 0.0)))
 
-    def points_holding(self, tcp_at_pick: np.ndarray, extent: float | None = None
+    def points_holding(self, tcp_at_pick: np.ndarray, extent: float | None = None,
+                       footprint: tuple[tuple[float, float], ...] = ()
                        ) -> tuple[tuple[str, tuple[float, float, float]], ...]:
         """Gripper points plus the held object's bottom, ``extent`` (default ``object_extent``) m below
-        the TCP at ``tcp_at_pick`` (4, 4)."""
+        the TCP at ``tcp_at_pick`` (4, 4), and its corners (``sqp.object_points``)."""
         e = self.cfg.object_extent if extent is None else extent
-        return object_points(self.model, self.gripper_points, e, tcp_at_pick)
+        return object_points(self.gripper_points, e, tcp_at_pick, footprint)
+
+    @cached_property
+    def geometry(self) -> RobotGeometry:
+        """The robot's own geometry for the exact check (the URDF's meshes, the gripper's boxes)."""
+        return RobotGeometry(str(self.model.urdf_path), self.cfg.gripper_boxes)
 
     @cached_property
     def tcp_to_tool0(self) -> np.ndarray:
@@ -245,11 +260,13 @@ def _goal_positions(ctx: PlannerContext, goal: PoseSet, points: tuple[tuple[str,
 
 
 def choose_endpoints(ctx: PlannerContext, start: PoseSet, goal: PoseSet, obstacles: ObstacleModel,
-                     extent: float) -> tuple[np.ndarray | None, np.ndarray | None, float, float, Status, str]:
+                     extent: float, footprint: tuple[tuple[float, float], ...] = ()
+                     ) -> tuple[np.ndarray | None, np.ndarray | None, float, float, Status, str]:
     """Pick IK end points: over sampled members of both sets and every IK branch (within limits, arm above
-    the table) that is clear of the obstacles, the pair with the smallest bang-bang time (a small penalty on
-    rotating away from the nominal grasp breaks ties) whose two configurations can also rise in their own
-    branch (``can_rise``: not at the edge of the workspace).
+    the table) whose gripper points and robot spheres are clear of the obstacles (the held object's points
+    too at the place), the pair with the smallest bang-bang time (a small penalty on rotating away from the
+    nominal grasp breaks ties) whose two configurations can also rise in their own branch (``can_rise``: not
+    at the edge of the workspace). At the place the spheres are checked against the raw map (``_goal_arm``).
 
     Returns (q_start, q_goal, grasp angle, place angle, status, message); q None when none is valid.
     """
@@ -258,21 +275,33 @@ def choose_endpoints(ctx: PlannerContext, start: PoseSet, goal: PoseSet, obstacl
     if not starts:
         return None, None, 0.0, 0.0, Status.IK_FAILED, \
             "no IK solution for the grasp within joint limits with the arm above the table"
-    # the held object hangs under the TCP at the pick whatever the rotation: the gripper alone is checked
-    depth = clear_of(obstacles, ctx, np.array([s[1] for s in starts]), ctx.gripper_points)
+    # the held object hangs under the TCP at the pick whatever the rotation: the gripper's points and the
+    # robot's spheres are checked
+    q_starts = np.array([s[1] for s in starts])
+    depth = clear_of(obstacles, ctx, q_starts, ctx.gripper_points)
     if depth.min() > 0.0:
         return None, None, 0.0, 0.0, Status.START_IN_COLLISION, \
             f"every grasp rotation puts the gripper {1000 * depth.min():.1f} mm or more into obstacles " \
             "(clearance included)"
-    starts = [s for s, d in zip(starts, depth, strict=True) if d <= 0.0]
+    arm = ctx.arm.rows(q_starts, obstacles, jacobians=False).lower  # (S, B)
+    clear = (depth <= 0.0) & (arm.max(axis=1) <= 0.0)
+    if not clear.any():
+        return None, None, 0.0, 0.0, Status.START_IN_COLLISION, \
+            f"every grasp rotation and IK branch puts the robot into the cell: {_deepest(ctx, arm, depth <= 0.0)}"
+    starts = [s for s, c in zip(starts, clear, strict=True) if c]
     goals = _goal_branches(ctx, goal)
     if not goals:
         return None, None, 0.0, 0.0, Status.GOAL_IK_FAILED, "no IK solution for the place pose within joint limits"
-    depth = _depth(obstacles, _goal_positions(ctx, goal, ctx.points_holding(start.member(0.0), extent)))
+    depth = _depth(obstacles, _goal_positions(ctx, goal, ctx.points_holding(start.member(0.0), extent, footprint)))
     if depth.min() > 0.0:
         return None, None, 0.0, 0.0, Status.INFEASIBLE, \
             f"the held object at the place pose is {1000 * depth.min():.1f} mm or more into obstacles"
-    goals = [g for g, d in zip(goals, depth, strict=True) if d <= 0.0]
+    arm = _goal_arm(ctx, goal, obstacles)
+    clear = (depth <= 0.0) & (arm.max(axis=1) <= 0.0)
+    if not clear.any():
+        return None, None, 0.0, 0.0, Status.INFEASIBLE, \
+            f"every place rotation and IK branch puts the robot into the cell: {_deepest(ctx, arm, depth <= 0.0)}"
+    goals = [g for g, c in zip(goals, clear, strict=True) if c]
     qs = np.array([s[1] for s in starts])
     q_min, q_max = ctx.q_limits
     qg = np.empty((len(qs), len(goals), qs.shape[1]))
@@ -305,11 +334,110 @@ def choose_endpoints(ctx: PlannerContext, start: PoseSet, goal: PoseSet, obstacl
         "no pair of grasp and place configurations from which the arm can lift straight up"
 
 
-def nominal_points(ctx: PlannerContext, tcp: np.ndarray, extent: float) -> np.ndarray:
+def _deepest(ctx: PlannerContext, depth: np.ndarray, candidates: np.ndarray) -> str:
+    """Words for the configuration whose deepest sphere is least deep, of depth (K, B) m and the rows
+    ``candidates`` (K,) bool: what it is and how far in."""
+    worst = np.where(candidates, depth.max(axis=1), np.inf)
+    k = int(np.argmin(worst))
+    b = int(np.argmax(depth[k]))
+    return (f"at best the {ctx.arm.labels[b]} {1000 * depth[k, b]:.1f} mm into the obstacles "
+            f"(planner.robot_clearance {1000 * ctx.cfg.robot_clearance:.0f} mm included)")
+
+
+def _goal_arm(ctx: PlannerContext, goal: PoseSet, obstacles: ObstacleModel) -> np.ndarray:
+    """(G, B) m how far each ball's worst sphere is into the scene at every configuration of
+    ``_goal_branches(ctx, goal)``: once per request and place pose, against the raw map (every object still
+    in it, a bound for every candidate) and the boxes; against ``obstacles`` when no request's envelope is
+    known."""
+    q = np.array([g[1] for g in _goal_branches(ctx, goal)]).reshape(-1, ctx.model.n_joints)
+    env = ctx.cache.get("envelope")
+    if env is None:
+        return ctx.arm.rows(q, obstacles, jacobians=False).lower
+    cache = ctx.cache.setdefault("goal_arm", {})
+    if cache.get("envelope") is not env:
+        cache.clear()
+        cache["envelope"] = env
+    key = (goal.rotation.tobytes(), goal.position.tobytes(), goal.axis, goal.limit)
+    if key not in cache:
+        raw = env.raw
+        scene = ObstacleModel(origin=raw.origin, cell=raw.cell, req=_NO_POINTS, guide=_NO_POINTS,
+                              boxes=ctx.cfg.boxes, clearance=ctx.cfg.clearance, ground=raw.z, tops=env.tops,
+                              robot_clearance=ctx.cfg.robot_clearance, sphere_reach=env.sphere_reach,
+                              sphere_own=env.sphere[None])
+        cache[key] = ctx.arm.rows(q, scene, jacobians=False).lower
+    return cache[key]
+
+
+def object_footprint(raw: HeightMap, region: np.ndarray, grasp: np.ndarray, jaw: float
+                     ) -> tuple[tuple[float, float], ...]:
+    """The picked object's bottom corners as (x, y) m offsets in the base frame from the TCP of the grasp
+    (4, 4): of its cells (``region``), the farthest in each of the four diagonal directions of the grasp axis
+    and its normal (horizontal), no farther than ``jaw`` m across the jaws. None for a grasp whose axis is
+    not near horizontal or an empty region."""
+    axis = grasp[:2, 0]
+    norm = float(np.hypot(axis[0], axis[1]))
+    ys, xs = np.nonzero(_top_face(raw, region))
+    if len(ys) == 0 or norm < 0.3:
+        return ()
+    a = axis / norm
+    dx = raw.origin[0] + xs * raw.cell - grasp[0, 3]
+    dy = raw.origin[1] + ys * raw.cell - grasp[1, 3]
+    u, w = dx * a[0] + dy * a[1], -dx * a[1] + dy * a[0]
+    out: list[tuple[float, float]] = []
+    for su, sw in ((1, 1), (1, -1), (-1, -1), (-1, 1)):
+        k = int(np.argmax(su * u + sw * w))
+        uk = min(max(float(u[k]), -jaw), jaw)
+        corner = (uk * a[0] - float(w[k]) * a[1], uk * a[1] + float(w[k]) * a[0])
+        if corner not in out:
+            out.append(corner)
+    return tuple(out)
+
+
+def _top_face(raw: HeightMap, region: np.ndarray) -> np.ndarray:
+    """The picked object's top face: its cells (``obstacles.picked_region``, grown by a cell for its edges and
+    with its shadow) less a cell all round, and only those the camera saw (a filled shadow between the object
+    and a wall looks like more of its top); the region itself when nothing is left."""
+    inner = ndimage.binary_erosion(region, iterations=1) & raw.observed
+    return inner if inner.any() else region
+
+
+def held_object(raw: HeightMap, region: np.ndarray, grasp: np.ndarray, jaw: float, extent: float,
+                tcp_start: np.ndarray) -> HeldObject | None:
+    """The held object as a box fixed to the TCP, from its sensed top face at the grasp (4, 4): across the
+    grasp axis (horizontal) and along its normal the extent of the face's cells and half a cell (at most
+    ``jaw`` m either way across the jaws), from ``extent`` m below the TCP up to the face's highest cell;
+    placed in the TCP frame of the motion's start tcp_start (4, 4). None when nothing is held or sensed, or
+    the grasp axis is not near horizontal."""
+    axis = grasp[:2, 0]
+    norm = float(np.hypot(axis[0], axis[1]))
+    face = _top_face(raw, region)
+    ys, xs = np.nonzero(face)
+    if extent <= 0 or len(ys) == 0 or norm < 0.3:
+        return None
+    a = np.array([axis[0] / norm, axis[1] / norm, 0.0])
+    b = np.array([-a[1], a[0], 0.0])
+    dx = raw.origin[0] + xs * raw.cell - grasp[0, 3]
+    dy = raw.origin[1] + ys * raw.cell - grasp[1, 3]
+    half = raw.cell / 2
+    u, w = dx * a[0] + dy * a[1], dx * b[0] + dy * b[1]
+    u_lo, u_hi = max(float(u.min()) - half, -jaw), min(float(u.max()) + half, jaw)
+    w_lo, w_hi = float(w.min()) - half, float(w.max()) + half
+    bottom = float(grasp[2, 3]) - extent
+    top = max(float(raw.z[face].max()), bottom + raw.cell)
+    centre = grasp[:3, 3] + (u_lo + u_hi) / 2 * a + (w_lo + w_hi) / 2 * b
+    centre[2] = (bottom + top) / 2
+    size = np.array([max(u_hi - u_lo, raw.cell), w_hi - w_lo, top - bottom])
+    rot = tcp_start[:3, :3].T
+    return HeldObject(rot @ (centre - tcp_start[:3, 3]), rot @ np.column_stack([a, b, [0.0, 0.0, 1.0]]), size)
+
+
+def nominal_points(ctx: PlannerContext, tcp: np.ndarray, extent: float,
+                   footprint: tuple[tuple[float, float], ...] = ()) -> np.ndarray:
     """(P, 3) m, the collision points with the TCP at pose tcp (4, 4), whatever the IK branch."""
     tool0 = tcp @ invert_transform(ctx.model.tcp_offset)
     frames = {"tcp": tcp, "tool0": tool0}
-    return np.array([frames[f][:3, :3] @ np.asarray(o) + frames[f][:3, 3] for f, o in ctx.points_holding(tcp, extent)])
+    return np.array([frames[f][:3, :3] @ np.asarray(o) + frames[f][:3, 3]
+                     for f, o in ctx.points_holding(tcp, extent, footprint)])
 
 
 def _vias(ctx: PlannerContext, raw: HeightMap, q_start: np.ndarray, q_goal: np.ndarray
@@ -358,8 +486,9 @@ def _nominal_baseline(ctx: PlannerContext, raw: HeightMap, grasp: np.ndarray, go
 def _envelope(ctx: PlannerContext, raw: HeightMap) -> Envelope:
     """The scene's envelope, computed once per raw map (every candidate of a request shares it)."""
     env = ctx.cache.get("envelope")
-    if env is None or env.raw is not raw or env.clearance != ctx.cfg.clearance:
-        env = ctx.cache["envelope"] = scene_envelope(raw, ctx.cfg.clearance)
+    reach = ctx.arm.fine_reach(ctx.cfg.robot_clearance)
+    if env is None or env.raw is not raw or env.clearance != ctx.cfg.clearance or env.sphere_reach != reach:
+        env = ctx.cache["envelope"] = scene_envelope(raw, ctx.cfg.clearance, reach)
     return env
 
 
@@ -384,22 +513,25 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     base_map, region, floor = without_picked(raw, grasp, cfg.gripper_half_width - JAW_MARGIN)
     # the picked object rests on what is under it: it cannot hang lower than that at the pick
     extent = float(np.clip(grasp[2, 3] - floor, 0.0, cfg.object_extent))
-    caps = nominal_points(ctx, grasp, extent)[:, 2] - CAP_MARGIN
+    footprint = () if NO_CORNERS else object_footprint(raw, region, grasp, cfg.gripper_half_width - JAW_MARGIN)
+    caps = nominal_points(ctx, grasp, extent, footprint)[:, 2] - CAP_MARGIN
     obstacles = build_obstacles(base_map, region, grasp, caps, cfg.boxes, cfg.clearance,
-                                pick_radius=cfg.gripper_half_width + 0.03, envelope=_envelope(ctx, raw))
-    q_start, q_goal, th, ph, status, msg = choose_endpoints(ctx, start, goal, obstacles, extent)
+                                pick_radius=cfg.gripper_half_width + 0.03, envelope=_envelope(ctx, raw),
+                                sphere_reach=ctx.arm.fine_reach(cfg.robot_clearance),
+                                robot_clearance=cfg.robot_clearance)
+    q_start, q_goal, th, ph, status, msg = choose_endpoints(ctx, start, goal, obstacles, extent, footprint)
     if q_start is None or q_goal is None:
         return done(status, msg)
     q_min, q_max = ctx.q_limits
     problem = MotionProblem(model, obstacles, ctx.gripper_points, start, goal, cfg.v_max, cfg.a_max, cfg.t_step,
-                            q_min, q_max, cfg.qp_solver, extent, partial(project_ends, ctx), TABLE_FRAMES)
+                            q_min, q_max, cfg.qp_solver, extent, footprint, partial(project_ends, ctx), ctx.arm)
     q_lift, q_over, lift, lower = _vias(ctx, raw, q_start, q_goal)
 
     def guess() -> list[np.ndarray]:
         """The vias of the search's first initial guess: none when the straight joint-space path is clear
         (asked for only when no warm start ends the search first)."""
         v_direct = violations(problem, smooth_path([q_start, q_goal], 64, cfg.t_step)[0])
-        if max(v_direct.obstacle, v_direct.box) <= 0.0:
+        if max(v_direct.obstacle, v_direct.box, v_direct.arm) <= 0.0:
             return []
         # a via in another IK branch than its end point (the lift left the branch's reach) is no guide: the
         # path through it swings the arm around
@@ -413,14 +545,22 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
             f"no feasible trajectory up to {max(h for h, _ in tried) * cfg.t_step:.2f} s"
         return done(status, why, horizons=tried, stats=search.stats)
     cm = CheckModel(model, base_map.dilated(CHECK_DILATE), region, caps - 0.001, cfg.boxes, (), start, goal,
-                    q_min, q_max, cfg.v_max, cfg.a_max)
+                    q_min, q_max, cfg.v_max, cfg.a_max, float(grasp[2, 3]) - extent)
     checked: dict[int, tuple[Trajectory, CheckReport]] = {}
 
     def passes(r: SQPResult) -> bool:
-        """r on the controller's grid passes the check (the held object as grasped at its start)."""
+        """r on the controller's grid passes the check (the held object as grasped at its start); a motion
+        that could be the request's fastest (no slower than ``beat``, the fastest checked so far) is checked
+        with the robot's own geometry too (the others cannot be chosen: they need not pay for it)."""
         t = to_controller_grid(r, cfg.t_step)
-        checked[id(r)] = t, check_trajectory(t, dataclasses.replace(cm, points=problem.points_for(t.q[0])))
-        return checked[id(r)][1].ok
+        report = check_trajectory(t, dataclasses.replace(cm, points=problem.points_for(t.q[0])))
+        if report.ok and t.duration <= beat + 1e-9:
+            held = held_object(raw, region, grasp, cfg.gripper_half_width - JAW_MARGIN, extent, model.fk(t.q[0]))
+            robot = check_robot(t, ctx.geometry, model, Scene(base_map, cfg.boxes, held))
+            report = dataclasses.replace(report, ok=robot.ok, failures=report.failures + robot.failures,
+                                         robot_checked=True)
+        checked[id(r)] = t, report
+        return report.ok
 
     first, repaired = search.best, ""
     if not passes(first) and repair(problem, search, deadline, passes) is not None:

@@ -76,6 +76,7 @@ class CheckReport:
     start_angle_error: float = 0.0  # rad
     goal_position_error: float = 0.0
     goal_angle_error: float = 0.0
+    robot_checked: bool = False  # the robot's own geometry was checked too (``robotcheck``)
 
     @property
     def message(self) -> str:

@@ -256,6 +256,27 @@ class RobotModel:
         jac = jac[:, self._idx]
         return pose, np.vstack([rot @ jac[:3], rot @ jac[3:]])
 
+    def joint_points(self, frames: Sequence[str], offsets: ArrayLike) -> tuple[NDArray[np.int64], FloatArray]:
+        """Body points fixed to ``frames`` (P,) at ``offsets`` (P, 3) m, as the chain joint (P,) each moves with
+        and its offset (P, 3) m in that joint's frame (what the compiled kernels take)."""
+        offsets = np.asarray(offsets, dtype=float).reshape(-1, 3)
+        joint = np.empty(len(offsets), dtype=np.int64)
+        out = np.empty_like(offsets)
+        for p, name in enumerate(frames):
+            frame = self._model.frames[self.frame_id(name)]
+            if frame.parentJoint == 0:
+                raise ValueError(f"frame {name!r} does not move with any joint")
+            joint[p] = frame.parentJoint - 1
+            out[p] = frame.placement.rotation @ offsets[p] + frame.placement.translation
+        return joint, out
+
+    def chain_arrays(self) -> tuple[NDArray[np.int64], NDArray[np.int64], FloatArray, FloatArray, NDArray[np.bool_],
+                                    NDArray[np.int64]]:
+        """The kinematic chain as the compiled kernels take it: (col, parent, coeffs, axis, support,
+        user_to_chain), see ``_Chain``."""
+        ch = self._chain
+        return ch.col, ch.parent, ch.coeffs, ch.axis, ch.support, ch.user_to_chain
+
     # --- batched (compiled), the planner's hot path --------------------------------------------------------
     def frame_poses(self, q_batch: ArrayLike, frame_name: str) -> FloatArray:
         """Poses (M, 4, 4) of ``frame_name`` in the base frame at q_batch (M, n) rad."""

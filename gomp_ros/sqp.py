@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
+from gomp_ros.arm import ArmModel, ArmRows
 from gomp_ros.obstacles import ObstacleModel
 from gomp_ros.posesets import PoseSet
 from gomp_ros.qp import INF, Pattern, QPData, make_solver
@@ -35,8 +36,9 @@ TRUST_MIN = 1e-3
 # until it has been in one of the horizon's QPs
 SCREEN = 0.03
 SCREEN_STEPS = 2.0
-TABLE_CLEARANCE = 0.005  # m, the arm's link origins above the table
-LINK_REACH = 0.15  # m: a link this far above the table has no row in a horizon's first QP
+ARM_REACH = 0.05  # m: a ball of the arm this far clear of the obstacles has no row in a horizon's first QP
+ARM_SCREEN = 0.01  # m, SCREEN for the robot's balls (dozens a waypoint, most never near binding)
+STILL = 1e-4  # m/rad: a row whose coefficients are all smaller cannot be moved by the joints
 FIRST_REACH = 0.5  # m: a collision point this far above what it must clear has no row in the first QP
 MAX_ITERATIONS = 15
 PROJECT_ACCEPT = 5e-3  # rad, an end point projected by at most this counts as on its set
@@ -53,7 +55,10 @@ class MotionProblem:
     away.
     object_extent: m; the held object's bottom hangs this far straight down from the TCP at the pick and is
     rigid in the gripper from then on, so its offset follows the start configuration (``points_for``).
-    links: frames of the arm whose origins stay TABLE_CLEARANCE above the table (z = 0).
+    object_footprint: (x, y) m offsets in the base frame from the TCP at the pick of the held object's bottom
+    corners, collision points like its centre.
+    arm: the robot's spheres (the arm's links and the gripper's body), kept clear of the obstacles with their
+    clearance (``arm.ArmModel``: one row per coarse ball and waypoint).
     swept: each waypoint also keeps the required height halfway to its neighbours (a point crossing the
     cliff at the edge of its free cells between two waypoints must already be up at both).
     """
@@ -70,8 +75,9 @@ class MotionProblem:
     q_max: np.ndarray
     solver: str = "osqp"
     object_extent: float = 0.0
+    object_footprint: tuple[tuple[float, float], ...] = ()
     project: Callable[[np.ndarray, tuple[PoseSet, ...]], list[np.ndarray | None]] | None = None
-    links: tuple[str, ...] = ()
+    arm: ArmModel | None = None
     swept: bool = False
 
     @property
@@ -81,24 +87,36 @@ class MotionProblem:
     @property
     def n_points(self) -> int:
         """Collision points (gripper and held object), each kept above the obstacle model."""
-        return len(self.points) + (1 if self.object_extent > 0 else 0)
+        return len(self.points) + (1 + len(self.object_footprint) if self.object_extent > 0 else 0)
+
+    @property
+    def n_balls(self) -> int:
+        """Coarse balls of the robot's sphere model (0 without one)."""
+        return self.arm.n_balls if self.arm is not None else 0
 
     @property
     def n_rows(self) -> int:
-        """Constraint rows per waypoint: the collision points', then the links' (above the table)."""
-        return self.n_points + len(self.links)
+        """Constraint rows per waypoint: the collision points', then the robot's balls'."""
+        return self.n_points + self.n_balls
 
     def points_for(self, q_start: np.ndarray) -> tuple[tuple[str, tuple[float, float, float]], ...]:
         """Collision points with the held object as grasped at start configuration q_start (n,)."""
-        return object_points(self.model, self.points, self.object_extent, self.model.fk(q_start))
+        return object_points(self.points, self.object_extent, self.model.fk(q_start), self.object_footprint)
 
 
-def object_points(model: RobotModel, gripper: tuple, extent: float, tcp_at_pick: np.ndarray) -> tuple:
-    """Gripper points plus the held object's bottom, ``extent`` m straight down from the TCP at the pick."""
+def object_points(gripper: tuple, extent: float, tcp_at_pick: np.ndarray,
+                  footprint: tuple[tuple[float, float], ...] = ()) -> tuple:
+    """Gripper points plus the held object's bottom: its centre ``extent`` m straight down from the TCP at
+    the pick (4, 4), then its corners there (footprint: (x, y) m offsets in the base frame from the TCP), all
+    fixed to the TCP from then on."""
     if extent <= 0:
         return tuple(gripper)
-    down = tcp_at_pick[:3, :3].T @ np.array([0.0, 0.0, -extent])
-    return (*gripper, ("tcp", (float(down[0]), float(down[1]), float(down[2]))))
+    to_tcp = tcp_at_pick[:3, :3].T
+    out = []
+    for dx, dy in ((0.0, 0.0), *footprint):
+        d = to_tcp @ np.array([dx, dy, -extent])
+        out.append(("tcp", (float(d[0]), float(d[1]), float(d[2]))))
+    return (*gripper, *out)
 
 
 @dataclass(frozen=True)
@@ -111,19 +129,19 @@ class Violations:
     goal_angle: float
     obstacle: float  # m below the required height (<= 0 is clear)
     box: float  # m inside the clearance of a box (<= 0 is clear)
-    table: float = -np.inf  # m that a link is lower than TABLE_CLEARANCE (<= 0 is clear)
+    arm: float = -np.inf  # m the robot's worst sphere is inside the obstacles with the clearance (<= 0 is clear)
 
     @property
     def ok(self) -> bool:
         return (_on_sets(self.start_pos, self.start_angle, self.goal_pos, self.goal_angle)
-                and max(self.obstacle, self.box, self.table) <= OBSTACLE_TOL)
+                and max(self.obstacle, self.box, self.arm) <= OBSTACLE_TOL)
 
     @property
     def merit(self) -> float:
         """A scalar, 1 at the tolerances."""
         return (max(self.start_pos, self.goal_pos) / POS_TOL
                 + max(self.start_angle, self.goal_angle) / ANGLE_TOL
-                + max(self.obstacle, self.box, self.table, 0.0) / OBSTACLE_TOL)
+                + max(self.obstacle, self.box, self.arm, 0.0) / OBSTACLE_TOL)
 
 
 @dataclass
@@ -150,9 +168,9 @@ class SQPResult:
 class Linearization:
     """The nonlinear constraints at waypoints q (H+1, n): their violations and what the QP rows need.
 
-    pos (H+1, R, 3) m, jac (H+1, R, 3, n) m/rad (None when not asked for) of the P collision points and
-    then the links (R = P + L); r (H+1, P) m required heights and g (H+1, P, 2) their lateral gradients,
-    sd (H+1, P) m distance to the nearest box and its normal nrm (H+1, P, 3).
+    pos (H+1, P, 3) m, jac (H+1, P, 3, n) m/rad (None when not asked for) of the P collision points; r (H+1, P)
+    m required heights and g (H+1, P, 2) their lateral gradients, sd (H+1, P) m distance to the nearest box and
+    its normal nrm (H+1, P, 3); arm: the robot's sphere rows (None without a sphere model).
     """
 
     q: np.ndarray
@@ -163,6 +181,7 @@ class Linearization:
     g: np.ndarray
     sd: np.ndarray
     nrm: np.ndarray
+    arm: ArmRows | None = None
 
 
 def _on_sets(start_pos: float, start_angle: float, goal_pos: float, goal_angle: float) -> bool:
@@ -184,21 +203,20 @@ def linearize(problem: MotionProblem, q: np.ndarray, jacobians: bool = True,
     """Evaluate the nonlinear constraints at waypoints q (H+1, n) once, for the check and the next QP;
     pose_errors: ``_pose_errors(problem, q)`` when already known."""
     t0, sp_, sa, gp, ga = _pose_errors(problem, q) if pose_errors is None else pose_errors
-    points = (*object_points(problem.model, problem.points, problem.object_extent, t0),
-              *((f, (0.0, 0.0, 0.0)) for f in problem.links))
+    points = object_points(problem.points, problem.object_extent, t0, problem.object_footprint)
     if jacobians:
         pos, jac = problem.model.points_and_jacobians(q, points)
     else:
         pos, jac = problem.model.point_positions(q, points), None
-    p = problem.n_points
-    r, g = problem.obstacles.required(pos[:, :p])
+    r, g = problem.obstacles.required(pos)
     if problem.swept and len(q) > 1:
-        r, g = _swept(problem.obstacles, pos[:, :p], r, g)
-    sd, nrm = problem.obstacles.box_distance(pos[:, :p])
+        r, g = _swept(problem.obstacles, pos, r, g)
+    sd, nrm = problem.obstacles.box_distance(pos)
     box = float(np.max(problem.obstacles.clearance - sd)) if np.isfinite(sd).any() else -np.inf
-    table = float(np.max(TABLE_CLEARANCE - pos[:, p:, 2])) if problem.links else -np.inf
-    viol = Violations(sp_, sa, gp, ga, float(np.max(r - pos[:, :p, 2])), box, table)
-    return Linearization(q, viol, pos, jac, r, g, sd, nrm)
+    arm = problem.arm.rows(q, problem.obstacles, jacobians) if problem.arm is not None else None
+    viol = Violations(sp_, sa, gp, ga, float(np.max(r - pos[..., 2])), box,
+                      float(arm.lower.max()) if arm is not None else -np.inf)
+    return Linearization(q, viol, pos, jac, r, g, sd, nrm, arm)
 
 
 def _swept(obstacles: ObstacleModel, pos: np.ndarray, r: np.ndarray, g: np.ndarray
@@ -350,7 +368,7 @@ class HorizonQP:
         self.b = np.zeros(st.n_eq)
         self.c = np.zeros(self.nx)
         self.screened = np.zeros(len(st.obs_wp), dtype=bool)
-        self.is_link = np.tile(np.arange(problem.n_rows) >= problem.n_points, h + 1)
+        self.is_arm = np.tile(np.arange(problem.n_rows) >= problem.n_points, h + 1)
         self._pattern_key: bytes | None = None
         self._last_pos: np.ndarray | None = None
         self._ineq: Pattern | None = None
@@ -388,33 +406,48 @@ class HorizonQP:
             g_u[row] = hi - val + a_free @ q_k[wp]
         if lin is None or lin.q is not q_k or lin.jac is None:
             lin = linearize(pb, q_k)
-        p = pb.n_points
-        pos, jac = lin.pos[:, :p], lin.jac[:, :p]
+        pos, jac = lin.pos, lin.jac
         coef, lower = pb.obstacles.height_rows(pos, jac, (lin.r, lin.g))
+        cliff, coef_c, lower_c = pb.obstacles.cliff_rows(pos, jac)
+        coef = np.where(cliff[..., None], coef_c, coef)
+        lower = np.where(cliff, lower_c, lower)
         if self.has_boxes:
             coef_b, lower_b = pb.obstacles.box_rows(pos, jac, (lin.sd, lin.nrm))
             boxed = lower_b > lower
             coef = np.where(boxed[..., None], coef_b, coef)
             lower = np.where(boxed, lower_b, lower)
-        if pb.links:
-            # the links above the table: J_z dq >= TABLE_CLEARANCE - z
-            coef = np.concatenate([coef, lin.jac[:, p:, 2, :]], axis=1)
-            lower = np.concatenate([lower, TABLE_CLEARANCE - lin.pos[:, p:, 2]], axis=1)
+        if lin.arm is not None:
+            # the robot's spheres: their rows as the sphere model gives them (``arm.ArmModel.rows``)
+            coef = np.concatenate([coef, lin.arm.coef], axis=1)
+            lower = np.concatenate([lower, lin.arm.lower], axis=1)
+            pos = np.concatenate([pos, lin.arm.centres], axis=1)
+        # how far each row's point moved in the last step: the collision points together (the gripper's
+        # points move alike), each ball of the robot at each waypoint on its own (the elbow swings far more
+        # than the shoulder, the middle of a motion more than its ends)
+        moved = np.zeros(pos.shape[:2])
+        if self._last_pos is not None:
+            step = np.abs(pos - self._last_pos).max(axis=2)
+            moved[:, : pb.n_points] = step[:, : pb.n_points].max(initial=0.0)
+            moved[:, pb.n_points:] = step[:, pb.n_points:]
         coef = coef.reshape(-1, n)
         lower = lower.ravel()
-        # a row far from binding at q_k stays out: farther than twice the points moved in the last step (the
-        # first QP of a horizon: FIRST_REACH, LINK_REACH); once in, it stays for this horizon. (Letting the
+        # a row far from binding at q_k stays out: farther than twice its point moved in the last step (the
+        # first QP of a horizon: FIRST_REACH, ARM_REACH); once in, it stays for this horizon. (Letting the
         # first QP's wide rows go again once the steps got small let the next step push those points into
         # what they had cleared, and the SQP circled: 15 iterations at each of four horizons, then a motion
-        # 3.9x its bound.)
-        self.screened |= lower > -SCREEN
+        # 3.9x its bound.) A row that no joint can change (a ball on a joint's axis, turning in place) and
+        # that holds is no constraint at all.
+        self.screened |= lower > -np.where(self.is_arm, ARM_SCREEN, SCREEN)
         if self._last_pos is None:
-            # the first QP: every row that the step (up to the trust region) could bring near binding
-            keep = (lower > -np.where(self.is_link, LINK_REACH, FIRST_REACH))
+            # the first QP: every row that the step (up to the trust region) could bring near binding; the
+            # robot's balls stay only if they come near (dozens a waypoint, some always a little above the
+            # table: the upper arm's shoulder end)
+            keep = (lower > -np.where(self.is_arm, ARM_REACH, FIRST_REACH))
+            self.screened |= keep & ~self.is_arm
         else:
-            moved = float(np.abs(pos - self._last_pos).max())
-            keep = self.screened | (lower > -SCREEN_STEPS * moved)
-        self.screened |= keep
+            keep = self.screened | (lower > -SCREEN_STEPS * moved.ravel())
+            self.screened |= keep
+        keep = keep & ((np.abs(coef).max(axis=1) > STILL) | (lower > 0.0))
         self._last_pos = pos
         ineq = self._rows(keep)
         data = np.concatenate([ineq_data, coef[keep].ravel()])

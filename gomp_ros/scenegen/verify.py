@@ -96,3 +96,77 @@ def verify(truth: SceneTruth, candidate: int, q: np.ndarray, v: np.ndarray, t_st
     if ge[0] > POS_TOL or ge[1] > ANGLE_TOL:
         failures.append(f"end {ge[0] * 1000:.2f} mm / {np.rad2deg(ge[1]):.2f} deg from the place set")
     return TruthReport(not failures, tuple(failures), vr, ar, clearance, se, ge)
+
+
+CONTACT_TOL = 0.001  # m of penetration taken as touching (the held object rests on the bin floor at the grasp)
+
+
+@dataclass(frozen=True)
+class RobotTruthReport:
+    ok: bool
+    failures: tuple[str, ...] = ()
+
+
+def _solid_tf(box):  # -> coal.Transform3s
+    import coal
+
+    return coal.Transform3s(box.rotation, np.asarray(box.centre, dtype=float))
+
+
+def verify_robot(truth: SceneTruth, candidate: int, q: np.ndarray, v: np.ndarray, t_step: float,
+                 model: RobotModel, gripper_boxes: np.ndarray, samples: int = SAMPLES) -> RobotTruthReport:
+    """The whole robot against the true solids at the controller's interpolation of waypoints q, v (H+1, n):
+    every arm link's collision mesh (shoulder to wrist 3, from the URDF) must not touch, the gripper's boxes
+    (TCP frame) and the true held object (the candidate's box, fixed to the TCP from the start) must not meet
+    by more than CONTACT_TOL, the table, the bins or the other objects (coal, exact)."""
+    import coal
+
+    from gomp_ros.collision import ARM_LINKS, coal_mesh, collision_meshes
+
+    pos, _, _ = _hermite(q, v, t_step, np.arange(samples + 1) / samples)
+    qs = pos.reshape(-1, q.shape[1])
+    cand = truth.candidates[candidate]
+    held = truth.objects[cand.object_index]
+    solids = [b for b in truth.solids if b is not held]
+    names = [f"pick bin part {k}" for k in range(5)] + [f"place bin part {k}" for k in range(5)] + \
+        [f"object {k}" for k in range(len(truth.objects))]
+    names = [n for b, n in zip(truth.solids, names, strict=True) if b is not held]
+    bodies = []  # (name, frame, shape, placement (4, 4) in the frame, corners (V, 3) in the frame)
+    for mesh in collision_meshes(str(model.urdf_path), ARM_LINKS):
+        bodies.append((mesh.link, mesh.link, coal_mesh(mesh.vertices, mesh.faces), np.eye(4), mesh.vertices))
+    for k, box in enumerate(np.asarray(gripper_boxes, dtype=float).reshape(-1, 6)):
+        t = np.eye(4)
+        t[:3, 3] = box[:3]
+        half = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * box[3:] / 2 + box[:3]
+        bodies.append((f"gripper box {k}", "tcp", coal.Box(*box[3:]), t, half))
+    held_in_tcp = np.linalg.inv(model.fk(q[0])) @ np.block([[held.rotation, np.array(held.centre)[:, None]],
+                                                          [np.zeros((1, 3)), np.ones((1, 1))]])
+    half = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * np.array(held.size) / 2
+    bodies.append(("held object", "tcp", coal.Box(*held.size), held_in_tcp,
+                   half @ held_in_tcp[:3, :3].T + held_in_tcp[:3, 3]))
+    shapes = [(coal.Box(*s.size), _solid_tf(s), np.asarray(s.centre), 0.5 * float(np.linalg.norm(s.size)))
+              for s in solids]
+    touching = coal.CollisionRequest()  # boxes: a contact within CONTACT_TOL is no collision
+    touching.security_margin = -CONTACT_TOL
+    exact = coal.CollisionRequest()  # meshes (coal has no negative margin for them): any contact is one
+    failures: list[str] = []
+    poses = {f: model.frame_poses(qs, f) for f in {b[1] for b in bodies}}
+    dt = t_step / samples
+    for name, frame, shape, placement, corners in bodies:
+        request = exact if isinstance(shape, coal.BVHModelOBBRSS) else touching
+        world = poses[frame] @ placement
+        low = np.einsum("sj,vj->sv", poses[frame][:, 2, :3], corners) + poses[frame][:, 2, 3:4]
+        if low.min() < -CONTACT_TOL:
+            failures.append(f"the {name} goes {1000 * -low.min():.1f} mm below the table at t="
+                            f"{int(np.argmin(low.min(axis=1))) * dt:.3f} s")
+        c_local = corners.mean(axis=0)
+        radius = float(np.linalg.norm(corners - c_local, axis=1).max())
+        centre = np.einsum("sij,j->si", poses[frame][:, :3, :3], c_local) + poses[frame][:, :3, 3]
+        for (solid, tf, s_centre, s_radius), solid_name in zip(shapes, names, strict=True):
+            for s in np.nonzero(np.linalg.norm(centre - s_centre, axis=1) < radius + s_radius)[0]:
+                result = coal.CollisionResult()
+                if coal.collide(shape, coal.Transform3s(world[s, :3, :3], world[s, :3, 3]), solid, tf, request,
+                                result):
+                    failures.append(f"the {name} hits the {solid_name} at t={s * dt:.3f} s")
+                    break
+    return RobotTruthReport(not failures, tuple(failures))

@@ -1,0 +1,242 @@
+"""The exact collision check of a trajectory with the robot's own geometry, independent of the planner's
+model (its spheres, envelopes and linearizations).
+
+Bodies: every arm link's collision mesh from the URDF (shoulder to wrist 3), the gripper's boxes and the
+held object's box, each at the controller's interpolation (``check.hermite``, SUBSTEPS a period). Against:
+
+- the table (z = 0): a mesh or box meets the plane only if one of its corners goes below it, so the lowest
+  vertex is the exact test;
+- every static box: coal's exact mesh-box (or box-box) collision, for the pairs whose bounding spheres
+  meet;
+- the height map (the raw cells without the picked object, as columns with the floor under them, within
+  HEIGHT_TOL of noise): a body's surface is sampled so that every point of it lies within SAMPLE_DELTA of a
+  sample (``spherefit.subdivide``), and a sample must be above every cell within SAMPLE_DELTA of it,
+  lowered by SAMPLE_DELTA: a point of the surface inside a column would need a sample that fails, so nothing
+  that penetrates the map passes (a surface nearer than SAMPLE_DELTA may fail). Samples are grouped, and a
+  group whose bounding sphere is above the highest cells under it is skipped.
+
+The held object's box is tested against the table and the boxes; against the height map its bottom's centre
+and corners are, by the point check (``check.py``): the map cannot see where an object ends beside what it
+touches (its shadow there looks like more of it), and it starts in contact with what it stands on.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import coal
+import numpy as np
+
+from gomp_ros.collision import ARM_LINKS, GRIPPER, TCP_FRAME, coal_mesh, collision_meshes, gripper_triangles
+from gomp_ros.geometry import FloatArray
+from gomp_ros.heightmap import FLOOR_Z, HeightMap
+from gomp_ros.obstacles import block_tops
+from gomp_ros.results import Trajectory
+from gomp_ros.robot import RobotModel
+from gomp_ros.spherefit import box_triangles, subdivide
+
+SUBSTEPS = 4  # samples per controller period
+SAMPLE_DELTA = 0.0025  # m, every point of a body's surface is within this of one of its samples
+HEIGHT_TOL = 0.003  # m below the raw height map (its noise)
+GROUP = 0.03  # m, samples are grouped in cubes of this size (in the body's frame) for the broad phase
+REACH_BLOCKS = 2  # blocks (obstacles.BLOCK cells each) around a group's centre that hold every cell it can reach
+HELD = "held object"
+
+
+@dataclass(frozen=True)
+class HeldObject:
+    """The held object as a box fixed to the TCP: centre (3,) m and rotation (3, 3) in the TCP frame, size
+    (3,) m."""
+
+    centre: FloatArray
+    rotation: FloatArray
+    size: FloatArray
+
+    def placement(self) -> FloatArray:
+        t = np.eye(4)
+        t[:3, :3], t[:3, 3] = self.rotation, self.centre
+        return t
+
+
+@dataclass(eq=False)
+class _Body:
+    """One rigid body: its frame on the robot, the corners of its surface (V, 3) and its coal geometry placed
+    at ``placement`` (4, 4) in that frame, a bounding sphere, and (built when first needed) its surface
+    samples in groups."""
+
+    name: str
+    frame: str
+    corners: FloatArray
+    triangles: FloatArray
+    shape: coal.CollisionGeometry
+    placement: FloatArray
+    centre: FloatArray = field(init=False)
+    radius: float = field(init=False)
+    _groups: tuple[FloatArray, FloatArray, np.ndarray, FloatArray] | None = None
+
+    def __post_init__(self) -> None:
+        lo, hi = self.corners.min(axis=0), self.corners.max(axis=0)
+        self.centre = (lo + hi) / 2
+        self.radius = float(np.sqrt(((self.corners - self.centre) ** 2).sum(axis=1).max()))
+
+    def groups(self) -> tuple[FloatArray, FloatArray, np.ndarray, FloatArray]:
+        """The surface samples in groups, in the body's frame: centres (G, 3), radii (G,), start (G + 1,) and
+        samples (N, 3) (group g's are samples[start[g]:start[g + 1]]); every point of the surface is within
+        SAMPLE_DELTA of a sample."""
+        if self._groups is None:
+            pts = subdivide(self.triangles, SAMPLE_DELTA * math.sqrt(3.0) * (1 - 1e-9)).reshape(-1, 3)
+            pts = np.unique(np.round(pts, 7), axis=0)
+            _, label = np.unique(np.floor(pts / GROUP).astype(np.int64), axis=0, return_inverse=True)
+            label = label.ravel()
+            order = np.argsort(label, kind="stable")
+            pts, label = pts[order], label[order]
+            start = np.searchsorted(label, np.arange(label[-1] + 2))
+            centres = np.array([pts[a:b].mean(axis=0) for a, b in zip(start[:-1], start[1:], strict=True)])
+            radii = np.array([np.sqrt(((pts[a:b] - c) ** 2).sum(axis=1).max())
+                              for a, b, c in zip(start[:-1], start[1:], centres, strict=True)])
+            self._groups = (centres, radii, start.astype(np.int64), np.ascontiguousarray(pts))
+        return self._groups
+
+
+class RobotGeometry:
+    """The bodies of the robot (one per worker: the meshes' samples are built when first needed)."""
+
+    def __init__(self, urdf_path: str, gripper_boxes: FloatArray, links: tuple[str, ...] = ARM_LINKS) -> None:
+        self.bodies: list[_Body] = []
+        for mesh in collision_meshes(urdf_path, links):
+            self.bodies.append(_Body(mesh.link, mesh.link, mesh.vertices, mesh.triangles,
+                                     coal_mesh(mesh.vertices, mesh.faces), np.eye(4)))
+        boxes = np.asarray(gripper_boxes, dtype=float).reshape(-1, 6)
+        for k, box in enumerate(boxes):
+            self.bodies.append(_box_body(f"{GRIPPER} box {k}" if len(boxes) > 1 else GRIPPER, TCP_FRAME, box[3:],
+                                         _translation(box[:3])))
+        self.gripper = gripper_triangles(boxes)
+
+
+def _translation(p: FloatArray) -> FloatArray:
+    t = np.eye(4)
+    t[:3, 3] = p
+    return t
+
+
+def _box_body(name: str, frame: str, size: FloatArray, placement: FloatArray) -> _Body:
+    tris = box_triangles(np.zeros(3), size) @ placement[:3, :3].T + placement[:3, 3]
+    corners = np.unique(tris.reshape(-1, 3).round(12), axis=0)
+    return _Body(name, frame, corners, tris, coal.Box(*np.asarray(size, dtype=float)), placement)
+
+
+@dataclass(frozen=True)
+class Scene:
+    """What the robot is checked against: the raw height map without the picked object, the static boxes
+    (K, 6) (centre, size) and the held object (None: nothing held)."""
+
+    height: HeightMap
+    boxes: FloatArray
+    held: HeldObject | None = None
+
+
+@dataclass(frozen=True)
+class RobotReport:
+    ok: bool
+    failures: tuple[str, ...] = ()
+    min_table: float = math.inf  # m, the lowest point of any body above the table
+    bodies: int = 0
+    pairs: int = 0  # box pairs tested exactly
+    samples: int = 0  # surface samples tested against the height map
+
+
+def configurations(traj: Trajectory) -> tuple[FloatArray, FloatArray]:
+    """The controller's interpolation of a trajectory at SUBSTEPS a period: q (S, n) and t (S,) s."""
+    from gomp_ros.check import hermite
+
+    (q,) = hermite(traj, np.arange(SUBSTEPS) / SUBSTEPS, "q")
+    qs = np.concatenate([q.reshape(-1, q.shape[-1]), traj.q[-1:]])
+    return qs, np.arange(len(qs)) * traj.t_step / SUBSTEPS
+
+
+def check_robot(traj: Trajectory, geom: RobotGeometry, model: RobotModel, scene: Scene) -> RobotReport:
+    """Every body of the robot (and the held object) clear of the table, the boxes and the height map at
+    the controller's interpolation of ``traj``; each failure names the body, what it hits and when."""
+    qs, times = configurations(traj)
+    bodies = list(geom.bodies)
+    if scene.held is not None:
+        held = _box_body(HELD, TCP_FRAME, scene.held.size, scene.held.placement())
+        bodies.append(held)
+    failures: list[str] = []
+    poses = {f: model.frame_poses(qs, f) for f in dict.fromkeys(b.frame for b in bodies)}
+    hm = scene.height
+    # a group's broad phase: the highest block within REACH_BLOCKS of the block of its centre
+    reach_tops = block_tops(hm.z)[REACH_BLOCKS]
+    lowest = math.inf
+    pairs = samples = 0
+    for body in bodies:
+        world = poses[body.frame]
+        pose = world @ body.placement
+        # the table: the lowest corner
+        z = np.einsum("sj,vj->sv", world[:, 2, :3], body.corners) + world[:, 2, 3:4]
+        low = float(z.min())
+        lowest = min(lowest, low)
+        if low < FLOOR_Z:
+            s = int(np.argmin(z.min(axis=1)))
+            failures.append(f"the {body.name} goes {1000 * (FLOOR_Z - low):.1f} mm below the table at "
+                            f"t={times[s]:.3f} s")
+        # the static boxes
+        centre = np.einsum("sij,j->si", world[:, :3, :3], body.centre) + world[:, :3, 3]
+        for k, box in enumerate(np.asarray(scene.boxes, dtype=float).reshape(-1, 6)):
+            gap = np.maximum(np.abs(centre - box[:3]) - box[3:] / 2, 0.0)
+            near = np.nonzero(np.sqrt((gap * gap).sum(axis=1)) < body.radius)[0]
+            hit = _first_box_hit(body, pose, near, box)
+            pairs += len(near)
+            if hit is not None:
+                failures.append(f"the {body.name} hits static box {k} (centre {_xyz(box[:3])}) at "
+                                f"t={times[hit]:.3f} s")
+        # the height map (the held object's bottom points are the point check's: the map cannot see where
+        # an object ends beside what it touches, its shadow there looks like more of it)
+        if body.name == HELD:
+            continue
+        found, n = _height_hit(body, world, hm, reach_tops)
+        samples += n
+        if found is not None:
+            s, depth = found
+            failures.append(f"the {body.name} is {1000 * depth:.1f} mm into the height map at t={times[s]:.3f} s")
+    return RobotReport(not failures, tuple(failures), lowest, len(bodies), pairs, samples)
+
+
+def _xyz(p: FloatArray) -> str:
+    return "(" + ", ".join(f"{v:.3f}" for v in p) + ")"
+
+
+def _first_box_hit(body: _Body, pose: FloatArray, near: np.ndarray, box: FloatArray) -> int | None:
+    """The first of the samples ``near`` at which the body (its geometry at pose[s] (4, 4)) meets the box."""
+    if len(near) == 0:
+        return None
+    shape = coal.Box(*box[3:])
+    box_tf = coal.Transform3s(np.eye(3), box[:3])
+    request = coal.CollisionRequest()
+    for s in near:
+        result = coal.CollisionResult()
+        if coal.collide(body.shape, coal.Transform3s(pose[s, :3, :3], pose[s, :3, 3]), shape, box_tf, request,
+                        result):
+            return int(s)
+    return None
+
+
+def _height_hit(body: _Body, world: FloatArray, hm: HeightMap, reach_tops: FloatArray
+                ) -> tuple[tuple[int, float] | None, int]:
+    """The first sample time at which a surface sample of the body (frame poses world (S, 4, 4)) is inside
+    the height map (with SAMPLE_DELTA and HEIGHT_TOL), and how deep; and how many samples were tested
+    (``kernels.surface_hits``). reach_tops: block maxima grown by REACH_BLOCKS (a bound of every cell near a
+    group)."""
+    from gomp_ros.kernels import surface_hits
+    from gomp_ros.obstacles import BLOCK
+
+    centres, radii, start, pts = body.groups()
+    high = max(FLOOR_Z, float(hm.z.max()))
+    # broad phase: the body's sphere above the map's highest cell, then a group's above the blocks near it
+    body_c = np.einsum("sij,j->si", world[:, :3, :3], body.centre) + world[:, :3, 3]
+    steps = np.nonzero(body_c[:, 2] - body.radius - SAMPLE_DELTA < high + 1e-12)[0]
+    s, depth, tested = surface_hits(np.ascontiguousarray(world), steps.astype(np.int64), centres, radii, start,
+                                    pts, np.ascontiguousarray(hm.z), float(hm.origin[0]), float(hm.origin[1]),
+                                    float(hm.cell), reach_tops, BLOCK, FLOOR_Z, SAMPLE_DELTA, HEIGHT_TOL)
+    return ((int(s), float(depth)) if s >= 0 else None), int(tested)
