@@ -33,8 +33,8 @@ class CheckModel:
     height: raw height map with the picked object removed (no clearance, no smoothing).
     cleared: (ny, nx) cells of the picked object; caps (P,) lowest height there per point.
     points: the collision points, as for the planner.
-    standing: m, the floor the picked object stands on: a point whose cap is below it (the held object's
-    bottom) may also slide on cells at most CAP_SLIDE above its cap.
+    slides: (P,) bool, the held object's points: they may also slide on what it stands on, cells at most
+    CAP_SLIDE above their cap.
     """
 
     model: RobotModel
@@ -49,7 +49,7 @@ class CheckModel:
     q_max: np.ndarray
     v_max: np.ndarray
     a_max: np.ndarray
-    standing: float = -np.inf
+    slides: np.ndarray | None = None
 
 
 def hermite(traj: Trajectory, s: np.ndarray, which: str = "qva") -> tuple[np.ndarray, ...]:
@@ -128,7 +128,8 @@ def _clearance(traj: Trajectory, cm: CheckModel, failures: list[str]) -> float:
     hm = cm.height
     iy, ix, inside = hm.index(pos[..., :2])
     floor = np.where(inside, hm.z[iy, ix], FLOOR_Z)
-    capped = inside & (cm.cleared[iy, ix] | ((cm.caps < cm.standing) & (floor <= cm.caps + CAP_SLIDE)))
+    slides = cm.slides if cm.slides is not None else np.zeros(len(cm.caps), dtype=bool)
+    capped = inside & (cm.cleared[iy, ix] | (slides & (floor <= cm.caps + CAP_SLIDE)))
     floor = np.where(capped, np.minimum(floor, cm.caps), floor)
     height_gap = pos[..., 2] - floor
     worst = float(np.min(height_gap))

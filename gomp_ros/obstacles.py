@@ -371,7 +371,7 @@ def _window(mask: np.ndarray, grow: int) -> tuple[slice, slice] | None:
 def build_obstacles(base: HeightMap, region: np.ndarray, grasp: np.ndarray, caps: np.ndarray,
                     boxes: np.ndarray, clearance: float, pick_radius: float,
                     envelope: Envelope | None = None, sphere_reach: float = 0.0,
-                    robot_clearance: float | None = None) -> ObstacleModel:
+                    robot_clearance: float | None = None, slides: np.ndarray | None = None) -> ObstacleModel:
     """The obstacle model for a candidate whose TCP pose at the pick is ``grasp`` (4, 4).
 
     base, region: the map without the picked object and its cells (``without_picked``).
@@ -381,14 +381,15 @@ def build_obstacles(base: HeightMap, region: np.ndarray, grasp: np.ndarray, caps
     envelope: ``scene_envelope`` of the raw map ``base`` was made from, with the same clearance: only the
     window around the grasp zone and the picked object is computed here, the rest is taken from it (the
     result is the same as without it). sphere_reach: m, the robot's fine spheres' radius with their
-    clearance ``robot_clearance`` (0: no sphere field; the envelope's must be for the same reach).
+    clearance ``robot_clearance`` (0: no sphere field; the envelope's must be for the same reach). slides:
+    (P,) bool, the points of the held object (they may slide on what it stands on).
     """
     zone = _disk(base, grasp[:2, 3], pick_radius)
     caps = np.asarray(caps, float)
     boxes = np.asarray(boxes, float).reshape(-1, 6)
     lowest = float(base.z[region].min()) if region.any() else float(base.z.min())  # the picked object's floor
     if envelope is None:
-        maps, guides, dists, tops = _envelope_maps(base, region, zone, caps, clearance, lowest)
+        maps, guides, dists, tops = _envelope_maps(base, region, zone, caps, clearance, lowest, slides)
         field = sphere_field(base.z, sphere_reach, base.cell)[None] if sphere_reach > 0 else None
         return ObstacleModel(origin=base.origin, cell=base.cell, req=maps, guide=guides, boxes=boxes,
                              clearance=clearance, ground=base.z, tops=block_tops(base.z), cliff_dist=dists,
@@ -405,7 +406,7 @@ def build_obstacles(base: HeightMap, region: np.ndarray, grasp: np.ndarray, caps
         crop = _grow(inner, max(_support(base.cell), _field_support(sphere_reach, base.cell)), base.shape)
         inside = tuple(slice(i.start - c.start, i.stop - c.start) for i, c in zip(inner, crop, strict=True))
         z_maps, z_guides, z_dists, z_cliffs = _envelope_maps(base.crop(crop), region[crop], zone[crop], caps,
-                                                             clearance, lowest)
+                                                             clearance, lowest, slides)
         maps, guides, dists, cliffs = (a[(slice(None), *inside)] for a in (z_maps, z_guides, z_dists, z_cliffs))
         if sphere_reach > 0:
             field = sphere_field(base.z[crop], sphere_reach, base.cell)[(None, *inside)]
@@ -418,25 +419,28 @@ def build_obstacles(base: HeightMap, region: np.ndarray, grasp: np.ndarray, caps
 
 
 def _envelope_maps(base: HeightMap, region: np.ndarray, zone: np.ndarray, caps: np.ndarray, clearance: float,
-                   lowest: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                   lowest: float, slides: np.ndarray | None = None
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Per collision point, the required-height map, its guide and its cliffs (distance, height) over ``base``
-    (see ObstacleModel); lowest: m, the floor the picked object stands on."""
+    (see ObstacleModel); lowest: m, the floor the picked object stands on; slides: (P,) bool, the held
+    object's points."""
     far = base.dilated(DILATE_FAR).z
     near = base.dilated(DILATE_NEAR).z
     env = HeightMap(base.origin, base.cell, np.where(zone, near, far), base.observed).smoothed(SMOOTH).z
     env = env + clearance
-    # points at the same height (the held object's bottom and its corners) have the same maps
-    levels, point_level = np.unique(caps, return_inverse=True)
+    # points at the same height that slide alike (the held object's bottom and its corners) have the same maps
+    keys = np.column_stack([caps, slides]) if slides is not None else np.column_stack([caps, np.zeros(len(caps))])
+    levels, point_level = np.unique(keys, axis=0, return_inverse=True)
     maps = np.empty((len(levels), *env.shape))
     dists, tops = np.zeros_like(maps), np.zeros_like(maps)
-    for k, cap in enumerate(levels):
+    for k, (cap, slide) in enumerate(levels):
+        # the held object may slide on what it stands on (cells no higher than its bottom and the map's noise),
+        # not into anything higher
+        free = region | (zone & (base.z <= cap + (CAP_SLIDE if slide else 0.0)))
         if cap < lowest:
-            # below the floor it stands on (the held object's bottom): it may slide on that floor (cells no
-            # higher than it stands, and the map's noise), not into anything higher; the edge of its free
-            # cells is a cliff, which it must not cut between waypoints: they shrink by a cell
-            free = ndimage.binary_erosion(region | (zone & (base.z <= cap + CAP_SLIDE)), iterations=1)
-        else:
-            free = region | (zone & (base.z <= cap))
+            # below the floor it stands on (the held object's bottom): the edge of its free cells is a cliff,
+            # which it must not cut between waypoints: they shrink by a cell
+            free = ndimage.binary_erosion(free, iterations=1)
         lowered = free & (env > cap)
         maps[k] = np.where(lowered, cap, env)
         # over the lowered cells: how far the nearest cell is where the requirement steps up, and how high

@@ -515,10 +515,11 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     extent = float(np.clip(grasp[2, 3] - floor, 0.0, cfg.object_extent))
     footprint = () if NO_CORNERS else object_footprint(raw, region, grasp, cfg.gripper_half_width - JAW_MARGIN)
     caps = nominal_points(ctx, grasp, extent, footprint)[:, 2] - CAP_MARGIN
+    slides = np.arange(len(caps)) >= len(ctx.gripper_points)  # the held object's points
     obstacles = build_obstacles(base_map, region, grasp, caps, cfg.boxes, cfg.clearance,
                                 pick_radius=cfg.gripper_half_width + 0.03, envelope=_envelope(ctx, raw),
                                 sphere_reach=ctx.arm.fine_reach(cfg.robot_clearance),
-                                robot_clearance=cfg.robot_clearance)
+                                robot_clearance=cfg.robot_clearance, slides=slides)
     q_start, q_goal, th, ph, status, msg = choose_endpoints(ctx, start, goal, obstacles, extent, footprint)
     if q_start is None or q_goal is None:
         return done(status, msg)
@@ -545,7 +546,7 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
             f"no feasible trajectory up to {max(h for h, _ in tried) * cfg.t_step:.2f} s"
         return done(status, why, horizons=tried, stats=search.stats)
     cm = CheckModel(model, base_map.dilated(CHECK_DILATE), region, caps - 0.001, cfg.boxes, (), start, goal,
-                    q_min, q_max, cfg.v_max, cfg.a_max, float(grasp[2, 3]) - extent)
+                    q_min, q_max, cfg.v_max, cfg.a_max, slides)
     checked: dict[int, tuple[Trajectory, CheckReport]] = {}
 
     def passes(r: SQPResult) -> bool:
