@@ -70,10 +70,8 @@ class ArmModel:
         """The rows at waypoints q (M, n) against ``obstacles`` (its ground map, block tops, boxes, clearance)."""
         q = np.ascontiguousarray(q, dtype=float).reshape(-1, self.n)
         m, b = len(q), self.n_balls
-        ground, tops, block, field_own, field_shared = obstacles.ground_map()
         clearance = obstacles.sphere_clearance
-        if field_own.size and abs(obstacles.sphere_reach - self.fine_reach(clearance)) > 1e-12:
-            raise ValueError("the obstacle model's sphere field is not for this model's fine spheres")
+        ground, tops, block, field_own, field_shared = obstacles.ground_map(self.fine_reach(clearance))
         lower = np.empty((m, b))
         centres = np.empty((m, b, 3))
         which = np.empty((m, b), dtype=np.int64)

@@ -28,7 +28,7 @@ PLANNED_LINKS = ARM_LINKS[1:]
 GRIPPER = "gripper"  # the label of the gripper's spheres
 TCP_FRAME = "tcp"
 DELTA = 0.007  # m, radius of the fine spheres: every point of the surface within it of a fine centre
-ARM_BALL_RADIUS = 0.065  # m, largest coarse ball of an arm link
+ARM_BALL_RADIUS = 0.1  # m, largest coarse ball of an arm link
 GRIPPER_BALL_RADIUS = 0.05  # m, largest coarse ball of the gripper (it is nearest the bin's contents)
 GROUP_RADIUS = 0.02  # m, largest group of fine spheres within a ball
 DATA_DIR = Path(__file__).resolve().parent / "data"
@@ -43,8 +43,9 @@ class SphereModel:
     frames, labels: (B,) the frame each ball is fixed to and what it covers (a link name or ``"gripper"``).
     centres (B, 3) m in those frames, radii (B,) m. Ball b holds the groups ``group_start[b]:group_start[b + 1]``
     (group_centres (G, 3), group_radii (G,), in ball b's frame); group g holds the fine spheres
-    ``fine[fine_start[g]:fine_start[g + 1]]`` (F, 3), every one of radius ``delta`` m. Each level lies whole in
-    the one above it.
+    ``fine[fine_start[g]:fine_start[g + 1]]`` (F, 3), every one of radius ``delta`` m. Every fine sphere lies
+    whole in its group and in its ball (a group, the enclosing ball of some of a ball's fine spheres, may stick
+    out of that ball).
     """
 
     frames: tuple[str, ...]

@@ -492,7 +492,7 @@ def arm_rows(q: np.ndarray, col: np.ndarray, parent: np.ndarray, coeffs: np.ndar
                         best_p[0], best_p[1] = _apply(f, fine_pt, which, 0), _apply(f, fine_pt, which, 1)
                         best_p[2] = _apply(f, fine_pt, which, 2)
                 # groups by their bound, highest first: once a group's bound is below the worst found, so are the
-                # rest (every sphere of a group lies in it, and the group in the ball); the map's and the boxes'
+                # rest (every sphere of a group lies in it); the map's and the boxes'
                 # bounds apart, so a group near one does not pay for the other
                 for gi in range(g0, g1 if map_near or box_near else g0):
                     gx, gy, gz = _apply(f, group_pt, gi, 0), _apply(f, group_pt, gi, 1), _apply(f, group_pt, gi, 2)
@@ -519,8 +519,9 @@ def arm_rows(q: np.ndarray, col: np.ndarray, parent: np.ndarray, coeffs: np.ndar
                         px, py, pz = _apply(f, fine_pt, fi, 0), _apply(f, fine_pt, fi, 1), _apply(f, fine_pt, fi, 2)
                         # the field bounds a sphere anywhere in its cell; only one that could be the worst is
                         # taken exactly against the columns
+                        # (off the map the field is no bound: the map's edge cells may be within reach)
                         if test_map and _field(px, py, field_own, field_shared, has_shared, w0, w1, ox, oy, cell,
-                                               ny, nx, floor_z + fine_r, max_slope, g) - pz > best:
+                                               ny, nx, highest + fine_r, max_slope, g) - pz > best:
                             v = _columns(px, py, fine_r, z, ox, oy, cell, floor_z, max_slope, g) - pz
                             if v > best:
                                 best, kind, which = v, 0, fi
@@ -577,7 +578,7 @@ def _highest_near(x: float, y: float, radius: float, z: np.ndarray, ox: float, o
 @numba.njit(cache=True, nogil=True)
 def surface_hits(world: np.ndarray, steps: np.ndarray, centres: np.ndarray, radii: np.ndarray, start: np.ndarray,
                  pts: np.ndarray, z: np.ndarray, ox: float, oy: float, cell: float, reach_tops: np.ndarray,
-                 block: int, floor_z: float, delta: float, tol: float) -> tuple[int, float, int]:
+                 block: int, reach_blocks: int, floor_z: float, delta: float, tol: float) -> tuple[int, float, int]:
     """``robotcheck``'s height-map test of one body: at each pose world[s] (S, 4, 4) of the steps, the groups
     (centres (G, 3), radii (G,), samples pts[start[g]:start[g + 1]] (N, 3), all in the body's frame) whose
     sphere reaches below the blocks near them (reach_tops (by, bx), block cells each) have every sample
@@ -597,8 +598,9 @@ def surface_hits(world: np.ndarray, steps: np.ndarray, centres: np.ndarray, radi
             jx = int(math.floor((cx - ox) / cell + 0.5)) // block
             jy = int(math.floor((cy - oy) / cell + 0.5)) // block
             top = floor_z
-            if 0 <= jx < bx and 0 <= jy < by:
-                top = max(top, reach_tops[jy, jx])
+            # (a block off the map but within reach of it: the nearest map block's bound holds its cells too)
+            if -reach_blocks <= jx < bx + reach_blocks and -reach_blocks <= jy < by + reach_blocks:
+                top = max(top, reach_tops[min(max(jy, 0), by - 1), min(max(jx, 0), bx - 1)])
             if cz - radii[g] - delta >= top + 1e-12:
                 continue
             for k in range(start[g], start[g + 1]):
@@ -608,6 +610,50 @@ def surface_hits(world: np.ndarray, steps: np.ndarray, centres: np.ndarray, radi
                 tested += 1
                 depth = _highest_near(px, py, delta, z, ox, oy, cell, floor_z) - tol - (pz - delta)
                 worst = max(worst, depth)
+        if worst > 0.0:
+            return s, worst, tested
+    return -1, 0.0, tested
+
+
+@numba.njit(cache=True, nogil=True)
+def held_hits(world: np.ndarray, steps: np.ndarray, pts: np.ndarray, z: np.ndarray, ox: float, oy: float,
+              cell: float, cleared: np.ndarray, slide: float, floor_z: float, delta: float,
+              tol: float) -> tuple[int, float, int]:
+    """``robotcheck``'s height-map test of the held object's box (samples pts (N, 3) in the TCP frame, whose
+    poses world (S, 4, 4) start where it lies, at world[0]): ``surface_hits`` for each sample, except that
+    over its own cells (``cleared`` (ny, nx), and cells no more than ``slide`` above where the sample
+    started: what it stands on) a sample may stay as low as it started; samples that start inside the map
+    (the box bounds the sensed object, which cannot be in what it touches) are left out. Returns (the first
+    of the steps with a failing sample or -1, how deep, m; how many samples were tested)."""
+    ny, nx = z.shape
+    n = pts.shape[0]
+    start = np.empty(n)
+    keep = np.zeros(n, dtype=np.bool_)
+    f = world[0]
+    for k in range(n):
+        px = f[0, 0] * pts[k, 0] + f[0, 1] * pts[k, 1] + f[0, 2] * pts[k, 2] + f[0, 3]
+        py = f[1, 0] * pts[k, 0] + f[1, 1] * pts[k, 1] + f[1, 2] * pts[k, 2] + f[1, 3]
+        pz = f[2, 0] * pts[k, 0] + f[2, 1] * pts[k, 1] + f[2, 2] * pts[k, 2] + f[2, 3]
+        start[k] = pz
+        ix, iy = int(np.rint((px - ox) / cell)), int(np.rint((py - oy) / cell))
+        own = 0 <= ix < nx and 0 <= iy < ny and (cleared[iy, ix] or z[iy, ix] <= pz + slide)
+        keep[k] = own or pz - delta >= _highest_near(px, py, delta, z, ox, oy, cell, floor_z) - tol
+    tested = 0
+    for s in steps:
+        f = world[s]
+        worst = 0.0
+        for k in range(n):
+            if not keep[k]:
+                continue
+            px = f[0, 0] * pts[k, 0] + f[0, 1] * pts[k, 1] + f[0, 2] * pts[k, 2] + f[0, 3]
+            py = f[1, 0] * pts[k, 0] + f[1, 1] * pts[k, 1] + f[1, 2] * pts[k, 2] + f[1, 3]
+            pz = f[2, 0] * pts[k, 0] + f[2, 1] * pts[k, 1] + f[2, 2] * pts[k, 2] + f[2, 3]
+            tested += 1
+            floor = _highest_near(px, py, delta, z, ox, oy, cell, floor_z) - tol
+            ix, iy = int(np.rint((px - ox) / cell)), int(np.rint((py - oy) / cell))
+            if 0 <= ix < nx and 0 <= iy < ny and (cleared[iy, ix] or z[iy, ix] <= start[k] + slide):
+                floor = min(floor, start[k] - delta - 0.001)
+            worst = max(worst, floor - (pz - delta))
         if worst > 0.0:
             return s, worst, tested
     return -1, 0.0, tested

@@ -128,12 +128,15 @@ class ObstacleModel:
         """m, the clearance the robot's spheres keep."""
         return self.clearance if self.robot_clearance is None else self.robot_clearance
 
-    def ground_map(self) -> tuple[np.ndarray, np.ndarray, int, np.ndarray, np.ndarray]:
+    def ground_map(self, reach: float) -> tuple[np.ndarray, np.ndarray, int, np.ndarray, np.ndarray]:
         """(ground (ny, nx) m, tops (TOP_LEVELS, by, bx) m, block cells, the fine spheres' field: own
-        (1, wy, wx), shared (ny, nx) or a stand-in) for the robot's spheres; a single table-level cell when the
-        model has no ground map."""
+        (1, wy, wx), shared (ny, nx) or a stand-in) for the robot's spheres whose fine spheres have ``reach``
+        (their radius with the clearance); without a ground map, a single table-level cell. ValueError when
+        the model's field is for another reach."""
         if self.ground is None or self.tops is None or self.sphere_own is None:
-            return _TABLE, _TABLE_TOPS, 1, _TABLE[None] + self.sphere_reach, _NO_MAP
+            return _TABLE, _TABLE_TOPS, 1, np.full((1, 1, 1), FLOOR_Z + reach), _NO_MAP
+        if abs(self.sphere_reach - reach) > 1e-12:
+            raise ValueError(f"the obstacle model's sphere field is for a reach of {self.sphere_reach} m, not {reach}")
         return self.ground, self.tops, BLOCK, self.sphere_own, \
             self.sphere_shared if self.sphere_shared is not None else _NO_MAP
 
@@ -192,7 +195,7 @@ class ObstacleModel:
         k = np.broadcast_to(np.arange(p), (m, p))
         jx, jy = np.clip(ix, 1, wx - 2), np.clip(iy, 1, wy - 2)
         d = self.cliff_dist[k, jy, jx]
-        use = inside & (d > 0) & (pos[..., 2] < self.cliff_top[k, jy, jx] - CLIFF_TOL)
+        use = inside & (d > 0) & (pos[..., 2] < self.cliff_top[k, jy, jx] - CLIFF_TOL)  # over its free cells
         if not use.any():
             return use, coef, lower
         gx = (self.cliff_dist[k, jy, jx + 1] - self.cliff_dist[k, jy, jx - 1]) / (2 * self.cell)
@@ -432,7 +435,7 @@ def _envelope_maps(base: HeightMap, region: np.ndarray, zone: np.ndarray, caps: 
     keys = np.column_stack([caps, slides]) if slides is not None else np.column_stack([caps, np.zeros(len(caps))])
     levels, point_level = np.unique(keys, axis=0, return_inverse=True)
     maps = np.empty((len(levels), *env.shape))
-    dists, tops = np.zeros_like(maps), np.zeros_like(maps)
+    dists, tops = np.zeros_like(maps), np.full_like(maps, -np.inf)
     for k, (cap, slide) in enumerate(levels):
         # the held object may slide on what it stands on (cells no higher than its bottom and the map's noise),
         # not into anything higher
@@ -446,9 +449,11 @@ def _envelope_maps(base: HeightMap, region: np.ndarray, zone: np.ndarray, caps: 
         # over the lowered cells: how far the nearest cell is where the requirement steps up, and how high
         step = ~lowered & (env > cap + CLIFF_TOL)
         if lowered.any() and step.any():
+            # the distance everywhere off the steps (its gradient at the rim of the lowered cells is then the
+            # true one), the step's height only over the lowered cells (where rows apply)
             dist, (sy, sx) = ndimage.distance_transform_edt(~step, return_indices=True)
-            dists[k] = np.where(lowered, dist * base.cell, 0.0)
-            tops[k] = np.where(lowered, env[sy, sx], 0.0)
+            dists[k] = dist * base.cell
+            tops[k] = np.where(lowered, env[sy, sx], -np.inf)
     guides = box_mean(maps, 2 * EDGE, base.cell)  # each level's guide, all in one filter call
     lv = point_level.ravel()
     return maps[lv], guides[lv], dists[lv], tops[lv]

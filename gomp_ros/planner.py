@@ -41,7 +41,7 @@ from gomp_ros.timeopt import (
 log = logging.getLogger(__name__)
 
 JAW_MARGIN = 0.003  # m, the picked object ends at least this far inside the jaws
-CAP_MARGIN = 0.002  # m, how far below its nominal start height a point in the picked cells may go
+CAP_MARGIN = 0.002  # m, how far below its nominal start height a gripper point in the picked cells may go
 SAFE_MARGIN = 0.03  # m, baseline lift above everything plus the held object
 GRASP_SAMPLES = 5
 PLACE_SAMPLES = 12
@@ -370,10 +370,10 @@ def _goal_arm(ctx: PlannerContext, goal: PoseSet, obstacles: ObstacleModel) -> n
 
 def object_footprint(raw: HeightMap, region: np.ndarray, grasp: np.ndarray, jaw: float
                      ) -> tuple[tuple[float, float], ...]:
-    """The picked object's bottom corners as (x, y) m offsets in the base frame from the TCP of the grasp
-    (4, 4): of its cells (``region``), the farthest in each of the four diagonal directions of the grasp axis
-    and its normal (horizontal), no farther than ``jaw`` m across the jaws. None for a grasp whose axis is
-    not near horizontal or an empty region."""
+    """The picked object's bottom outline as (x, y) m offsets in the base frame from the TCP of the grasp
+    (4, 4): of its top face's cells, the farthest in each of the eight directions of the grasp axis and its
+    normal (horizontal) and their diagonals (its corners and its sides' middles), no farther than ``jaw`` m
+    across the jaws. None for a grasp whose axis is not near horizontal or an empty region."""
     axis = grasp[:2, 0]
     norm = float(np.hypot(axis[0], axis[1]))
     ys, xs = np.nonzero(_top_face(raw, region))
@@ -384,7 +384,7 @@ def object_footprint(raw: HeightMap, region: np.ndarray, grasp: np.ndarray, jaw:
     dy = raw.origin[1] + ys * raw.cell - grasp[1, 3]
     u, w = dx * a[0] + dy * a[1], -dx * a[1] + dy * a[0]
     out: list[tuple[float, float]] = []
-    for su, sw in ((1, 1), (1, -1), (-1, -1), (-1, 1)):
+    for su, sw in ((1, 1), (1, 0), (1, -1), (0, -1), (-1, -1), (-1, 0), (-1, 1), (0, 1)):
         k = int(np.argmax(su * u + sw * w))
         uk = min(max(float(u[k]), -jaw), jaw)
         corner = (uk * a[0] - float(w[k]) * a[1], uk * a[1] + float(w[k]) * a[0])
@@ -404,7 +404,8 @@ def _top_face(raw: HeightMap, region: np.ndarray) -> np.ndarray:
 def held_object(raw: HeightMap, region: np.ndarray, grasp: np.ndarray, jaw: float, extent: float,
                 tcp_start: np.ndarray) -> HeldObject | None:
     """The held object as a box fixed to the TCP, from its sensed top face at the grasp (4, 4): across the
-    grasp axis (horizontal) and along its normal the extent of the face's cells and half a cell (at most
+    grasp axis (horizontal) and along its normal the extent of the face's cell centres (max-pooled cells at
+    its edges hold its top wherever it covers them: the centres are within half a cell of its sides; at most
     ``jaw`` m either way across the jaws), from ``extent`` m below the TCP up to the face's highest cell;
     placed in the TCP frame of the motion's start tcp_start (4, 4). None when nothing is held or sensed, or
     the grasp axis is not near horizontal."""
@@ -418,10 +419,9 @@ def held_object(raw: HeightMap, region: np.ndarray, grasp: np.ndarray, jaw: floa
     b = np.array([-a[1], a[0], 0.0])
     dx = raw.origin[0] + xs * raw.cell - grasp[0, 3]
     dy = raw.origin[1] + ys * raw.cell - grasp[1, 3]
-    half = raw.cell / 2
     u, w = dx * a[0] + dy * a[1], dx * b[0] + dy * b[1]
-    u_lo, u_hi = max(float(u.min()) - half, -jaw), min(float(u.max()) + half, jaw)
-    w_lo, w_hi = float(w.min()) - half, float(w.max()) + half
+    u_lo, u_hi = max(float(u.min()), -jaw), min(float(u.max()), jaw)
+    w_lo, w_hi = float(w.min()), float(w.max())
     bottom = float(grasp[2, 3]) - extent
     top = max(float(raw.z[face].max()), bottom + raw.cell)
     centre = grasp[:3, 3] + (u_lo + u_hi) / 2 * a + (w_lo + w_hi) / 2 * b
@@ -514,8 +514,9 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     # the picked object rests on what is under it: it cannot hang lower than that at the pick
     extent = float(np.clip(grasp[2, 3] - floor, 0.0, cfg.object_extent))
     footprint = () if NO_CORNERS else object_footprint(raw, region, grasp, cfg.gripper_half_width - JAW_MARGIN)
-    caps = nominal_points(ctx, grasp, extent, footprint)[:, 2] - CAP_MARGIN
-    slides = np.arange(len(caps)) >= len(ctx.gripper_points)  # the held object's points
+    slides = np.arange(len(ctx.points_holding(grasp, extent, footprint))) >= len(ctx.gripper_points)  # held
+    # the held object rests on what is under it: its points may not go below where they start
+    caps = nominal_points(ctx, grasp, extent, footprint)[:, 2] - np.where(slides, 0.0, CAP_MARGIN)
     obstacles = build_obstacles(base_map, region, grasp, caps, cfg.boxes, cfg.clearance,
                                 pick_radius=cfg.gripper_half_width + 0.03, envelope=_envelope(ctx, raw),
                                 sphere_reach=ctx.arm.fine_reach(cfg.robot_clearance),
@@ -525,7 +526,8 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
         return done(status, msg)
     q_min, q_max = ctx.q_limits
     problem = MotionProblem(model, obstacles, ctx.gripper_points, start, goal, cfg.v_max, cfg.a_max, cfg.t_step,
-                            q_min, q_max, cfg.qp_solver, extent, footprint, partial(project_ends, ctx), ctx.arm)
+                            q_min, q_max, cfg.qp_solver, extent, partial(project_ends, ctx), ctx.arm,
+                            object_footprint=footprint)
     q_lift, q_over, lift, lower = _vias(ctx, raw, q_start, q_goal)
 
     def guess() -> list[np.ndarray]:
@@ -557,7 +559,7 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
         report = check_trajectory(t, dataclasses.replace(cm, points=problem.points_for(t.q[0])))
         if report.ok and t.duration <= beat + 1e-9:
             held = held_object(raw, region, grasp, cfg.gripper_half_width - JAW_MARGIN, extent, model.fk(t.q[0]))
-            robot = check_robot(t, ctx.geometry, model, Scene(base_map, cfg.boxes, held))
+            robot = check_robot(t, ctx.geometry, model, Scene(base_map, cfg.boxes, held, region))
             report = dataclasses.replace(report, ok=robot.ok, failures=report.failures + robot.failures,
                                          robot_checked=True)
         checked[id(r)] = t, report
@@ -613,5 +615,5 @@ def warm_up(ctx: PlannerContext) -> None:
         plan_candidate(ctx, table, 0, grasp, place, time.monotonic() + 1.0)
     except Exception as exc:  # a warm-up must never keep a worker from starting
         log.debug("warm-up plan failed: %s", exc)
-    for key in ("warm", "envelope", "lifted"):
+    for key in ("warm", "envelope", "lifted", "goal_arm"):
         ctx.cache.pop(key, None)

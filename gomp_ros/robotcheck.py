@@ -15,9 +15,10 @@ held object's box, each at the controller's interpolation (``check.hermite``, SU
   that penetrates the map passes (a surface nearer than SAMPLE_DELTA may fail). Samples are grouped, and a
   group whose bounding sphere is above the highest cells under it is skipped.
 
-The held object's box is tested against the table and the boxes; against the height map its bottom's centre
-and corners are, by the point check (``check.py``): the map cannot see where an object ends beside what it
-touches (its shadow there looks like more of it), and it starts in contact with what it stands on.
+The held object starts where it lies, in contact with what it stands on: over its own (cleared) cells and
+cells no higher than where a sample starts (``obstacles.CAP_SLIDE`` of noise) a sample may stay as low as it
+starts; samples of its box that the map already holds at the grasp (the box is a bound of the sensed object)
+are left out.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ import numpy as np
 from gomp_ros.collision import ARM_LINKS, GRIPPER, TCP_FRAME, coal_mesh, collision_meshes, gripper_triangles
 from gomp_ros.geometry import FloatArray
 from gomp_ros.heightmap import FLOOR_Z, HeightMap
-from gomp_ros.obstacles import block_tops
+from gomp_ros.obstacles import CAP_SLIDE, block_tops
 from gomp_ros.results import Trajectory
 from gomp_ros.robot import RobotModel
 from gomp_ros.spherefit import box_triangles, subdivide
@@ -129,11 +130,12 @@ def _box_body(name: str, frame: str, size: FloatArray, placement: FloatArray) ->
 @dataclass(frozen=True)
 class Scene:
     """What the robot is checked against: the raw height map without the picked object, the static boxes
-    (K, 6) (centre, size) and the held object (None: nothing held)."""
+    (K, 6) (centre, size), the held object (None: nothing held) and its cells at the grasp."""
 
     height: HeightMap
     boxes: FloatArray
     held: HeldObject | None = None
+    cleared: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -191,11 +193,11 @@ def check_robot(traj: Trajectory, geom: RobotGeometry, model: RobotModel, scene:
             if hit is not None:
                 failures.append(f"the {body.name} hits static box {k} (centre {_xyz(box[:3])}) at "
                                 f"t={times[hit]:.3f} s")
-        # the height map (the held object's bottom points are the point check's: the map cannot see where
-        # an object ends beside what it touches, its shadow there looks like more of it)
+        # the height map
         if body.name == HELD:
-            continue
-        found, n = _height_hit(body, world, hm, reach_tops)
+            found, n = _held_hit(body, world, hm, scene.cleared)
+        else:
+            found, n = _height_hit(body, world, hm, reach_tops)
         samples += n
         if found is not None:
             s, depth = found
@@ -222,6 +224,21 @@ def _first_box_hit(body: _Body, pose: FloatArray, near: np.ndarray, box: FloatAr
     return None
 
 
+def _held_hit(body: _Body, world: FloatArray, hm: HeightMap, cleared: np.ndarray | None
+              ) -> tuple[tuple[int, float] | None, int]:
+    """``_height_hit`` for the held object (``kernels.held_hits``): over its own cells (``cleared``) and what
+    it stands on it may stay where it starts; samples that start inside the map are not its surface."""
+    from gomp_ros.kernels import held_hits
+
+    _, _, _, pts = body.groups()
+    own = np.zeros(hm.shape, dtype=np.bool_) if cleared is None else np.ascontiguousarray(cleared, dtype=np.bool_)
+    steps = np.arange(len(world), dtype=np.int64)
+    s, depth, tested = held_hits(np.ascontiguousarray(world), steps, pts, np.ascontiguousarray(hm.z),
+                                 float(hm.origin[0]), float(hm.origin[1]), float(hm.cell), own, CAP_SLIDE, FLOOR_Z,
+                                 SAMPLE_DELTA, HEIGHT_TOL)
+    return ((int(s), float(depth)) if s >= 0 else None), int(tested)
+
+
 def _height_hit(body: _Body, world: FloatArray, hm: HeightMap, reach_tops: FloatArray
                 ) -> tuple[tuple[int, float] | None, int]:
     """The first sample time at which a surface sample of the body (frame poses world (S, 4, 4)) is inside
@@ -238,5 +255,6 @@ def _height_hit(body: _Body, world: FloatArray, hm: HeightMap, reach_tops: Float
     steps = np.nonzero(body_c[:, 2] - body.radius - SAMPLE_DELTA < high + 1e-12)[0]
     s, depth, tested = surface_hits(np.ascontiguousarray(world), steps.astype(np.int64), centres, radii, start,
                                     pts, np.ascontiguousarray(hm.z), float(hm.origin[0]), float(hm.origin[1]),
-                                    float(hm.cell), reach_tops, BLOCK, FLOOR_Z, SAMPLE_DELTA, HEIGHT_TOL)
+                                    float(hm.cell), reach_tops, BLOCK, REACH_BLOCKS, FLOOR_Z, SAMPLE_DELTA,
+                                    HEIGHT_TOL)
     return ((int(s), float(depth)) if s >= 0 else None), int(tested)

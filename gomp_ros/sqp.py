@@ -75,10 +75,10 @@ class MotionProblem:
     q_max: np.ndarray
     solver: str = "osqp"
     object_extent: float = 0.0
-    object_footprint: tuple[tuple[float, float], ...] = ()
     project: Callable[[np.ndarray, tuple[PoseSet, ...]], list[np.ndarray | None]] | None = None
     arm: ArmModel | None = None
     swept: bool = False
+    object_footprint: tuple[tuple[float, float], ...] = ()
 
     @property
     def n(self) -> int:

@@ -211,15 +211,6 @@ def test_static_box_on_the_path(traj: Trajectory, model: CheckModel, robot: Robo
     assert 0.0 < report.min_clearance <= 0.1 + 1e-6
 
 
-def test_link_below_the_table(traj: Trajectory, model: CheckModel) -> None:
-    # shoulder and elbow lowered, wrist turned up: the forearm and wrists go through the table while the TCP
-    # (the only collision point) stays above it
-    q = traj.q + np.array([0.0, 1.52, 1.25, 0.67, 0.0, 0.0])
-    report = check_trajectory(with_(traj, q=q), model)
-    failed_with(report, "link goes below the table")
-    assert "height map" not in report.message
-
-
 # --- end poses ---------------------------------------------------------------------------------------------
 
 

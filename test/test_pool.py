@@ -161,15 +161,20 @@ def test_short_deadline(pool: PlannerPool, scene: Scene) -> None:
     assert [c.status for c in again] == [Status.SUCCESS, Status.SUCCESS]
 
 
-def test_a_killed_worker_costs_its_candidate_only(pool: PlannerPool, scene: Scene,
-                                                 in_process: list[CandidateOutcome]) -> None:
+def test_a_killed_worker_costs_its_candidate_only(pool: PlannerPool, scene: Scene) -> None:
     before = pool.restarts
     victim = pool.worker_pids()[0]
-    # 8 candidates, the slowest first: the victim (worker 0, which takes candidate 0) is killed while on it
-    times = [c.planning_time for c in in_process]
-    order = sorted(range(len(scene.grasps)), key=lambda i: -times[i])
-    grasps = [scene.grasps[i] for i in order] * 2
-    killer = threading.Timer(0.4 * times[order[0]], os.kill, args=(victim, signal.SIGKILL))
+    # the victim (worker 0) is killed as soon as it holds a candidate: while more are pending than workers,
+    # it holds the one it plans and the next, so whatever the machine's speed it dies on a candidate
+    grasps = list(scene.grasps) * 2
+
+    def kill_when_busy() -> None:
+        end = time.monotonic() + 30.0
+        while not pool._workers[0].held and time.monotonic() < end:
+            time.sleep(0.005)
+        os.kill(victim, signal.SIGKILL)
+
+    killer = threading.Thread(target=kill_when_busy)
     killer.start()
     try:
         out = pool.plan(scene.raw, grasps, scene.place, deadline())

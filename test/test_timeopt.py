@@ -459,26 +459,31 @@ def test_adapt_shifts_joints_that_are_whole_turns_away():
 
 
 
-def test_the_arm_links_are_kept_above_the_table(ctx: PlannerContext) -> None:
-    """Reaching down with the forearm pointing past vertical: at both ends the wrist is 12 mm above the
-    table, half way it would be 12 mm below it on the straight joint path (what the QP's objective wants)."""
-    from gomp_ros.planner import TABLE_FRAMES
-    from gomp_ros.sqp import OBSTACLE_TOL, TABLE_CLEARANCE
+def test_the_arm_comes_out_of_the_table(ctx: PlannerContext) -> None:
+    """An initial guess that dips the wrist and the gripper's body into the table half way (through a via 32 cm
+    lower than both ends): with the robot's spheres as rows, the SQP's motion keeps every fine sphere of the
+    arm and the gripper the robot's clearance above the table (z = 0)."""
+    from gomp_ros.planner import nearest_branch
+    from gomp_ros.sqp import OBSTACLE_TOL
 
-    ends = []
-    for base, tilt in ((0.0, -0.35), (0.5, 0.35)):
-        fold = math.pi / 2 + tilt  # shoulder + elbow: the forearm's angle below the horizontal
-        ends.append(np.array([base, -0.755, fold + 0.755, -math.pi / 2 - fold, -1.57, 0.0]))
-    frames = [(f, (0.0, 0.0, 0.0)) for f in TABLE_FRAMES]
+    down = np.diag([1.0, -1.0, -1.0])  # TCP z (the approach) down
+    poses = []
+    for y, z in ((-0.25, 0.2), (0.0, -0.12), (0.25, 0.2)):
+        t = np.eye(4)
+        t[:3, :3], t[:3, 3] = down, (0.45, y, z)
+        poses.append(t)
+    ref = np.array([0.0, -1.2, 1.6, -1.97, -1.57, 0.0])
+    ends = [nearest_branch(ctx, poses[0], ref)[0]]
+    via = nearest_branch(ctx, poses[1], ends[0])[0]
+    ends.append(nearest_branch(ctx, poses[2], via)[0])
     base = free_problem(ctx, SQP_DT)
-    t0, t1 = ctx.model.fk(ends[0]), ctx.model.fk(ends[1])
-    problem = dataclasses.replace(base, start=PoseSet(t0[:3, :3], t0[:3, 3], 0, 0.5),
-                                  goal=PoseSet(t1[:3, :3], t1[:3, 3], 2, 0.5))
-    q0, v0 = smooth_path(ends, 150, SQP_DT)
-    lowest = {}
-    for links in ((), TABLE_FRAMES):
-        r = solve_horizon(dataclasses.replace(problem, links=links), 150, q0, v0)
-        assert r.feasible
-        lowest[links] = float(ctx.model.point_positions(r.q, frames)[..., 2].min())
-    assert lowest[()] < 0.0  # without the rows the wrist goes through the table
-    assert lowest[TABLE_FRAMES] >= TABLE_CLEARANCE - OBSTACLE_TOL
+    problem = dataclasses.replace(base, start=PoseSet(down, poses[0][:3, 3], 0, 0.5),
+                                  goal=PoseSet(down, poses[2][:3, 3], 2, 0.5), arm=ctx.arm)
+    assert ctx.arm.depth(np.array(ends), problem.obstacles).max() <= 0.0  # the ends are clear
+    q0, v0 = smooth_path([ends[0], via, ends[1]], 60, SQP_DT)
+    assert ctx.arm.depth(q0, problem.obstacles).max() > 0.05  # the guess is well into the table
+    r = solve_horizon(problem, 60, q0, v0)
+    assert r.feasible, r.status
+    spheres = ctx.arm.spheres
+    lowest = float(ctx.model.point_positions(r.q, spheres.fine_points())[..., 2].min()) - spheres.delta
+    assert lowest >= problem.obstacles.sphere_clearance - OBSTACLE_TOL

@@ -49,12 +49,32 @@ def _grown(box: Box, margin: float) -> Box:
     return Box(box.centre, (box.size[0] + 2 * margin, box.size[1] + 2 * margin, box.size[2]), box.yaw)
 
 
+def _against_walls(spec: SceneSpec, pick: Bin, short: float, long: float, rng: np.random.Generator
+                   ) -> tuple[float, float, float]:
+    """A pose (bin-frame x, y and world yaw) for a box of sides (long, short) against one of the pick bin's
+    inner walls, or two of them (a corner) half the time, turned with the bin, ``spec.wall_contact`` m off."""
+    ix, iy = pick.inner_size
+    quarter = bool(rng.integers(0, 2))  # the long side along the bin's y instead of its x
+    sx, sy = (short, long) if quarter else (long, short)
+    free_x = max(0.5 * (ix - sx) - spec.wall_contact, 0.0)
+    free_y = max(0.5 * (iy - sy) - spec.wall_contact, 0.0)
+    lx, ly = float(rng.uniform(-1.0, 1.0)) * free_x, float(rng.uniform(-1.0, 1.0)) * free_y
+    corner, x_wall = rng.random() < 0.5, rng.random() < 0.5
+    if corner or x_wall:
+        lx = free_x if rng.random() < 0.5 else -free_x
+    if corner or not x_wall:
+        ly = free_y if rng.random() < 0.5 else -free_y
+    return lx, ly, pick.yaw + (math.pi / 2 if quarter else 0.0) + (math.pi if rng.random() < 0.5 else 0.0)
+
+
 def _place_objects(spec: SceneSpec, pick: Bin, n: int, rng: np.random.Generator) -> tuple[Box, ...]:
-    """``n`` boxes on the bin floor, inside the walls and apart by ``spec.object_gap``, random yaw."""
+    """``n`` boxes on the bin floor, inside the walls and apart by ``spec.object_gap``, random yaw; a fraction
+    ``spec.wall_objects`` of them against a wall or in a corner instead (``_against_walls``)."""
     gap = spec.object_gap
     inner = Box(
         (*pick.centre, 0.5), (pick.inner_size[0] - 2 * gap, pick.inner_size[1] - 2 * gap, 1.0), pick.yaw
     )
+    walls = Box((*pick.centre, 0.5), (pick.inner_size[0], pick.inner_size[1], 1.0), pick.yaw)
     for _ in range(_LAYOUT_ATTEMPTS):
         placed: list[Box] = []
         for _ in range(n):
@@ -64,13 +84,17 @@ def _place_objects(spec: SceneSpec, pick: Bin, n: int, rng: np.random.Generator)
                     rng, (max(short, spec.object_long_side[0]), max(short, spec.object_long_side[1]))
                 )
                 height = _uniform(rng, spec.object_height)
-                yaw = float(rng.uniform(-math.pi, math.pi))
-                # The box's own x is its long side, so the grasp axis is its y.
-                lx, ly = rng.uniform(-0.5, 0.5, size=2) * np.array(inner.size[:2])
+                against = rng.random() < spec.wall_objects
+                if against:
+                    lx, ly, yaw = _against_walls(spec, pick, short, long, rng)
+                else:
+                    yaw = float(rng.uniform(-math.pi, math.pi))
+                    # The box's own x is its long side, so the grasp axis is its y.
+                    lx, ly = rng.uniform(-0.5, 0.5, size=2) * np.array(inner.size[:2])
                 c, s = math.cos(pick.yaw), math.sin(pick.yaw)
                 cx, cy = pick.centre[0] + c * lx - s * ly, pick.centre[1] + s * lx + c * ly
                 box = Box((cx, cy, pick.floor_top + 0.5 * height), (long, short, height), yaw)
-                if not inner.covers(*box.footprint().T).all():
+                if not (walls if against else inner).covers(*box.footprint().T).all():
                     continue
                 grown = _grown(box, 0.5 * gap).footprint()
                 if any(_overlap(grown, _grown(o, 0.5 * gap).footprint()) for o in placed):

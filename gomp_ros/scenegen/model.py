@@ -96,6 +96,8 @@ class SceneSpec:
     object_long_side: Range = (0.03, 0.10)  # sampled at least as long as the short side
     object_height: Range = (0.02, 0.12)
     object_gap: float = 0.015  # min clearance between objects and to the inner walls
+    wall_objects: float = 0.0  # fraction of the objects placed against a wall (half of them in a corner)
+    wall_contact: float = 0.001  # m between such an object and the wall(s) it is against
     # camera (pinhole, principal point at the image centre)
     camera_height: Range = (0.6, 0.9)  # optical centre above the table
     camera_tilt: Range = (0.0, 0.0)  # optical axis from straight down, towards a random azimuth
@@ -150,6 +152,8 @@ class SceneSpec:
             raise SceneError(f"SceneSpec.grasp_frame must be one of {get_args(GraspFrame)}")
         if self.object_short_side[1] > self.max_grasp_width:
             raise SceneError("SceneSpec.object_short_side must not exceed max_grasp_width")
+        if not (0.0 <= self.wall_objects <= 1.0 and self.wall_contact >= 0.0):
+            raise SceneError("SceneSpec.wall_objects must be in [0, 1] and wall_contact >= 0")
         if not (0.0 <= self.dropout < 1.0 and self.depth_noise >= 0.0):
             raise SceneError("SceneSpec.dropout must be in [0, 1) and depth_noise >= 0")
         if max(abs(self.camera_tilt[0]), abs(self.camera_tilt[1])) > math.radians(45):

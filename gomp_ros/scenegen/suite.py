@@ -14,7 +14,8 @@ _UR_DEFAULT_ACC = (1.4,) * 6  # rad/s^2
 
 def scene_suite() -> tuple[SceneSpec, ...]:
     """Varied specs: bin positions, 8-28 candidates, both depth encodings, tilted camera, camera-frame
-    grasps, different limits and rotation freedoms. Each spec's ``seed`` differs; names are unique."""
+    grasps, different limits and rotation freedoms, tall walls with objects against them and in corners. Each
+    spec's ``seed`` differs; names are unique."""
     return (
         SceneSpec(name="basic", seed=1, n_objects=(4, 4), n_candidates=(12, 12), camera_height=(0.7, 0.7)),
         SceneSpec(
@@ -84,5 +85,14 @@ def scene_suite() -> tuple[SceneSpec, ...]:
             n_objects=(5, 5),
             n_candidates=(14, 14),
             object_extent=0.12,
+        ),
+        SceneSpec(
+            name="tall_walls_against",
+            seed=8,
+            pick_bin_wall_height=(0.16, 0.20),
+            wall_objects=0.7,
+            n_objects=(5, 6),
+            n_candidates=(16, 20),
+            camera_height=(0.8, 0.85),
         ),
     )
