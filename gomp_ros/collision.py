@@ -133,13 +133,13 @@ def gripper_spheres(boxes: FloatArray, delta: float = DELTA) -> SphereModel | No
     boxes = np.asarray(boxes, dtype=float).reshape(-1, 6)
     models = []
     for box in boxes:
-        fine = _box_surface_grid(box[:3], box[3:], delta)
+        fine = box_surface_grid(box[:3], box[3:], delta)
         balls = cover(fine, delta, GRIPPER_BALL_RADIUS)
         models.append(_model(TCP_FRAME, GRIPPER, fine, balls, delta))
     return functools.reduce(lambda a, b: a + b, models) if models else None
 
 
-def _box_surface_grid(centre: FloatArray, size: FloatArray, delta: float) -> FloatArray:
+def box_surface_grid(centre: FloatArray, size: FloatArray, delta: float) -> FloatArray:
     """(N, 3) grids on the six faces of a box, spaced at most delta sqrt(2) (each point of a face within delta
     of a grid point), corners and edges included."""
     h = 0.5 * np.asarray(size, dtype=float)

@@ -72,8 +72,14 @@ def _plots(result, out: Path) -> list[Path]:
             paths.append(plot_horizons(replan.history, cfg.v_max, cfg.a_max, out / "trajectory.png",
                                        f"candidate {k}: feasible horizons of the search, shortest last"))
     statuses = [Status(int(c.status)) for c in result.candidates]
+    arm = None
+    if len(q):
+        spheres = ctx.arm.spheres
+        balls = list(zip(spheres.frames, (tuple(c) for c in spheres.centres), strict=True))
+        arm = (ctx.model.point_positions(q[:1], balls)[0], spheres.radii)
     paths.append(plot_top_view(hmap, grasps, statuses, k, tcp, cfg.boxes, out / "top_view.png",
-                               "height map from the depth image, candidates (green: planned), TCP path"))
+                               "height map from the depth image, candidates (green: planned), TCP path, "
+                               "the arm at the pick", arm))
     return paths
 
 

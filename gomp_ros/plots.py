@@ -52,9 +52,12 @@ def plot_horizons(history: Sequence[Trajectory], v_max: np.ndarray, a_max: np.nd
 
 
 def plot_top_view(hmap: HeightMap, grasps: Sequence[np.ndarray | None], statuses: Sequence[Status], chosen: int,
-                  tcp_path: np.ndarray | None, boxes: np.ndarray, path: Path, title: str = "") -> Path:
+                  tcp_path: np.ndarray | None, boxes: np.ndarray, path: Path, title: str = "",
+                  arm: tuple[np.ndarray, np.ndarray] | None = None) -> Path:
     """The height map from above (colour = height), every candidate (a dot with its grasp axis, coloured by
-    status), the chosen one ringed, the chosen trajectory's TCP path, and the static boxes' outlines."""
+    status), the chosen one ringed, the chosen trajectory's TCP path, the static boxes' outlines and, when
+    given, the arm's footprint at the pick: arm = (centres (B, 3) m, radii (B,) m) of the robot's spheres
+    there."""
     ny, nx = hmap.shape
     x0, y0 = hmap.origin - hmap.cell / 2
     extent = (x0, x0 + nx * hmap.cell, y0, y0 + ny * hmap.cell)
@@ -74,6 +77,10 @@ def plot_top_view(hmap: HeightMap, grasps: Sequence[np.ndarray | None], statuses
     if tcp_path is not None:
         ax.plot(tcp_path[:, 0], tcp_path[:, 1], "-", c="tab:orange", lw=2, label="TCP path")
         ax.plot(tcp_path[-1, 0], tcp_path[-1, 1], "s", c="tab:orange", ms=7, label="place")
+    if arm is not None:
+        for k, (c, r) in enumerate(zip(*arm, strict=True)):
+            ax.add_patch(plt.Circle((c[0], c[1]), r, fc=(0.85, 0.85, 0.9, 0.25), ec=(0.9, 0.9, 0.95, 0.8), lw=0.8,
+                                    label="the robot at the pick (its spheres)" if k == 0 else None))
     for b in np.asarray(boxes).reshape(-1, 6):
         (cx, cy), (sx, sy) = b[:2], b[3:5]
         ax.add_patch(plt.Rectangle((cx - sx / 2, cy - sy / 2), sx, sy, fill=False, ec="tab:red", lw=1))

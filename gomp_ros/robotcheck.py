@@ -81,6 +81,15 @@ class _Body:
         self.centre = (lo + hi) / 2
         self.radius = float(np.sqrt(((self.corners - self.centre) ** 2).sum(axis=1).max()))
 
+    def box_samples(self) -> FloatArray:
+        """(N, 3) samples of a box body's surface in the body's frame, every point of it within SAMPLE_DELTA of
+        one (square grids on its faces)."""
+        from gomp_ros.collision import box_surface_grid
+
+        size = 2 * np.abs(np.linalg.inv(self.placement[:3, :3]) @ (self.corners[0] - self.placement[:3, 3]))
+        grid = box_surface_grid(np.zeros(3), size, SAMPLE_DELTA)
+        return np.ascontiguousarray(grid @ self.placement[:3, :3].T + self.placement[:3, 3])
+
     def groups(self) -> tuple[FloatArray, FloatArray, np.ndarray, FloatArray]:
         """The surface samples in groups, in the body's frame: centres (G, 3), radii (G,), start (G + 1,) and
         samples (N, 3) (group g's are samples[start[g]:start[g + 1]]); every point of the surface is within
@@ -230,9 +239,12 @@ def _held_hit(body: _Body, world: FloatArray, hm: HeightMap, cleared: np.ndarray
     it stands on it may stay where it starts; samples that start inside the map are not its surface."""
     from gomp_ros.kernels import held_hits
 
-    _, _, _, pts = body.groups()
+    pts = body.box_samples()
     own = np.zeros(hm.shape, dtype=np.bool_) if cleared is None else np.ascontiguousarray(cleared, dtype=np.bool_)
-    steps = np.arange(len(world), dtype=np.int64)
+    # the start decides which samples count; then only the steps at which it may reach the map's highest cell
+    high = max(FLOOR_Z, float(hm.z.max()))
+    centre = np.einsum("sij,j->si", world[:, :3, :3], body.centre) + world[:, :3, 3]
+    steps = np.nonzero((centre[:, 2] - body.radius - SAMPLE_DELTA < high + 1e-12) | (np.arange(len(world)) == 0))[0]
     s, depth, tested = held_hits(np.ascontiguousarray(world), steps, pts, np.ascontiguousarray(hm.z),
                                  float(hm.origin[0]), float(hm.origin[1]), float(hm.cell), own, CAP_SLIDE, FLOOR_Z,
                                  SAMPLE_DELTA, HEIGHT_TOL)
