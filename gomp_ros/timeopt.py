@@ -279,7 +279,10 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
             break
         if out.timed_out or h >= h_max:
             return out
-        lo = max(lo, h)
+        if not (r.status == "infeasible" and r.iterations <= 1):
+            # (a first QP infeasible at the guess itself says little of the horizon: the guess put the arm
+            # too deep into something for one step to bring it out; the horizon is not ruled out)
+            lo = max(lo, h)
         h = min(h_max, math.ceil(h * GROW))
     # the optimum sits just above the bang-bang bound of its own end points (the rotations move them):
     # try right there first, then bisect what is left (these two runs are made even when ``beat`` is out

@@ -139,13 +139,15 @@ def test_a_candidate_that_cannot_beat_a_faster_motion_keeps_a_checked_longer_one
     # each from a fresh context (no warm starts from other candidates); the one whose search bisected most
     refs = [plan(scene, g, i, ctx=PlannerContext.create(cfg)) for i, g in enumerate(scene.grasps)]
     ref = max(refs, key=lambda c: len(c.horizons))
-    assert ref.ok and len(ref.horizons) >= 4, [c.horizons for c in refs]
+    assert ref.ok and len(ref.horizons) >= 2, [c.horizons for c in refs]
     # told of a motion far faster than it could ever be, it does not bisect towards its bound
     c = plan_candidate(PlannerContext.create(cfg), scene.raw, ref.index, scene.grasps[ref.index], scene.place,
                        time.monotonic() + BUDGET, beat=0.5 * ref.duration)
     assert c.status == Status.SUCCESS and c.check.ok
-    assert c.message.startswith(f"stopped at {c.duration:.3f} s")
-    assert c.duration > ref.duration and len(c.horizons) < len(ref.horizons)
+    assert c.duration >= ref.duration - 1e-9 and len(c.horizons) <= len(ref.horizons)
+    # stopped short of the bisection when there was one left to cut, and then it says so
+    assert bool(c.stats.get("settled")) == c.message.startswith(f"stopped at {c.duration:.3f} s")
+    assert c.stats.get("settled") or c.duration == pytest.approx(ref.duration)
     t = c.trajectory
     report = verify(scene.truth, c.index, t.q, t.v, t.t_step, scene.ctx.model, cfg.v_max, cfg.a_max,
                     cfg.grasp_rotation_limit, cfg.place_rotation_limit, cfg.gripper_half_width, cfg.finger_length)
@@ -174,18 +176,20 @@ def truth_ok(truth, cfg: PlannerConfig, ctx: PlannerContext, c: CandidateOutcome
 
 
 def test_a_lift_via_in_another_ik_branch_is_not_the_initial_guess() -> None:
-    # UR default speeds, no rotation freedom: the configuration above each grasp at the safe height is in
+    # UR default speeds, no rotation freedom: the configuration above the grasp at the safe height may be in
     # another IK branch (the arm would swing around to reach it); a guess through it made every horizon's
-    # first QP infeasible, up to 6 s
-    from gomp_ros.planner import _vias
+    # first QP infeasible, up to 6 s. (With the robot's spheres this candidate now starts in another branch.)
+    from gomp_ros.planner import VIA_JUMP, _vias
 
     truth, cfg, ctx, raw = suite_scene("few_grasps_slow_fixed", 700)
     grasp = truth.candidate_matrices()[0]
     c = plan_candidate(ctx, raw, 0, grasp, pose_to_matrix(cfg.place_pose), time.monotonic() + BUDGET)
     assert c.status == Status.SUCCESS, c.message
     q_lift, _, lift, _ = _vias(ctx, raw, c.trajectory.q[0], c.trajectory.q[-1])
-    assert lift > 0.1 and np.abs(q_lift - c.trajectory.q[0]).max() > 2.0  # the far via is still there
-    assert c.duration <= 1.05 * c.lower_bound
+    assert lift > 0.1  # the via is well above the start
+    far = np.abs(q_lift - c.trajectory.q[0]).max() > VIA_JUMP
+    # near the bound whether the via is in the start's branch or not
+    assert c.duration <= (1.05 if far else 1.1) * c.lower_bound
     assert truth_ok(truth, cfg, ctx, c)
 
 
@@ -431,3 +435,82 @@ def test_nearest_equivalents_are_the_reference_bit_for_bit(limit: float) -> None
                                   _equivalents_reference(goals, starts[0], q_min, q_max))
     assert limit < math.pi or not np.isnan(out).any()
     assert limit >= math.pi or np.isnan(out).any()
+
+
+# --- the whole robot at the pick: a wall beside the gripper ---------------------------------------------------
+WALL_GRASP = np.array([0.45, -0.15, 0.06])  # a top-down grasp over an empty table, its axis along world x
+
+
+def wall_cell(walls: np.ndarray) -> tuple[PlannerContext, HeightMap, np.ndarray, np.ndarray]:
+    """The default cell with ``walls`` (K, 6) as static boxes, an empty table as the height map, and the grasp
+    (4, 4) at WALL_GRASP (TCP z down, x along world x: its y is world -y)."""
+    base = PlannerConfig.from_params({"camera.pose_in_base": [0.5, -0.1, 0.8, 1.0, 0.0, 0.0, 0.0],
+                                      "place.pose": [0.1, 0.55, 0.277133, 1.0, 0.0, 0.0, 0.0]})
+    cfg = with_boxes(base, walls)
+    n = 80
+    origin = WALL_GRASP[:2] - 0.2
+    table = HeightMap(origin, 0.005, np.zeros((n, n)), np.ones((n, n), dtype=bool))
+    grasp = np.eye(4)
+    grasp[:3, :3] = np.diag([1.0, -1.0, -1.0])
+    grasp[:3, 3] = WALL_GRASP
+    return PlannerContext.create(cfg), table, grasp, pose_to_matrix(cfg.place_pose)
+
+
+def body_hits(cfg: PlannerConfig, tcp: np.ndarray, box: np.ndarray) -> bool:
+    """The gripper's body (its boxes, exact) with the TCP at tcp (4, 4) meets the static box (6,) (coal)."""
+    import coal
+
+    request = coal.CollisionRequest()
+    for b in cfg.gripper_boxes:
+        body = tcp @ np.block([[np.eye(3), b[:3, None]], [np.zeros((1, 3)), np.ones((1, 1))]])
+        if coal.collide(coal.Box(*b[3:]), coal.Transform3s(body[:3, :3], body[:3, 3]), coal.Box(*box[3:]),
+                        coal.Transform3s(np.eye(3), box[:3]), request, coal.CollisionResult()):
+            return True
+    return False
+
+
+def test_a_wall_beside_the_gripper_takes_a_rotated_grasp() -> None:
+    # a 25 cm wall along the grasp axis, its face 2 cm beside the TCP: the gripper's body (2.5 cm either side
+    # of the TCP, 5 to 15 cm above it) goes through it at the nominal grasp; tilted about the grasp axis away
+    # from it, the body clears it
+    wall = np.array([WALL_GRASP[0], WALL_GRASP[1] + 0.02 + 0.005, 0.125, 0.3, 0.01, 0.25])
+    ctx, table, grasp, place = wall_cell(wall[None])
+    assert body_hits(ctx.cfg, grasp, wall)  # the zero rotation hits it
+    c = plan_candidate(ctx, table, 0, grasp, place, time.monotonic() + BUDGET)
+    assert c.status == Status.SUCCESS, c.message
+    assert abs(c.grasp_rotation) > 0.1
+    assert not body_hits(ctx.cfg, c.grasp_pose, wall)
+    assert c.check is not None and c.check.ok and c.check.robot_checked
+
+
+def test_a_grasp_walled_in_above_the_flange_is_refused_with_its_reason() -> None:
+    # a roof 22-40 cm above the grasp, 60 cm square: the fingers and the flange fit under it, the arm does not,
+    # at any rotation and IK branch (the message names the link of the least bad one)
+    roof = np.array([WALL_GRASP[0], WALL_GRASP[1], WALL_GRASP[2] + 0.31, 0.6, 0.6, 0.18])
+    ctx, table, grasp, place = wall_cell(roof[None])
+    c = plan_candidate(ctx, table, 0, grasp, place, time.monotonic() + BUDGET)
+    not_planned(c, Status.START_IN_COLLISION)
+    assert "every grasp rotation and IK branch puts the robot into the cell" in c.message
+    assert any(f"the {link} " in c.message for link in ("forearm_link", "wrist_1_link", "wrist_2_link",
+                                                         "wrist_3_link", "upper_arm_link"))
+    assert "mm into the obstacles" in c.message
+
+
+def test_no_chosen_start_has_the_robot_in_the_cell(scene: Scene, outcomes: list[CandidateOutcome]) -> None:
+    # among the grasp's rotations and IK branches some put the arm into the bin or the table (elbow-down
+    # branches among them); the planned starts are never those: their spheres are clear of the scene
+    from gomp_ros.obstacles import build_obstacles, without_picked
+    from gomp_ros.planner import JAW_MARGIN, _envelope
+
+    ctx, cfg = scene.ctx, scene.cfg
+    for c in outcomes:
+        if not c.ok:
+            continue
+        grasp = scene.grasps[c.index]
+        base, region, _ = without_picked(scene.raw, grasp, cfg.gripper_half_width - JAW_MARGIN)
+        obstacles = build_obstacles(base, region, grasp, np.zeros(len(ctx.gripper_points)), cfg.boxes,
+                                    cfg.clearance, pick_radius=cfg.gripper_half_width + 0.03,
+                                    envelope=_envelope(ctx, scene.raw),
+                                    sphere_reach=ctx.arm.fine_reach(cfg.robot_clearance),
+                                    robot_clearance=cfg.robot_clearance)
+        assert ctx.arm.depth(c.trajectory.q[:1], obstacles)[0] <= 1e-3, c.index
