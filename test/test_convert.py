@@ -346,3 +346,54 @@ def test_plan_result_msg_for_a_failure(backend: str) -> None:
     assert msg.grasp_pose.orientation.w == 1.0
     assert [c.status for c in msg.candidates] == [Status.INFEASIBLE]
     assert msg.candidates[0].message == "no feasible horizon"
+
+
+# --- bad input refused up front, naming the field ------------------------------------------------------------
+
+
+@pytest.mark.parametrize("index,value,pattern", [
+    (2, math.inf, r"k\[0\]\[2\] not finite"), (5, math.inf, r"k\[1\]\[2\] not finite"),
+    (5, -math.inf, r"k\[1\]\[2\] not finite"), (1, -math.inf, r"k\[0\]\[1\] not finite"),
+    (8, -5.0, r"k\[2\]\[2\] must be 1"), (8, 0.0, r"k\[2\]\[2\] must be 1"), (1, 3.0, r"k\[0\]\[1\] must be 0"),
+    (3, 0.5, r"k\[1\]\[0\] must be 0"), (6, 1.0, r"k\[2\]\[0\] must be 0"), (7, -1.0, r"k\[2\]\[1\] must be 0"),
+    (0, -300.0, "focal length"), (4, 0.0, "focal length"), (2, 1e6, "principal point"),
+    (5, -1.0, "principal point"), (5, 1e308, "principal point"),
+])
+def test_intrinsics_refuse_what_is_not_a_pinhole_matrix(msgs: Msgs, index: int, value: float, pattern: str) -> None:
+    k = list(K)
+    k[index] = value
+    with pytest.raises(InvalidInput, match=pattern):
+        intrinsics(msgs.camera_info(240, 320, k), (240, 320))
+
+
+def test_image_geometry_is_checked_before_any_pixel(msgs: Msgs) -> None:
+    good = np.ones((2, 3), dtype="<f4").tobytes()
+    with pytest.raises(InvalidInput, match="too long"):
+        depth_from_image(msgs.image(good + bytes(4), 2, 3, "32FC1", 12))
+    with pytest.raises(InvalidInput, match="step 100000 is longer than a row"):
+        depth_from_image(msgs.image(good, 2, 3, "32FC1", 100000))
+    with pytest.raises(InvalidInput, match="too large"):
+        depth_from_image(msgs.image(good, 2, 10_000_000, "32FC1", 12))
+    with pytest.raises(InvalidInput, match="too large"):
+        depth_from_image(msgs.image(good, 5000, 5000, "32FC1", 20000))
+    with pytest.raises(InvalidInput, match="encoding ''"):
+        depth_from_image(msgs.image(good, 2, 3, "", 12))
+
+
+@pytest.mark.parametrize("p,q,pattern", [
+    ([1e308, 0, 0], [0, 0, 0, 1], r"x=1e\+308 m is outside the workspace"),
+    ([0, -6.0, 0], [0, 0, 0, 1], "y=-6 m is outside the workspace"),
+    ([0, 0, 0], [1e308, 0, 0, 1], "not unit length"),
+    ([0, 0, 0], [0, 0, -1e308, 1e308], "not unit length"),
+    ([0, 0, -math.inf], [0, 0, 0, 1], "non-finite"),
+])
+def test_poses_beyond_the_workspace_or_absurd_are_refused(msgs: Msgs, p: list, q: list, pattern: str) -> None:
+    with pytest.raises(InvalidInput, match=pattern):
+        pose_matrix(msgs.pose(p, q), "candidate 0")
+
+
+def test_a_camera_frame_grasp_beyond_the_workspace_in_base_is_refused(msgs: Msgs) -> None:
+    # 4.9 m along the optical x axis is within the bound in the camera frame, x = 5.4 m in base
+    arr = msgs.pose_array("camera_depth_optical_frame", [msgs.pose([4.9, 0.0, 0.5], [1, 0, 0, 0])])
+    (err,) = grasps_from_pose_array(arr, CFG)
+    assert isinstance(err, InvalidInput) and "outside the workspace" in str(err)
