@@ -18,6 +18,7 @@
   <depend>geometry_msgs</depend>
   <depend>trajectory_msgs</depend>
   <depend>visualization_msgs</depend>
+  <depend>diagnostic_msgs</depend>
   <depend>gomp_interfaces</depend>
 
   <!-- Python libraries. -->
