@@ -25,6 +25,7 @@ UR_JOINTS = (
 )
 
 NODE_NAME = "gomp_planner"
+QOS_OVERRIDES = "qos_overrides."  # prefix of the standard QoS override parameters (rclpy reads them)
 
 
 class ParameterError(ValueError):
@@ -213,7 +214,8 @@ def load_params_file(path: str | Path, node_name: str = NODE_NAME) -> dict[str, 
         params = section.get("ros__parameters") if isinstance(section, Mapping) else None
         if not isinstance(params, Mapping):
             raise ParameterError(f"params file {path}: section {key!r} has no ros__parameters mapping")
-        merged.update(flatten(params))
+        # rclpy's own: QoS overrides are declared and read by the subscriptions themselves
+        merged.update({k: v for k, v in flatten(params).items() if not k.startswith(QOS_OVERRIDES)})
         found = True
     if not found:
         raise ParameterError(f"params file {path}: no section for node {node_name!r} (or '/**')")
