@@ -67,10 +67,14 @@ JOINTS_STALE = 1.0  # s without /joint_states before diagnostics warn
 # s of a request's budget kept for what follows the plan: the pool's grace to collect answers, building
 # and sending the result, the answer's way back (measured 10-100 ms together on the 2-core machine under load)
 ANSWER_RESERVE = GRACE + 0.1
-# the newest image only: an older one queued behind it is never what a request should plan against
-IMAGE_QOS = QoSProfile(history=qos_profile_sensor_data.history, depth=1,
-                       reliability=qos_profile_sensor_data.reliability,
-                       durability=qos_profile_sensor_data.durability)
+
+
+def _sensor_qos(depth: int) -> QoSProfile:
+    """Sensor-data QoS keeping the ``depth`` newest messages, a new profile for each subscription (the QoS
+    overrides are applied to it in place). The images keep 1: an older one queued behind the newest is
+    never what a request should plan against."""
+    q = qos_profile_sensor_data
+    return QoSProfile(history=q.history, depth=depth, reliability=q.reliability, durability=q.durability)
 
 
 class _Latest:
@@ -166,8 +170,9 @@ class GompPlanner(Node):
         # reentrant: a service call waiting for its plan (a coroutine) must not keep the inputs out of the
         # wait set, as the node's default mutually exclusive group would
         group = ReentrantCallbackGroup()
-        inputs = ((Image, TOPIC_DEPTH, self._on_depth, IMAGE_QOS), (CameraInfo, TOPIC_INFO, self._on_info, IMAGE_QOS),
-                  (JointState, TOPIC_JOINTS, self._on_joints, qos_profile_sensor_data),
+        inputs = ((Image, TOPIC_DEPTH, self._on_depth, _sensor_qos(1)), (CameraInfo, TOPIC_INFO, self._on_info,
+                                                                        _sensor_qos(1)),
+                  (JointState, TOPIC_JOINTS, self._on_joints, _sensor_qos(5)),
                   (PoseArray, TOPIC_GRASPS, self._on_grasps, QoSProfile(depth=10)))
         for cls, topic, callback, qos in inputs:
             stats = self.input_stats.get(topic)
