@@ -5,6 +5,7 @@
 #   make lint   ruff only
 #   make demo   the planner on the bundled sample scene
 #   make bench  the benchmark table
+#   make soak   the node under a 30 Hz camera and back-to-back picks for SOAK_S s (default 600), a table
 #   make constraints  re-pin requirements/constraints.txt from the current .venv
 #   make clean  colcon/pip build outputs and caches; make distclean also removes .venv
 
@@ -28,7 +29,7 @@ PYTEST_ARGS ?=
 # JUNIT=path writes a JUnit XML report there (.ci/run uses it to check that tests ran).
 JUNIT ?=
 
-.PHONY: venv test lint demo bench constraints clean distclean
+.PHONY: venv test lint demo bench soak constraints clean distclean
 
 venv: $(STAMP)
 
@@ -54,6 +55,10 @@ demo: venv
 
 bench: venv
 	$(ROS_ENV) $(VPY) -m gomp_ros.bench
+
+SOAK_S ?= 600
+soak: venv
+	$(ROS_ENV) $(VPY) -m gomp_ros.soak --seconds $(SOAK_S)
 
 constraints:
 	@test -x $(VPY) || { echo "no $(VENV): run make venv first"; exit 1; }
