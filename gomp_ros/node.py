@@ -50,7 +50,7 @@ from gomp_ros.markers import plan_markers
 from gomp_ros.params import NODE_NAME, ParameterError, validate
 from gomp_ros.pool import GRACE, PlannerPool
 from gomp_ros.request import failed, plan
-from gomp_ros.results import InvalidInput, PlanOutcome, Status
+from gomp_ros.results import CandidateOutcome, InvalidInput, PlanOutcome, Status
 from gomp_ros.robot import RobotModel
 from gomp_ros.ros_params import current_values, declare_all, with_changes
 from gomp_ros.rosmsg import ros_type
@@ -338,8 +338,13 @@ class GompPlanner(Node):
         reserve = min(ANSWER_RESERVE, job.budget / 2)
         waited = time.monotonic() - job.arrival
         if job.budget - waited <= reserve:
-            return failed(f"the time budget ({job.budget:g} s) ran out before planning started (the request "
-                          f"waited {waited:.2f} s for earlier ones)", n, t0, Status.TIMED_OUT), req.grasps
+            why = f"the time budget ({job.budget:g} s) ran out before planning started" + (
+                f" (the request waited {waited:.2f} s for earlier ones)" if waited > 0.01 else "")
+            cands = tuple(CandidateOutcome(index=i, status=Status.INVALID_INPUT, message=str(g))
+                          if isinstance(g, InvalidInput) else CandidateOutcome(index=i, status=Status.TIMED_OUT,
+                                                                                message=why)
+                          for i, g in enumerate(req.grasps))
+            return PlanOutcome(False, why, -1, cands, time.perf_counter() - t0), req.grasps
         try:
             return plan(self.pool, req, cfg, budget=job.budget - reserve, t0=t0), req.grasps
         except Exception as exc:  # a core bug costs this request, not the node
