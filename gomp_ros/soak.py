@@ -268,12 +268,12 @@ def _listen_diagnostics(client: Any, out: Soak) -> None:
 
 
 def _wait_for_stream(out: Soak, node: subprocess.Popen, log_path: Path, timeout: float = 60.0) -> None:
-    """Until the node's /diagnostics say its depth input is OK (or, without diagnostics, 5 s)."""
+    """Until the node's /diagnostics say its depth input streams (not stale; losses in transport may warn)."""
     end = time.monotonic() + timeout
     while time.monotonic() < end and node.poll() is None:
         last = out.diagnostics[-1] if out.diagnostics else {}
         depth = next((v for k, v in last.items() if k.endswith(TOPIC_DEPTH)), None)
-        if depth is not None and depth["_level"] == "0":
+        if depth is not None and depth["_level"] in ("0", "1") and int(depth["messages"]) > 0:
             return
         time.sleep(0.2)
     if not out.diagnostics and node.poll() is None:
