@@ -56,7 +56,8 @@ def run_scene(spec, seed: int, budget: float | None, solver: str | None, workers
     ok = [c for c in out.candidates if c.ok]
     truth_ok = sum(
         verify(truth, c.index, c.trajectory.q, c.trajectory.v, cfg.t_step, model, cfg.v_max, cfg.a_max,
-               cfg.grasp_rotation_limit, cfg.place_rotation_limit, cfg.gripper_half_width, cfg.finger_length).ok
+               cfg.grasp_rotation_limit, cfg.place_rotation_limit, cfg.gripper_half_width, cfg.finger_length,
+               cfg.gripper_boxes).ok
         for c in ok)
     times = [c.planning_time for c in out.candidates]
     return {

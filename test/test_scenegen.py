@@ -311,13 +311,23 @@ def test_objects_rest_in_the_bin_apart(spec: SceneSpec) -> None:
     assert spec.n_objects[0] <= len(truth.objects) <= spec.n_objects[1]
     to_bin = _yaw_matrix(pick.yaw)[:2, :2]
     hx, hy = 0.5 * pick.inner_size[0] - spec.object_gap, 0.5 * pick.inner_size[1] - spec.object_gap
+    against = 0
     for obj in truth.objects:
         assert obj.bottom == pytest.approx(pick.floor_top, abs=1e-12)
         assert spec.object_short_side[0] - 1e-12 <= obj.size[1] <= spec.object_short_side[1] + 1e-12
         assert obj.size[1] <= obj.size[0] <= max(obj.size[1], spec.object_long_side[1]) + 1e-12
         assert spec.object_height[0] - 1e-12 <= obj.size[2] <= spec.object_height[1] + 1e-12
         local = (obj.footprint() - np.array(pick.centre)) @ to_bin
-        assert (np.abs(local[:, 0]) <= hx + 1e-9).all() and (np.abs(local[:, 1]) <= hy + 1e-9).all()
+        if (np.abs(local[:, 0]) <= hx + 1e-9).all() and (np.abs(local[:, 1]) <= hy + 1e-9).all():
+            continue
+        # an object against a wall (spec.wall_objects): inside the walls, wall_contact from one or two of them
+        assert spec.wall_objects > 0
+        gaps = np.array([0.5 * pick.inner_size[0] - np.abs(local[:, 0]),
+                         0.5 * pick.inner_size[1] - np.abs(local[:, 1])])
+        assert gaps.min() == pytest.approx(spec.wall_contact, abs=1e-9)
+        against += 1
+    if spec.wall_objects >= 0.5:
+        assert against >= 1
     # Disjoint (no grid point in two footprints), then at least object_gap apart.
     xs = np.arange(-0.3, 0.3, 0.001) + pick.centre[0]
     ys = np.arange(-0.3, 0.3, 0.001) + pick.centre[1]

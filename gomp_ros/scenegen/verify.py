@@ -1,9 +1,11 @@
 """Check a planned trajectory against a generated scene's ground truth (for tests and the benchmark).
 
 Independent of the planner's own model: the true solids instead of the depth image, the picked object's
-real size, and the tolerances of an acceptance check: limits as the controller interpolates within 2%
-(velocity) and 10% (acceleration), clear of the true geometry within 5 mm, start and end within 2 mm and
-2 degrees of their pose sets.
+real size, the robot's own collision meshes, and the tolerances of an acceptance check: limits as the
+controller interpolates within 2% (velocity) and 10% (acceleration), the fingers' points clear of the true
+geometry within 5 mm, every arm link's mesh clear of every true solid and the table (coal, exact), the
+gripper's boxes and the true held object within CONTACT_TOL, start and end within 2 mm and 2 degrees of
+their pose sets.
 """
 
 from __future__ import annotations
@@ -61,8 +63,12 @@ def _set_error(tcp: np.ndarray, target: np.ndarray, axis: int, limit: float) -> 
 
 def verify(truth: SceneTruth, candidate: int, q: np.ndarray, v: np.ndarray, t_step: float, model: RobotModel,
            v_max: np.ndarray, a_max: np.ndarray, grasp_limit: float, place_limit: float,
-           gripper_half_width: float = 0.045, finger_length: float = 0.05) -> TruthReport:
-    """Check waypoints q, v (H+1, n) of the trajectory planned for ``candidate`` against the truth."""
+           gripper_half_width: float = 0.045, finger_length: float = 0.05,
+           gripper_boxes: np.ndarray | None = None) -> TruthReport:
+    """Check waypoints q, v (H+1, n) of the trajectory planned for ``candidate`` against the truth: limits,
+    the fingers' points and the held object's bottom over the true heights, the end poses, and the whole
+    robot (``verify_robot``: every link's collision mesh, the gripper's boxes, default the planner's
+    ``robot.gripper_boxes`` default, and the true held object against the true solids)."""
     failures: list[str] = []
     pos, vel, acc = _hermite(q, v, t_step, np.arange(SAMPLES + 1) / SAMPLES)
     vr = float(np.max(np.abs(vel) / v_max))
@@ -95,6 +101,11 @@ def verify(truth: SceneTruth, candidate: int, q: np.ndarray, v: np.ndarray, t_st
         failures.append(f"start {se[0] * 1000:.2f} mm / {np.rad2deg(se[1]):.2f} deg from the grasp set")
     if ge[0] > POS_TOL or ge[1] > ANGLE_TOL:
         failures.append(f"end {ge[0] * 1000:.2f} mm / {np.rad2deg(ge[1]):.2f} deg from the place set")
+    if gripper_boxes is None:
+        from gomp_ros.params import DEFAULT_GRIPPER_BOXES
+
+        gripper_boxes = np.array(DEFAULT_GRIPPER_BOXES)
+    failures += verify_robot(truth, candidate, q, v, t_step, model, gripper_boxes).failures
     return TruthReport(not failures, tuple(failures), vr, ar, clearance, se, ge)
 
 
