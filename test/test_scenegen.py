@@ -249,6 +249,11 @@ def test_candidates_are_top_down_across_the_short_side(spec: SceneSpec) -> None:
             p_out = m[:3, 3] + sign * (0.5 * cand.width + 0.001) * r[:, 0]
             assert obj.covers(p_in[0], p_in[1])
             assert not obj.covers(p_out[0], p_out[1])
+            # nothing else (a wall, a neighbour) stands in the jaw's way as it closes from its open fingertip
+            path = m[:3, 3, None] + sign * r[:, 0, None] * np.linspace(0.5 * cand.width + 0.001,
+                                                                      spec.gripper_half_width, 50)
+            others = tuple(b for b in truth.solids if b is not obj)
+            assert heights(path[0], path[1], others).max() <= m[2, 3]
     # The first request holds every candidate; a second one the candidates of a single object.
     assert truth.requests[0] == tuple(range(len(truth.candidates)))
     for request in truth.requests[1:]:
@@ -452,7 +457,10 @@ def test_scene_suite_is_varied() -> None:
     assert 8 in counts and 28 in counts and max(counts) == 28
     for (name, seed), truth in truths.items():
         assert truth.name == name and truth.seed == seed
-        assert len(truth.requests) == (2 if SPECS[name].second_request else 1)
+        # a second request (one object's candidates) when asked for and the candidates are on two objects or more
+        owners = {c.object_index for c in truth.candidates}
+        assert len(truth.requests) == (2 if SPECS[name].second_request and len(owners) > 1 else 1)
+    assert sum(len(t.requests) == 2 for t in truths.values()) >= len(truths) // 2
 
 
 def test_generate_is_deterministic() -> None:

@@ -68,6 +68,10 @@ SCENES: dict[str, tuple[str, SceneSpec, int]] = {
                                    n_objects=(4, 4), n_candidates=(8, 8),
                                    velocity_limits=(2.0, 2.0, 3.0, 3.0, 3.0, 3.0),
                                    acceleration_limits=(6.0, 6.0, 8.0, 10.0, 10.0, 10.0)), 15),
+    "walls_corners": ("a bin with 18 cm walls, most objects against a wall or in a corner: grasps beside tall "
+                      "walls, where the gripper's body and the wrist come near them",
+                      SceneSpec(name="walls_corners", pick_bin_wall_height=(0.18, 0.18), wall_objects=0.8,
+                                n_objects=(5, 5), n_candidates=(10, 10), camera_height=(0.85, 0.85)), 16),
 }
 STORAGE = {"slow_fixed_sqlite": "sqlite3"}
 

@@ -84,7 +84,8 @@ def _place_objects(spec: SceneSpec, pick: Bin, n: int, rng: np.random.Generator)
                     rng, (max(short, spec.object_long_side[0]), max(short, spec.object_long_side[1]))
                 )
                 height = _uniform(rng, spec.object_height)
-                against = rng.random() < spec.wall_objects
+                # (drawn only for specs that ask for it: the other specs' scenes stay what they were)
+                against = spec.wall_objects > 0 and rng.random() < spec.wall_objects
                 if against:
                     lx, ly, yaw = _against_walls(spec, pick, short, long, rng)
                 else:
@@ -138,16 +139,22 @@ def _camera(spec: SceneSpec, pick: Bin, intr: Intrinsics, rng: np.random.Generat
     raise SceneError(f"scene {spec.name!r}: the camera cannot see the whole pick bin; raise camera_height")
 
 
-def _fingers_clear(spec: SceneSpec, t: np.ndarray, others: tuple[Box, ...]) -> bool:
-    """Both jaws of a grasp at TCP pose t (4, 4) clear every other solid by ``finger_clearance``: nothing
-    within that distance of a fingertip (at +-gripper_half_width on the grasp axis) rises above the tip."""
+def _fingers_clear(spec: SceneSpec, t: np.ndarray, others: tuple[Box, ...], width: float) -> bool:
+    """Both jaws of a grasp at TCP pose t (4, 4) on an object ``width`` wide clear every other solid by
+    ``finger_clearance``: nothing within that distance of a fingertip (at +-gripper_half_width on the grasp
+    axis) rises above the tip, and nothing stands in a jaw's way as it closes onto the object (between the
+    object's side and the open fingertip; else the finger would go down on the far side of a wall)."""
     r = spec.finger_clearance
     grid = np.linspace(-r, r, 7)
     dx, dy = np.meshgrid(grid, grid)
     disk = (dx**2 + dy**2) <= r * r
+    steps = np.linspace(0.5 * width, spec.gripper_half_width, 9)
     for side in (1.0, -1.0):
         tip = t[:3, 3] + side * spec.gripper_half_width * t[:3, 0]
         if heights(tip[0] + dx[disk], tip[1] + dy[disk], others).max() > tip[2] - r:
+            return False
+        path = t[:3, 3, None] + side * t[:3, 0, None] * steps  # (3, k): the jaw's closing path at the tip
+        if heights(path[0], path[1], others).max() > tip[2]:
             return False
     return True
 
@@ -182,7 +189,7 @@ def _candidates(spec: SceneSpec, objects: tuple[Box, ...], walls: tuple[Box, ...
             t[:3, :3] = top_down_rotation(sign * short_dir)
             t[:3, 3] = np.array(obj.centre) + along * long_dir
             t[2, 3] = obj.top - depth
-            if _fingers_clear(spec, t, others):
+            if _fingers_clear(spec, t, others, obj.size[1]):
                 out.append(Candidate(matrix_to_pose(t), idx, obj.size[2], obj.size[1], depth))
                 break
         else:
