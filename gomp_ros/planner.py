@@ -54,6 +54,8 @@ MAX_PAIRS = 64  # end point pairs tried, fastest first, for can_rise
 TABLE_CLEARANCE = 0.005  # m, the arm's link origins above the table (a first filter of IK branches)
 WARM_LIBRARY = 8  # a worker's last solved trajectories of the scene, warm starts for its next candidates
 ROTATION_PENALTY = 0.02  # s per rad, prefer the nominal grasp when the bound ties
+BRANCH_TRIES = 3  # end point pairs of different IK branches searched when the first has no feasible horizon
+ADDED_STATS = ("qp_time", "qp_iterations", "sqp_iterations", "horizons")  # summed over those searches
 NO_CORNERS = False
 CORNER_IN = 1
 _NO_POINTS = np.zeros((0, 1, 1))  # an obstacle model for the robot's spheres alone has no points' maps
@@ -259,14 +261,21 @@ def _goal_positions(ctx: PlannerContext, goal: PoseSet, points: tuple[tuple[str,
     return out
 
 
+def branch_class(q_start: np.ndarray, q_goal: np.ndarray) -> tuple[bool, ...]:
+    """The IK branches of an end point pair: elbow up or down, wrist flipped or not, at each end."""
+    return (bool(q_start[2] > 0), bool(np.sin(q_start[4]) > 0), bool(q_goal[2] > 0), bool(np.sin(q_goal[4]) > 0))
+
+
 def choose_endpoints(ctx: PlannerContext, start: PoseSet, goal: PoseSet, obstacles: ObstacleModel,
-                     extent: float, footprint: tuple[tuple[float, float], ...] = ()
+                     extent: float, footprint: tuple[tuple[float, float], ...] = (),
+                     exclude: frozenset[tuple[bool, ...]] = frozenset()
                      ) -> tuple[np.ndarray | None, np.ndarray | None, float, float, Status, str]:
     """Pick IK end points: over sampled members of both sets and every IK branch (within limits, arm above
     the table) whose gripper points and robot spheres are clear of the obstacles (the held object's points
     too at the place), the pair with the smallest bang-bang time (a small penalty on rotating away from the
     nominal grasp breaks ties) whose two configurations can also rise in their own branch (``can_rise``: not
     at the edge of the workspace). At the place the spheres are checked against the raw map (``_goal_arm``).
+    exclude: the ``branch_class`` of pairs already searched without a feasible horizon, not taken again.
 
     Returns (q_start, q_goal, grasp angle, place angle, status, message); q None when none is valid.
     """
@@ -328,6 +337,8 @@ def choose_endpoints(ctx: PlannerContext, start: PoseSet, goal: PoseSet, obstacl
         i, j = np.unravel_index(flat, t.shape)
         if not np.isfinite(t[i, j]):
             break
+        if branch_class(qs[i], qg[i, j]) in exclude:
+            continue
         if rises_ok("s", i, qs[i], starts[i][2]) and rises_ok("g", j, goals[j][1], goals[j][2]):
             return qs[i], qg[i, j], starts[i][0], goals[j][0], Status.SUCCESS, ""
     return None, None, 0.0, 0.0, Status.IK_FAILED, \
@@ -492,6 +503,18 @@ def _envelope(ctx: PlannerContext, raw: HeightMap) -> Envelope:
     return env
 
 
+def _guess(problem: MotionProblem, q_start: np.ndarray, q_goal: np.ndarray, q_lift: np.ndarray,
+           q_over: np.ndarray) -> list[np.ndarray]:
+    """The vias of a search's first initial guess: none when the straight joint-space path is clear (asked for
+    only when no warm start ends the search first)."""
+    v_direct = violations(problem, smooth_path([q_start, q_goal], 64, problem.t_step)[0])
+    if max(v_direct.obstacle, v_direct.box, v_direct.arm) <= 0.0:
+        return []
+    # a via in another IK branch than its end point (the lift left the branch's reach) is no guide: the path
+    # through it swings the arm around
+    return [via for via, end in ((q_lift, q_start), (q_over, q_goal)) if np.abs(via - end).max() <= VIA_JUMP]
+
+
 def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.ndarray, place: np.ndarray,
                    deadline: float, beat: float = math.inf) -> CandidateOutcome:
     """Plan candidate ``index`` whose TCP pose at the pick is ``grasp`` (4, 4) to ``place`` (4, 4).
@@ -521,32 +544,40 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
                                 pick_radius=cfg.gripper_half_width + 0.03, envelope=_envelope(ctx, raw),
                                 sphere_reach=ctx.arm.fine_reach(cfg.robot_clearance),
                                 robot_clearance=cfg.robot_clearance, slides=slides)
-    q_start, q_goal, th, ph, status, msg = choose_endpoints(ctx, start, goal, obstacles, extent, footprint)
-    if q_start is None or q_goal is None:
-        return done(status, msg)
     q_min, q_max = ctx.q_limits
     problem = MotionProblem(model, obstacles, ctx.gripper_points, start, goal, cfg.v_max, cfg.a_max, cfg.t_step,
                             q_min, q_max, cfg.qp_solver, extent, partial(project_ends, ctx), ctx.arm,
                             object_footprint=footprint)
-    q_lift, q_over, lift, lower = _vias(ctx, raw, q_start, q_goal)
-
-    def guess() -> list[np.ndarray]:
-        """The vias of the search's first initial guess: none when the straight joint-space path is clear
-        (asked for only when no warm start ends the search first)."""
-        v_direct = violations(problem, smooth_path([q_start, q_goal], 64, cfg.t_step)[0])
-        if max(v_direct.obstacle, v_direct.box, v_direct.arm) <= 0.0:
-            return []
-        # a via in another IK branch than its end point (the lift left the branch's reach) is no guide: the
-        # path through it swings the arm around
-        return [via for via, end in ((q_lift, q_start), (q_over, q_goal)) if np.abs(via - end).max() <= VIA_JUMP]
-
-    search = minimize_horizon(problem, q_start, q_goal, guess, deadline, ctx.cache.get("warm"), beat)
+    # the fastest pair of end points first; when its search finds no feasible horizon (the pair changes the
+    # elbow or the wrist branch and every path between them sweeps the arm through the cell), the fastest pair
+    # of other branches, BRANCH_TRIES pairs at most
+    searched: set[tuple[bool, ...]] = set()
+    tried: list[tuple[int, bool]] = []
+    stats: dict[str, float] = {}
+    while True:
+        q_start, q_goal, th, ph, status, msg = choose_endpoints(ctx, start, goal, obstacles, extent, footprint,
+                                                                frozenset(searched))
+        if q_start is None or q_goal is None:
+            if not searched:
+                return done(status, msg)
+            break
+        searched.add(branch_class(q_start, q_goal))
+        q_lift, q_over, lift, lower = _vias(ctx, raw, q_start, q_goal)
+        search = minimize_horizon(problem, q_start, q_goal, partial(_guess, problem, q_start, q_goal, q_lift, q_over),
+                                  deadline, ctx.cache.get("warm"), beat)
+        tried += search.tried
+        for k, v in search.stats.items():
+            stats[k] = stats.get(k, 0.0) + v if k in ADDED_STATS else v
+        if search.best is not None or search.timed_out or len(searched) >= BRANCH_TRIES:
+            break
     if search.best is None:
-        tried = tuple(search.tried)
         status = Status.TIMED_OUT if search.timed_out else Status.INFEASIBLE
+        pairs = f" from {len(searched)} pairs of IK branches" if len(searched) > 1 else ""
         why = "the time budget ran out before a feasible horizon" if search.timed_out else \
-            f"no feasible trajectory up to {max(h for h, _ in tried) * cfg.t_step:.2f} s"
-        return done(status, why, horizons=tried, stats=search.stats)
+            f"no feasible trajectory up to {max(h for h, _ in tried) * cfg.t_step:.2f} s{pairs}"
+        return done(status, why, horizons=tuple(tried), stats=stats)
+    search.tried[:0] = tried[:len(tried) - len(search.tried)]
+    search.stats.update({k: stats[k] for k in ADDED_STATS if k in stats}, branch_pairs=float(len(searched)))
     cm = CheckModel(model, base_map.dilated(CHECK_DILATE), region, caps - 0.001, cfg.boxes, (), start, goal,
                     q_min, q_max, cfg.v_max, cfg.a_max, slides)
     checked: dict[int, tuple[Trajectory, CheckReport]] = {}

@@ -514,3 +514,40 @@ def test_no_chosen_start_has_the_robot_in_the_cell(scene: Scene, outcomes: list[
                                     sphere_reach=ctx.arm.fine_reach(cfg.robot_clearance),
                                     robot_clearance=cfg.robot_clearance)
         assert ctx.arm.depth(c.trajectory.q[:1], obstacles)[0] <= 1e-3, c.index
+
+
+def test_when_the_fastest_branch_pair_has_no_feasible_horizon_another_pair_is_searched(
+        scene: Scene, monkeypatch: pytest.MonkeyPatch) -> None:
+    # the fastest pair of end points may change the elbow or the wrist branch between pick and place, and every
+    # path between them sweeps the arm through the cell: its search finds nothing, the next branch pair is
+    # searched (its own class, no faster by the bound), and the answer says how many were
+    import gomp_ros.planner as planner
+    from gomp_ros.timeopt import SearchResult
+
+    searched: list[tuple[tuple[bool, ...], float]] = []
+    real = planner.minimize_horizon
+
+    def first_fails(problem, q_start, q_goal, *args, **kw):
+        searched.append((planner.branch_class(q_start, q_goal),
+                         bang_bang_time(q_start, q_goal, scene.cfg.v_max, scene.cfg.a_max)))
+        if len(searched) == 1:
+            return SearchResult(best=None, tried=[(100, False)], stats={"horizons": 1.0, "qp_time": 0.0})
+        return real(problem, q_start, q_goal, *args, **kw)
+
+    monkeypatch.setattr(planner, "minimize_horizon", first_fails)
+    c = plan(scene, scene.grasps[0])
+    assert c.ok, c.message
+    assert len(searched) == 2 and searched[1][0] != searched[0][0]
+    assert searched[1][1] >= searched[0][1] - 1e-9
+    assert c.stats["branch_pairs"] == 2.0 and c.horizons[0] == (100, False)
+    assert planner.branch_class(c.trajectory.q[0], c.trajectory.q[-1]) == searched[1][0]
+
+    # none feasible: infeasible, with how many pairs were searched
+    searched.clear()
+    monkeypatch.setattr(planner, "minimize_horizon", lambda *a, **k: (
+        searched.append((planner.branch_class(a[1], a[2]), 0.0)),
+        SearchResult(best=None, tried=[(100, False)], stats={"horizons": 1.0}))[1])
+    c = plan(scene, scene.grasps[0])
+    not_planned(c, Status.INFEASIBLE)
+    assert 2 <= len(searched) <= planner.BRANCH_TRIES and len({s for s, _ in searched}) == len(searched)
+    assert f"from {len(searched)} pairs of IK branches" in c.message
