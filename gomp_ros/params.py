@@ -29,6 +29,7 @@ NODE_NAME = "gomp_planner"
 #: to the finger roots (z = -finger_length), 8 cm across the jaws and 5 cm deep, the size of a common
 #: parallel-jaw gripper's housing.
 DEFAULT_GRIPPER_BOXES = [0.0, 0.0, -0.10, 0.08, 0.05, 0.10]
+GRIPPER_REACH = 0.5  # m, the largest centre distance from the TCP and side of a gripper box
 BOX_LISTS = ("obstacles.boxes", "robot.gripper_boxes")  # flat lists of boxes, 6 numbers each
 QOS_OVERRIDES = "qos_overrides."  # prefix of the standard QoS override parameters (rclpy reads them)
 
@@ -170,6 +171,10 @@ def validate_value(spec: ParamSpec, value: Any) -> Any:
         for b in range(len(out) // 6):
             if min(out[6 * b + 3: 6 * b + 6]) <= 0.0:
                 raise ParameterError(f"{spec.name}: box {b} has a non-positive size")
+            far = max(math.dist(out[6 * b: 6 * b + 3], (0.0, 0.0, 0.0)), *out[6 * b + 3: 6 * b + 6])
+            if spec.name == "robot.gripper_boxes" and far > GRIPPER_REACH:
+                raise ParameterError(f"{spec.name}: box {b} is not a gripper's (centre or a side over "
+                                     f"{GRIPPER_REACH} m from the TCP)")
     return out
 
 

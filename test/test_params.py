@@ -160,6 +160,18 @@ def test_box_with_a_zero_size() -> None:
     assert "box 1" in msg
 
 
+@pytest.mark.parametrize("box", [[0.0, 0.0, -0.1, 0.08, 0.05], [0.0, 0.0, -0.1, 0.08, -0.05, 0.1],
+                                 [0.0, 0.0, -0.6, 0.08, 0.05, 0.1], [0.0, 0.0, -0.1, 0.08, 0.05, 0.6],
+                                 [0.0, 0.0, float("nan"), 0.08, 0.05, 0.1]])
+def test_a_gripper_box_that_is_not_one_is_refused(box: list[float]) -> None:
+    refused(with_required(robot__gripper_boxes=box), "robot.gripper_boxes")
+
+
+def test_gripper_boxes_default_and_empty() -> None:
+    assert validate(with_required())["robot.gripper_boxes"] == [0.0, 0.0, -0.10, 0.08, 0.05, 0.10]
+    assert validate(with_required(robot__gripper_boxes=[]))["robot.gripper_boxes"] == []
+
+
 def test_unknown_parameter_name() -> None:
     msg = refused(with_required(planner__tstep=0.01), "planner.tstep")
     assert "unknown" in msg

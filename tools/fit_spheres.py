@@ -45,8 +45,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{link:16s} {fine:6d} fine spheres, {len(balls):3d} balls, radius {radii.min():.3f}-{radii.max():.3f} m")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     save_spheres(args.out, model, meshes, Path(urdf).name)
-    print(f"{model.n_balls} balls, {len(model.group_radii)} groups, {len(model.fine)} fine spheres of {model.delta * 1000:.1f} mm -> {args.out} "
-          f"({time.perf_counter() - t0:.1f} s)")
+    print(f"{model.n_balls} balls, {len(model.group_radii)} groups, {len(model.fine)} fine spheres of "
+          f"{model.delta * 1000:.1f} mm -> {args.out} ({time.perf_counter() - t0:.1f} s)")
     return 0
 
 
