@@ -2,6 +2,7 @@
 #
 #   make venv   .venv with ROS 2 Jazzy (ros-jazzy-* wheels), gomp_interfaces built, gomp_ros editable
 #   make test   ruff + the whole pytest suite (what .ci/run runs)
+#   make test-generic  the planner's tests with numba's portable kernels (.ci/run runs it too)
 #   make lint   ruff only
 #   make demo   the planner on the bundled sample scene
 #   make bench  the benchmark table
@@ -29,7 +30,7 @@ PYTEST_ARGS ?=
 # JUNIT=path writes a JUnit XML report there (.ci/run uses it to check that tests ran).
 JUNIT ?=
 
-.PHONY: venv test lint demo bench soak constraints clean distclean
+.PHONY: venv test test-generic lint demo bench soak constraints clean distclean
 
 venv: $(STAMP)
 
@@ -46,6 +47,14 @@ $(STAMP): $(VENV_INPUTS)
 test: venv
 	$(VENV)/bin/ruff check gomp_ros test
 	$(ROS_ENV) $(VPY) -m pytest test $(if $(JUNIT),--junitxml=$(JUNIT)) $(PYTEST_ARGS)
+
+# The planner's tests again with numba's portable kernels (NUMBA_CPU_NAME=generic: other round-off than the
+# host's build, as another CPU has): a test that holds only on one CPU's numerical path fails here first.
+PLANNER_TESTS := test/test_planner.py test/test_timeopt.py test/test_obstacles.py test/test_obstacles_robot.py \
+	test/test_arm.py test/test_robotcheck.py test/test_robot.py test/test_ik.py test/test_check.py
+test-generic: venv
+	$(ROS_ENV) NUMBA_CPU_NAME=generic NUMBA_CACHE_DIR=$(CURDIR)/out/numba-generic \
+		$(VPY) -m pytest $(PLANNER_TESTS) $(if $(JUNIT),--junitxml=$(JUNIT:.xml=-generic.xml)) $(PYTEST_ARGS)
 
 lint: venv
 	$(VENV)/bin/ruff check gomp_ros test
