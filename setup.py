@@ -8,7 +8,7 @@ package_name = "gomp_ros"
 
 setup(
     name=package_name,
-    version="0.4.3",
+    version="0.5.0",
     packages=find_packages(include=[package_name, f"{package_name}.*"]),
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{package_name}"]),
@@ -16,7 +16,8 @@ setup(
         (f"share/{package_name}/config", sorted(glob("config/*.yaml"))),
     ],
     install_requires=["setuptools"],
-    zip_safe=True,
+    package_data={package_name: ["data/*.npz"]},
+    zip_safe=False,
     maintainer="gomp_ros maintainers",
     maintainer_email="gomp-maintainers@example.com",
     description="GOMP grasp-optimized motion planning for bin picking, as a ROS 2 Jazzy node",

@@ -55,6 +55,10 @@ def scene() -> Scene:
 
 @pytest.fixture(scope="module")
 def outcomes(scene: Scene) -> list[CandidateOutcome]:
+    # the kernels' first calls compile them (tens of seconds with an empty numba cache, e.g. `make test-generic`
+    # in a fresh clone): once, in a context of its own, so that no budget below pays for it
+    plan_candidate(PlannerContext.create(scene.cfg), scene.raw, 0, scene.grasps[0], scene.place,
+                   time.monotonic() + 600.0)
     return [plan_candidate(scene.ctx, scene.raw, i, g, scene.place, time.monotonic() + BUDGET)
             for i, g in enumerate(scene.grasps)]
 
