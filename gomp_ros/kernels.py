@@ -576,14 +576,16 @@ def _highest_near(x: float, y: float, radius: float, z: np.ndarray, ox: float, o
 
 
 @numba.njit(cache=True, nogil=True)
-def surface_hits(world: np.ndarray, steps: np.ndarray, centres: np.ndarray, radii: np.ndarray, start: np.ndarray,
+def surface_hits(world: np.ndarray, steps: np.ndarray, centres: np.ndarray, half: np.ndarray, start: np.ndarray,
                  pts: np.ndarray, z: np.ndarray, ox: float, oy: float, cell: float, reach_tops: np.ndarray,
                  block: int, reach_blocks: int, floor_z: float, delta: float, tol: float) -> tuple[int, float, int]:
     """``robotcheck``'s height-map test of one body: at each pose world[s] (S, 4, 4) of the steps, the groups
-    (centres (G, 3), radii (G,), samples pts[start[g]:start[g + 1]] (N, 3), all in the body's frame) whose
-    sphere reaches below the blocks near them (reach_tops (by, bx), block cells each) have every sample
+    (their bounding boxes' centres (G, 3) and half sizes (G, 3), samples pts[start[g]:start[g + 1]] (N, 3),
+    all in the body's frame) whose box reaches below the blocks near them (reach_tops (by, bx), block cells each) have every sample
     tested: it must be above every cell within ``delta`` of it (``_highest_near``), lowered by delta and
-    ``tol``. Returns (the first step with a failing sample or -1, how deep its worst sample is, m; how many
+    ``tol``; groups out of the map's reach, or over cells that are all the table within ``tol``, are not
+    (the table is the exact test of the body's lowest corner).
+    Returns (the first step with a failing sample or -1, how deep its worst sample is, m; how many
     samples were tested)."""
     ny, nx = z.shape
     by, bx = reach_tops.shape
@@ -597,11 +599,15 @@ def surface_hits(world: np.ndarray, steps: np.ndarray, centres: np.ndarray, radi
             cz = f[2, 0] * centres[g, 0] + f[2, 1] * centres[g, 1] + f[2, 2] * centres[g, 2] + f[2, 3]
             jx = int(math.floor((cx - ox) / cell + 0.5)) // block
             jy = int(math.floor((cy - oy) / cell + 0.5)) // block
-            top = floor_z
-            # (a block off the map but within reach of it: the nearest map block's bound holds its cells too)
-            if -reach_blocks <= jx < bx + reach_blocks and -reach_blocks <= jy < by + reach_blocks:
-                top = max(top, reach_tops[min(max(jy, 0), by - 1), min(max(jx, 0), bx - 1)])
-            if cz - radii[g] - delta >= top + 1e-12:
+            # (a block off the map but within reach of it: the nearest map block's bound holds its cells too;
+            # a group out of the map's reach has only the table under it, which the exact test of the body's
+            # lowest corner covers)
+            if not (-reach_blocks <= jx < bx + reach_blocks and -reach_blocks <= jy < by + reach_blocks):
+                continue
+            top = max(floor_z, reach_tops[min(max(jy, 0), by - 1), min(max(jx, 0), bx - 1)])
+            # (where every cell in reach is the table, within the map's noise, the exact test decides too)
+            low = cz - abs(f[2, 0]) * half[g, 0] - abs(f[2, 1]) * half[g, 1] - abs(f[2, 2]) * half[g, 2]
+            if low - delta >= top + 1e-12 or top <= floor_z + tol:
                 continue
             for k in range(start[g], start[g + 1]):
                 px = f[0, 0] * pts[k, 0] + f[0, 1] * pts[k, 1] + f[0, 2] * pts[k, 2] + f[0, 3]

@@ -91,9 +91,9 @@ class _Body:
         return np.ascontiguousarray(grid @ self.placement[:3, :3].T + self.placement[:3, 3])
 
     def groups(self) -> tuple[FloatArray, FloatArray, np.ndarray, FloatArray]:
-        """The surface samples in groups, in the body's frame: centres (G, 3), radii (G,), start (G + 1,) and
-        samples (N, 3) (group g's are samples[start[g]:start[g + 1]]); every point of the surface is within
-        SAMPLE_DELTA of a sample."""
+        """The surface samples in groups, in the body's frame: the centres (G, 3) and half sizes (G, 3) of their
+        bounding boxes, start (G + 1,) and samples (N, 3) (group g's are samples[start[g]:start[g + 1]]); every
+        point of the surface is within SAMPLE_DELTA of a sample."""
         if self._groups is None:
             pts = subdivide(self.triangles, SAMPLE_DELTA * math.sqrt(3.0) * (1 - 1e-9)).reshape(-1, 3)
             pts = np.unique(np.round(pts, 7), axis=0)
@@ -102,10 +102,9 @@ class _Body:
             order = np.argsort(label, kind="stable")
             pts, label = pts[order], label[order]
             start = np.searchsorted(label, np.arange(label[-1] + 2))
-            centres = np.array([pts[a:b].mean(axis=0) for a, b in zip(start[:-1], start[1:], strict=True)])
-            radii = np.array([np.sqrt(((pts[a:b] - c) ** 2).sum(axis=1).max())
-                              for a, b, c in zip(start[:-1], start[1:], centres, strict=True)])
-            self._groups = (centres, radii, start.astype(np.int64), np.ascontiguousarray(pts))
+            lo = np.minimum.reduceat(pts, start[:-1], axis=0)
+            hi = np.maximum.reduceat(pts, start[:-1], axis=0)
+            self._groups = ((lo + hi) / 2, (hi - lo) / 2, start.astype(np.int64), np.ascontiguousarray(pts))
         return self._groups
 
 
@@ -260,12 +259,17 @@ def _height_hit(body: _Body, world: FloatArray, hm: HeightMap, reach_tops: Float
     from gomp_ros.kernels import surface_hits
     from gomp_ros.obstacles import BLOCK
 
-    centres, radii, start, pts = body.groups()
+    centres, half, start, pts = body.groups()
     high = max(FLOOR_Z, float(hm.z.max()))
     # broad phase: the body's sphere above the map's highest cell, then a group's above the blocks near it
     body_c = np.einsum("sij,j->si", world[:, :3, :3], body.centre) + world[:, :3, 3]
-    steps = np.nonzero(body_c[:, 2] - body.radius - SAMPLE_DELTA < high + 1e-12)[0]
-    s, depth, tested = surface_hits(np.ascontiguousarray(world), steps.astype(np.int64), centres, radii, start,
+    # ... and within reach of the map's cells (off the map there is only the table: the lowest corner's test)
+    lo = hm.origin - hm.cell
+    hi = hm.origin + np.array(hm.shape[::-1]) * hm.cell
+    off = np.maximum(np.maximum(lo - body_c[:, :2], body_c[:, :2] - hi), 0.0)
+    steps = np.nonzero((body_c[:, 2] - body.radius - SAMPLE_DELTA < high + 1e-12)
+                       & (np.hypot(off[:, 0], off[:, 1]) < body.radius + SAMPLE_DELTA))[0]
+    s, depth, tested = surface_hits(np.ascontiguousarray(world), steps.astype(np.int64), centres, half, start,
                                     pts, np.ascontiguousarray(hm.z), float(hm.origin[0]), float(hm.origin[1]),
                                     float(hm.cell), reach_tops, BLOCK, REACH_BLOCKS, FLOOR_Z, SAMPLE_DELTA,
                                     HEIGHT_TOL)

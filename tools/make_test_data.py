@@ -59,7 +59,7 @@ SCENES: dict[str, tuple[str, SceneSpec, int]] = {
                           SceneSpec(name="slow_fixed_sqlite", n_objects=(3, 3), n_candidates=(6, 6),
                                     velocity_limits=(1.05,) * 6, acceleration_limits=(1.4,) * 6,
                                     grasp_rotation_limit=0.0, place_rotation_limit=0.0, place_yaw=(0.0, 0.0)),
-                          14),
+                          16),
     "deep_place_right": ("place inside a deep bin on the robot's right (the held object goes below its "
                          "rim), turned pick bin, uneven joint limits",
                          SceneSpec(name="deep_place_right", pick_bin_centre=(0.5, 0.15), pick_bin_yaw=0.3,
