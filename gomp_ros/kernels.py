@@ -581,12 +581,11 @@ def surface_hits(world: np.ndarray, steps: np.ndarray, centres: np.ndarray, half
                  block: int, reach_blocks: int, floor_z: float, delta: float, tol: float) -> tuple[int, float, int]:
     """``robotcheck``'s height-map test of one body: at each pose world[s] (S, 4, 4) of the steps, the groups
     (their bounding boxes' centres (G, 3) and half sizes (G, 3), samples pts[start[g]:start[g + 1]] (N, 3),
-    all in the body's frame) whose box reaches below the blocks near them (reach_tops (by, bx), block cells each) have every sample
-    tested: it must be above every cell within ``delta`` of it (``_highest_near``), lowered by delta and
-    ``tol``; groups out of the map's reach, or over cells that are all the table within ``tol``, are not
-    (the table is the exact test of the body's lowest corner).
-    Returns (the first step with a failing sample or -1, how deep its worst sample is, m; how many
-    samples were tested)."""
+    all in the body's frame) whose box reaches below the blocks near them (reach_tops (by, bx), block cells
+    each) have every sample tested: it must be above every cell within ``delta`` of it (``_highest_near``),
+    lowered by delta and ``tol``. Groups out of the map's reach, or over cells that are all the table within
+    ``tol``, are not: there the table is the body's lowest corner's exact test. Returns (the first step with
+    a failing sample or -1, how deep its worst sample is, m; how many samples were tested)."""
     ny, nx = z.shape
     by, bx = reach_tops.shape
     tested = 0

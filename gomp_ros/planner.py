@@ -628,7 +628,11 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     del library[WARM_LIBRARY:]
     settled = (f"stopped at {traj.duration:.3f} s: no shorter horizon left could beat the {beat:.3f} s motion "
                "already planned" if search.stats.get("settled") else "")
-    return done(Status.SUCCESS, "; ".join(m for m in (settled, repaired) if m), trajectory=traj, **common)
+    # a motion slower than one already planned cannot be the answer: the robot's own geometry was not checked
+    unchecked = "" if report.robot_checked else \
+        f"not checked with the robot's meshes: slower than the {beat:.3f} s motion already planned"
+    return done(Status.SUCCESS, "; ".join(m for m in (settled, repaired, unchecked) if m), trajectory=traj,
+                **common)
 
 
 def warm_up(ctx: PlannerContext) -> None:
