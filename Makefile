@@ -42,6 +42,7 @@ $(STAMP): $(VENV_INPUTS)
 	$(PIP) install -q -c $(CONSTRAINTS) --no-build-isolation ./gomp_interfaces
 	$(PIP) install -q -c $(CONSTRAINTS) --no-build-isolation --no-deps -e .
 	$(VPY) -c "from gomp_interfaces.srv import PlanPick; from gomp_interfaces.msg import PlanResult, CandidateResult"
+	$(VPY) -m gomp_ros.precompile
 	@touch $@
 
 test: venv
@@ -53,6 +54,7 @@ test: venv
 PLANNER_TESTS := test/test_planner.py test/test_timeopt.py test/test_obstacles.py test/test_obstacles_robot.py \
 	test/test_arm.py test/test_robotcheck.py test/test_robot.py test/test_ik.py test/test_check.py
 test-generic: venv
+	NUMBA_CPU_NAME=generic NUMBA_CACHE_DIR=$(CURDIR)/out/numba-generic $(VPY) -m gomp_ros.precompile
 	$(ROS_ENV) NUMBA_CPU_NAME=generic NUMBA_CACHE_DIR=$(CURDIR)/out/numba-generic \
 		$(VPY) -m pytest $(PLANNER_TESTS) $(if $(JUNIT),--junitxml=$(JUNIT:.xml=-generic.xml)) $(PYTEST_ARGS)
 

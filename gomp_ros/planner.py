@@ -650,5 +650,7 @@ def warm_up(ctx: PlannerContext) -> None:
         plan_candidate(ctx, table, 0, grasp, place, time.monotonic() + 1.0)
     except Exception as exc:  # a warm-up must never keep a worker from starting
         log.debug("warm-up plan failed: %s", exc)
+    for body in ctx.geometry.bodies:  # the check's surface samples, whether or not that plan reached the check
+        body.groups()
     for key in ("warm", "envelope", "lifted", "goal_arm"):
         ctx.cache.pop(key, None)
