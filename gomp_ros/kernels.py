@@ -621,25 +621,29 @@ def surface_hits(world: np.ndarray, steps: np.ndarray, centres: np.ndarray, half
 
 
 @numba.njit(cache=True, nogil=True)
-def held_hits(world: np.ndarray, steps: np.ndarray, pts: np.ndarray, z: np.ndarray, ox: float, oy: float,
-              cell: float, cleared: np.ndarray, slide: float, floor_z: float, delta: float,
+def held_hits(world: np.ndarray, steps: np.ndarray, centres: np.ndarray, half: np.ndarray, start: np.ndarray,
+              pts: np.ndarray, z: np.ndarray, ox: float, oy: float, cell: float, cleared: np.ndarray, slide: float,
+              reach_tops: np.ndarray, block: int, reach_blocks: int, floor_z: float, delta: float,
               tol: float) -> tuple[int, float, int]:
-    """``robotcheck``'s height-map test of the held object's box (samples pts (N, 3) in the TCP frame, whose
-    poses world (S, 4, 4) start where it lies, at world[0]): ``surface_hits`` for each sample, except that
-    over its own cells (``cleared`` (ny, nx), and cells no more than ``slide`` above where the sample
-    started: what it stands on) a sample may stay as low as it started; samples that start inside the map
-    (the box bounds the sensed object, which cannot be in what it touches) are left out. Returns (the first
-    of the steps with a failing sample or -1, how deep, m; how many samples were tested)."""
+    """``robotcheck``'s height-map test of the held object's box (samples pts (N, 3) in the TCP frame in groups
+    as for ``surface_hits``, whose poses world (S, 4, 4) start where it lies, at world[0]): ``surface_hits``
+    for each sample, except that over its own cells (``cleared`` (ny, nx), and cells no more than ``slide``
+    above where the sample started: what it stands on) a sample may stay as low as it started; samples that
+    start inside the map (the box bounds the sensed object, which cannot be in what it touches) are left out.
+    A group above the blocks near it passes whole (its samples' floors are at most those blocks' tops).
+    Returns (the first of the steps with a failing sample or -1, how deep, m; how many samples were
+    tested)."""
     ny, nx = z.shape
+    by, bx = reach_tops.shape
     n = pts.shape[0]
-    start = np.empty(n)
+    z0 = np.empty(n)
     keep = np.zeros(n, dtype=np.bool_)
     f = world[0]
     for k in range(n):
         px = f[0, 0] * pts[k, 0] + f[0, 1] * pts[k, 1] + f[0, 2] * pts[k, 2] + f[0, 3]
         py = f[1, 0] * pts[k, 0] + f[1, 1] * pts[k, 1] + f[1, 2] * pts[k, 2] + f[1, 3]
         pz = f[2, 0] * pts[k, 0] + f[2, 1] * pts[k, 1] + f[2, 2] * pts[k, 2] + f[2, 3]
-        start[k] = pz
+        z0[k] = pz
         ix, iy = int(np.rint((px - ox) / cell)), int(np.rint((py - oy) / cell))
         own = 0 <= ix < nx and 0 <= iy < ny and (cleared[iy, ix] or z[iy, ix] <= pz + slide)
         keep[k] = own or pz - delta >= _highest_near(px, py, delta, z, ox, oy, cell, floor_z) - tol
@@ -647,18 +651,30 @@ def held_hits(world: np.ndarray, steps: np.ndarray, pts: np.ndarray, z: np.ndarr
     for s in steps:
         f = world[s]
         worst = 0.0
-        for k in range(n):
-            if not keep[k]:
+        for g in range(centres.shape[0]):
+            cx = f[0, 0] * centres[g, 0] + f[0, 1] * centres[g, 1] + f[0, 2] * centres[g, 2] + f[0, 3]
+            cy = f[1, 0] * centres[g, 0] + f[1, 1] * centres[g, 1] + f[1, 2] * centres[g, 2] + f[1, 3]
+            cz = f[2, 0] * centres[g, 0] + f[2, 1] * centres[g, 1] + f[2, 2] * centres[g, 2] + f[2, 3]
+            jx = int(math.floor((cx - ox) / cell + 0.5)) // block
+            jy = int(math.floor((cy - oy) / cell + 0.5)) // block
+            if not (-reach_blocks <= jx < bx + reach_blocks and -reach_blocks <= jy < by + reach_blocks):
+                continue  # only the table in reach: the exact test of the lowest corner
+            top = max(floor_z, reach_tops[min(max(jy, 0), by - 1), min(max(jx, 0), bx - 1)])
+            low = cz - abs(f[2, 0]) * half[g, 0] - abs(f[2, 1]) * half[g, 1] - abs(f[2, 2]) * half[g, 2]
+            if low - delta >= top + 1e-12 or top <= floor_z + tol:
                 continue
-            px = f[0, 0] * pts[k, 0] + f[0, 1] * pts[k, 1] + f[0, 2] * pts[k, 2] + f[0, 3]
-            py = f[1, 0] * pts[k, 0] + f[1, 1] * pts[k, 1] + f[1, 2] * pts[k, 2] + f[1, 3]
-            pz = f[2, 0] * pts[k, 0] + f[2, 1] * pts[k, 1] + f[2, 2] * pts[k, 2] + f[2, 3]
-            tested += 1
-            floor = _highest_near(px, py, delta, z, ox, oy, cell, floor_z) - tol
-            ix, iy = int(np.rint((px - ox) / cell)), int(np.rint((py - oy) / cell))
-            if 0 <= ix < nx and 0 <= iy < ny and (cleared[iy, ix] or z[iy, ix] <= start[k] + slide):
-                floor = min(floor, start[k] - delta - 0.001)
-            worst = max(worst, floor - (pz - delta))
+            for k in range(start[g], start[g + 1]):
+                if not keep[k]:
+                    continue
+                px = f[0, 0] * pts[k, 0] + f[0, 1] * pts[k, 1] + f[0, 2] * pts[k, 2] + f[0, 3]
+                py = f[1, 0] * pts[k, 0] + f[1, 1] * pts[k, 1] + f[1, 2] * pts[k, 2] + f[1, 3]
+                pz = f[2, 0] * pts[k, 0] + f[2, 1] * pts[k, 1] + f[2, 2] * pts[k, 2] + f[2, 3]
+                tested += 1
+                floor = _highest_near(px, py, delta, z, ox, oy, cell, floor_z) - tol
+                ix, iy = int(np.rint((px - ox) / cell)), int(np.rint((py - oy) / cell))
+                if 0 <= ix < nx and 0 <= iy < ny and (cleared[iy, ix] or z[iy, ix] <= z0[k] + slide):
+                    floor = min(floor, z0[k] - delta - 0.001)
+                worst = max(worst, floor - (pz - delta))
         if worst > 0.0:
             return s, worst, tested
     return -1, 0.0, tested

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 
 import coal
 import numpy as np
+from scipy.spatial import ConvexHull
 
 from gomp_ros.collision import ARM_LINKS, GRIPPER, TCP_FRAME, coal_mesh, collision_meshes, gripper_triangles
 from gomp_ros.geometry import FloatArray
@@ -43,6 +44,7 @@ HEIGHT_TOL = 0.003  # m below the raw height map (its noise)
 GROUP = 0.03  # m, samples are grouped in cubes of this size (in the body's frame) for the broad phase
 REACH_BLOCKS = 2  # blocks (obstacles.BLOCK cells each) around a group's centre that hold every cell it can reach
 HELD = "held object"
+_HELD_GROUPS: dict[bytes, tuple[FloatArray, FloatArray, np.ndarray, FloatArray]] = {}  # a held box's samples
 
 
 @dataclass(frozen=True)
@@ -74,12 +76,17 @@ class _Body:
     placement: FloatArray
     centre: FloatArray = field(init=False)
     radius: float = field(init=False)
+    hull: FloatArray = field(init=False)
     _groups: tuple[FloatArray, FloatArray, np.ndarray, FloatArray] | None = None
 
     def __post_init__(self) -> None:
         lo, hi = self.corners.min(axis=0), self.corners.max(axis=0)
         self.centre = (lo + hi) / 2
         self.radius = float(np.sqrt(((self.corners - self.centre) ** 2).sum(axis=1).max()))
+        # the lowest point of a solid is one of its convex hull's corners: the table test needs only those
+        self.hull = self.corners
+        if len(self.corners) > 8:
+            self.hull = np.ascontiguousarray(self.corners[ConvexHull(self.corners).vertices])
 
     def box_samples(self) -> FloatArray:
         """(N, 3) samples of a box body's surface in the body's frame, every point of it within SAMPLE_DELTA of
@@ -96,16 +103,21 @@ class _Body:
         point of the surface is within SAMPLE_DELTA of a sample."""
         if self._groups is None:
             pts = subdivide(self.triangles, SAMPLE_DELTA * math.sqrt(3.0) * (1 - 1e-9)).reshape(-1, 3)
-            pts = np.unique(np.round(pts, 7), axis=0)
-            _, label = np.unique(np.floor(pts / GROUP).astype(np.int64), axis=0, return_inverse=True)
-            label = label.ravel()
-            order = np.argsort(label, kind="stable")
-            pts, label = pts[order], label[order]
-            start = np.searchsorted(label, np.arange(label[-1] + 2))
-            lo = np.minimum.reduceat(pts, start[:-1], axis=0)
-            hi = np.maximum.reduceat(pts, start[:-1], axis=0)
-            self._groups = ((lo + hi) / 2, (hi - lo) / 2, start.astype(np.int64), np.ascontiguousarray(pts))
+            self._groups = _grouped(np.unique(np.round(pts, 7), axis=0))
         return self._groups
+
+
+def _grouped(pts: FloatArray) -> tuple[FloatArray, FloatArray, np.ndarray, FloatArray]:
+    """Samples (N, 3) in groups of the GROUP cubes they fall in: the groups' bounding box centres (G, 3) and
+    half sizes (G, 3), start (G + 1,) and the samples in group order."""
+    _, label = np.unique(np.floor(pts / GROUP).astype(np.int64), axis=0, return_inverse=True)
+    label = label.ravel()
+    order = np.argsort(label, kind="stable")
+    pts, label = pts[order], label[order]
+    start = np.searchsorted(label, np.arange(label[-1] + 2))
+    lo = np.minimum.reduceat(pts, start[:-1], axis=0)
+    hi = np.maximum.reduceat(pts, start[:-1], axis=0)
+    return (lo + hi) / 2, (hi - lo) / 2, start.astype(np.int64), np.ascontiguousarray(pts)
 
 
 class RobotGeometry:
@@ -184,7 +196,7 @@ def check_robot(traj: Trajectory, geom: RobotGeometry, model: RobotModel, scene:
         world = poses[body.frame]
         pose = world @ body.placement
         # the table: the lowest corner
-        z = np.einsum("sj,vj->sv", world[:, 2, :3], body.corners) + world[:, 2, 3:4]
+        z = np.einsum("sj,vj->sv", world[:, 2, :3], body.hull) + world[:, 2, 3:4]
         low = float(z.min())
         lowest = min(lowest, low)
         if low < FLOOR_Z:
@@ -203,7 +215,7 @@ def check_robot(traj: Trajectory, geom: RobotGeometry, model: RobotModel, scene:
                                 f"t={times[hit]:.3f} s")
         # the height map
         if body.name == HELD:
-            found, n = _held_hit(body, world, hm, scene.cleared)
+            found, n = _held_hit(body, world, hm, scene.cleared, reach_tops)
         else:
             found, n = _height_hit(body, world, hm, reach_tops)
         samples += n
@@ -232,21 +244,27 @@ def _first_box_hit(body: _Body, pose: FloatArray, near: np.ndarray, box: FloatAr
     return None
 
 
-def _held_hit(body: _Body, world: FloatArray, hm: HeightMap, cleared: np.ndarray | None
+def _held_hit(body: _Body, world: FloatArray, hm: HeightMap, cleared: np.ndarray | None, reach_tops: FloatArray
               ) -> tuple[tuple[int, float] | None, int]:
     """``_height_hit`` for the held object (``kernels.held_hits``): over its own cells (``cleared``) and what
     it stands on it may stay where it starts; samples that start inside the map are not its surface."""
     from gomp_ros.kernels import held_hits
+    from gomp_ros.obstacles import BLOCK
 
-    pts = body.box_samples()
+    key = body.placement.tobytes() + body.corners.tobytes()
+    if key not in _HELD_GROUPS:  # the same object for every motion of a candidate
+        if len(_HELD_GROUPS) >= 16:
+            _HELD_GROUPS.clear()
+        _HELD_GROUPS[key] = _grouped(body.box_samples())
+    centres, half, start, pts = _HELD_GROUPS[key]
     own = np.zeros(hm.shape, dtype=np.bool_) if cleared is None else np.ascontiguousarray(cleared, dtype=np.bool_)
     # the start decides which samples count; then only the steps at which it may reach the map's highest cell
     high = max(FLOOR_Z, float(hm.z.max()))
     centre = np.einsum("sij,j->si", world[:, :3, :3], body.centre) + world[:, :3, 3]
     steps = np.nonzero((centre[:, 2] - body.radius - SAMPLE_DELTA < high + 1e-12) | (np.arange(len(world)) == 0))[0]
-    s, depth, tested = held_hits(np.ascontiguousarray(world), steps, pts, np.ascontiguousarray(hm.z),
-                                 float(hm.origin[0]), float(hm.origin[1]), float(hm.cell), own, CAP_SLIDE, FLOOR_Z,
-                                 SAMPLE_DELTA, HEIGHT_TOL)
+    s, depth, tested = held_hits(np.ascontiguousarray(world), steps, centres, half, start, pts,
+                                 np.ascontiguousarray(hm.z), float(hm.origin[0]), float(hm.origin[1]), float(hm.cell),
+                                 own, CAP_SLIDE, reach_tops, BLOCK, REACH_BLOCKS, FLOOR_Z, SAMPLE_DELTA, HEIGHT_TOL)
     return ((int(s), float(depth)) if s >= 0 else None), int(tested)
 
 
