@@ -109,6 +109,19 @@ STATUS_NAMES = {0: "success", 1: "ik_failed", 2: "start_in_collision", 3: "infea
                 5: "pruned", 6: "invalid_input", 7: "check_failed", 8: "goal_ik_failed", 9: "worker_failed"}
 
 
+def same_outcomes(got: list[str], recorded: list[str]) -> bool:
+    """Per candidate the same status, or success against check_failed (see the test below)."""
+    return len(got) == len(recorded) and all(
+        a == b or {a, b} == {"success", "check_failed"} for a, b in zip(got, recorded, strict=True))
+
+
+def test_same_outcomes_allows_only_the_check_order_difference() -> None:
+    assert same_outcomes(["success", "check_failed"], ["check_failed", "success"])
+    assert not same_outcomes(["success", "infeasible"], ["success", "success"])
+    assert not same_outcomes(["success"], ["success", "success"])
+    assert not same_outcomes(["timed_out"], ["check_failed"])
+
+
 @pytest.mark.parametrize("scene", SCENES)
 def test_scene_through_live_node_and_replay(client, scene, tmp_path):
     params = _params(scene, tmp_path)
@@ -124,9 +137,12 @@ def test_scene_through_live_node_and_replay(client, scene, tmp_path):
     for r, (res, req, exp, off) in enumerate(zip(results, requests, expected, offline, strict=True)):
         assert (res.header.stamp.sec, res.header.stamp.nanosec) == (req.header.stamp.sec, req.header.stamp.nanosec)
         live_status = [STATUS_NAMES[c.status] for c in res.candidates]
-        # the regression guard: what planned when the scene was recorded still plans, live and offline
-        assert live_status == exp["statuses"], (r, res.message)
-        assert [c["status"] for c in off["candidates"]] == exp["statuses"], r
+        # the regression guard: what planned when the scene was recorded still plans, live and offline. A
+        # motion slower than one already planned is not checked with the robot's meshes (it cannot be the
+        # answer), so which candidates meet that check depends on the order the workers finish in: one that
+        # is `success` (unchecked) in one run can be `check_failed` in another, never anything else
+        assert same_outcomes(live_status, exp["statuses"]), (r, live_status, exp["statuses"], res.message)
+        assert same_outcomes([c["status"] for c in off["candidates"]], exp["statuses"]), r
         assert res.success == exp["success"] == off["success"]
         if not res.success:
             continue
