@@ -5,6 +5,7 @@ consistent data, independent check, baselines. Runs in a worker process; imports
 from __future__ import annotations
 
 import dataclasses
+import functools
 import logging
 import math
 import time
@@ -73,8 +74,12 @@ class PlannerContext:
 
     @classmethod
     def create(cls, cfg: PlannerConfig) -> PlannerContext:
+        """A context for ``cfg``; the robot's spheres, their model and the check's geometry (seconds to make)
+        are shared with earlier contexts of the same robot and gripper (a parameter change costs ~1 ms)."""
         model = RobotModel(joint_names=cfg.joint_names, tcp_offset=cfg.tcp_offset)
-        return cls(cfg, model, ArmModel(model, robot_spheres(cfg.gripper_boxes)))
+        arm = _arm_model(tuple(cfg.joint_names), np.asarray(cfg.tcp_offset, dtype=float).tobytes(),
+                         np.asarray(cfg.gripper_boxes, dtype=float).tobytes())
+        return cls(cfg, model, arm)
 
     @property
     def gripper_points(self) -> tuple[tuple[str, tuple[float, float, float]], ...]:
@@ -94,7 +99,7 @@ class PlannerContext:
     @cached_property
     def geometry(self) -> RobotGeometry:
         """The robot's own geometry for the exact check (the URDF's meshes, the gripper's boxes)."""
-        return RobotGeometry(str(self.model.urdf_path), self.cfg.gripper_boxes)
+        return _geometry(str(self.model.urdf_path), np.asarray(self.cfg.gripper_boxes, dtype=float).tobytes())
 
     @cached_property
     def tcp_to_tool0(self) -> np.ndarray:
@@ -104,6 +109,17 @@ class PlannerContext:
     @property
     def q_limits(self) -> tuple[np.ndarray, np.ndarray]:
         return self.model.q_min, self.model.q_max
+
+
+@functools.lru_cache(maxsize=4)
+def _arm_model(joint_names: tuple[str, ...], tcp_offset: bytes, gripper_boxes: bytes) -> ArmModel:
+    model = RobotModel(joint_names=joint_names, tcp_offset=np.frombuffer(tcp_offset))
+    return ArmModel(model, robot_spheres(np.frombuffer(gripper_boxes).reshape(-1, 6)))
+
+
+@functools.lru_cache(maxsize=4)
+def _geometry(urdf_path: str, gripper_boxes: bytes) -> RobotGeometry:
+    return RobotGeometry(urdf_path, np.frombuffer(gripper_boxes).reshape(-1, 6))
 
 
 def _nearest_equivalent(q: np.ndarray, ref: np.ndarray, q_min: np.ndarray, q_max: np.ndarray) -> np.ndarray:

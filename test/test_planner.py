@@ -555,3 +555,18 @@ def test_when_the_fastest_branch_pair_has_no_feasible_horizon_another_pair_is_se
     not_planned(c, Status.INFEASIBLE)
     assert 2 <= len(searched) <= planner.BRANCH_TRIES and len({s for s, _ in searched}) == len(searched)
     assert f"from {len(searched)} pairs of IK branches" in c.message
+
+
+def test_a_context_for_changed_parameters_shares_the_robots_geometry(scene: Scene) -> None:
+    # a parameter change makes every worker a new context: the spheres, their model and the check's meshes
+    # (seconds to build) are the same robot's and are not built again; another gripper gets its own
+    import dataclasses
+
+    same = PlannerContext.create(dataclasses.replace(scene.cfg, time_budget=scene.cfg.time_budget + 1.0))
+    assert same.arm is scene.ctx.arm and same.geometry is scene.ctx.geometry and same.cache == {}
+    boxes = np.array(scene.cfg.gripper_boxes, dtype=float).reshape(-1, 6).copy()
+    boxes[:, 5] += 0.02  # a longer body
+    other = PlannerContext.create(dataclasses.replace(scene.cfg, gripper_boxes=boxes))
+    assert other.arm is not scene.ctx.arm and other.geometry is not scene.ctx.geometry
+    assert other.arm.n_balls > 0 and other.geometry.bodies[-1].corners.max(axis=0)[2] >= \
+        scene.ctx.geometry.bodies[-1].corners.max(axis=0)[2] - 1e-9
