@@ -56,6 +56,7 @@ TABLE_CLEARANCE = 0.005  # m, the arm's link origins above the table (a first fi
 WARM_LIBRARY = 8  # a worker's last solved trajectories of the scene, warm starts for its next candidates
 ROTATION_PENALTY = 0.02  # s per rad, prefer the nominal grasp when the bound ties
 BRANCH_TRIES = 3  # end point pairs of different IK branches searched when the first has no feasible horizon
+LATE_CHECK = "the time budget ran out before the check of the robot's geometry"
 ADDED_STATS = ("qp_time", "qp_iterations", "sqp_iterations", "horizons")  # summed over those searches
 NO_CORNERS = False
 CORNER_IN = 1
@@ -604,7 +605,10 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
         with the robot's own geometry too (the others cannot be chosen: they need not pay for it)."""
         t = to_controller_grid(r, cfg.t_step)
         report = check_trajectory(t, dataclasses.replace(cm, points=problem.points_for(t.q[0])))
-        if report.ok and t.duration <= beat + 1e-9:
+        if report.ok and t.duration <= beat + 1e-9 and time.monotonic() > deadline:
+            # (the answer is being sent without this candidate: its check would only hold the core up)
+            report = dataclasses.replace(report, ok=False, failures=(*report.failures, LATE_CHECK))
+        elif report.ok and t.duration <= beat + 1e-9:
             held = held_object(raw, region, grasp, cfg.gripper_half_width - JAW_MARGIN, extent, model.fk(t.q[0]))
             robot = check_robot(t, ctx.geometry, model, Scene(base_map, cfg.boxes, held, region))
             report = dataclasses.replace(report, ok=robot.ok, failures=report.failures + robot.failures,
@@ -637,6 +641,8 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
         check=report, stats={**search.stats, "initial_grasp_rotation": th, "initial_place_rotation": ph,
                               "initial_lower_bound": bang_bang_time(q_start, q_goal, cfg.v_max, cfg.a_max)},
     )
+    if not report.ok and LATE_CHECK in report.failures:
+        return done(Status.TIMED_OUT, f"{LATE_CHECK} of its {traj.duration:.3f} s motion", **common)
     if not report.ok:
         return done(Status.CHECK_FAILED, f"trajectory failed the check: {report.message}", **common)
     library = ctx.cache.setdefault("warm", [])
