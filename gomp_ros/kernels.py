@@ -575,6 +575,28 @@ def _highest_near(x: float, y: float, radius: float, z: np.ndarray, ox: float, o
     return top
 
 
+@numba.njit(inline="always")
+def _group_clear(f: np.ndarray, centres: np.ndarray, half: np.ndarray, g: int, ox: float, oy: float, cell: float,
+                 reach_tops: np.ndarray, block: int, reach_blocks: int, floor_z: float, delta: float,
+                 tol: float) -> bool:
+    """Whether group g of a body at pose f (4, 4) (its bounding box: centres[g], half[g] in the body's frame)
+    passes whole without a look at its samples: its box's lowest point, less delta, is above the blocks near
+    it (reach_tops); or only the table is in its reach, off the map or over cells all the table within tol,
+    where the exact test of the body's lowest corner decides. (A block off the map but within reach of it:
+    the nearest map block's bound holds its cells too.)"""
+    by, bx = reach_tops.shape
+    cx = f[0, 0] * centres[g, 0] + f[0, 1] * centres[g, 1] + f[0, 2] * centres[g, 2] + f[0, 3]
+    cy = f[1, 0] * centres[g, 0] + f[1, 1] * centres[g, 1] + f[1, 2] * centres[g, 2] + f[1, 3]
+    cz = f[2, 0] * centres[g, 0] + f[2, 1] * centres[g, 1] + f[2, 2] * centres[g, 2] + f[2, 3]
+    jx = int(math.floor((cx - ox) / cell + 0.5)) // block
+    jy = int(math.floor((cy - oy) / cell + 0.5)) // block
+    if not (-reach_blocks <= jx < bx + reach_blocks and -reach_blocks <= jy < by + reach_blocks):
+        return True
+    top = max(floor_z, reach_tops[min(max(jy, 0), by - 1), min(max(jx, 0), bx - 1)])
+    low = cz - abs(f[2, 0]) * half[g, 0] - abs(f[2, 1]) * half[g, 1] - abs(f[2, 2]) * half[g, 2]
+    return low - delta >= top + 1e-12 or top <= floor_z + tol
+
+
 @numba.njit(cache=True, nogil=True)
 def surface_hits(world: np.ndarray, steps: np.ndarray, centres: np.ndarray, half: np.ndarray, start: np.ndarray,
                  pts: np.ndarray, z: np.ndarray, ox: float, oy: float, cell: float, reach_tops: np.ndarray,
@@ -586,27 +608,12 @@ def surface_hits(world: np.ndarray, steps: np.ndarray, centres: np.ndarray, half
     lowered by delta and ``tol``. Groups out of the map's reach, or over cells that are all the table within
     ``tol``, are not: there the table is the body's lowest corner's exact test. Returns (the first step with
     a failing sample or -1, how deep its worst sample is, m; how many samples were tested)."""
-    ny, nx = z.shape
-    by, bx = reach_tops.shape
     tested = 0
     for s in steps:
         f = world[s]
         worst = 0.0
         for g in range(centres.shape[0]):
-            cx = f[0, 0] * centres[g, 0] + f[0, 1] * centres[g, 1] + f[0, 2] * centres[g, 2] + f[0, 3]
-            cy = f[1, 0] * centres[g, 0] + f[1, 1] * centres[g, 1] + f[1, 2] * centres[g, 2] + f[1, 3]
-            cz = f[2, 0] * centres[g, 0] + f[2, 1] * centres[g, 1] + f[2, 2] * centres[g, 2] + f[2, 3]
-            jx = int(math.floor((cx - ox) / cell + 0.5)) // block
-            jy = int(math.floor((cy - oy) / cell + 0.5)) // block
-            # (a block off the map but within reach of it: the nearest map block's bound holds its cells too;
-            # a group out of the map's reach has only the table under it, which the exact test of the body's
-            # lowest corner covers)
-            if not (-reach_blocks <= jx < bx + reach_blocks and -reach_blocks <= jy < by + reach_blocks):
-                continue
-            top = max(floor_z, reach_tops[min(max(jy, 0), by - 1), min(max(jx, 0), bx - 1)])
-            # (where every cell in reach is the table, within the map's noise, the exact test decides too)
-            low = cz - abs(f[2, 0]) * half[g, 0] - abs(f[2, 1]) * half[g, 1] - abs(f[2, 2]) * half[g, 2]
-            if low - delta >= top + 1e-12 or top <= floor_z + tol:
+            if _group_clear(f, centres, half, g, ox, oy, cell, reach_tops, block, reach_blocks, floor_z, delta, tol):
                 continue
             for k in range(start[g], start[g + 1]):
                 px = f[0, 0] * pts[k, 0] + f[0, 1] * pts[k, 1] + f[0, 2] * pts[k, 2] + f[0, 3]
@@ -634,7 +641,6 @@ def held_hits(world: np.ndarray, steps: np.ndarray, centres: np.ndarray, half: n
     Returns (the first of the steps with a failing sample or -1, how deep, m; how many samples were
     tested)."""
     ny, nx = z.shape
-    by, bx = reach_tops.shape
     n = pts.shape[0]
     z0 = np.empty(n)
     keep = np.zeros(n, dtype=np.bool_)
@@ -652,16 +658,7 @@ def held_hits(world: np.ndarray, steps: np.ndarray, centres: np.ndarray, half: n
         f = world[s]
         worst = 0.0
         for g in range(centres.shape[0]):
-            cx = f[0, 0] * centres[g, 0] + f[0, 1] * centres[g, 1] + f[0, 2] * centres[g, 2] + f[0, 3]
-            cy = f[1, 0] * centres[g, 0] + f[1, 1] * centres[g, 1] + f[1, 2] * centres[g, 2] + f[1, 3]
-            cz = f[2, 0] * centres[g, 0] + f[2, 1] * centres[g, 1] + f[2, 2] * centres[g, 2] + f[2, 3]
-            jx = int(math.floor((cx - ox) / cell + 0.5)) // block
-            jy = int(math.floor((cy - oy) / cell + 0.5)) // block
-            if not (-reach_blocks <= jx < bx + reach_blocks and -reach_blocks <= jy < by + reach_blocks):
-                continue  # only the table in reach: the exact test of the lowest corner
-            top = max(floor_z, reach_tops[min(max(jy, 0), by - 1), min(max(jx, 0), bx - 1)])
-            low = cz - abs(f[2, 0]) * half[g, 0] - abs(f[2, 1]) * half[g, 1] - abs(f[2, 2]) * half[g, 2]
-            if low - delta >= top + 1e-12 or top <= floor_z + tol:
+            if _group_clear(f, centres, half, g, ox, oy, cell, reach_tops, block, reach_blocks, floor_z, delta, tol):
                 continue
             for k in range(start[g], start[g + 1]):
                 if not keep[k]:
