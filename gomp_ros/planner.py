@@ -9,6 +9,7 @@ import functools
 import logging
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property, partial
 
@@ -26,7 +27,7 @@ from gomp_ros.ik import ARM_FRAMES, kinematics_for
 from gomp_ros.kernels import nearest_equivalents
 from gomp_ros.obstacles import Envelope, ObstacleModel, build_obstacles, scene_envelope, without_picked
 from gomp_ros.posesets import PoseSet
-from gomp_ros.results import CandidateOutcome, CheckReport, Status, Trajectory
+from gomp_ros.results import LATE_CHECK, CandidateOutcome, CheckReport, Status, Trajectory
 from gomp_ros.robot import RobotModel
 from gomp_ros.robotcheck import HeldObject, RobotGeometry, Scene, check_robot
 from gomp_ros.sqp import MotionProblem, SQPResult, object_points, violations
@@ -56,7 +57,6 @@ TABLE_CLEARANCE = 0.005  # m, the arm's link origins above the table (a first fi
 WARM_LIBRARY = 8  # a worker's last solved trajectories of the scene, warm starts for its next candidates
 ROTATION_PENALTY = 0.02  # s per rad, prefer the nominal grasp when the bound ties
 BRANCH_TRIES = 3  # end point pairs of different IK branches searched when the first has no feasible horizon
-LATE_CHECK = "the time budget ran out before the check of the robot's geometry"
 ADDED_STATS = ("qp_time", "qp_iterations", "sqp_iterations", "horizons")  # summed over those searches
 NO_CORNERS = False
 CORNER_IN = 1
@@ -533,13 +533,16 @@ def _guess(problem: MotionProblem, q_start: np.ndarray, q_goal: np.ndarray, q_li
 
 
 def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.ndarray, place: np.ndarray,
-                   deadline: float, beat: float = math.inf) -> CandidateOutcome:
+                   deadline: float, beat: float = math.inf, robot_check: bool = True) -> CandidateOutcome:
     """Plan candidate ``index`` whose TCP pose at the pick is ``grasp`` (4, 4) to ``place`` (4, 4).
 
     deadline: time.monotonic() by which to return (the best trajectory found by then is kept).
     beat: the fastest motion (s) another candidate of the request already has; once this one provably
     cannot be faster, its horizon is not shortened further (branch and bound: it is still planned and
     checked, its motion is feasible but not minimal, and the message says so).
+    robot_check: check a motion no slower than ``beat`` with the robot's own geometry (``robotcheck``) here;
+    when False, the outcome is not robot-checked and its check waits in ``pending_checks`` (a request's pool
+    checks only the motions that can be its answer, after planning).
     """
     t0 = time.perf_counter()
     cfg, model = ctx.cfg, ctx.model
@@ -598,63 +601,110 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     cm = CheckModel(model, base_map.dilated(CHECK_DILATE), region, caps - 0.001, cfg.boxes, (), start, goal,
                     q_min, q_max, cfg.v_max, cfg.a_max, slides)
     checked: dict[int, tuple[Trajectory, CheckReport]] = {}
+    held_at = partial(held_object, raw, region, grasp, cfg.gripper_half_width - JAW_MARGIN, extent)
 
-    def passes(r: SQPResult) -> bool:
-        """r on the controller's grid passes the check (the held object as grasped at its start); a motion
-        that could be the request's fastest (no slower than ``beat``, the fastest checked so far) is checked
-        with the robot's own geometry too (the others cannot be chosen: they need not pay for it)."""
-        t = to_controller_grid(r, cfg.t_step)
-        report = check_trajectory(t, dataclasses.replace(cm, points=problem.points_for(t.q[0])))
-        if report.ok and t.duration <= beat + 1e-9 and time.monotonic() > deadline:
+    def passes(r: SQPResult, robot: bool, until: float, slowest: float) -> bool:
+        """r on the controller's grid passes the check (the held object as grasped at its start); with
+        ``robot``, a motion no slower than ``slowest`` (the others cannot be chosen: they need not pay for
+        it) is checked with the robot's own geometry too, unless ``until`` (monotonic s) has passed."""
+        prior = checked.get(id(r))
+        if prior is not None and prior[1].ok and not prior[1].robot_checked:
+            t, report = prior  # (passed without the robot's geometry while planning)
+        else:
+            t = to_controller_grid(r, cfg.t_step)
+            report = check_trajectory(t, dataclasses.replace(cm, points=problem.points_for(t.q[0])))
+        if report.ok and robot and t.duration <= slowest + 1e-9 and time.monotonic() > until:
             # (the answer is being sent without this candidate: its check would only hold the core up)
             report = dataclasses.replace(report, ok=False, failures=(*report.failures, LATE_CHECK))
-        elif report.ok and t.duration <= beat + 1e-9:
-            held = held_object(raw, region, grasp, cfg.gripper_half_width - JAW_MARGIN, extent, model.fk(t.q[0]))
-            robot = check_robot(t, ctx.geometry, model, Scene(base_map, cfg.boxes, held, region))
-            report = dataclasses.replace(report, ok=robot.ok, failures=report.failures + robot.failures,
+        elif report.ok and robot and t.duration <= slowest + 1e-9:
+            scene = Scene(base_map, cfg.boxes, held_at(model.fk(t.q[0])), region)
+            found = check_robot(t, ctx.geometry, model, scene)
+            report = dataclasses.replace(report, ok=found.ok, failures=report.failures + found.failures,
                                          robot_checked=True)
         checked[id(r)] = t, report
         return report.ok
 
-    first, repaired = search.best, ""
-    if not passes(first) and repair(problem, search, deadline, passes) is not None:
-        # a point dipped into an obstacle between waypoints: constrained at every controller step, or longer
-        (old, why), (new, _) = checked[id(first)], checked[id(search.best)]
-        how = "this longer one passes" if new.duration > old.duration else \
-            "re-solved at every controller step, the same duration passes"
-        repaired = f"the {old.duration:.3f} s motion failed the check ({why.message}); {how}"
-        search.stats["repaired"] = 1.0
-    traj, report = checked[id(search.best)]
-    tried = tuple(search.tried)
-    t_start, t_goal = model.fk(traj.q[0]), model.fk(traj.q[-1])
-    own = baseline_times(traj.q[0], q_lift, q_over, traj.q[-1], lift, lower, cfg.v_max, cfg.a_max)
-    base = _nominal_baseline(ctx, raw, grasp, goal, traj.q[0], traj.q[-1]) or own
-    common = dict(
-        grasp_rotation=start.nearest_angle(t_start[:3, :3]),
-        place_rotation=goal.nearest_angle(t_goal[:3, :3]),
-        grasp_pose=t_start, place_pose=t_goal,
-        baseline_duration=base.default_speed, baseline_limits_duration=base.at_limits,
-        baseline_own_ends_duration=own.at_limits,
-        lower_bound=bang_bang_time(traj.q[0], traj.q[-1], cfg.v_max, cfg.a_max),
-        horizons=tried, history=tuple(checked[id(r)][0] if id(r) in checked else to_controller_grid(r, cfg.t_step)
-                                      for r in search.history),
-        check=report, stats={**search.stats, "initial_grasp_rotation": th, "initial_place_rotation": ph,
-                              "initial_lower_bound": bang_bang_time(q_start, q_goal, cfg.v_max, cfg.a_max)},
-    )
-    if not report.ok and LATE_CHECK in report.failures:
-        return done(Status.TIMED_OUT, f"{LATE_CHECK} of its {traj.duration:.3f} s motion", **common)
-    if not report.ok:
-        return done(Status.CHECK_FAILED, f"trajectory failed the check: {report.message}", **common)
-    library = ctx.cache.setdefault("warm", [])
-    library.insert(0, (search.best.q, search.best.v, search.best.t_step))
-    del library[WARM_LIBRARY:]
-    settled = (f"stopped at {traj.duration:.3f} s: no shorter horizon left could beat the {beat:.3f} s motion "
-               "already planned" if search.stats.get("settled") else "")
-    # a motion slower than one already planned cannot be the answer: the robot's own geometry was not checked
-    unchecked = "" if report.robot_checked else \
-        f"not checked with the robot's meshes: slower than the {beat:.3f} s motion already planned"
-    return done(Status.SUCCESS, "; ".join(m for m in (settled, repaired, unchecked) if m), trajectory=traj,
-                **common)
+    def finish(first: SQPResult, elapsed: float) -> CandidateOutcome:
+        """The outcome of search.best (``checked``), ``first`` the one the search or the check started from."""
+        repaired = ""
+        if search.best is not first:
+            # a point dipped into an obstacle between waypoints: constrained at every controller step, or longer
+            (old, why), (new, _) = checked[id(first)], checked[id(search.best)]
+            how = "this longer one passes" if new.duration > old.duration else \
+                "re-solved at every controller step, the same duration passes"
+            repaired = f"the {old.duration:.3f} s motion failed the check ({why.message}); {how}"
+            search.stats["repaired"] = 1.0
+        traj, report = checked[id(search.best)]
+        t_start, t_goal = model.fk(traj.q[0]), model.fk(traj.q[-1])
+        own = baseline_times(traj.q[0], q_lift, q_over, traj.q[-1], lift, lower, cfg.v_max, cfg.a_max)
+        base = _nominal_baseline(ctx, raw, grasp, goal, traj.q[0], traj.q[-1]) or own
+        common = dict(
+            grasp_rotation=start.nearest_angle(t_start[:3, :3]),
+            place_rotation=goal.nearest_angle(t_goal[:3, :3]),
+            grasp_pose=t_start, place_pose=t_goal,
+            baseline_duration=base.default_speed, baseline_limits_duration=base.at_limits,
+            baseline_own_ends_duration=own.at_limits,
+            lower_bound=bang_bang_time(traj.q[0], traj.q[-1], cfg.v_max, cfg.a_max),
+            horizons=tuple(search.tried),
+            history=tuple(checked[id(r)][0] if id(r) in checked else to_controller_grid(r, cfg.t_step)
+                          for r in search.history),
+            check=report, stats={**search.stats, "initial_grasp_rotation": th, "initial_place_rotation": ph,
+                                  "initial_lower_bound": bang_bang_time(q_start, q_goal, cfg.v_max, cfg.a_max)},
+        )
+        out = partial(CandidateOutcome, index=index, planning_time=elapsed, **common)
+        if not report.ok and LATE_CHECK in report.failures:
+            return out(status=Status.TIMED_OUT, message=f"{LATE_CHECK} of its {traj.duration:.3f} s motion")
+        if not report.ok:
+            return out(status=Status.CHECK_FAILED, message=f"trajectory failed the check: {report.message}")
+        settled = (f"stopped at {traj.duration:.3f} s: no shorter horizon left could beat the {beat:.3f} s motion "
+                   "already planned" if search.stats.get("settled") else "")
+        # a motion slower than one already planned cannot be the answer: the robot's own geometry was not checked
+        unchecked = "" if report.robot_checked or not robot_check else \
+            f"not checked with the robot's meshes: slower than the {beat:.3f} s motion already planned"
+        return out(status=Status.SUCCESS, message="; ".join(m for m in (settled, repaired, unchecked) if m),
+                   trajectory=traj)
+
+    first = search.best
+    if not passes(first, robot_check, deadline, beat):
+        repair(problem, search, deadline, partial(passes, robot=robot_check, until=deadline, slowest=beat))
+    outcome = finish(first, time.perf_counter() - t0)
+    if outcome.ok:
+        library = ctx.cache.setdefault("warm", [])
+        library.insert(0, (search.best.q, search.best.v, search.best.t_step))
+        del library[WARM_LIBRARY:]
+    if robot_check or not outcome.ok:
+        return outcome
+
+    def check_later(until: float) -> CandidateOutcome:
+        """This candidate's motion checked with the robot's own geometry by ``until`` (monotonic s), and
+        repaired (``timeopt.repair``) when it fails: the outcome anew."""
+        t1 = time.perf_counter()
+        before = search.best
+        if not passes(before, True, until, math.inf):
+            repair(problem, search, until, partial(passes, robot=True, until=until, slowest=math.inf))
+        # (the message tells of the last repair: the check's, or the one made while planning)
+        done = finish(before if search.best is not before else first, outcome.planning_time)
+        done.stats["robot_check_time"] = time.perf_counter() - t1
+        return done
+
+    pending_checks(ctx)[index] = check_later
+    return outcome
+
+
+def pending_checks(ctx: PlannerContext) -> dict[int, Callable[[float], CandidateOutcome]]:
+    """The candidates of the current request planned without the robot's geometry (``plan_candidate``'s
+    ``robot_check=False``), by index: each a function that checks it by a deadline (monotonic s), repairs
+    it when it fails, and gives its outcome anew. A worker drops them with its request's map."""
+    return ctx.cache.setdefault("pending_checks", {})
+
+
+def check_pending(ctx: PlannerContext, index: int, until: float) -> CandidateOutcome:
+    """Candidate ``index``'s deferred check (``pending_checks``), by ``until`` (monotonic s)."""
+    later = pending_checks(ctx).pop(index, None)
+    if later is None:
+        return CandidateOutcome(index=index, status=Status.WORKER_FAILED,
+                                message="its plan is no longer held by the worker that made it")
+    return later(until)
 
 
 def warm_up(ctx: PlannerContext) -> None:
@@ -674,5 +724,5 @@ def warm_up(ctx: PlannerContext) -> None:
         log.debug("warm-up plan failed: %s", exc)
     for body in ctx.geometry.bodies:  # the check's surface samples, whether or not that plan reached the check
         body.groups()
-    for key in ("warm", "envelope", "lifted", "goal_arm"):
+    for key in ("warm", "envelope", "lifted", "goal_arm", "pending_checks"):
         ctx.cache.pop(key, None)

@@ -15,6 +15,7 @@ without a sleep between them).
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import logging
 import math
 import multiprocessing as mp
@@ -30,7 +31,7 @@ import numpy as np
 
 from gomp_ros.config import PlannerConfig
 from gomp_ros.heightmap import HeightMap
-from gomp_ros.results import CandidateOutcome, Status
+from gomp_ros.results import LATE_CHECK, CandidateOutcome, Status
 
 log = logging.getLogger(__name__)
 
@@ -39,6 +40,7 @@ THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"
 MIN_SHARE = 0.12  # s, the least a candidate is given (a typical plan): better some planned than all cut
 QUEUE = 2  # candidates a worker holds while more are pending than workers: the one it plans, the next
 SPIN = 0.005  # s a worker polls for its next task before it blocks
+CHECK_RESERVE = 0.1  # s of a request's budget kept for the robot check of its answer (a quarter at most)
 
 
 @dataclass(frozen=True)
@@ -54,7 +56,7 @@ class Task:
 
 def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
     # imported here so the parent does not pay for what only workers use
-    from gomp_ros.planner import PlannerContext, plan_candidate, warm_up
+    from gomp_ros.planner import PlannerContext, check_pending, plan_candidate, warm_up
 
     # Ctrl-C in a terminal reaches the whole process group: the parent decides when workers stop
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -78,15 +80,34 @@ def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
             maps = {request: hmap}
             fastest = {request: math.inf}
             ctx.cache.pop("warm", None)  # another scene: its trajectories are no warm start here
+            ctx.cache.pop("pending_checks", None)  # the last request's plans waiting for their check
             if new_cfg is not None:
                 ctx = PlannerContext.create(new_cfg)  # parameters changed: model and limits anew (~1 ms)
+            continue
+        if kind == "check":
+            request, index, until = payload
+            t0 = time.perf_counter()
+            try:
+                out = check_pending(ctx, index, until) if request in maps else CandidateOutcome(
+                    index=index, status=Status.WORKER_FAILED, message="its request is no longer held")
+            except Exception as exc:
+                log.error("check of candidate %d failed: %s", index, traceback.format_exc())
+                out = CandidateOutcome(index=index, status=Status.WORKER_FAILED,
+                                       message=f"planner error in the check: {type(exc).__name__}: {exc}",
+                                       planning_time=time.perf_counter() - t0)
+            conn.send(("checked", request, out))
             continue
         task: Task = payload
         t0 = time.perf_counter()
         deadline = min(task.deadline, time.monotonic() + task.share)
+        if time.monotonic() >= task.deadline:  # queued behind others past the plans' deadline: not started
+            conn.send(("done", task.request, CandidateOutcome(
+                index=task.index, status=Status.TIMED_OUT, message="queued, not started before the deadline")))
+            continue
         try:
             beat = min(task.beat, fastest.get(task.request, math.inf))
-            out = plan_candidate(ctx, maps[task.request], task.index, task.grasp, task.place, deadline, beat)
+            out = plan_candidate(ctx, maps[task.request], task.index, task.grasp, task.place, deadline, beat,
+                                 robot_check=False)
             if out.ok:
                 fastest[task.request] = min(out.duration, fastest.get(task.request, math.inf))
         except Exception as exc:  # a bug must cost one candidate, not the request
@@ -95,6 +116,27 @@ def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
                                    message=f"planner error: {type(exc).__name__}: {exc}",
                                    planning_time=time.perf_counter() - t0)
         conn.send(("done", task.request, out))
+
+
+def _robot_checked(c: CandidateOutcome) -> bool:
+    return c.check is not None and c.check.robot_checked
+
+
+def _settle_unchecked(out: dict[int, CandidateOutcome]) -> None:
+    """At the end of a request: a success not checked with the robot's geometry is TIMED_OUT when it is
+    faster than the fastest checked one (it would have been the answer), and says it was not checked when
+    not (``request.choose`` takes a checked one of equal duration first)."""
+    checked = [c for c in out.values() if c.ok and _robot_checked(c)]
+    fastest = min((c.duration for c in checked), default=math.inf)
+    for i, c in list(out.items()):
+        if not c.ok or _robot_checked(c):
+            continue
+        if c.duration < fastest - 1e-9:
+            out[i] = dataclasses.replace(c, status=Status.TIMED_OUT, trajectory=None,
+                                         message=f"{LATE_CHECK} of its {c.duration:.3f} s motion")
+        else:
+            note = f"not checked with the robot's meshes: not faster than the {fastest:.3f} s motion chosen"
+            out[i] = dataclasses.replace(c, message="; ".join(m for m in (c.message, note) if m))
 
 
 def _spin_until_readable(conn: Connection, seconds: float) -> None:
@@ -128,6 +170,7 @@ class _Worker:
             self.proc.start()
         child.close()
         self.held: list[Task] = []  # sent and not answered, in the order the worker takes them
+        self.checks: list[int] = []  # candidates of the current request sent to it for their robot check
         self.ready = False
         self.map_request = -1
         self.cfg_version = cfg_version
@@ -184,6 +227,13 @@ class PlannerPool:
 
         grasps[i] None means the candidate was already decided (its outcome is in ``skip``). ``cfg``: a
         changed configuration for this and later requests (workers rebuild their context, not restart).
+
+        Workers plan without the robot's own geometry; once every candidate is handed out, the fastest
+        motion is checked with it (``robotcheck``) by the worker that planned it (which repairs it when it
+        fails), then the next fastest if it failed, until the fastest planned motion has passed. A motion
+        faster than the fastest checked one that could not be checked by the deadline is TIMED_OUT; the
+        slower ones stay successes, not checked with the robot's meshes (they cannot be the answer).
+        ``on_result`` sees every outcome as it comes, a checked one again.
         """
         if cfg is not None and cfg is not self.cfg:
             self.cfg = cfg
@@ -191,12 +241,32 @@ class PlannerPool:
         self._request += 1
         req = self._request
         out: dict[int, CandidateOutcome] = dict(skip or {})
+        owner: dict[int, _Worker] = {}  # who planned each candidate (and holds it for its check)
         pending = [i for i, g in enumerate(grasps) if g is not None and i not in out]
         pending.reverse()
-        while pending or any(w.held for w in self._workers):
+        # the plans end early enough for the answer's check to fit in the budget
+        plan_deadline = deadline - min(CHECK_RESERVE, 0.25 * max(0.0, deadline - time.monotonic()))
+
+        def take(outcome: CandidateOutcome) -> None:
+            out[outcome.index] = outcome
+            if on_result is not None:
+                on_result(outcome)
+
+        while True:
+            if pending and time.monotonic() >= plan_deadline:
+                for i in pending:
+                    out[i] = CandidateOutcome(index=i, status=Status.TIMED_OUT,
+                                              message="not started before the deadline")
+                pending.clear()
+            unchecked = self._to_check(out, owner, take)
+            if not (pending or unchecked is not None or any(w.held or w.checks for w in self._workers)):
+                break
             # branch and bound: every task carries the fastest motion planned so far (see plan_candidate)
             beat = min((c.duration for c in out.values() if c.ok), default=math.inf)
-            self._assign(req, hmap, pending, grasps, place, deadline, beat)
+            self._assign(req, hmap, pending, grasps, place, plan_deadline, beat)
+            if unchecked is not None and not pending and unchecked not in owner[unchecked].checks:
+                if owner[unchecked].send(("check", (req, unchecked, deadline))):
+                    owner[unchecked].checks.append(unchecked)
             timeout = deadline + GRACE - time.monotonic()
             if timeout <= 0:
                 break
@@ -213,11 +283,13 @@ class PlannerPool:
                 if kind == "ready":
                     w.ready = True
                     continue
-                w.held = [t for t in w.held if (t.request, t.index) != (r, outcome.index)]
+                if kind == "checked":
+                    w.checks = [i for i in w.checks if i != outcome.index]
+                else:
+                    w.held = [t for t in w.held if (t.request, t.index) != (r, outcome.index)]
                 if r == req:
-                    out[outcome.index] = outcome
-                    if on_result is not None:
-                        on_result(outcome)
+                    owner[outcome.index] = w
+                    take(outcome)
             for w in list(self._workers):
                 if not w.proc.is_alive() and not w.conn.poll():
                     self._replace(w, req, out, pending)
@@ -228,11 +300,32 @@ class PlannerPool:
                 if t.request == req and t.index not in out:
                     why = "still planning at the deadline" if k == 0 else "queued, not started before the deadline"
                     out[t.index] = CandidateOutcome(index=t.index, status=Status.TIMED_OUT, message=why)
+            w.checks = []  # (an answer to a check still running is for a request that has ended: dropped)
+        _settle_unchecked(out)
         return [out[i] for i in range(len(grasps))]
+
+    def _to_check(self, out: dict[int, CandidateOutcome], owner: dict[int, _Worker],
+                  take: Callable[[CandidateOutcome], None]) -> int | None:
+        """The fastest successful candidate when it is not checked with the robot's geometry yet (None when
+        it is, or none succeeded); one whose worker has died since cannot be: WORKER_FAILED."""
+        while True:
+            ok = [c for c in out.values() if c.ok and c.trajectory is not None]
+            if not ok:
+                return None
+            best = min(ok, key=lambda c: (c.duration, not _robot_checked(c), c.index))  # (as request.choose)
+            if _robot_checked(best):
+                return None
+            if owner.get(best.index) in self._workers:
+                return best.index
+            take(dataclasses.replace(best, status=Status.WORKER_FAILED,
+                                     message="the worker that planned it died before its robot check"))
 
     def _assign(self, req: int, hmap: HeightMap, pending: list[int], grasps: Sequence[np.ndarray | None],
                 place: np.ndarray, deadline: float, beat: float = math.inf) -> None:
-        # first every free worker one candidate, then (while more are left than workers) one queued each
+        # first every free worker one candidate, then (while more are left than workers) one queued each;
+        # none after the deadline
+        if time.monotonic() >= deadline:
+            return
         for depth in range(1, QUEUE + 1):
             for w in self._workers:
                 if not pending or (depth > 1 and len(pending) <= self.size):

@@ -30,11 +30,12 @@ class PlanRequest:
 
 
 def choose(candidates: list[CandidateOutcome]) -> int:
-    """Index of the fastest successful candidate (ties: the lower index), -1 when none succeeded."""
+    """Index of the fastest successful candidate (ties: one checked with the robot's geometry, then the lower
+    index), -1 when none succeeded."""
     ok = [c for c in candidates if c.status == Status.SUCCESS and c.trajectory is not None]
     if not ok:
         return -1
-    return min(ok, key=lambda c: (c.duration, c.index)).index
+    return min(ok, key=lambda c: (c.duration, not (c.check is not None and c.check.robot_checked), c.index)).index
 
 
 def summarize(candidates: list[CandidateOutcome]) -> str:

@@ -33,6 +33,10 @@ class InvalidInput(PlanningError):
     status = Status.INVALID_INPUT
 
 
+
+# why a motion that could have been the answer is not one: it was not checked with the robot's geometry in time
+LATE_CHECK = "the time budget ran out before the check of the robot's geometry"
+
 @dataclass(frozen=True)
 class Trajectory:
     """A trajectory on a uniform grid with piecewise-constant acceleration.

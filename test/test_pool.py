@@ -22,11 +22,11 @@ from gomp_ros.config import PlannerConfig
 from gomp_ros.geometry import pose_to_matrix
 from gomp_ros.heightmap import HeightMap, build_height_map
 from gomp_ros.params import flatten
-from gomp_ros.planner import PlannerContext, plan_candidate
-from gomp_ros.pool import PlannerPool
-from gomp_ros.request import PlanRequest
+from gomp_ros.planner import PlannerContext, check_pending, pending_checks, plan_candidate
+from gomp_ros.pool import GRACE, PlannerPool, _settle_unchecked
+from gomp_ros.request import PlanRequest, choose
 from gomp_ros.request import plan as plan_request
-from gomp_ros.results import CandidateOutcome, InvalidInput, Status
+from gomp_ros.results import LATE_CHECK, CandidateOutcome, CheckReport, InvalidInput, Status, Trajectory
 from gomp_ros.scenegen import SceneSpec, generate, params_dict, render_scene_depth
 
 SEED = 2
@@ -100,7 +100,9 @@ def test_same_results_as_in_process(pool: PlannerPool, scene: Scene, in_process:
     out = pool.plan(scene.raw, scene.grasps, scene.place, deadline(), on_result=lambda c: seen.append(c.index))
     assert len(out) == len(scene.grasps) == 4
     assert [c.index for c in out] == [0, 1, 2, 3]
-    assert sorted(seen) == [0, 1, 2, 3]  # each reported once, as it came
+    assert sorted(set(seen)) == [0, 1, 2, 3]  # each reported as it came
+    again = {i for i in seen if seen.count(i) > 1}  # and once more after its check with the robot's geometry
+    assert again and all(out[i].check.robot_checked for i in again), seen
     fastest = min(range(4), key=lambda i: in_process[i].duration)
     for c, ref in zip(out, in_process, strict=True):
         assert c.status == ref.status == Status.SUCCESS, (c.index, c.status, c.message)
@@ -291,3 +293,54 @@ def test_workers_start_with_one_blas_thread_and_the_parent_keeps_its_environment
     assert seen == {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "3"}
     assert "OPENBLAS_NUM_THREADS" not in os.environ and "OMP_NUM_THREADS" not in os.environ
     assert os.environ["MKL_NUM_THREADS"] == "3"
+
+
+def test_only_the_answer_pays_for_the_robot_check(pool: PlannerPool, scene: Scene) -> None:
+    out = pool.plan(scene.raw, scene.grasps * 2, scene.place, deadline())
+    chosen = choose(out)
+    assert chosen >= 0 and out[chosen].check.robot_checked and out[chosen].check.ok
+    for c in out:
+        assert c.ok, (c.index, c.status, c.message)
+        if not c.check.robot_checked:
+            # one that was not checked with the robot's meshes cannot be the answer, and says so
+            assert c.duration >= out[chosen].duration
+            assert "not checked with the robot's meshes" in c.message
+    assert sum(not c.check.robot_checked for c in out) >= len(out) // 2
+
+
+def test_the_answers_check_fits_a_short_budget(pool: PlannerPool, scene: Scene) -> None:
+    t0 = time.monotonic()
+    out = pool.plan(scene.raw, scene.grasps[:1], scene.place, t0 + 1.5)
+    assert time.monotonic() - t0 < 1.5 + GRACE + 0.5
+    assert out[0].ok and out[0].check.robot_checked, out[0].message
+
+
+def test_a_deferred_check_gives_the_same_outcome(scene: Scene, in_process: list[CandidateOutcome]) -> None:
+    ctx = PlannerContext.create(scene.cfg)
+    later = [plan_candidate(ctx, scene.raw, i, g, scene.place, time.monotonic() + BUDGET, robot_check=False)
+             for i, g in enumerate(scene.grasps)]
+    assert all(c.ok and not c.check.robot_checked for c in later)
+    assert set(pending_checks(ctx)) == set(range(len(scene.grasps)))
+    for c, ref in zip(later, in_process, strict=True):
+        done = check_pending(ctx, c.index, time.monotonic() + BUDGET)
+        assert done.status == ref.status and done.check.robot_checked and done.duration == ref.duration
+        assert done.planning_time == c.planning_time and done.stats["robot_check_time"] > 0
+    assert not pending_checks(ctx)
+    assert check_pending(ctx, 0, time.monotonic() + BUDGET).status == Status.WORKER_FAILED  # taken already
+
+
+def test_unchecked_motions_faster_than_the_checked_answer_are_not_answers() -> None:
+    def ok(i: int, duration: float, checked: bool) -> CandidateOutcome:
+        traj = Trajectory(q=np.zeros((round(duration / 0.008) + 1, 6)), v=np.zeros((round(duration / 0.008) + 1, 6)),
+                          t_step=0.008)
+        return CandidateOutcome(index=i, status=Status.SUCCESS, trajectory=traj,
+                                check=CheckReport(ok=True, robot_checked=checked))
+
+    out = {0: ok(0, 0.8, False), 1: ok(1, 0.8, True), 2: ok(2, 0.72, False), 3: ok(3, 0.96, False)}
+    _settle_unchecked(out)
+    assert out[2].status == Status.TIMED_OUT and out[2].trajectory is None and LATE_CHECK in out[2].message
+    assert out[0].ok and out[3].ok and "not checked with the robot's meshes" in out[3].message
+    assert choose(list(out.values())) == 1  # of equal durations the checked one
+    alone = {0: ok(0, 0.8, False)}
+    _settle_unchecked(alone)
+    assert alone[0].status == Status.TIMED_OUT
