@@ -63,7 +63,7 @@ def run_scene(spec, seed: int, budget: float | None, solver: str | None, workers
     return {
         "scene": spec.name, **figures(times, ok), "scene t": f"{wall:.2f}",
         "chosen": f"{out.best.duration:.3f}" if out.best else "-", "truth ok": f"{truth_ok}/{len(ok)}",
-        "_times": times, "_ok": ok, "_out": out,
+        "_times": times, "_ok": ok,
     }
 
 

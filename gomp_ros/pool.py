@@ -98,12 +98,12 @@ def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
             conn.send(("checked", request, out))
             continue
         task: Task = payload
-        t0 = time.perf_counter()
-        deadline = min(task.deadline, time.monotonic() + task.share)
         if time.monotonic() >= task.deadline:  # queued behind others past the plans' deadline: not started
             conn.send(("done", task.request, CandidateOutcome(
                 index=task.index, status=Status.TIMED_OUT, message="queued, not started before the deadline")))
             continue
+        t0 = time.perf_counter()
+        deadline = min(task.deadline, time.monotonic() + task.share)
         try:
             beat = min(task.beat, fastest.get(task.request, math.inf))
             out = plan_candidate(ctx, maps[task.request], task.index, task.grasp, task.place, deadline, beat,
@@ -118,18 +118,14 @@ def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
         conn.send(("done", task.request, out))
 
 
-def _robot_checked(c: CandidateOutcome) -> bool:
-    return c.check is not None and c.check.robot_checked
-
-
 def _settle_unchecked(out: dict[int, CandidateOutcome]) -> None:
     """At the end of a request: a success not checked with the robot's geometry is TIMED_OUT when it is
     faster than the fastest checked one (it would have been the answer), and says it was not checked when
     not (``request.choose`` takes a checked one of equal duration first)."""
-    checked = [c for c in out.values() if c.ok and _robot_checked(c)]
+    checked = [c for c in out.values() if c.ok and c.robot_checked]
     fastest = min((c.duration for c in checked), default=math.inf)
     for i, c in list(out.items()):
-        if not c.ok or _robot_checked(c):
+        if not c.ok or c.robot_checked:
             continue
         if c.duration < fastest - 1e-9:
             out[i] = dataclasses.replace(c, status=Status.TIMED_OUT, trajectory=None,
@@ -312,8 +308,8 @@ class PlannerPool:
             ok = [c for c in out.values() if c.ok and c.trajectory is not None]
             if not ok:
                 return None
-            best = min(ok, key=lambda c: (c.duration, not _robot_checked(c), c.index))  # (as request.choose)
-            if _robot_checked(best):
+            best = min(ok, key=CandidateOutcome.answer_order)  # the one request.choose would take
+            if best.robot_checked:
                 return None
             if owner.get(best.index) in self._workers:
                 return best.index

@@ -35,7 +35,7 @@ def choose(candidates: list[CandidateOutcome]) -> int:
     ok = [c for c in candidates if c.status == Status.SUCCESS and c.trajectory is not None]
     if not ok:
         return -1
-    return min(ok, key=lambda c: (c.duration, not (c.check is not None and c.check.robot_checked), c.index)).index
+    return min(ok, key=CandidateOutcome.answer_order).index
 
 
 def summarize(candidates: list[CandidateOutcome]) -> str:

@@ -33,9 +33,9 @@ class InvalidInput(PlanningError):
     status = Status.INVALID_INPUT
 
 
-
 # why a motion that could have been the answer is not one: it was not checked with the robot's geometry in time
 LATE_CHECK = "the time budget ran out before the check of the robot's geometry"
+
 
 @dataclass(frozen=True)
 class Trajectory:
@@ -117,6 +117,16 @@ class CandidateOutcome:
     @property
     def ok(self) -> bool:
         return self.status == Status.SUCCESS
+
+    @property
+    def robot_checked(self) -> bool:
+        """Its motion passed the check with the robot's own geometry too (``robotcheck``)."""
+        return self.check is not None and self.check.robot_checked
+
+    def answer_order(self) -> tuple[float, bool, int]:
+        """Sort key of the successes as a request's answer: the fastest, of equal durations one checked with
+        the robot's geometry, then the lower index."""
+        return self.duration, not self.robot_checked, self.index
 
 
 @dataclass(frozen=True)
