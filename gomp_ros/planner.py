@@ -53,6 +53,7 @@ RISE_JUMP = 0.6  # rad, largest joint change allowed for that rise
 VIA_JUMP = 1.0  # rad, largest joint change from an end point to its via that the initial guess goes through
 PROJECT_JUMP = 0.2  # rad, largest joint change accepted from projecting an end point onto its set
 MAX_PAIRS = 64  # end point pairs tried, fastest first, for can_rise
+ARM_BATCH = 4  # start configurations whose robot spheres are evaluated at a time (fastest pairs first)
 TABLE_CLEARANCE = 0.005  # m, the arm's link origins above the table (a first filter of IK branches)
 WARM_LIBRARY = 8  # a worker's last solved trajectories of the scene, warm starts for its next candidates
 ROTATION_PENALTY = 0.02  # s per rad, prefer the nominal grasp when the bound ties
@@ -309,26 +310,37 @@ def choose_endpoints(ctx: PlannerContext, start: PoseSet, goal: PoseSet, obstacl
         return None, None, 0.0, 0.0, Status.START_IN_COLLISION, \
             f"every grasp rotation puts the gripper {1000 * depth.min():.1f} mm or more into obstacles " \
             "(clearance included)"
-    arm = ctx.arm.rows(q_starts, obstacles, jacobians=False).lower  # (S, B)
-    clear = (depth <= 0.0) & (arm.max(axis=1) <= 0.0)
-    if not clear.any():
-        return None, None, 0.0, 0.0, Status.START_IN_COLLISION, \
-            f"every grasp rotation and IK branch puts the robot into the cell: {_deepest(ctx, arm, depth <= 0.0)}"
-    starts = [s for s, c in zip(starts, clear, strict=True) if c]
+    # the robot's spheres at a start are looked at only when a pair with it comes up, fastest first (most
+    # candidates take one of their first few): a batch of the next fastest starts at a time
+    gripper_clear = depth <= 0.0
+    arm_depth: dict[int, float] = {}
+
+    def blocked_starts() -> tuple[Status, str] | None:
+        """START_IN_COLLISION when the robot is in the cell at every start the gripper clears."""
+        arm = ctx.arm.rows(q_starts, obstacles, jacobians=False).lower  # (S, B)
+        if ((arm.max(axis=1) <= 0.0) & gripper_clear).any():
+            return None
+        return Status.START_IN_COLLISION, \
+            f"every grasp rotation and IK branch puts the robot into the cell: {_deepest(ctx, arm, gripper_clear)}"
+
     goals = _goal_branches(ctx, goal)
     if not goals:
-        return None, None, 0.0, 0.0, Status.GOAL_IK_FAILED, "no IK solution for the place pose within joint limits"
-    depth = _depth(obstacles, _goal_positions(ctx, goal, ctx.points_holding(start.member(0.0), extent, footprint)))
-    if depth.min() > 0.0:
-        return None, None, 0.0, 0.0, Status.INFEASIBLE, \
-            f"the held object at the place pose is {1000 * depth.min():.1f} mm or more into obstacles"
+        failed = blocked_starts() or (Status.GOAL_IK_FAILED, "no IK solution for the place pose within joint limits")
+        return None, None, 0.0, 0.0, *failed
+    g_depth = _depth(obstacles, _goal_positions(ctx, goal, ctx.points_holding(start.member(0.0), extent, footprint)))
+    if g_depth.min() > 0.0:
+        failed = blocked_starts() or (Status.INFEASIBLE, "the held object at the place pose is "
+                                      f"{1000 * g_depth.min():.1f} mm or more into obstacles")
+        return None, None, 0.0, 0.0, *failed
     arm = _goal_arm(ctx, goal, obstacles)
-    clear = (depth <= 0.0) & (arm.max(axis=1) <= 0.0)
+    clear = (g_depth <= 0.0) & (arm.max(axis=1) <= 0.0)
     if not clear.any():
-        return None, None, 0.0, 0.0, Status.INFEASIBLE, \
-            f"every place rotation and IK branch puts the robot into the cell: {_deepest(ctx, arm, depth <= 0.0)}"
+        failed = blocked_starts() or (Status.INFEASIBLE, "every place rotation and IK branch puts the robot into "
+                                      f"the cell: {_deepest(ctx, arm, g_depth <= 0.0)}")
+        return None, None, 0.0, 0.0, *failed
     goals = [g for g, c in zip(goals, clear, strict=True) if c]
-    qs = np.array([s[1] for s in starts])
+    starts = [s for s, c in zip(starts, gripper_clear, strict=True) if c]
+    qs = q_starts[gripper_clear]
     q_min, q_max = ctx.q_limits
     qg = np.empty((len(qs), len(goals), qs.shape[1]))
     nearest_equivalents(np.array([g[1] for g in goals]), np.ascontiguousarray(qs), q_min, q_max, qg)
@@ -350,16 +362,32 @@ def choose_endpoints(ctx: PlannerContext, start: PoseSet, goal: PoseSet, obstacl
             rises[(kind, k)] = can_rise(ctx, q, pose)
         return rises[(kind, k)]
 
-    for flat in np.argsort(t, axis=None)[:MAX_PAIRS]:
+    order = np.argsort(t, axis=None)
+    rows = order // t.shape[1]
+    by_start = rows[np.sort(np.unique(rows, return_index=True)[1])].tolist()  # starts by their fastest pair
+
+    def arm_clear(i: int) -> bool:
+        if i not in arm_depth:
+            batch = [k for k in by_start if k not in arm_depth][:ARM_BATCH]
+            worst = ctx.arm.rows(qs[batch], obstacles, jacobians=False).lower.max(axis=1)
+            arm_depth.update(zip(batch, worst.tolist(), strict=True))
+        return arm_depth[i] <= 0.0
+
+    tried = 0
+    for flat in order:
         i, j = np.unravel_index(flat, t.shape)
-        if not np.isfinite(t[i, j]):
+        if not np.isfinite(t[i, j]) or tried >= MAX_PAIRS:
             break
+        if not arm_clear(int(i)):
+            continue
+        tried += 1
         if branch_class(qs[i], qg[i, j]) in exclude:
             continue
         if rises_ok("s", i, qs[i], starts[i][2]) and rises_ok("g", j, goals[j][1], goals[j][2]):
             return qs[i], qg[i, j], starts[i][0], goals[j][0], Status.SUCCESS, ""
-    return None, None, 0.0, 0.0, Status.IK_FAILED, \
-        "no pair of grasp and place configurations from which the arm can lift straight up"
+    failed = blocked_starts() or (Status.IK_FAILED,
+                                  "no pair of grasp and place configurations from which the arm can lift straight up")
+    return None, None, 0.0, 0.0, *failed
 
 
 def _deepest(ctx: PlannerContext, depth: np.ndarray, candidates: np.ndarray) -> str:
