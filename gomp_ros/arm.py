@@ -14,6 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import ConvexHull, QhullError
 
 from gomp_ros.collision import SphereModel
 from gomp_ros.heightmap import FLOOR_Z
@@ -38,6 +39,24 @@ class ArmRows:
     which: np.ndarray
 
 
+def _hull_corners(spheres: SphereModel) -> tuple[np.ndarray, np.ndarray]:
+    """(B + 1,) starts and the indices of each ball's fine spheres whose centres are corners of their convex
+    hull, ascending: the lowest sphere of a ball in any pose is among them (all of them where the hull is
+    degenerate)."""
+    starts, corners = [0], []
+    for b in range(spheres.n_balls):
+        lo, hi = spheres.fine_start[spheres.group_start[b]], spheres.fine_start[spheres.group_start[b + 1]]
+        idx = np.arange(lo, hi)
+        if hi - lo > 4:
+            try:
+                idx = lo + np.sort(ConvexHull(spheres.fine[lo:hi]).vertices)
+            except QhullError:
+                pass  # flat or too few: every sphere
+        corners.append(idx)
+        starts.append(starts[-1] + len(idx))
+    return np.asarray(starts, dtype=np.int64), np.ascontiguousarray(np.concatenate(corners), dtype=np.int64)
+
+
 class ArmModel:
     """A ``SphereModel`` fixed to a ``RobotModel``'s chain (the model's joint order)."""
 
@@ -53,6 +72,7 @@ class ArmModel:
         self.group_r = np.ascontiguousarray(spheres.group_radii, dtype=float)
         self.group_start = np.ascontiguousarray(spheres.group_start, dtype=np.int64)
         self.fine_start = np.ascontiguousarray(spheres.fine_start, dtype=np.int64)
+        self.hull_start, self.hull = _hull_corners(spheres)
 
     def fine_reach(self, clearance: float) -> float:
         """m, the fine spheres' radius with ``clearance``: the reach of the obstacle model's sphere field."""
@@ -66,9 +86,24 @@ class ArmModel:
     def labels(self) -> tuple[str, ...]:
         return self.spheres.labels
 
-    def rows(self, q: np.ndarray, obstacles: ObstacleModel, jacobians: bool = True) -> ArmRows:
-        """The rows at waypoints q (M, n) against ``obstacles`` (its ground map, block tops, boxes, clearance)."""
+    def rows(self, q: np.ndarray, obstacles: ObstacleModel, jacobians: bool = True,
+             prior: tuple[np.ndarray, ArmRows] | None = None) -> ArmRows:
+        """The rows at waypoints q (M, n) against ``obstacles`` (its ground map, block tops, boxes, clearance).
+        prior: (waypoints (M, n), their rows against the same obstacles, with Jacobians when these need them):
+        only the waypoints of q that differ from them are evaluated."""
         q = np.ascontiguousarray(q, dtype=float).reshape(-1, self.n)
+        if prior is not None and prior[0].shape == q.shape and (prior[1].coef is not None or not jacobians):
+            changed = np.flatnonzero((prior[0] != q).any(axis=1))
+            old = prior[1]
+            if len(changed) < len(q):
+                new = self.rows(q[changed], obstacles, jacobians)
+                coef = None
+                if jacobians:
+                    coef = old.coef.copy()
+                    coef[changed] = new.coef
+                lower, centres, which = old.lower.copy(), old.centres.copy(), old.which.copy()
+                lower[changed], centres[changed], which[changed] = new.lower, new.centres, new.which
+                return ArmRows(coef, lower, centres, which)
         m, b = len(q), self.n_balls
         clearance = obstacles.sphere_clearance
         ground, tops, block, field_own, field_shared = obstacles.ground_map(self.fine_reach(clearance))
@@ -79,8 +114,8 @@ class ArmModel:
         boxes = np.ascontiguousarray(obstacles.boxes, dtype=float) if len(obstacles.boxes) else _NO_BOXES
         col, parent, coeffs, axis, support, user_to_chain = self.chain
         arm_rows(q, col, parent, coeffs, axis, support, user_to_chain, self.ball_joint, self.ball_pt, self.radii,
-                 self.group_start, self.group_pt, self.group_r, self.fine_start, self.fine_pt,
-                 float(self.spheres.delta), ground, float(obstacles.origin[0]),
+                 self.group_start, self.group_pt, self.group_r, self.fine_start, self.fine_pt, self.hull_start,
+                 self.hull, float(self.spheres.delta), ground, float(obstacles.origin[0]),
                  float(obstacles.origin[1]), float(obstacles.cell), tops, block, field_own, field_shared,
                  obstacles.sphere_shared is not None, int(obstacles.window[0]), int(obstacles.window[1]), boxes,
                  float(clearance), FLOOR_Z, NEAR, FLAT, MAX_SLOPE, jacobians, coef, lower, centres, which)

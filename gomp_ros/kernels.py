@@ -158,10 +158,10 @@ def point_kinematics(q: np.ndarray, col: np.ndarray, parent: np.ndarray, coeffs:
     """``RobotModel.point_positions`` / ``points_and_jacobians`` for configurations q (M, n): writes pos_out
     (M, P, 3) and, when ``jacobians``, jac_out (M, P, 3, n).
 
-    The chain's data as in ``robot._Chain`` (chain joint k: q column col[k], parent, Rodrigues coefficients
-    coeffs (J, 3, 16), support (J, n)); the points' as in ``robot._PointSpec`` (vectors (J, 4, K): column 0
-    the joint axis, column 1 its origin, then the points; point p is column column[p] of joint joint[p]).
-    A point's Jacobian column for q column j is a_j x (p - o_j) where q column j moves it, else 0."""
+    The chain's data as in ``robot._Chain`` (chain joint k: q column col[k], parent, Rodrigues coefficients coeffs
+    (J, 3, 16), support (J, n)); the points' as in ``robot._PointSpec`` (vectors (J, 4, K): column 0 the joint axis,
+    column 1 its origin, then the points; point p is column column[p] of joint joint[p]). A point's Jacobian column
+    for q column j is a_j x (p - o_j) where q column j moves it, else 0."""
     n_j, n = coeffs.shape[0], q.shape[1]
     frames = np.empty((n_j, 4, 4))
     local = np.empty((4, 4))
@@ -322,26 +322,13 @@ def _block_top(x: float, y: float, reach: float, ox: float, oy: float, cell: flo
 
 @numba.njit(inline="always")
 def _field(x: float, y: float, own: np.ndarray, shared: np.ndarray, has_shared: bool, w0: int, w1: int, ox: float,
-           oy: float, cell: float, ny: int, nx: int, off_map: float, max_slope: float, g_out: np.ndarray) -> float:
+           oy: float, cell: float, ny: int, nx: int, off_map: float) -> float:
     """A field on the map's grid (its own patch ``own`` (1, wy, wx) from cell (w0, w1), ``shared`` (ny, nx)
-    elsewhere; ``_map_value``) at the nearest cell of (x, y), off the map ``off_map``; its central difference
-    there (capped at ``max_slope``) in g_out (2,)."""
+    elsewhere; ``_map_value``) at the nearest cell of (x, y), off the map ``off_map``."""
     ix, iy = int(np.rint((x - ox) / cell)), int(np.rint((y - oy) / cell))
-    g_out[0] = g_out[1] = 0.0
     if not (0 <= ix < nx and 0 <= iy < ny):
         return off_map
-    value = _map_value(own, shared, has_shared, 0, iy, ix, w0, w1)
-    if 0 < ix < nx - 1:
-        g_out[0] = (_map_value(own, shared, has_shared, 0, iy, ix + 1, w0, w1)
-                    - _map_value(own, shared, has_shared, 0, iy, ix - 1, w0, w1)) / (2 * cell)
-    if 0 < iy < ny - 1:
-        g_out[1] = (_map_value(own, shared, has_shared, 0, iy + 1, ix, w0, w1)
-                    - _map_value(own, shared, has_shared, 0, iy - 1, ix, w0, w1)) / (2 * cell)
-    norm = math.sqrt(g_out[0] * g_out[0] + g_out[1] * g_out[1])
-    if norm > max_slope:
-        g_out[0] *= max_slope / norm
-        g_out[1] *= max_slope / norm
-    return value
+    return _map_value(own, shared, has_shared, 0, iy, ix, w0, w1)
 
 
 @numba.njit(inline="always")
@@ -396,7 +383,8 @@ def _apply(f: np.ndarray, p: np.ndarray, i: int, row: int) -> float:
 def arm_rows(q: np.ndarray, col: np.ndarray, parent: np.ndarray, coeffs: np.ndarray, axis: np.ndarray,
              support: np.ndarray, user_to_chain: np.ndarray, ball_joint: np.ndarray, ball_pt: np.ndarray,
              ball_r: np.ndarray, group_start: np.ndarray, group_pt: np.ndarray, group_r: np.ndarray,
-             fine_start: np.ndarray, fine_pt: np.ndarray, delta: float, z: np.ndarray, ox: float, oy: float,
+             fine_start: np.ndarray, fine_pt: np.ndarray, hull_start: np.ndarray, hull: np.ndarray, delta: float,
+             z: np.ndarray, ox: float, oy: float,
              cell: float, tops: np.ndarray, block: int, field_own: np.ndarray, field_shared: np.ndarray,
              has_shared: bool, w0: int, w1: int, boxes: np.ndarray, clearance: float, floor_z: float,
              near: float, flat: float, max_slope: float, jacobians: bool, coef_out: np.ndarray, lower_out: np.ndarray,
@@ -409,10 +397,12 @@ def arm_rows(q: np.ndarray, col: np.ndarray, parent: np.ndarray, coeffs: np.ndar
     The chain's data as in ``robot._Chain`` (axis (J, 3) in each joint's frame). Ball b is fixed to chain joint
     ball_joint[b] at ball_pt[b] (that joint's frame) with radius ball_r[b]; it holds the groups
     group_start[b]:group_start[b + 1] (group_pt, group_r), group g the fine spheres (radius delta)
-    fine_pt[fine_start[g]:fine_start[g + 1]]. Obstacles: the height map z (ny, nx) (origin (ox, oy), ``cell``)
-    as columns with the floor under it, tops its ``block_tops``, and the fine spheres' field
-    (``obstacles.sphere_field`` for delta + clearance: field_own (1, wy, wx) from cell (w0, w1), field_shared
-    (ny, nx) elsewhere when has_shared); boxes (K, 6) (K may be 0). Every sphere keeps ``clearance`` from them.
+    fine_pt[fine_start[g]:fine_start[g + 1]]; hull[hull_start[b]:hull_start[b + 1]] those of ball b's fine spheres
+    whose centres are corners of their convex hull, ascending (the lowest of them is a lowest of all).
+    Obstacles: the height map z (ny, nx) (origin (ox, oy), ``cell``) as columns with the floor under it, tops
+    its ``block_tops``, and the fine spheres' field (``obstacles.sphere_field`` for delta + clearance: field_own
+    (1, wy, wx) from cell (w0, w1), field_shared (ny, nx) elsewhere when has_shared); boxes (K, 6) (K may be 0).
+    Every sphere keeps ``clearance`` from them.
     A ball more than ``near`` clear of both by its bounds gives its own row; otherwise its fine spheres are
     evaluated (a group only when its bound could beat the worst so far, a sphere exactly against the columns
     only when the field says it could; over cells no more than ``flat`` above the floor, the map taken as flat
@@ -483,7 +473,8 @@ def arm_rows(q: np.ndarray, col: np.ndarray, parent: np.ndarray, coeffs: np.ndar
                 if map_near and top <= floor_z + flat:
                     # nothing under the ball but the floor (within ``flat``): the lowest fine sphere is the worst
                     map_near = False
-                    for fi in range(fine_start[g0], fine_start[g1]):
+                    for h in range(hull_start[b], hull_start[b + 1]):
+                        fi = hull[h]
                         v = top + fine_r - _apply(f, fine_pt, fi, 2)
                         if v > best:
                             best, kind, which = v, 0, fi
@@ -521,7 +512,7 @@ def arm_rows(q: np.ndarray, col: np.ndarray, parent: np.ndarray, coeffs: np.ndar
                         # taken exactly against the columns
                         # (off the map the field is no bound: the map's edge cells may be within reach)
                         if test_map and _field(px, py, field_own, field_shared, has_shared, w0, w1, ox, oy, cell,
-                                               ny, nx, highest + fine_r, max_slope, g) - pz > best:
+                                               ny, nx, highest + fine_r) - pz > best:
                             v = _columns(px, py, fine_r, z, ox, oy, cell, floor_z, max_slope, g) - pz
                             if v > best:
                                 best, kind, which = v, 0, fi
