@@ -408,9 +408,10 @@ def build_obstacles(base: HeightMap, region: np.ndarray, grasp: np.ndarray, caps
         # the window, computed on a crop that reaches the filters' support further (exact inside it)
         crop = _grow(inner, max(_support(base.cell), _field_support(sphere_reach, base.cell)), base.shape)
         inside = tuple(slice(i.start - c.start, i.stop - c.start) for i, c in zip(inner, crop, strict=True))
-        z_maps, z_guides, z_dists, z_cliffs = _envelope_maps(base.crop(crop), region[crop], zone[crop], caps,
-                                                             clearance, lowest, slides)
-        maps, guides, dists, cliffs = (a[(slice(None), *inside)] for a in (z_maps, z_guides, z_dists, z_cliffs))
+        *levels, lv = _envelope_maps(base.crop(crop), region[crop], zone[crop], caps, clearance, lowest, slides,
+                                     per_point=False)
+        # each level's window once, then a copy for each point of that level (C-ordered, as the lookups take it)
+        maps, guides, dists, cliffs = (np.ascontiguousarray(a[(slice(None), *inside)])[lv] for a in levels)
         if sphere_reach > 0:
             field = sphere_field(base.z[crop], sphere_reach, base.cell)[(None, *inside)]
         window = (inner[0].start, inner[1].start)
@@ -422,11 +423,11 @@ def build_obstacles(base: HeightMap, region: np.ndarray, grasp: np.ndarray, caps
 
 
 def _envelope_maps(base: HeightMap, region: np.ndarray, zone: np.ndarray, caps: np.ndarray, clearance: float,
-                   lowest: float, slides: np.ndarray | None = None
-                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                   lowest: float, slides: np.ndarray | None = None, per_point: bool = True) -> tuple[np.ndarray, ...]:
     """Per collision point, the required-height map, its guide and its cliffs (distance, height) over ``base``
     (see ObstacleModel); lowest: m, the floor the picked object stands on; slides: (P,) bool, the held
-    object's points."""
+    object's points. per_point False: the four per level of points that share them (L, ny, nx) and each
+    point's level (P,) instead."""
     far = base.dilated(DILATE_FAR).z
     near = base.dilated(DILATE_NEAR).z
     env = HeightMap(base.origin, base.cell, np.where(zone, near, far), base.observed).smoothed(SMOOTH).z
@@ -456,4 +457,6 @@ def _envelope_maps(base: HeightMap, region: np.ndarray, zone: np.ndarray, caps: 
             tops[k] = np.where(lowered, env[sy, sx], -np.inf)
     guides = box_mean(maps, 2 * EDGE, base.cell)  # each level's guide, all in one filter call
     lv = point_level.ravel()
+    if not per_point:
+        return maps, guides, dists, tops, lv
     return maps[lv], guides[lv], dists[lv], tops[lv]
