@@ -32,13 +32,13 @@ def _map_value(own: np.ndarray, shared: np.ndarray, has_shared: bool, p: int, iy
 
 @numba.njit(cache=True, nogil=True)
 def required_heights(pos: np.ndarray, ox: float, oy: float, cell: float, req: np.ndarray, guide: np.ndarray,
-                     shared_req: np.ndarray, shared_guide: np.ndarray, has_shared: bool, w0: int, w1: int,
-                     off_map: float, max_slope: float, r_out: np.ndarray, g_out: np.ndarray) -> None:
+                     levels: np.ndarray, shared_req: np.ndarray, shared_guide: np.ndarray, has_shared: bool, w0: int,
+                     w1: int, off_map: float, max_slope: float, r_out: np.ndarray, g_out: np.ndarray) -> None:
     """``ObstacleModel.required`` for points pos (M, P, 3): writes r_out (M, P) and g_out (M, P, 2).
 
-    Each point takes the value of its own nearest cell of ``req`` and the bilinear gradient of ``guide``
-    around it, capped at ``max_slope`` (the grid: origin (ox, oy), ``cell`` m); off the map, ``off_map`` and
-    no slope."""
+    Each point p takes the value of its nearest cell of ``req[levels[p]]`` and the bilinear gradient of
+    ``guide[levels[p]]`` around it, capped at ``max_slope`` (the grid: origin (ox, oy), ``cell`` m); off the
+    map, ``off_map`` and no slope."""
     if has_shared:
         ny, nx = shared_req.shape
     else:
@@ -52,11 +52,12 @@ def required_heights(pos: np.ndarray, ox: float, oy: float, cell: float, req: np
             fy = min(max(fy_raw, 0.0), y_top)
             ix, iy = int(math.floor(fx)), int(math.floor(fy))
             tx, ty = fx - ix, fy - iy
-            r = _map_value(req, shared_req, has_shared, p, int(np.rint(fy)), int(np.rint(fx)), w0, w1)
-            z00 = _map_value(guide, shared_guide, has_shared, p, iy, ix, w0, w1)
-            z01 = _map_value(guide, shared_guide, has_shared, p, iy, ix + 1, w0, w1)
-            z10 = _map_value(guide, shared_guide, has_shared, p, iy + 1, ix, w0, w1)
-            z11 = _map_value(guide, shared_guide, has_shared, p, iy + 1, ix + 1, w0, w1)
+            lv = levels[p]
+            r = _map_value(req, shared_req, has_shared, lv, int(np.rint(fy)), int(np.rint(fx)), w0, w1)
+            z00 = _map_value(guide, shared_guide, has_shared, lv, iy, ix, w0, w1)
+            z01 = _map_value(guide, shared_guide, has_shared, lv, iy, ix + 1, w0, w1)
+            z10 = _map_value(guide, shared_guide, has_shared, lv, iy + 1, ix, w0, w1)
+            z11 = _map_value(guide, shared_guide, has_shared, lv, iy + 1, ix + 1, w0, w1)
             gx = ((1 - ty) * (z01 - z00) + ty * (z11 - z10)) / cell
             gy = ((1 - tx) * (z10 - z00) + tx * (z11 - z01)) / cell
             if 0 <= fx_raw <= nx - 1 and 0 <= fy_raw <= ny - 1:

@@ -90,7 +90,9 @@ class ObstacleModel:
     steps up and that step's height (``cliff_rows``); 0 elsewhere. robot_clearance: m the robot's spheres keep (None:
     ``clearance``). sphere_reach: m, the fine spheres' radius with that clearance; sphere_own (1, wy, wx) over
     ``window`` and sphere_shared (ny, nx) elsewhere (or sphere_own (1, ny, nx) alone): ``sphere_field`` of
-    ground for that reach, the height a fine sphere's centre must keep anywhere in a cell.
+    ground for that reach, the height a fine sphere's centre must keep anywhere in a cell. levels: (P,) int, the
+    row of req, guide, cliff_dist and cliff_top that each point takes (points that share them share a row;
+    None: point p row p).
     """
 
     origin: np.ndarray
@@ -110,6 +112,13 @@ class ObstacleModel:
     sphere_reach: float = 0.0
     sphere_own: np.ndarray | None = None
     sphere_shared: np.ndarray | None = None
+    levels: np.ndarray | None = None
+
+    def point_levels(self, p: int) -> np.ndarray:
+        """(p,) int64, the map row of each of the first p points."""
+        if self.levels is None:
+            return np.arange(p, dtype=np.int64)
+        return np.ascontiguousarray(self.levels[:p], dtype=np.int64)
 
     @property
     def grid_shape(self) -> tuple[int, int]:
@@ -155,7 +164,8 @@ class ObstacleModel:
         g = np.empty((*pts.shape[:2], 2))
         shared = self.shared_req is not None
         required_heights(pts, float(self.origin[0]), float(self.origin[1]), float(self.cell), self.req, self.guide,
-                         self.shared_req if shared else _NO_MAP, self.shared_guide if shared else _NO_MAP, shared,
+                         self.point_levels(pts.shape[1]), self.shared_req if shared else _NO_MAP,
+                         self.shared_guide if shared else _NO_MAP, shared,
                          int(self.window[0]), int(self.window[1]), FLOOR_Z + self.clearance, MAX_SLOPE, r, g)
         return r.reshape(shape), g.reshape(*shape, 2)
 
@@ -192,7 +202,7 @@ class ObstacleModel:
         inside = (ix >= 1) & (ix < wx - 1) & (iy >= 1) & (iy < wy - 1)
         if not inside.any():
             return use, coef, lower
-        k = np.broadcast_to(np.arange(p), (m, p))
+        k = np.broadcast_to(self.point_levels(p), (m, p))
         jx, jy = np.clip(ix, 1, wx - 2), np.clip(iy, 1, wy - 2)
         d = self.cliff_dist[k, jy, jx]
         use = inside & (d > 0) & (pos[..., 2] < self.cliff_top[k, jy, jx] - CLIFF_TOL)  # over its free cells
@@ -402,6 +412,7 @@ def build_obstacles(base: HeightMap, region: np.ndarray, grasp: np.ndarray, caps
         raise ValueError("the envelope's sphere field is for another reach")
     inner = _window(zone | region, _support(base.cell))
     maps = guides = dists = cliffs = np.zeros((len(caps), 0, 0))
+    lv = np.arange(len(caps))
     field = np.zeros((1, 0, 0)) if sphere_reach > 0 else None
     window = (0, 0)
     if inner is not None:
@@ -410,8 +421,8 @@ def build_obstacles(base: HeightMap, region: np.ndarray, grasp: np.ndarray, caps
         inside = tuple(slice(i.start - c.start, i.stop - c.start) for i, c in zip(inner, crop, strict=True))
         *levels, lv = _envelope_maps(base.crop(crop), region[crop], zone[crop], caps, clearance, lowest, slides,
                                      per_point=False)
-        # each level's window once, then a copy for each point of that level (C-ordered, as the lookups take it)
-        maps, guides, dists, cliffs = (np.ascontiguousarray(a[(slice(None), *inside)])[lv] for a in levels)
+        # each level's window once (C-ordered, as the lookups take it); each point takes its level's
+        maps, guides, dists, cliffs = (np.ascontiguousarray(a[(slice(None), *inside)]) for a in levels)
         if sphere_reach > 0:
             field = sphere_field(base.z[crop], sphere_reach, base.cell)[(None, *inside)]
         window = (inner[0].start, inner[1].start)
@@ -419,7 +430,7 @@ def build_obstacles(base: HeightMap, region: np.ndarray, grasp: np.ndarray, caps
                          clearance=clearance, shared_req=envelope.env, shared_guide=envelope.guide, window=window,
                          ground=base.z, tops=envelope.tops, cliff_dist=dists, cliff_top=cliffs,
                          robot_clearance=robot_clearance,
-                         sphere_reach=sphere_reach, sphere_own=field, sphere_shared=envelope.sphere)
+                         sphere_reach=sphere_reach, sphere_own=field, sphere_shared=envelope.sphere, levels=lv)
 
 
 def _envelope_maps(base: HeightMap, region: np.ndarray, zone: np.ndarray, caps: np.ndarray, clearance: float,
