@@ -16,6 +16,7 @@ VPY := $(VENV)/bin/python
 PIP := $(VPY) -m pip --disable-pip-version-check
 CONSTRAINTS := requirements/constraints.txt
 STAMP := $(VENV)/.gomp_ros-installed
+KERNELS_STAMP := $(VENV)/.gomp_ros-kernels
 
 # Anything that changes what make venv installs re-runs it.
 VENV_INPUTS := $(wildcard requirements/*.txt) \
@@ -32,7 +33,7 @@ JUNIT ?=
 
 .PHONY: venv test test-generic lint demo bench soak constraints clean distclean
 
-venv: $(STAMP)
+venv: $(STAMP) $(KERNELS_STAMP)
 
 $(STAMP): $(VENV_INPUTS)
 	@test -x $(VPY) || { echo "creating $(VENV) with $(PYTHON)"; $(PYTHON) -m venv $(VENV); }
@@ -42,6 +43,11 @@ $(STAMP): $(VENV_INPUTS)
 	$(PIP) install -q -c $(CONSTRAINTS) --no-build-isolation ./gomp_interfaces
 	$(PIP) install -q -c $(CONSTRAINTS) --no-build-isolation --no-deps -e .
 	$(VPY) -c "from gomp_interfaces.srv import PlanPick; from gomp_interfaces.msg import PlanResult, CandidateResult"
+	@touch $@
+
+# numba's cache of the planner's kernels, compiled again whenever they change (else the first planning
+# process after a change compiles them inside its first request's time budget)
+$(KERNELS_STAMP): $(STAMP) gomp_ros/kernels.py
 	$(VPY) -m gomp_ros.precompile
 	@touch $@
 
