@@ -86,24 +86,9 @@ class ArmModel:
     def labels(self) -> tuple[str, ...]:
         return self.spheres.labels
 
-    def rows(self, q: np.ndarray, obstacles: ObstacleModel, jacobians: bool = True,
-             prior: tuple[np.ndarray, ArmRows] | None = None) -> ArmRows:
-        """The rows at waypoints q (M, n) against ``obstacles`` (its ground map, block tops, boxes, clearance).
-        prior: (waypoints (M, n), their rows against the same obstacles, with Jacobians when these need them):
-        only the waypoints of q that differ from them are evaluated."""
+    def rows(self, q: np.ndarray, obstacles: ObstacleModel, jacobians: bool = True) -> ArmRows:
+        """The rows at waypoints q (M, n) against ``obstacles`` (its ground map, block tops, boxes, clearance)."""
         q = np.ascontiguousarray(q, dtype=float).reshape(-1, self.n)
-        if prior is not None and prior[0].shape == q.shape and (prior[1].coef is not None or not jacobians):
-            changed = np.flatnonzero((prior[0] != q).any(axis=1))
-            old = prior[1]
-            if len(changed) < len(q):
-                new = self.rows(q[changed], obstacles, jacobians)
-                coef = None
-                if jacobians:
-                    coef = old.coef.copy()
-                    coef[changed] = new.coef
-                lower, centres, which = old.lower.copy(), old.centres.copy(), old.which.copy()
-                lower[changed], centres[changed], which[changed] = new.lower, new.centres, new.which
-                return ArmRows(coef, lower, centres, which)
         m, b = len(q), self.n_balls
         clearance = obstacles.sphere_clearance
         ground, tops, block, field_own, field_shared = obstacles.ground_map(self.fine_reach(clearance))

@@ -200,12 +200,9 @@ def _pose_errors(problem: MotionProblem, q: np.ndarray) -> tuple[np.ndarray, flo
 
 
 def linearize(problem: MotionProblem, q: np.ndarray, jacobians: bool = True,
-              pose_errors: tuple[np.ndarray, float, float, float, float] | None = None,
-              near: Linearization | None = None) -> Linearization:
+              pose_errors: tuple[np.ndarray, float, float, float, float] | None = None) -> Linearization:
     """Evaluate the nonlinear constraints at waypoints q (H+1, n) once, for the check and the next QP;
-    pose_errors: ``_pose_errors(problem, q)`` when already known; near: a linearization at waypoints that
-    q mostly shares (the robot's rows of the waypoints they share are taken from it). The robot's rows
-    always come with their Jacobians (they cost next to nothing more)."""
+    pose_errors: ``_pose_errors(problem, q)`` when already known."""
     t0, sp_, sa, gp, ga = _pose_errors(problem, q) if pose_errors is None else pose_errors
     points = object_points(problem.points, problem.object_extent, t0, problem.object_footprint)
     if jacobians:
@@ -217,10 +214,7 @@ def linearize(problem: MotionProblem, q: np.ndarray, jacobians: bool = True,
         r, g = _swept(problem.obstacles, pos, r, g)
     sd, nrm = problem.obstacles.box_distance(pos)
     box = float(np.max(problem.obstacles.clearance - sd)) if np.isfinite(sd).any() else -np.inf
-    arm = None
-    if problem.arm is not None:
-        prior = (near.q, near.arm) if near is not None and near.arm is not None else None
-        arm = problem.arm.rows(q, problem.obstacles, True, prior)
+    arm = problem.arm.rows(q, problem.obstacles, jacobians) if problem.arm is not None else None
     viol = Violations(sp_, sa, gp, ga, float(np.max(r - pos[..., 2])), box,
                       float(arm.lower.max()) if arm is not None else -np.inf)
     return Linearization(q, viol, pos, jac, r, g, sd, nrm, arm)
@@ -523,17 +517,16 @@ def solve_horizon(problem: MotionProblem, horizon: int, q_init: np.ndarray, v_in
             continue
         q_raw, v_new = hqp.split(sol.x)
         errors = _pose_errors(problem, q_raw)
-        lin_raw = None
         if problem.project is None or _on_sets(*errors[1:]):
-            # (the whole check only when the cheap part of it passes: the ends are on their sets; the next
-            # QP's rows are linearized where the projection puts the ends, so no Jacobians here then)
-            lin_raw = linearize(problem, q_raw, jacobians=problem.project is None, pose_errors=errors)
+            # (the whole check only when the cheap part of it passes: the ends are on their sets, and then
+            # the next QP is linearized here, with no projection: its pose rows start within tolerance)
+            lin_raw = linearize(problem, q_raw, pose_errors=errors)
             if lin_raw.violations.ok:
                 # the QP's own solution: consistent with its dynamics rows to the solver's tolerance
                 res.status, res.q, res.v, res.violations = "feasible", q_raw, v_new, lin_raw.violations
                 return res
             q_new, lin_new = q_raw, lin_raw
-        if problem.project is not None:
+        elif problem.project is not None:
             # put the end waypoints exactly on their sets and linearize there next: the pose rows then
             # start from zero error and the next (small) step meets them to second order
             q_new = q_raw.copy()
@@ -541,7 +534,7 @@ def solve_horizon(problem: MotionProblem, horizon: int, q_init: np.ndarray, v_in
                                  strict=True):
                 if q_proj is not None:
                     q_new[k] = q_proj
-            lin_new = linearize(problem, q_new, near=lin_raw)
+            lin_new = linearize(problem, q_new)
             if lin_new.violations.ok and float(np.abs(q_new - q_raw).max()) <= PROJECT_ACCEPT:
                 # a projection this small changes the motion far less than the limits' margin
                 res.status, res.q, res.v, res.violations = "feasible", q_new, v_new, lin_new.violations
