@@ -7,6 +7,10 @@ one, and the median ratios to the motion time of: the paper's lift/move/lower ba
 place pose as given, no rotation) at UR default speed and at the robot's limits, the same at the limits
 from the motion's own end configurations (``x own ends``), and the motion over the bang-bang bound of its
 own end points. Every success is also checked against the scene's ground truth (``truth ok``).
+Then each candidate is sent alone, as a request of its own on the same pool (what an orchestrator that
+sends only its best grasp waits for): that request's wall time from the call to the answer (``1-cand``
+median and p90, height map included), the fastest motion any candidate reaches alone (``alone best``) and
+how much slower the whole request's chosen motion is (``gap``; the ALL row: the largest).
 """
 
 from __future__ import annotations
@@ -31,11 +35,12 @@ from gomp_ros.scenegen import generate, params_dict, render_scene_depth, scene_s
 from gomp_ros.scenegen.verify import verify
 
 COLUMNS = ("scene", "cands", "ok", "settled", "t/cand med", "t/cand p90", "scene t", "motion mean", "chosen",
-           "x UR default", "x limits", "x own ends", "/ bound", "truth ok")
+           "x UR default", "x limits", "x own ends", "/ bound", "truth ok", "1-cand med", "1-cand p90",
+           "alone best", "gap")
 
 
 def run_scene(spec, seed: int, budget: float | None, solver: str | None, workers: int | None,
-              repeat: int = 1) -> dict:
+              repeat: int = 1, single: bool = True) -> dict:
     truth = generate(spec, seed)
     depth = render_scene_depth(truth, spec)
     cfg = PlannerConfig.from_params(flatten(params_dict(spec, truth)["gomp_planner"]["ros__parameters"]))
@@ -51,6 +56,17 @@ def run_scene(spec, seed: int, budget: float | None, solver: str | None, workers
             t0 = time.perf_counter()
             outs.append(plan(pool, req, cfg))
             walls.append(time.perf_counter() - t0)
+        # each candidate as a request of its own (an orchestrator that sends only its best grasp): the
+        # request's latency, and the fastest motion any candidate has alone
+        alone, latencies = [], []
+        if single:
+            for g in req.grasps:
+                one = dataclasses.replace(req, grasps=[g])
+                t0 = time.perf_counter()
+                res = plan(pool, one, cfg)
+                latencies.append(time.perf_counter() - t0)
+                if res.best is not None:
+                    alone.append(res.best.duration)
     out, wall = outs[0], statistics.median(walls)
     model = RobotModel(joint_names=cfg.joint_names, tcp_offset=cfg.tcp_offset)
     ok = [c for c in out.candidates if c.ok]
@@ -60,11 +76,22 @@ def run_scene(spec, seed: int, budget: float | None, solver: str | None, workers
                cfg.gripper_boxes).ok
         for c in ok)
     times = [c.planning_time for c in out.candidates]
+    gap = out.best.duration - min(alone) if out.best and alone else None
     return {
         "scene": spec.name, **figures(times, ok), "scene t": f"{wall:.2f}",
         "chosen": f"{out.best.duration:.3f}" if out.best else "-", "truth ok": f"{truth_ok}/{len(ok)}",
-        "_times": times, "_ok": ok,
+        **latency_figures(latencies), "alone best": f"{min(alone):.3f}" if alone else "-",
+        "gap": f"{1000 * gap:+.0f} ms" if gap is not None else "-",
+        "_times": times, "_ok": ok, "_latencies": latencies, "_gap": gap,
     }
+
+
+def latency_figures(latencies: list[float]) -> dict[str, str]:
+    """One-candidate requests' wall time, median and p90 (ms)."""
+    if not latencies:
+        return {"1-cand med": "-", "1-cand p90": "-"}
+    return {"1-cand med": f"{1000 * statistics.median(latencies):.0f} ms",
+            "1-cand p90": f"{1000 * np.percentile(latencies, 90):.0f} ms"}
 
 
 def figures(times: list[float], ok: list) -> dict[str, str]:
@@ -103,18 +130,24 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--only", default=None, help="run only the suite specs whose name contains this")
     ap.add_argument("--repeat", type=int, default=3,
                     help="requests per scene on the same pool; 'scene t' is their median wall time")
+    ap.add_argument("--no-single", action="store_true",
+                    help="skip the one-candidate requests (the 1-cand, alone best and gap columns)")
     args = ap.parse_args(argv)
     rows = []
     for spec in scene_suite():
         if args.only and args.only not in spec.name:
             continue
         for k in range(args.seeds):
-            row = run_scene(spec, spec.seed + 100 * k, args.budget, args.solver, args.workers, args.repeat)
+            row = run_scene(spec, spec.seed + 100 * k, args.budget, args.solver, args.workers, args.repeat,
+                            not args.no_single)
             rows.append(row)
             print(f"{row['scene']}: {row['ok']} planned, scene {row['scene t']} s", file=sys.stderr, flush=True)
     all_times = [t for r in rows for t in r["_times"]]
     all_ok = [c for r in rows for c in r["_ok"]]
-    total = {"scene": "ALL", **figures(all_times, all_ok), "scene t": "", "chosen": "", "truth ok": ""}
+    gaps = [r["_gap"] for r in rows if r["_gap"] is not None]
+    total = {"scene": "ALL", **figures(all_times, all_ok), "scene t": "", "chosen": "", "truth ok": "",
+             **latency_figures([t for r in rows for t in r["_latencies"]]), "alone best": "",
+             "gap": f"max {1000 * max(gaps):+.0f} ms" if gaps else "-"}
     print(f"gomp_ros benchmark, {datetime.date.today()}, {platform.machine()} {platform.processor() or ''}, "
           f"python {platform.python_version()}")
     print(table([*rows, total]))
