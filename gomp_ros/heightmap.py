@@ -13,11 +13,13 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
+from gomp_ros.kernels import back_project, carve, max_pool
 from gomp_ros.results import InvalidInput
 
 CELL = 0.005  # m
 MAX_RANGE = 10.0  # m, depth beyond this is treated as invalid
 FLOOR_Z = 0.0  # m, the table under everything the camera does not see
+PERCENTILE_POINTS = 200_000  # points a map's extent is taken from (every s-th of a bigger image's)
 
 
 @dataclass(frozen=True)
@@ -110,14 +112,11 @@ def depth_to_points(depth: np.ndarray, k: np.ndarray, cam_pose: np.ndarray, stri
     fx, fy, cx, cy = k[0, 0], k[1, 1], k[0, 2], k[1, 2]
     if not (np.isfinite([fx, fy, cx, cy]).all() and fx > 0 and fy > 0):
         raise InvalidInput(f"camera intrinsics are unusable (fx={fx}, fy={fy})")
-    d = depth[::stride, ::stride]
-    valid = np.isfinite(d) & (d > 0) & (d < MAX_RANGE)
-    vv, uu = np.nonzero(valid)  # the valid pixels' rows and columns, in d's order
-    z = d[vv, uu]
-    x = (uu * stride - cx) * z / fx
-    y = (vv * stride - cy) * z / fy
-    pts = np.stack([x, y, z], axis=1)
-    return pts @ cam_pose[:3, :3].T + cam_pose[:3, 3]
+    d = np.ascontiguousarray(depth[::stride, ::stride], dtype=float)
+    # (a stride samples every stride-th pixel: the same as the full image at stride times the pixel size)
+    return back_project(d, fx / stride, fy / stride, cx / stride, cy / stride,
+                        np.ascontiguousarray(cam_pose[:3, :3], dtype=float),
+                        np.ascontiguousarray(cam_pose[:3, 3], dtype=float), MAX_RANGE)
 
 
 def build_height_map(depth: np.ndarray, k: np.ndarray, cam_pose: np.ndarray, cell: float = CELL,
@@ -129,41 +128,40 @@ def build_height_map(depth: np.ndarray, k: np.ndarray, cam_pose: np.ndarray, cel
     pts = depth_to_points(depth, k, cam_pose)
     if len(pts) < max(16, 0.01 * depth.size):
         raise InvalidInput(f"depth image has too few valid pixels ({len(pts)} of {depth.size})")
-    lo, hi = np.percentile(pts[:, :2], [0.1, 99.9], axis=0)  # (one partition for both)
+    # the map's extent: the points' 0.1 and 99.9 percentiles (one partition for both; of every s-th point
+    # of a big image, PERCENTILE_POINTS at most)
+    lo, hi = np.percentile(pts[:: -(-len(pts) // PERCENTILE_POINTS), :2], [0.1, 99.9], axis=0)
     lo, hi = lo - pad, hi + pad
     n = np.ceil((hi - lo) / cell).astype(int) + 1
     if n.prod() > 4_000_000:
         raise InvalidInput(f"depth image spans {hi - lo} m, too large for a bin height map")
-    ix = np.rint((pts[:, 0] - lo[0]) / cell).astype(int)
-    iy = np.rint((pts[:, 1] - lo[1]) / cell).astype(int)
-    keep = (ix >= 0) & (ix < n[0]) & (iy >= 0) & (iy < n[1])
     z = np.full((n[1], n[0]), -np.inf)
-    iy, ix, pts = iy[keep], ix[keep], pts[keep]
-    np.maximum.at(z, (iy, ix), pts[:, 2])
-    observed = np.isfinite(z)
-    # where each observed cell's highest point is (one of them, if several are as high)
+    # each cell's highest point, and where it is (of several as high, the last)
     top_xy = np.full((n[1], n[0], 2), np.nan)
-    highest = pts[:, 2] == z[iy, ix]
-    top_xy[iy[highest], ix[highest]] = pts[highest, :2]
+    on = max_pool(pts, float(lo[0]), float(lo[1]), cell, z, top_xy)
+    observed = np.isfinite(z)
     z = _fill_unobserved(z, observed)
-    bound = _visibility_bound(pts, cam_pose[:3, 3], lo, cell, ~observed, float(z.max()))
+    bound = _visibility_bound(pts, cam_pose[:3, 3], lo, cell, ~observed, float(z.max()), on)
     z = np.where(observed, z, np.minimum(z, bound))
     return HeightMap(lo.copy(), cell, np.maximum(z, FLOOR_Z), observed, top_xy)
 
 
 def _visibility_bound(pts: np.ndarray, eye: np.ndarray, lo: np.ndarray, cell: float, wanted: np.ndarray,
-                      z_top: float, max_rays: int = 20000) -> np.ndarray:
+                      z_top: float, on: np.ndarray | None = None, max_rays: int = 20000) -> np.ndarray:
     """Upper bound on each cell's height from free space: every ray from the camera to a sensed point
     passed above the cells under it (space carving). +inf where no ray passed.
 
-    pts: (N, 3) sensed points, eye: (3,) camera centre, both base_link m. Only ray samples below
+    pts: (N, 3) sensed points (those ``on`` (N,) bool, the map: all when None), eye: (3,) camera centre, both
+    base_link m. Only ray samples below
     ``z_top`` (the highest sensed cell) can bound anything. wanted: (ny, nx) bool, the cells whose bound is
     needed (the others stay +inf).
     """
     shape = wanted.shape
     bound = np.full(shape, np.inf)
-    if len(pts) > max_rays:
-        pts = pts[:: int(np.ceil(len(pts) / max_rays))]
+    kept = np.flatnonzero(on) if on is not None else np.arange(len(pts))  # the points on the map
+    if len(kept) > max_rays:
+        kept = kept[:: int(np.ceil(len(kept) / max_rays))]
+    pts = pts[kept]
     d = pts - eye
     # from where the ray comes down to z_top, to just short of the surface it hit
     t0 = np.clip((z_top - eye[2]) / np.where(np.abs(d[:, 2]) > 1e-9, d[:, 2], -1e-9), 0.0, 1.0)
@@ -178,21 +176,13 @@ def _visibility_bound(pts: np.ndarray, eye: np.ndarray, lo: np.ndarray, cell: fl
     stop = 1.0 - 1.5 * cell / np.maximum(np.linalg.norm(d[:, :2], axis=1), 1e-9)
     count = np.where(stop > t0, steps - 1, 0)
     rate = (stop - t0) / (steps - 1)
-    total = int(count.sum())
-    k = np.arange(total) - np.repeat(np.cumsum(count) - count, count)
-    # per ray, each coordinate is affine in k: start + k * slope (x, y in cells from the map's origin); the
-    # per-ray values repeated along its samples (a repeat streams, an index gather does not)
+    # per ray, each coordinate is affine in the sample k: start + k * slope (x, y in cells from the map's
+    # origin); ``kernels.carve`` walks them
     start = eye + t0[:, None] * d
     slope = rate[:, None] * d
-    cx, cy = (start[:, 0] - lo[0]) / cell, (start[:, 1] - lo[1]) / cell
-    sx, sy = slope[:, 0] / cell, slope[:, 1] / cell
-    ix = np.rint(np.repeat(cx, count) + k * np.repeat(sx, count)).astype(np.int64)
-    iy = np.rint(np.repeat(cy, count) + k * np.repeat(sy, count)).astype(np.int64)
-    ok = (ix >= 0) & (ix < shape[1]) & (iy >= 0) & (iy < shape[0])
-    flat = iy * shape[1] + ix
-    ok &= wanted.ravel()[np.where(ok, flat, 0)]
-    z = (np.repeat(start[:, 2], count) + k * np.repeat(slope[:, 2], count))[ok]
-    np.minimum.at(bound.ravel(), flat[ok], z)
+    c = np.ascontiguousarray
+    carve(c((start[:, 0] - lo[0]) / cell), c((start[:, 1] - lo[1]) / cell), c(start[:, 2]), c(slope[:, 0] / cell),
+          c(slope[:, 1] / cell), c(slope[:, 2]), c(count.astype(np.int64)), c(wanted), bound)
     return bound
 
 

@@ -667,3 +667,66 @@ def held_hits(world: np.ndarray, steps: np.ndarray, centres: np.ndarray, half: n
         if worst > 0.0:
             return s, worst, tested
     return -1, 0.0, tested
+
+
+@numba.njit(cache=True, nogil=True)
+def max_pool(pts: np.ndarray, ox: float, oy: float, cell: float, z: np.ndarray, top_xy: np.ndarray) -> np.ndarray:
+    """Each point of pts (N, 3) into its nearest cell of the grid z (ny, nx) (origin (ox, oy), ``cell`` m): z
+    the highest z of a cell's points (left as it is where none is higher), top_xy (ny, nx, 2) the x, y of that
+    point (of equals, the last). Returns (N,) bool, the points on the grid."""
+    ny, nx = z.shape
+    on = np.zeros(pts.shape[0], dtype=np.bool_)
+    for i in range(pts.shape[0]):
+        ix = int(np.rint((pts[i, 0] - ox) / cell))
+        iy = int(np.rint((pts[i, 1] - oy) / cell))
+        if not (0 <= ix < nx and 0 <= iy < ny):
+            continue
+        on[i] = True
+        h = pts[i, 2]
+        if h >= z[iy, ix]:
+            z[iy, ix] = h
+            top_xy[iy, ix, 0] = pts[i, 0]
+            top_xy[iy, ix, 1] = pts[i, 1]
+    return on
+
+
+@numba.njit(cache=True, nogil=True)
+def carve(cx: np.ndarray, cy: np.ndarray, cz: np.ndarray, sx: np.ndarray, sy: np.ndarray, sz: np.ndarray,
+          count: np.ndarray, wanted: np.ndarray, bound: np.ndarray) -> None:
+    """Space carving along rays: ray r's samples k = 0 .. count[r] - 1 at (cx + k sx, cy + k sy) in cells
+    (rounded to the nearest) and height cz + k sz (m) lower ``bound`` (ny, nx) to that height where it is
+    ``wanted`` (ny, nx)."""
+    ny, nx = bound.shape
+    for r in range(cx.shape[0]):
+        for k in range(count[r]):
+            ix = int(np.rint(cx[r] + k * sx[r]))
+            iy = int(np.rint(cy[r] + k * sy[r]))
+            if 0 <= ix < nx and 0 <= iy < ny and wanted[iy, ix]:
+                h = cz[r] + k * sz[r]
+                if h < bound[iy, ix]:
+                    bound[iy, ix] = h
+
+
+@numba.njit(cache=True, nogil=True)
+def back_project(depth: np.ndarray, fx: float, fy: float, cx: float, cy: float, rot: np.ndarray, shift: np.ndarray,
+                 max_range: float) -> np.ndarray:
+    """(N, 3) m, the valid pixels of depth (h, w) m (finite, in (0, max_range)) back-projected with the
+    intrinsics and moved by rot (3, 3), shift (3,) (the optical frame in base_link), in row-major order."""
+    h, w = depth.shape
+    n = 0
+    for v in range(h):
+        for u in range(w):
+            d = depth[v, u]
+            if np.isfinite(d) and 0.0 < d < max_range:
+                n += 1
+    out = np.empty((n, 3))
+    i = 0
+    for v in range(h):
+        for u in range(w):
+            d = depth[v, u]
+            if np.isfinite(d) and 0.0 < d < max_range:
+                x, y = (u - cx) * d / fx, (v - cy) * d / fy
+                for j in range(3):
+                    out[i, j] = rot[j, 0] * x + rot[j, 1] * y + rot[j, 2] * d + shift[j]
+                i += 1
+    return out

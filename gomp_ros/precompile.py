@@ -1,10 +1,11 @@
 """Compile the planner's kernels into numba's cache once, before anything has a deadline.
 
-``python -m gomp_ros.precompile`` (``make venv`` runs it after the install): a planner context plans and checks a
-made-up pick with no time limit, which compiles every kernel the planner and its check use and caches them
-next to ``gomp_ros/kernels.py`` (or in ``NUMBA_CACHE_DIR``). Without it the first process to plan after an
-install compiles them itself, about a minute on a 2-core machine, inside the first request's time budget and
-its workers' start-up.
+``python -m gomp_ros.precompile`` (``make venv`` runs it after the install and whenever the kernels change): a
+height map is built from a made-up depth image and a planner context plans and checks a made-up pick with no
+time limit, which compiles every kernel the height map, the planner and its check use and caches them next to
+``gomp_ros/kernels.py`` (or in ``NUMBA_CACHE_DIR``). Without it the first process to plan after an install
+compiles them itself, about a minute on a 2-core machine, inside the first request's time budget and its
+workers' start-up.
 """
 
 from __future__ import annotations
@@ -24,12 +25,19 @@ _CELL = {"camera.pose_in_base": [0.5, 0.0, 0.8, 1.0, 0.0, 0.0, 0.0],
 
 def compile_kernels() -> float:
     """Plan and check a made-up pick with no deadline (every kernel compiled or loaded); returns seconds."""
-    from gomp_ros.heightmap import HeightMap
+    from gomp_ros.heightmap import HeightMap, build_height_map
     from gomp_ros.planner import PlannerContext, plan_candidate
     from gomp_ros.results import Trajectory
     from gomp_ros.robotcheck import HeldObject, Scene, check_robot
 
     t0 = time.perf_counter()
+    # a flat depth image 0.8 m under a camera looking down: the height map's kernels
+    cam = np.eye(4)
+    cam[:3, :3] = np.diag([1.0, -1.0, -1.0])
+    cam[:3, 3] = (0.5, 0.0, 0.8)
+    depth = np.full((48, 64), 0.8)
+    depth[20:28, 28:36] = 0.75
+    build_height_map(depth, np.array([[60.0, 0.0, 32.0], [0.0, 60.0, 24.0], [0.0, 0.0, 1.0]]), cam)
     cfg = PlannerConfig.from_params(validate(_CELL))
     ctx = PlannerContext.create(cfg)
     # a box on a table under the grasp, so that the held object's kernels run too
