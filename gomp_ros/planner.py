@@ -25,7 +25,15 @@ from gomp_ros.geometry import invert_transform, pose_to_matrix
 from gomp_ros.heightmap import HeightMap
 from gomp_ros.ik import ARM_FRAMES, kinematics_for
 from gomp_ros.kernels import nearest_equivalents
-from gomp_ros.obstacles import Envelope, ObstacleModel, build_obstacles, scene_envelope, without_picked
+from gomp_ros.obstacles import (
+    CAP_SLIDE,
+    DILATE_NEAR,
+    Envelope,
+    ObstacleModel,
+    build_obstacles,
+    scene_envelope,
+    without_picked,
+)
 from gomp_ros.posesets import PoseSet
 from gomp_ros.results import LATE_CHECK, CandidateOutcome, CheckReport, Status, Trajectory
 from gomp_ros.robot import RobotModel
@@ -424,12 +432,16 @@ def _goal_arm(ctx: PlannerContext, goal: PoseSet, obstacles: ObstacleModel) -> n
     return cache[key]
 
 
-def object_footprint(raw: HeightMap, region: np.ndarray, grasp: np.ndarray, jaw: float
+def object_footprint(raw: HeightMap, region: np.ndarray, grasp: np.ndarray, jaw: float, extent: float = 0.0
                      ) -> tuple[tuple[float, float], ...]:
     """The picked object's bottom outline as (x, y) m offsets in the base frame from the TCP of the grasp
-    (4, 4): of its top face's cells, the farthest in each of the eight directions of the grasp axis and its
-    normal (horizontal) and their diagonals (its corners and its sides' middles), no farther than ``jaw`` m
-    across the jaws. None for a grasp whose axis is not near horizontal or an empty region."""
+    (4, 4), in each of the eight directions of the grasp axis and its normal (horizontal) and their diagonals:
+    the corner or side's middle of the box that ``held_object`` (and so the check) takes for it (the extent
+    of its top face's cells along the axis, no farther than ``jaw`` m across the jaws, and along the normal);
+    where that point is over a neighbour at the pick (a cell off the object within DILATE_NEAR higher than
+    CAP_SLIDE above its bottom, ``extent`` m under the TCP: the box is larger than an object turned against
+    the jaws, and the check passes what starts inside), the face's own farthest cell in that direction.
+    Empty for a grasp whose axis is not near horizontal or an empty region."""
     axis = grasp[:2, 0]
     norm = float(np.hypot(axis[0], axis[1]))
     ys, xs = np.nonzero(_top_face(raw, region))
@@ -439,11 +451,27 @@ def object_footprint(raw: HeightMap, region: np.ndarray, grasp: np.ndarray, jaw:
     dx = raw.origin[0] + xs * raw.cell - grasp[0, 3]
     dy = raw.origin[1] + ys * raw.cell - grasp[1, 3]
     u, w = dx * a[0] + dy * a[1], -dx * a[1] + dy * a[0]
+    us = (max(float(u.min()), -jaw), min(float(u.max()), jaw))
+    ws = (float(w.min()), float(w.max()))
+    others = np.where(region, -np.inf, raw.z)
+    reach = int(np.ceil(DILATE_NEAR / raw.cell))
+    bottom = float(grasp[2, 3]) - extent
+
+    def over_neighbour(x: float, y: float) -> bool:
+        ix = int(round((grasp[0, 3] + x - raw.origin[0]) / raw.cell))
+        iy = int(round((grasp[1, 3] + y - raw.origin[1]) / raw.cell))
+        near = others[max(iy - reach, 0): iy + reach + 1, max(ix - reach, 0): ix + reach + 1]
+        return near.size > 0 and float(near.max()) > bottom + CAP_SLIDE
+
     out: list[tuple[float, float]] = []
     for su, sw in ((1, 1), (1, 0), (1, -1), (0, -1), (-1, -1), (-1, 0), (-1, 1), (0, 1)):
-        k = int(np.argmax(su * u + sw * w))
-        uk = min(max(float(u[k]), -jaw), jaw)
-        corner = (uk * a[0] - float(w[k]) * a[1], uk * a[1] + float(w[k]) * a[0])
+        uk = us[1] if su > 0 else us[0] if su < 0 else (us[0] + us[1]) / 2
+        wk = ws[1] if sw > 0 else ws[0] if sw < 0 else (ws[0] + ws[1]) / 2
+        corner = (uk * a[0] - wk * a[1], uk * a[1] + wk * a[0])
+        if extent > 0 and over_neighbour(*corner):
+            k = int(np.argmax(su * u + sw * w))
+            uk, wk = min(max(float(u[k]), -jaw), jaw), float(w[k])
+            corner = (uk * a[0] - wk * a[1], uk * a[1] + wk * a[0])
         if corner not in out:
             out.append(corner)
     return tuple(out)
@@ -584,7 +612,8 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     base_map, region, floor = without_picked(raw, grasp, cfg.gripper_half_width - JAW_MARGIN)
     # the picked object rests on what is under it: it cannot hang lower than that at the pick
     extent = float(np.clip(grasp[2, 3] - floor, 0.0, cfg.object_extent))
-    footprint = () if NO_CORNERS else object_footprint(raw, region, grasp, cfg.gripper_half_width - JAW_MARGIN)
+    footprint = () if NO_CORNERS else object_footprint(raw, region, grasp, cfg.gripper_half_width - JAW_MARGIN,
+                                                       extent)
     slides = np.arange(len(ctx.points_holding(grasp, extent, footprint))) >= len(ctx.gripper_points)  # held
     # the held object rests on what is under it: its points may not go below where they start
     caps = nominal_points(ctx, grasp, extent, footprint)[:, 2] - np.where(slides, 0.0, CAP_MARGIN)
