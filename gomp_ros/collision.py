@@ -153,7 +153,11 @@ def box_surface_grid(centre: FloatArray, size: FloatArray, delta: float) -> Floa
             p[:, axis], p[:, u], p[:, v] = side * h[axis], uu.ravel(), vv.ravel()
             pts.append(p)
     pts = np.concatenate(pts)
-    _, first = np.unique(np.round(pts * 1e6).astype(np.int64), axis=0, return_index=True)
+    # (each point once: the edges and corners are on several faces; one integer per micrometre-rounded point)
+    q = np.round(pts * 1e6).astype(np.int64)
+    q -= q.min(axis=0)
+    span = q.max(axis=0) + 1
+    _, first = np.unique((q[:, 0] * span[1] + q[:, 1]) * span[2] + q[:, 2], return_index=True)
     return pts[np.sort(first)] + np.asarray(centre, dtype=float)
 
 

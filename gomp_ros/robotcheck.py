@@ -110,7 +110,11 @@ class _Body:
 def _grouped(pts: FloatArray) -> tuple[FloatArray, FloatArray, np.ndarray, FloatArray]:
     """Samples (N, 3) in groups of the GROUP cubes they fall in: the groups' bounding box centres (G, 3) and
     half sizes (G, 3), start (G + 1,) and the samples in group order."""
-    _, label = np.unique(np.floor(pts / GROUP).astype(np.int64), axis=0, return_inverse=True)
+    cube = np.floor(pts / GROUP).astype(np.int64)
+    cube -= cube.min(axis=0)
+    span = cube.max(axis=0) + 1
+    # one integer per cube, ordered as the cubes' (x, y, z) rows are (a 1-D unique instead of rows')
+    _, label = np.unique((cube[:, 0] * span[1] + cube[:, 1]) * span[2] + cube[:, 2], return_inverse=True)
     label = label.ravel()
     order = np.argsort(label, kind="stable")
     pts, label = pts[order], label[order]
