@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 import pytest
+from scipy import ndimage
 
 from gomp_ros.geometry import rot_x, rot_y
 from gomp_ros.heightmap import FLOOR_Z, HeightMap, build_height_map
@@ -266,3 +267,53 @@ def test_max_in_disk_is_the_highest_cell_whose_nearest_corner_is_within_the_radi
         cells = z[near & reach]
         assert value == (max(FLOOR_Z, cells.max()) if len(cells) else FLOOR_Z)
     assert np.all(hm.max_in_disk(np.array([[5.0, 5.0]]), radius) == FLOOR_Z)  # off the map
+
+
+@pytest.mark.parametrize("tilt", [0.0, TILT])
+def test_each_cell_holds_the_highest_of_its_back_projected_pixels(tilt: float) -> None:
+    """The compiled back-projection and max-pooling against the pinhole model written out in numpy: every
+    cell's height is the highest of the pixels that fall in it, and a cell is observed exactly when one does."""
+    k, pose = intrinsics(), camera_pose(tilt)
+    depth = render_depth(k, pose)
+    depth[::7, ::5] = np.nan  # dropouts
+    hm = build_height_map(depth, k, pose)
+    vv, uu = np.nonzero(np.isfinite(depth))
+    z = depth[vv, uu]
+    opt = np.stack([(uu - k[0, 2]) * z / k[0, 0], (vv - k[1, 2]) * z / k[1, 1], z], axis=1)
+    pts = opt @ pose[:3, :3].T + pose[:3, 3]
+    ix = np.rint((pts[:, 0] - hm.origin[0]) / hm.cell).astype(int)
+    iy = np.rint((pts[:, 1] - hm.origin[1]) / hm.cell).astype(int)
+    on = (ix >= 0) & (ix < hm.shape[1]) & (iy >= 0) & (iy < hm.shape[0])
+    ref = np.full(hm.shape, -np.inf)
+    np.maximum.at(ref, (iy[on], ix[on]), pts[on, 2])
+    # a point within 1e-9 of a cell's edge may fall on either side of it in either computation: the cells
+    # around such points are left out (the rest is most of the map)
+    edge = (np.abs((pts[:, :2] - hm.origin) / hm.cell % 1.0 - 0.5) < 1e-9).any(axis=1) & on
+    unsure = np.zeros(hm.shape, dtype=bool)
+    unsure[iy[edge], ix[edge]] = True
+    unsure = ndimage.binary_dilation(unsure)
+    sure = ~unsure
+    assert sure.mean() > 0.5
+    assert np.array_equal(hm.observed[sure], np.isfinite(ref)[sure])
+    both = sure & hm.observed
+    assert np.allclose(hm.z[both], np.maximum(ref[both], FLOOR_Z), atol=1e-12)
+
+
+def test_a_big_image_gives_the_map_of_its_pixels() -> None:
+    """An image with more valid pixels than the extent is taken from (PERCENTILE_POINTS) still covers its
+    whole footprint and holds the same heights as the image at a quarter of the pixels."""
+    from gomp_ros.heightmap import PERCENTILE_POINTS
+
+    k, pose = intrinsics(), camera_pose()
+    small = render_depth(k, pose)
+    big = np.kron(small, np.ones((2, 2)))
+    kb = k.copy()
+    kb[:2] *= 2
+    kb[:2, 2] += 0.5  # pixel centres of the doubled image
+    assert np.isfinite(big).sum() > PERCENTILE_POINTS
+    a, b = build_height_map(small, k, pose), build_height_map(big, kb, pose)
+    assert np.all(np.abs(a.origin - b.origin) < 2 * a.cell)
+    box_top, observed = at(b, 0.5, 0.0)
+    assert observed and box_top == pytest.approx(BOX_TOP, abs=1e-9)
+    floor, _ = at(b, 0.5 + 0.1, 0.1)
+    assert floor == pytest.approx(0.0, abs=1e-9)

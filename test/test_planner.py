@@ -570,3 +570,79 @@ def test_a_context_for_changed_parameters_shares_the_robots_geometry(scene: Scen
     assert other.arm is not scene.ctx.arm and other.geometry is not scene.ctx.geometry
     assert other.arm.n_balls > 0 and other.geometry.bodies[-1].corners.max(axis=0)[2] >= \
         scene.ctx.geometry.bodies[-1].corners.max(axis=0)[2] - 1e-9
+
+
+def _turned_object(neighbour: bool) -> tuple[HeightMap, np.ndarray, float]:
+    """A 6 x 4 cm object 5 cm tall turned 30 degrees against the grasp axis (base x), on the floor at the
+    centre of a 30 x 30 cm map; with a 10 cm tall neighbour just off its box's +x +y corner. Returns the map,
+    the grasp (TCP 5 mm under the object's top, the jaws across base x) and the jaws' half opening."""
+    from gomp_ros.heightmap import FLOOR_Z
+
+    cell, n = 0.005, 61
+    origin = np.array([0.35, -0.15])
+    xs = origin[0] + np.arange(n) * cell
+    ys = origin[1] + np.arange(n) * cell
+    X, Y = np.meshgrid(xs, ys)
+    c, s = math.cos(math.radians(30)), math.sin(math.radians(30))
+    u, w = (X - 0.5) * c + Y * s, -(X - 0.5) * s + Y * c
+    z = np.full((n, n), FLOOR_Z)
+    z[(np.abs(u) <= 0.03) & (np.abs(w) <= 0.02)] = 0.05
+    if neighbour:
+        # the object's box along base x, y reaches to about (0.536, 0.032): a block just outside the object
+        # there, inside the box
+        z[(X > 0.525) & (X < 0.56) & (Y > 0.025) & (Y < 0.06) & (z < 0.05)] = 0.10
+    raw = HeightMap(origin, cell, z, np.ones((n, n), dtype=bool))
+    grasp = np.eye(4)
+    grasp[:3, :3] = np.diag([1.0, -1.0, -1.0])
+    grasp[:3, 3] = (0.5, 0.0, 0.045)
+    return raw, grasp, 0.05
+
+
+def test_the_held_objects_outline_is_the_box_the_check_takes() -> None:
+    """The planner's outline of the held object is the box ``held_object`` gives the check (its corners and
+    sides' middles), not the turned object's own farthest cells, which lie inside it: a corner the planner
+    does not have would be found in a wall by the check."""
+    from gomp_ros.obstacles import picked_region
+    from gomp_ros.planner import held_object, object_footprint
+
+    raw, grasp, jaw = _turned_object(neighbour=False)
+    region = picked_region(raw, grasp, jaw)
+    extent = 0.045
+    outline = np.array(object_footprint(raw, region, grasp, jaw, extent))
+    held = held_object(raw, region, grasp, jaw, extent, grasp)
+    centre = (grasp[:3, :3] @ held.centre)[:2]
+    axes = (grasp[:3, :3] @ held.rotation)[:2, :2]
+    corners = np.array([centre + axes @ (np.array([su, sw]) * held.size[:2] / 2)
+                        for su in (-1, 1) for sw in (-1, 1)])
+    # every corner of the box is an outline point, and every outline point is on the box's outline
+    for corner in corners:
+        assert np.min(np.linalg.norm(outline - corner, axis=1)) < 1e-9, corner
+    local = (outline - centre) @ axes  # (the box's axes are orthonormal)
+    assert np.all(np.abs(local) <= held.size[:2] / 2 + 1e-9)
+    assert np.all(np.isclose(np.abs(local), held.size[:2] / 2).any(axis=1))
+    # the turned object's own corners are well inside its box's
+    assert held.size[0] * held.size[1] > 1.3 * 0.06 * 0.04
+
+
+def test_a_box_corner_over_a_neighbour_takes_the_objects_own_cell() -> None:
+    """Where the box's corner is over a neighbour at the pick (the box is larger than the turned object),
+    the outline takes the object's own farthest cell in that direction: a point that starts inside the
+    neighbour could not be lifted out (and the check does not count what starts inside)."""
+    from gomp_ros.obstacles import picked_region
+    from gomp_ros.planner import object_footprint
+
+    clear, grasp, jaw = _turned_object(neighbour=False)
+    crowded, _, _ = _turned_object(neighbour=True)
+    extent = 0.045
+    free = np.array(object_footprint(clear, picked_region(clear, grasp, jaw), grasp, jaw, extent))
+    region = picked_region(crowded, grasp, jaw)
+    near = np.array(object_footprint(crowded, region, grasp, jaw, extent))
+    assert len(free) == len(near) == 8
+    moved = np.linalg.norm(free - near, axis=1) > 1e-9
+    assert moved.sum() >= 1
+    # the +x +y corner went inside: onto a cell of the object's top face
+    k = int(np.argmax(free[:, 0] + free[:, 1]))
+    assert moved[k]
+    xy = grasp[:2, 3] + near[k]
+    iy, ix, inside = crowded.index(xy[None])
+    assert inside[0] and region[iy[0], ix[0]] and crowded.z[iy[0], ix[0]] == pytest.approx(0.05)
