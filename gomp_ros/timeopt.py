@@ -266,8 +266,14 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
         r = search.run(coarse, h, q0, v0)
         if r.feasible:
             out.best = r
-            out.stats["coarse_lo"] = float(h - 2)
             out.stats["warm"] = 1.0
+            # the bound itself, when it could beat the fastest motion planned: a search without the warm start
+            # gets there when it is feasible, and the answer must not be a step slower for the warm start
+            if lo < h_lb < h and h_lb * dt < beat - 1e-9 and not out.timed_out:
+                r2 = search.retimed(coarse, r, h_lb)
+                if r2.feasible:
+                    out.best, h = r2, h_lb
+            out.stats["coarse_lo"] = float(h - 2)
             return out
     # bracket: from a little above the bound, growing until feasible
     h = min(h_max, math.ceil(FIRST * h_lb) + 1)

@@ -646,3 +646,24 @@ def test_a_box_corner_over_a_neighbour_takes_the_objects_own_cell() -> None:
     xy = grasp[:2, 3] + near[k]
     iy, ix, inside = crowded.index(xy[None])
     assert inside[0] and region[iy[0], ix[0]] and crowded.z[iy[0], ix[0]] == pytest.approx(0.05)
+
+
+def test_a_warm_start_does_not_leave_a_candidate_slower_than_alone() -> None:
+    """Each candidate of a cell without rotation freedom (its end points fixed but for the IK branch), planned
+    after the others with their motions as warm starts, is no slower than planned alone: the warm start's
+    search also tries the bound of its own end points, where a search without it ends."""
+    truth, cfg, ctx, raw = suite_scene("few_grasps_slow_fixed", 0)
+    place = pose_to_matrix(cfg.place_pose)
+    grasps = truth.candidate_matrices()
+    alone = []
+    for i, g in enumerate(grasps):
+        ctx.cache.pop("warm", None)
+        alone.append(plan_candidate(ctx, raw, i, g, place, time.monotonic() + BUDGET, robot_check=False))
+    ctx.cache.pop("warm", None)
+    warm_started = 0
+    for i, g in enumerate(grasps):
+        c = plan_candidate(ctx, raw, i, g, place, time.monotonic() + BUDGET, robot_check=False)
+        warm_started += bool(c.stats.get("warm"))
+        if c.ok and alone[i].ok and alone[i].trajectory is not None:
+            assert c.duration <= alone[i].duration + 1e-9, (i, c.duration, alone[i].duration, c.horizons)
+    assert warm_started >= 2  # the warm starts were taken
