@@ -28,6 +28,7 @@ COARSE = 3  # search grid, times the controller's period
 MAX_COARSE_STEP = 0.025  # s
 REPAIR_GROWTHS = 2  # horizons, each GALLOP times longer than the last, that a repair may add
 REPAIR_TRIES = 3  # longer horizons a repair tries
+BOUND_TRY = 2.0  # times the warm run's time that the try at the bound of its end points may take
 ADAPT_REACH = 0.5  # rad, how far another candidate's end points may be for its trajectory to warm-start
 
 
@@ -159,8 +160,13 @@ class _Search:
             out.stats.update(qp_time=0.0, qp_iterations=0.0, sqp_iterations=0.0, horizons=0.0)
         self.out = out
 
-    def run(self, problem: MotionProblem, h: int, q0: np.ndarray, v0: np.ndarray) -> SQPResult:
-        r = solve_horizon(problem, h, q0, v0, self.deadline)
+    def run(self, problem: MotionProblem, h: int, q0: np.ndarray, v0: np.ndarray,
+            until: float = math.inf) -> SQPResult:
+        """One SQP run at horizon h from (q0, v0), by the search's deadline or ``until`` (monotonic s) if
+        sooner (a run cut at ``until`` is infeasible for the search, the search not out of time)."""
+        r = solve_horizon(problem, h, q0, v0, min(self.deadline, until))
+        if r.status == "timed_out" and time.monotonic() < self.deadline:
+            r.status = "no_convergence"
         st = self.out.stats
         st["qp_time"] += r.qp_time
         st["qp_iterations"] += r.qp_iterations
@@ -173,10 +179,10 @@ class _Search:
             self.out.history.append(r)
         return r
 
-    def retimed(self, problem: MotionProblem, src: SQPResult, h: int) -> SQPResult:
-        """Run horizon h warm-started from the feasible ``src`` time-scaled to it."""
+    def retimed(self, problem: MotionProblem, src: SQPResult, h: int, until: float = math.inf) -> SQPResult:
+        """Run horizon h warm-started from the feasible ``src`` time-scaled to it (by ``until``, see ``run``)."""
         q0, v0 = retime(src.q, src.v, src.t_step, h, problem.t_step)
-        return self.run(problem, h, q0, v0)
+        return self.run(problem, h, q0, v0, until)
 
     def bisect(self, problem: MotionProblem, best: SQPResult, lo: int, hi: int, max_runs: int = 99,
                stop: Callable[[int], bool] | None = None) -> tuple[SQPResult, int]:
@@ -263,14 +269,17 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
     if bent is not None:
         h = min(h_max, h_lb + 1)
         q0, v0 = retime(bent[0], bent[1], bent_dt, h, dt)
+        t_warm = time.monotonic()
         r = search.run(coarse, h, q0, v0)
         if r.feasible:
             out.best = r
             out.stats["warm"] = 1.0
             # the bound itself, when it could beat the fastest motion planned: a search without the warm start
-            # gets there when it is feasible, and the answer must not be a step slower for the warm start
+            # gets there when it is feasible, and the answer must not be a step slower for the warm start (a
+            # feasible bound converges about as fast as the warm run did: the try gets BOUND_TRY times its time)
             if lo < h_lb < h and h_lb * dt < beat - 1e-9 and not out.timed_out:
-                r2 = search.retimed(coarse, r, h_lb)
+                spent = time.monotonic() - t_warm
+                r2 = search.retimed(coarse, r, h_lb, until=time.monotonic() + BOUND_TRY * spent)
                 if r2.feasible:
                     out.best, h = r2, h_lb
             out.stats["coarse_lo"] = float(h - 2)

@@ -648,10 +648,14 @@ def test_a_box_corner_over_a_neighbour_takes_the_objects_own_cell() -> None:
     assert inside[0] and region[iy[0], ix[0]] and crowded.z[iy[0], ix[0]] == pytest.approx(0.05)
 
 
-def test_a_warm_start_does_not_leave_a_candidate_slower_than_alone() -> None:
+def test_a_warm_start_does_not_leave_a_candidate_slower_than_alone(monkeypatch: pytest.MonkeyPatch) -> None:
     """Each candidate of a cell without rotation freedom (its end points fixed but for the IK branch), planned
     after the others with their motions as warm starts, is no slower than planned alone: the warm start's
-    search also tries the bound of its own end points, where a search without it ends."""
+    search also tries the bound of its own end points, where a search without it ends. (The try's time cap,
+    a multiple of the warm run's, is lifted: this is about what is tried, not how fast this machine is.)"""
+    import gomp_ros.timeopt
+
+    monkeypatch.setattr(gomp_ros.timeopt, "BOUND_TRY", 1e6)
     truth, cfg, ctx, raw = suite_scene("few_grasps_slow_fixed", 0)
     place = pose_to_matrix(cfg.place_pose)
     grasps = truth.candidate_matrices()
