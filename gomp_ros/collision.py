@@ -153,12 +153,17 @@ def box_surface_grid(centre: FloatArray, size: FloatArray, delta: float) -> Floa
             p[:, axis], p[:, u], p[:, v] = side * h[axis], uu.ravel(), vv.ravel()
             pts.append(p)
     pts = np.concatenate(pts)
-    # (each point once: the edges and corners are on several faces; one integer per micrometre-rounded point)
-    q = np.round(pts * 1e6).astype(np.int64)
-    q -= q.min(axis=0)
-    span = q.max(axis=0) + 1
-    _, first = np.unique((q[:, 0] * span[1] + q[:, 1]) * span[2] + q[:, 2], return_index=True)
+    # (each point once: the edges and corners are on several faces)
+    _, first = np.unique(row_keys(np.round(pts * 1e6).astype(np.int64)), return_index=True)
     return pts[np.sort(first)] + np.asarray(centre, dtype=float)
+
+
+def row_keys(rows: np.ndarray) -> np.ndarray:
+    """(N,) int64, one integer per row of the integers rows (N, 3), ordered as the rows are
+    lexicographically: a 1-D ``np.unique`` of them does what one of the rows (``axis=0``) does, faster."""
+    r = rows - rows.min(axis=0)
+    span = r.max(axis=0) + 1
+    return (r[:, 0] * span[1] + r[:, 1]) * span[2] + r[:, 2]
 
 
 def gripper_triangles(boxes: FloatArray) -> FloatArray:

@@ -432,6 +432,29 @@ def _goal_arm(ctx: PlannerContext, goal: PoseSet, obstacles: ObstacleModel) -> n
     return cache[key]
 
 
+_FaceBox = tuple[np.ndarray, np.ndarray, np.ndarray, tuple[float, float], tuple[float, float], np.ndarray]
+
+
+def _face_box(raw: HeightMap, region: np.ndarray, grasp: np.ndarray, jaw: float) -> _FaceBox | None:
+    """The picked object's box in the plane, as the planner's outline (``object_footprint``) and the check's
+    held object (``held_object``) both take it: the grasp axis a (2,) (horizontal, unit), the top face's cell
+    centres' offsets from the TCP of the grasp (4, 4) along it (u) and its normal (w), their extents (lo, hi)
+    (u's no farther than ``jaw`` m either way across the jaws), and the face (ny, nx) bool. None for an empty
+    face or a grasp axis that is not near horizontal."""
+    axis = grasp[:2, 0]
+    norm = float(np.hypot(axis[0], axis[1]))
+    face = _top_face(raw, region)
+    ys, xs = np.nonzero(face)
+    if len(ys) == 0 or norm < 0.3:
+        return None
+    a = axis / norm
+    dx = raw.origin[0] + xs * raw.cell - grasp[0, 3]
+    dy = raw.origin[1] + ys * raw.cell - grasp[1, 3]
+    u, w = dx * a[0] + dy * a[1], -dx * a[1] + dy * a[0]
+    return (a, u, w, (max(float(u.min()), -jaw), min(float(u.max()), jaw)), (float(w.min()), float(w.max())),
+            face)
+
+
 def object_footprint(raw: HeightMap, region: np.ndarray, grasp: np.ndarray, jaw: float, extent: float = 0.0
                      ) -> tuple[tuple[float, float], ...]:
     """The picked object's bottom outline as (x, y) m offsets in the base frame from the TCP of the grasp
@@ -442,17 +465,10 @@ def object_footprint(raw: HeightMap, region: np.ndarray, grasp: np.ndarray, jaw:
     CAP_SLIDE above its bottom, ``extent`` m under the TCP: the box is larger than an object turned against
     the jaws, and the check passes what starts inside), the face's own farthest cell in that direction.
     Empty for a grasp whose axis is not near horizontal or an empty region."""
-    axis = grasp[:2, 0]
-    norm = float(np.hypot(axis[0], axis[1]))
-    ys, xs = np.nonzero(_top_face(raw, region))
-    if len(ys) == 0 or norm < 0.3:
+    box = _face_box(raw, region, grasp, jaw)
+    if box is None:
         return ()
-    a = axis / norm
-    dx = raw.origin[0] + xs * raw.cell - grasp[0, 3]
-    dy = raw.origin[1] + ys * raw.cell - grasp[1, 3]
-    u, w = dx * a[0] + dy * a[1], -dx * a[1] + dy * a[0]
-    us = (max(float(u.min()), -jaw), min(float(u.max()), jaw))
-    ws = (float(w.min()), float(w.max()))
+    a, u, w, us, ws, _ = box
     others = np.where(region, -np.inf, raw.z)
     reach = int(np.ceil(DILATE_NEAR / raw.cell))
     bottom = float(grasp[2, 3]) - extent
@@ -493,19 +509,12 @@ def held_object(raw: HeightMap, region: np.ndarray, grasp: np.ndarray, jaw: floa
     ``jaw`` m either way across the jaws), from ``extent`` m below the TCP up to the face's highest cell;
     placed in the TCP frame of the motion's start tcp_start (4, 4). None when nothing is held or sensed, or
     the grasp axis is not near horizontal."""
-    axis = grasp[:2, 0]
-    norm = float(np.hypot(axis[0], axis[1]))
-    face = _top_face(raw, region)
-    ys, xs = np.nonzero(face)
-    if extent <= 0 or len(ys) == 0 or norm < 0.3:
+    box = _face_box(raw, region, grasp, jaw) if extent > 0 else None
+    if box is None:
         return None
-    a = np.array([axis[0] / norm, axis[1] / norm, 0.0])
+    a2, _, _, (u_lo, u_hi), (w_lo, w_hi), face = box
+    a = np.array([a2[0], a2[1], 0.0])
     b = np.array([-a[1], a[0], 0.0])
-    dx = raw.origin[0] + xs * raw.cell - grasp[0, 3]
-    dy = raw.origin[1] + ys * raw.cell - grasp[1, 3]
-    u, w = dx * a[0] + dy * a[1], dx * b[0] + dy * b[1]
-    u_lo, u_hi = max(float(u.min()), -jaw), min(float(u.max()), jaw)
-    w_lo, w_hi = float(w.min()), float(w.max())
     bottom = float(grasp[2, 3]) - extent
     top = max(float(raw.z[face].max()), bottom + raw.cell)
     centre = grasp[:3, 3] + (u_lo + u_hi) / 2 * a + (w_lo + w_hi) / 2 * b

@@ -30,7 +30,15 @@ import coal
 import numpy as np
 from scipy.spatial import ConvexHull
 
-from gomp_ros.collision import ARM_LINKS, GRIPPER, TCP_FRAME, coal_mesh, collision_meshes, gripper_triangles
+from gomp_ros.collision import (
+    ARM_LINKS,
+    GRIPPER,
+    TCP_FRAME,
+    coal_mesh,
+    collision_meshes,
+    gripper_triangles,
+    row_keys,
+)
 from gomp_ros.geometry import FloatArray
 from gomp_ros.heightmap import FLOOR_Z, HeightMap
 from gomp_ros.obstacles import CAP_SLIDE, block_tops
@@ -110,11 +118,7 @@ class _Body:
 def _grouped(pts: FloatArray) -> tuple[FloatArray, FloatArray, np.ndarray, FloatArray]:
     """Samples (N, 3) in groups of the GROUP cubes they fall in: the groups' bounding box centres (G, 3) and
     half sizes (G, 3), start (G + 1,) and the samples in group order."""
-    cube = np.floor(pts / GROUP).astype(np.int64)
-    cube -= cube.min(axis=0)
-    span = cube.max(axis=0) + 1
-    # one integer per cube, ordered as the cubes' (x, y, z) rows are (a 1-D unique instead of rows')
-    _, label = np.unique((cube[:, 0] * span[1] + cube[:, 1]) * span[2] + cube[:, 2], return_inverse=True)
+    _, label = np.unique(row_keys(np.floor(pts / GROUP).astype(np.int64)), return_inverse=True)
     label = label.ravel()
     order = np.argsort(label, kind="stable")
     pts, label = pts[order], label[order]
