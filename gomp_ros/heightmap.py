@@ -147,18 +147,17 @@ def build_height_map(depth: np.ndarray, k: np.ndarray, cam_pose: np.ndarray, cel
 
 
 def _visibility_bound(pts: np.ndarray, eye: np.ndarray, lo: np.ndarray, cell: float, wanted: np.ndarray,
-                      z_top: float, on: np.ndarray | None = None, max_rays: int = 20000) -> np.ndarray:
+                      z_top: float, on: np.ndarray, max_rays: int = 20000) -> np.ndarray:
     """Upper bound on each cell's height from free space: every ray from the camera to a sensed point
     passed above the cells under it (space carving). +inf where no ray passed.
 
-    pts: (N, 3) sensed points (those ``on`` (N,) bool, the map: all when None), eye: (3,) camera centre, both
-    base_link m. Only ray samples below
-    ``z_top`` (the highest sensed cell) can bound anything. wanted: (ny, nx) bool, the cells whose bound is
-    needed (the others stay +inf).
+    pts: (N, 3) sensed points, those ``on`` (N,) bool the map; eye: (3,) camera centre, both base_link m. Only
+    ray samples below ``z_top`` (the highest sensed cell) can bound anything. wanted: (ny, nx) bool, the cells
+    whose bound is needed (the others stay +inf).
     """
     shape = wanted.shape
     bound = np.full(shape, np.inf)
-    kept = np.flatnonzero(on) if on is not None else np.arange(len(pts))  # the points on the map
+    kept = np.flatnonzero(on)
     if len(kept) > max_rays:
         kept = kept[:: int(np.ceil(len(kept) / max_rays))]
     pts = pts[kept]

@@ -159,10 +159,10 @@ def point_kinematics(q: np.ndarray, col: np.ndarray, parent: np.ndarray, coeffs:
     """``RobotModel.point_positions`` / ``points_and_jacobians`` for configurations q (M, n): writes pos_out
     (M, P, 3) and, when ``jacobians``, jac_out (M, P, 3, n).
 
-    The chain's data as in ``robot._Chain`` (chain joint k: q column col[k], parent, Rodrigues coefficients coeffs
-    (J, 3, 16), support (J, n)); the points' as in ``robot._PointSpec`` (vectors (J, 4, K): column 0 the joint axis,
-    column 1 its origin, then the points; point p is column column[p] of joint joint[p]). A point's Jacobian column
-    for q column j is a_j x (p - o_j) where q column j moves it, else 0."""
+    The chain's data as in ``robot._Chain`` (chain joint k: q column col[k], parent, Rodrigues coefficients
+    coeffs (J, 3, 16), support (J, n)); the points' as in ``robot._PointSpec`` (vectors (J, 4, K): column 0
+    the joint axis, column 1 its origin, then the points; point p is column column[p] of joint joint[p]).
+    A point's Jacobian column for q column j is a_j x (p - o_j) where q column j moves it, else 0."""
     n_j, n = coeffs.shape[0], q.shape[1]
     frames = np.empty((n_j, 4, 4))
     local = np.empty((4, 4))

@@ -282,7 +282,9 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
                 r2 = search.retimed(coarse, r, h_lb, until=time.monotonic() + BOUND_TRY * spent)
                 if r2.feasible:
                     out.best, h = r2, h_lb
-            out.stats["coarse_lo"] = float(h - 2)
+                else:
+                    lo = h_lb
+            out.stats["coarse_lo"] = float(max(lo, h - 2))
             return out
     # bracket: from a little above the bound, growing until feasible
     h = min(h_max, math.ceil(FIRST * h_lb) + 1)
