@@ -67,8 +67,6 @@ WARM_LIBRARY = 8  # a worker's last solved trajectories of the scene, warm start
 ROTATION_PENALTY = 0.02  # s per rad, prefer the nominal grasp when the bound ties
 BRANCH_TRIES = 3  # end point pairs of different IK branches searched when the first has no feasible horizon
 ADDED_STATS = ("qp_time", "qp_iterations", "sqp_iterations", "horizons")  # summed over those searches
-NO_CORNERS = False
-CORNER_IN = 1
 _NO_POINTS = np.zeros((0, 1, 1))  # an obstacle model for the robot's spheres alone has no points' maps
 
 
@@ -621,8 +619,7 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     base_map, region, floor = without_picked(raw, grasp, cfg.gripper_half_width - JAW_MARGIN)
     # the picked object rests on what is under it: it cannot hang lower than that at the pick
     extent = float(np.clip(grasp[2, 3] - floor, 0.0, cfg.object_extent))
-    footprint = () if NO_CORNERS else object_footprint(raw, region, grasp, cfg.gripper_half_width - JAW_MARGIN,
-                                                       extent)
+    footprint = object_footprint(raw, region, grasp, cfg.gripper_half_width - JAW_MARGIN, extent)
     slides = np.arange(len(ctx.points_holding(grasp, extent, footprint))) >= len(ctx.gripper_points)  # held
     # the held object rests on what is under it: its points may not go below where they start
     caps = nominal_points(ctx, grasp, extent, footprint)[:, 2] - np.where(slides, 0.0, CAP_MARGIN)
