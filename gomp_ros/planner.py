@@ -9,7 +9,7 @@ import functools
 import logging
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property, partial
 
@@ -63,7 +63,6 @@ PROJECT_JUMP = 0.2  # rad, largest joint change accepted from projecting an end 
 MAX_PAIRS = 64  # end point pairs tried, fastest first, for can_rise
 ARM_BATCH = 4  # start configurations whose robot spheres are evaluated at a time (fastest pairs first)
 TABLE_CLEARANCE = 0.005  # m, the arm's link origins above the table (a first filter of IK branches)
-WARM_LIBRARY = 8  # a worker's last solved trajectories of the scene, warm starts for its next candidates
 ROTATION_PENALTY = 0.02  # s per rad, prefer the nominal grasp when the bound ties
 BRANCH_TRIES = 3  # end point pairs of different IK branches searched when the first has no feasible horizon
 ADDED_STATS = ("qp_time", "qp_iterations", "sqp_iterations", "horizons")  # summed over those searches
@@ -596,13 +595,16 @@ def _guess(problem: MotionProblem, q_start: np.ndarray, q_goal: np.ndarray, q_li
 
 
 def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.ndarray, place: np.ndarray,
-                   deadline: float, beat: float = math.inf, robot_check: bool = True) -> CandidateOutcome:
+                   deadline: float, beat: float = math.inf, robot_check: bool = True,
+                   warm: Sequence[Trajectory] = ()) -> CandidateOutcome:
     """Plan candidate ``index`` whose TCP pose at the pick is ``grasp`` (4, 4) to ``place`` (4, 4).
 
     deadline: time.monotonic() by which to return (the best trajectory found by then is kept).
     beat: the fastest motion (s) another candidate of the request already has; once this one provably
     cannot be faster, its horizon is not shortened further (branch and bound: it is still planned and
     checked, its motion is feasible but not minimal, and the message says so).
+    warm: motions of other candidates of the scene (``waves.warm_starts``); the nearest is this one's first guess
+    (``minimize_horizon``). The outcome depends on these inputs alone (but for ``deadline``).
     robot_check: check a motion no slower than ``beat`` with the robot's own geometry (``robotcheck``) here;
     when False, the outcome is not robot-checked and its check waits in ``pending_checks`` (a request's pool
     checks only the motions that can be its answer, after planning).
@@ -647,7 +649,7 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
         searched.add(branch_class(q_start, q_goal))
         q_lift, q_over, lift, lower = _vias(ctx, raw, q_start, q_goal)
         search = minimize_horizon(problem, q_start, q_goal, partial(_guess, problem, q_start, q_goal, q_lift, q_over),
-                                  deadline, ctx.cache.get("warm"), beat)
+                                  deadline, [(t.q, t.v, t.t_step) for t in warm], beat)
         tried += search.tried
         for k, v in search.stats.items():
             stats[k] = stats.get(k, 0.0) + v if k in ADDED_STATS else v
@@ -656,8 +658,10 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     if search.best is None:
         status = Status.TIMED_OUT if search.timed_out else Status.INFEASIBLE
         pairs = f" from {len(searched)} pairs of IK branches" if len(searched) > 1 else ""
+        blocked = " (the initial path runs too deep into the cell at every horizon tried)" \
+            if stats.get("blocked_guess") else ""
         why = "the time budget ran out before a feasible horizon" if search.timed_out else \
-            f"no feasible trajectory up to {max(h for h, _ in tried) * cfg.t_step:.2f} s{pairs}"
+            f"no feasible trajectory up to {max(h for h, _ in tried) * cfg.t_step:.2f} s{pairs}{blocked}"
         return done(status, why, horizons=tuple(tried), stats=stats)
     search.tried[:0] = tried[:len(tried) - len(search.tried)]
     search.stats.update({k: stats[k] for k in ADDED_STATS if k in stats}, branch_pairs=float(len(searched)))
@@ -731,10 +735,6 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     if not passes(first, robot_check, deadline, beat):
         repair(problem, search, deadline, partial(passes, robot=robot_check, until=deadline, slowest=beat))
     outcome = finish(first, time.perf_counter() - t0)
-    if outcome.ok:
-        library = ctx.cache.setdefault("warm", [])
-        library.insert(0, (search.best.q, search.best.v, search.best.t_step))
-        del library[WARM_LIBRARY:]
     if robot_check or not outcome.ok:
         return outcome
 
@@ -787,5 +787,5 @@ def warm_up(ctx: PlannerContext) -> None:
         log.debug("warm-up plan failed: %s", exc)
     for body in ctx.geometry.bodies:  # the check's surface samples, whether or not that plan reached the check
         body.groups()
-    for key in ("warm", "envelope", "lifted", "goal_arm", "pending_checks"):
+    for key in ("envelope", "lifted", "goal_arm", "pending_checks"):
         ctx.cache.pop(key, None)

@@ -5,9 +5,13 @@ that dies is replaced and the candidate it was planning reported as WORKER_FAILE
 it go to the others), the others go on. Processes are started with 'spawn' (never fork a process that may
 run DDS threads).
 
-A worker never waits idle between two candidates of a request: while enough candidates are left, each
-holds the next one queued behind the one it plans, and after an answer it polls for the next task for a
-few milliseconds before blocking. On this project's machines a process that sleeps even 0.2 ms between
+A request's candidates are handed out in index order and in waves (``waves``): a candidate is
+sent once every candidate of the waves before its own is decided, with their motions as its warm starts,
+so its outcome does not depend on which worker plans it or when (with 1 worker or 8, the same request gets
+the same answer; branch and bound's ``beat`` only stops searches that cannot tie the answer). Within a wave
+a worker never waits idle between two candidates: while enough candidates are left, each holds the next
+one queued behind the one it plans, and after an answer it polls for the next task for a few milliseconds
+before blocking. On this project's machines a process that sleeps even 0.2 ms between
 candidates plans the next one 15-20 % slower (measured: the same candidates, the same process, with and
 without a sleep between them).
 """
@@ -31,7 +35,8 @@ import numpy as np
 
 from gomp_ros.config import PlannerConfig
 from gomp_ros.heightmap import HeightMap
-from gomp_ros.results import LATE_CHECK, CandidateOutcome, Status
+from gomp_ros.results import LATE_CHECK, CandidateOutcome, Status, Trajectory
+from gomp_ros.waves import wave_start
 
 log = logging.getLogger(__name__)
 
@@ -52,6 +57,7 @@ class Task:
     deadline: float  # time.monotonic(), the request's
     share: float  # s, the most this candidate may take from when its worker starts it
     beat: float = math.inf  # s, the fastest motion of the request known when the task was sent
+    warm_below: int = 0  # the candidates below this index warm-start it (sent to the worker before it)
 
 
 def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
@@ -66,6 +72,7 @@ def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
     conn.send(("ready", None, None))
     maps: dict[int, HeightMap] = {}
     fastest: dict[int, float] = {}  # per request, the fastest motion this worker planned
+    library: dict[int, Trajectory] = {}  # the request's motions sent as warm starts, by candidate index
     while True:
         try:
             _spin_until_readable(conn, SPIN)
@@ -79,10 +86,15 @@ def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
             request, hmap, new_cfg = payload
             maps = {request: hmap}
             fastest = {request: math.inf}
-            ctx.cache.pop("warm", None)  # another scene: its trajectories are no warm start here
+            library = {}  # another scene: its trajectories are no warm start here
             ctx.cache.pop("pending_checks", None)  # the last request's plans waiting for their check
             if new_cfg is not None:
                 ctx = PlannerContext.create(new_cfg)  # parameters changed: model and limits anew (~1 ms)
+            continue
+        if kind == "warm":
+            request, motions = payload
+            if request in maps:
+                library.update(motions)
             continue
         if kind == "check":
             request, index, until = payload
@@ -106,8 +118,9 @@ def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
         deadline = min(task.deadline, time.monotonic() + task.share)
         try:
             beat = min(task.beat, fastest.get(task.request, math.inf))
+            warm = [library[i] for i in sorted(library) if i < task.warm_below]
             out = plan_candidate(ctx, maps[task.request], task.index, task.grasp, task.place, deadline, beat,
-                                 robot_check=False)
+                                 robot_check=False, warm=warm)
             if out.ok:
                 fastest[task.request] = min(out.duration, fastest.get(task.request, math.inf))
         except Exception as exc:  # a bug must cost one candidate, not the request
@@ -169,6 +182,7 @@ class _Worker:
         self.checks: list[int] = []  # candidates of the current request sent to it for their robot check
         self.ready = False
         self.map_request = -1
+        self.warm_sent: set[int] = set()  # candidates of map_request whose motions it has
         self.cfg_version = cfg_version
 
     def send(self, item: object) -> bool:
@@ -238,6 +252,7 @@ class PlannerPool:
         req = self._request
         out: dict[int, CandidateOutcome] = dict(skip or {})
         owner: dict[int, _Worker] = {}  # who planned each candidate (and holds it for its check)
+        planned: dict[int, Trajectory] = {}  # the motions planned (before their robot check): warm starts
         pending = [i for i, g in enumerate(grasps) if g is not None and i not in out]
         pending.reverse()
         # the plans end early enough for the answer's check to fit in the budget
@@ -259,7 +274,7 @@ class PlannerPool:
                 break
             # branch and bound: every task carries the fastest motion planned so far (see plan_candidate)
             beat = min((c.duration for c in out.values() if c.ok), default=math.inf)
-            self._assign(req, hmap, pending, grasps, place, plan_deadline, beat)
+            self._assign(req, hmap, pending, grasps, place, plan_deadline, beat, out, planned)
             if unchecked is not None and not pending and unchecked not in owner[unchecked].checks:
                 if owner[unchecked].send(("check", (req, unchecked, deadline))):
                     owner[unchecked].checks.append(unchecked)
@@ -283,6 +298,8 @@ class PlannerPool:
                     w.checks = [i for i in w.checks if i != outcome.index]
                 else:
                     w.held = [t for t in w.held if (t.request, t.index) != (r, outcome.index)]
+                    if r == req and outcome.ok and outcome.trajectory is not None:
+                        planned[outcome.index] = outcome.trajectory
                 if r == req:
                     owner[outcome.index] = w
                     take(outcome)
@@ -317,31 +334,41 @@ class PlannerPool:
                                      message="the worker that planned it died before its robot check"))
 
     def _assign(self, req: int, hmap: HeightMap, pending: list[int], grasps: Sequence[np.ndarray | None],
-                place: np.ndarray, deadline: float, beat: float = math.inf) -> None:
+                place: np.ndarray, deadline: float, beat: float, out: dict[int, CandidateOutcome],
+                planned: dict[int, Trajectory]) -> None:
         # first every free worker one candidate, then (while more are left than workers) one queued each;
-        # none after the deadline
+        # none after the deadline, none before the waves before its own are decided
         if time.monotonic() >= deadline:
             return
         for depth in range(1, QUEUE + 1):
             for w in self._workers:
                 if not pending or (depth > 1 and len(pending) <= self.size):
                     return
+                below = wave_start(pending[-1])
+                if any(j not in out for j in range(below)):
+                    return
                 if len(w.held) < depth and w.proc.is_alive():
-                    self._send_task(w, req, hmap, pending, grasps, place, deadline, beat)
+                    self._send_task(w, req, hmap, pending, grasps, place, deadline, beat, below, planned)
 
     def _send_task(self, w: _Worker, req: int, hmap: HeightMap, pending: list[int],
-                   grasps: Sequence[np.ndarray | None], place: np.ndarray, deadline: float,
-                   beat: float = math.inf) -> None:
-        """Send worker ``w`` the next pending candidate (and the request's map first, once)."""
+                   grasps: Sequence[np.ndarray | None], place: np.ndarray, deadline: float, beat: float,
+                   below: int, planned: dict[int, Trajectory]) -> None:
+        """Send worker ``w`` the next pending candidate (the request's map first, once, and the motions of
+        the candidates below ``below`` that it lacks)."""
         if w.map_request != req:
             new_cfg = self.cfg if w.cfg_version != self._cfg_version else None
             if not w.send(("map", (req, hmap, new_cfg))):
                 return
-            w.map_request, w.cfg_version = req, self._cfg_version
+            w.map_request, w.cfg_version, w.warm_sent = req, self._cfg_version, set()
+        motions = {i: t for i, t in planned.items() if i < below and i not in w.warm_sent}
+        if motions:
+            if not w.send(("warm", (req, motions))):
+                return
+            w.warm_sent.update(motions)
         # a fair share of what is left, so one slow candidate cannot starve the others; each stops at its
         # share (counted from when its worker starts it) with the best trajectory it has
         share = (deadline - time.monotonic()) * self.size / max(1, len(pending))
-        task = Task(req, pending[-1], grasps[pending[-1]], place, deadline, max(share, MIN_SHARE), beat)
+        task = Task(req, pending[-1], grasps[pending[-1]], place, deadline, max(share, MIN_SHARE), beat, below)
         if w.send(("task", task)):
             pending.pop()
             w.held.append(task)

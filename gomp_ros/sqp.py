@@ -484,11 +484,11 @@ class HorizonQP:
 
 
 def solve_horizon(problem: MotionProblem, horizon: int, q_init: np.ndarray, v_init: np.ndarray,
-                  deadline: float = np.inf) -> SQPResult:
+                  deadline: float = np.inf, max_iterations: int = MAX_ITERATIONS) -> SQPResult:
     """Run the SQP at ``horizon`` from the initial guess (q_init, v_init), each (H+1, n).
 
     Stops as soon as the nonlinear constraints are within tolerance ('feasible'), when a QP is
-    infeasible ('infeasible'), when the trust region collapses or the iterations run out
+    infeasible ('infeasible'), when the trust region collapses or the ``max_iterations`` run out
     ('no_convergence'), or at ``deadline`` (time.monotonic(), 'timed_out').
     """
     hqp = HorizonQP(problem, horizon)
@@ -497,7 +497,7 @@ def solve_horizon(problem: MotionProblem, horizon: int, q_init: np.ndarray, v_in
     best = (q_k, v_k, lin_k)
     trust = TRUST_INIT
     res = SQPResult("no_convergence", horizon, problem.t_step)
-    for it in range(MAX_ITERATIONS):
+    for it in range(max_iterations):
         if time.monotonic() > deadline:
             res.status = "timed_out"
             return res

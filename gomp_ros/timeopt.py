@@ -17,18 +17,19 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 from gomp_ros.results import Trajectory
-from gomp_ros.sqp import MotionProblem, SQPResult, solve_horizon
+from gomp_ros.sqp import MAX_ITERATIONS, MotionProblem, SQPResult, solve_horizon
 
 MAX_DURATION = 6.0  # s, longest motion searched
 GROW = 1.3  # bracket growth when the first horizon is infeasible
 FIRST = 1.3  # first horizon, times the bang-bang bound
 GALLOP = 1.04  # after the own-bound horizon fails, the next one tried, times that bound
-LOWEST = 0.85  # horizon assumed infeasible, times the bound
+BLOCKED_GUESSES = 3  # brackets in a row whose first QP is infeasible at the guess: the guess's path is given up
+LOWEST = 0.95  # horizon assumed infeasible, times the bound
 COARSE = 3  # search grid, times the controller's period
 MAX_COARSE_STEP = 0.025  # s
 REPAIR_GROWTHS = 2  # horizons, each GALLOP times longer than the last, that a repair may add
 REPAIR_TRIES = 3  # longer horizons a repair tries
-BOUND_TRY = 2.0  # times the warm run's time that the try at the bound of its end points may take
+BOUND_TRY = 2.0  # times the warm run's SQP iterations that the try at the bound of its end points may take
 ADAPT_REACH = 0.5  # rad, how far another candidate's end points may be for its trajectory to warm-start
 
 
@@ -161,12 +162,9 @@ class _Search:
         self.out = out
 
     def run(self, problem: MotionProblem, h: int, q0: np.ndarray, v0: np.ndarray,
-            until: float = math.inf) -> SQPResult:
-        """One SQP run at horizon h from (q0, v0), by the search's deadline or ``until`` (monotonic s) if
-        sooner (a run cut at ``until`` is infeasible for the search, the search not out of time)."""
-        r = solve_horizon(problem, h, q0, v0, min(self.deadline, until))
-        if r.status == "timed_out" and time.monotonic() < self.deadline:
-            r.status = "no_convergence"
+            max_iterations: int = MAX_ITERATIONS) -> SQPResult:
+        """One SQP run at horizon h from (q0, v0), by the search's deadline, of at most ``max_iterations``."""
+        r = solve_horizon(problem, h, q0, v0, self.deadline, max_iterations)
         st = self.out.stats
         st["qp_time"] += r.qp_time
         st["qp_iterations"] += r.qp_iterations
@@ -179,10 +177,11 @@ class _Search:
             self.out.history.append(r)
         return r
 
-    def retimed(self, problem: MotionProblem, src: SQPResult, h: int, until: float = math.inf) -> SQPResult:
-        """Run horizon h warm-started from the feasible ``src`` time-scaled to it (by ``until``, see ``run``)."""
+    def retimed(self, problem: MotionProblem, src: SQPResult, h: int,
+                max_iterations: int = MAX_ITERATIONS) -> SQPResult:
+        """Run horizon h warm-started from the feasible ``src`` time-scaled to it (see ``run``)."""
         q0, v0 = retime(src.q, src.v, src.t_step, h, problem.t_step)
-        return self.run(problem, h, q0, v0, until)
+        return self.run(problem, h, q0, v0, max_iterations)
 
     def bisect(self, problem: MotionProblem, best: SQPResult, lo: int, hi: int, max_runs: int = 99,
                stop: Callable[[int], bool] | None = None) -> tuple[SQPResult, int]:
@@ -240,11 +239,16 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
     vias: joint-space waypoints between q_start and q_goal for the first initial guess (or a function that
     gives them, called only when the search gets that far).
     warm: (q, v, t_step) of solved candidates of the same scene: the one whose end points are nearest (after
-    whole-turn shifts), if within ADAPT_REACH, is bent to these and tried first right at the bound of the
-    end points, which usually ends the search at once.
+    whole-turn shifts; the first of equals), if within ADAPT_REACH, is bent to these and tried first one step
+    above the bound of the end points, then at the bound. When that does not end at the bound, the search
+    without the warm start runs too, for what could beat the warm start's motion: a warm start never leaves
+    the answer slower than the search alone (``stats['cold_after_warm']``).
     beat: a motion time (s) already planned for another candidate of the request. Once every horizon still
-    open to this search is at least that long, the search stops with the feasible trajectory it has
-    (``stats['settled']``): shortening it further could not make it the fastest candidate.
+    open to this search is longer, the search stops with the feasible trajectory it has
+    (``stats['settled']``): shortening it further could not make it the fastest candidate (one of equal
+    duration still can: ties are searched).
+    Every choice depends on the problem, ``warm`` and ``beat`` alone (an SQP run is capped by its iterations,
+    not by a clock), so the same inputs give the same answer, but for ``deadline``.
     """
     fine_dt = problem.t_step
     factor = COARSE if COARSE * fine_dt <= MAX_COARSE_STEP else 1
@@ -257,54 +261,114 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
     h_max = max(h_lb + 2, math.ceil(MAX_DURATION / dt))
     lo = max(1, math.floor(LOWEST * h_lb))  # assumed infeasible: end rotations rarely gain more
 
+    warmed = _warm_search(search, coarse, q_start, q_goal, warm or [], h_lb, h_max, lo, beat)
+    limit = beat
+    if warmed is not None:
+        best_w, lo_w, cut = warmed
+        out.stats["warm"] = 1.0
+        # the search without the warm start, for what could beat its motion (it ends no lower than lo + 1)
+        cap = (best_w.horizon - 1) * dt + 1e-9
+        limit = min(beat, cap)
+        if best_w.horizon <= h_lb or out.timed_out or (lo + 1) * dt > limit + 1e-9:
+            out.best = best_w
+            out.stats["coarse_lo"] = float(lo_w)
+            if cut or (best_w.horizon > h_lb and beat < cap and not out.timed_out):
+                out.stats["settled"] = 1.0
+            return out
+        out.stats["cold_after_warm"] = 1.0
+    cold = _cold_search(search, coarse, q_start, q_goal, vias, h_lb, h_max, lo, limit, strict=warmed is not None)
+    if warmed is not None and (cold is None or cold[0].horizon >= warmed[0].horizon):
+        out.best = warmed[0]
+        out.stats["coarse_lo"] = float(warmed[1])
+        if beat < cap and not out.timed_out:  # (the search without it may have stopped for ``beat``)
+            out.stats["settled"] = 1.0
+        return out
+    if cold is None:
+        return out
+    out.best, lo = cold
+    if warmed is not None:
+        out.stats["cold_won"] = 1.0
+    if (lo + 1) * dt > beat + 1e-9 and out.best.horizon - lo > 1:  # stopped short for ``beat``
+        out.stats["settled"] = 1.0
+    out.stats["coarse_lo"] = float(lo)
+    return out
+
+
+def _warm_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_goal: np.ndarray,
+                 warm: list[tuple[np.ndarray, np.ndarray, float]], h_lb: int, h_max: int, lo: int,
+                 beat: float) -> tuple[SQPResult, int, bool] | None:
+    """The nearest of the ``warm`` trajectories bent to the end points, solved one step above their bound
+    h_lb and, when that is feasible and the bound could tie ``beat``, at the bound (capped at BOUND_TRY times
+    the first run's SQP iterations: a feasible bound converges about as fast). Returns the best, the largest
+    horizon found infeasible and whether the bound was left untried for ``beat``; None when no warm start is
+    near or its first run is infeasible."""
+    bent, bent_dt = None, coarse.t_step
+    for wq, wv, wdt in warm:
+        b = adapt(wq, wv, wdt, q_start, q_goal, coarse.q_min, coarse.q_max)
+        if b is not None and (bent is None or b[2] < bent[2]):
+            bent, bent_dt = b, wdt
+    if bent is None:
+        return None
+    dt = coarse.t_step
+    h = min(h_max, h_lb + 1)
+    q0, v0 = retime(bent[0], bent[1], bent_dt, h, dt)
+    r = search.run(coarse, h, q0, v0)
+    if not r.feasible:
+        return None
+    if not (lo < h_lb < h) or search.out.timed_out:
+        return r, max(lo, h - 2), False
+    if h_lb * dt > beat + 1e-9:
+        return r, max(lo, h - 2), True
+    r2 = search.retimed(coarse, r, h_lb, max_iterations=max(2, math.ceil(BOUND_TRY * r.iterations)))
+    if r2.feasible:
+        return r2, max(lo, h_lb - 2), False
+    return r, h_lb, False
+
+
+def _cold_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_goal: np.ndarray,
+                 vias: list[np.ndarray] | Callable[[], list[np.ndarray]], h_lb: int, h_max: int, lo: int,
+                 beat: float, strict: bool = False) -> tuple[SQPResult, int] | None:
+    """The search from a smooth path between the end points: bracket, the own end points' bound, bisection
+    (see ``minimize_horizon``); the bisection stops once no horizon left can be shorter than ``beat``, and with
+    ``strict`` so do the tries at the own bound. Returns the best and the largest horizon found infeasible,
+    None when no horizon is feasible (or the search ran out of time first)."""
+    out = search.out
+    dt = coarse.t_step
+
     def settled(lo: int) -> bool:
         """No horizon above lo (the search's answer is always one) can be shorter than ``beat``."""
         return (lo + 1) * dt > beat + 1e-9
 
-    bent, bent_dt = None, dt
-    for wq, wv, wdt in warm or []:
-        b = adapt(wq, wv, wdt, q_start, q_goal, problem.q_min, problem.q_max)
-        if b is not None and (bent is None or b[2] < bent[2]):
-            bent, bent_dt = b, wdt
-    if bent is not None:
-        h = min(h_max, h_lb + 1)
-        q0, v0 = retime(bent[0], bent[1], bent_dt, h, dt)
-        t_warm = time.monotonic()
-        r = search.run(coarse, h, q0, v0)
-        if r.feasible:
-            out.best = r
-            out.stats["warm"] = 1.0
-            # the bound itself, when it could beat the fastest motion planned: a search without the warm start
-            # gets there when it is feasible, and the answer must not be a step slower for the warm start (a
-            # feasible bound converges about as fast as the warm run did: the try gets BOUND_TRY times its time)
-            if lo < h_lb < h and h_lb * dt < beat - 1e-9 and not out.timed_out:
-                spent = time.monotonic() - t_warm
-                r2 = search.retimed(coarse, r, h_lb, until=time.monotonic() + BOUND_TRY * spent)
-                if r2.feasible:
-                    out.best, h = r2, h_lb
-                else:
-                    lo = h_lb
-            out.stats["coarse_lo"] = float(max(lo, h - 2))
-            return out
     # bracket: from a little above the bound, growing until feasible
     h = min(h_max, math.ceil(FIRST * h_lb) + 1)
     path = [q_start, *(vias() if callable(vias) else vias), q_goal]
+    blocked = 0
     while True:
         q0, v0 = smooth_path(path, h, dt)
         r = search.run(coarse, h, q0, v0)
         if r.feasible:
             break
         if out.timed_out or h >= h_max:
-            return out
-        if not (r.status == "infeasible" and r.iterations <= 1):
+            return None
+        if r.status == "infeasible" and r.iterations <= 1:
             # (a first QP infeasible at the guess itself says little of the horizon: the guess put the arm
-            # too deep into something for one step to bring it out; the horizon is not ruled out)
+            # too deep into something for one step to bring it out; the horizon is not ruled out. A longer
+            # horizon follows the same path, as deep: after BLOCKED_GUESSES of them the path is given up)
+            blocked += 1
+            if blocked >= BLOCKED_GUESSES:
+                out.stats["blocked_guess"] = 1.0
+                return None
+        else:
+            blocked = 0
             lo = max(lo, h)
         h = min(h_max, math.ceil(h * GROW))
     # the optimum sits just above the bang-bang bound of its own end points (the rotations move them):
     # try right there first, then bisect what is left (these two runs are made even when ``beat`` is out
-    # of reach: cheap, they usually end the search near the optimum; the bisection is what ``beat`` cuts)
-    own = math.ceil(bang_bang_time(r.q[0], r.q[-1], problem.v_max, problem.a_max) / dt)
+    # of reach, unless ``strict``: cheap, they usually end the search near the optimum; the bisection is what
+    # ``beat`` cuts)
+    own = math.ceil(bang_bang_time(r.q[0], r.q[-1], coarse.v_max, coarse.a_max) / dt)
+    if strict and settled(max(lo, own - 1) if lo + 1 < own < h else lo):
+        return r, max(lo, own - 1) if lo + 1 < own < h else lo
     if lo + 1 < own < h:
         r2 = search.retimed(coarse, r, own)
         if r2.feasible:
@@ -314,18 +378,13 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
             lo = own
             # the optimum is usually a few percent above that bound: look there before halving the gap
             near = max(own + 1, math.ceil(own * GALLOP))
-            if near < h:
+            if near < h and not (strict and settled(near - 1)):
                 r3 = search.retimed(coarse, r, near)
                 if r3.feasible:
                     r, h = r3, near
                 else:
                     lo = near
-    best, lo = search.bisect(coarse, r, lo, h, stop=settled)
-    if settled(lo) and best.horizon - lo > 1:  # stopped short for ``beat``
-        out.stats["settled"] = 1.0
-    out.best = best
-    out.stats["coarse_lo"] = float(lo)
-    return out
+    return search.bisect(coarse, r, lo, h, stop=settled)
 
 
 def repair(problem: MotionProblem, out: SearchResult, deadline: float,

@@ -9,7 +9,7 @@ import sys
 CORE = ["gomp_ros.params", "gomp_ros.config", "gomp_ros.heightmap", "gomp_ros.obstacles", "gomp_ros.posesets",
         "gomp_ros.qp", "gomp_ros.sqp", "gomp_ros.timeopt", "gomp_ros.check", "gomp_ros.baseline",
         "gomp_ros.planner", "gomp_ros.pool", "gomp_ros.request", "gomp_ros.convert", "gomp_ros.replay",
-        "gomp_ros.bench"]
+        "gomp_ros.bench", "gomp_ros.waves"]
 
 
 def test_core_modules_import_no_ros():

@@ -27,6 +27,7 @@ from gomp_ros.results import CandidateOutcome, Status, Trajectory
 from gomp_ros.scenegen import SceneSpec, SceneTruth, generate, params_dict, render_scene_depth
 from gomp_ros.scenegen.verify import verify
 from gomp_ros.timeopt import bang_bang_time
+from gomp_ros.waves import warm_starts
 
 SEED = 1
 BUDGET = 30.0  # s per candidate: generous, so the results do not depend on the machine's speed
@@ -218,8 +219,10 @@ def test_every_returned_motion_passes_the_check_and_a_repaired_one_says_how() ->
     truth, cfg, ctx, raw = suite_scene("deep_place_clean", 500)
     place, beat = pose_to_matrix(cfg.place_pose), math.inf
     planned = 0
+    done: list[CandidateOutcome] = []
     for i, grasp in enumerate(truth.candidate_matrices()[:13]):
-        c = plan_candidate(ctx, raw, i, grasp, place, time.monotonic() + BUDGET, beat)
+        c = plan_candidate(ctx, raw, i, grasp, place, time.monotonic() + BUDGET, beat, warm=warm_starts(done, i))
+        done.append(c)
         if c.status != Status.SUCCESS:
             assert c.trajectory is None and c.message, (i, c.status)
             continue
@@ -648,26 +651,24 @@ def test_a_box_corner_over_a_neighbour_takes_the_objects_own_cell() -> None:
     assert inside[0] and region[iy[0], ix[0]] and crowded.z[iy[0], ix[0]] == pytest.approx(0.05)
 
 
-def test_a_warm_start_does_not_leave_a_candidate_slower_than_alone(monkeypatch: pytest.MonkeyPatch) -> None:
-    """Each candidate of a cell without rotation freedom (its end points fixed but for the IK branch), planned
-    after the others with their motions as warm starts, is no slower than planned alone: the warm start's
-    search also tries the bound of its own end points, where a search without it ends. (The try's time cap,
-    a multiple of the warm run's, is lifted: this is about what is tried, not how fast this machine is.)"""
-    import gomp_ros.timeopt
-
-    monkeypatch.setattr(gomp_ros.timeopt, "BOUND_TRY", 1e6)
-    truth, cfg, ctx, raw = suite_scene("few_grasps_slow_fixed", 0)
+@pytest.mark.parametrize("name", ["few_grasps_slow_fixed", "tilted_camera_frame"])
+def test_a_warm_start_does_not_leave_a_candidate_slower_than_alone(name: str) -> None:
+    """Each candidate, planned with every other candidate's motion as a warm start, is no slower than planned
+    alone: when the warm start does not end at the bound of its end points, the search without it runs too,
+    for what could beat it. With and without rotation freedom (end points fixed but for the IK branch, or
+    free about the grasp and approach axes)."""
+    truth, cfg, ctx, raw = suite_scene(name, 0)
     place = pose_to_matrix(cfg.place_pose)
     grasps = truth.candidate_matrices()
-    alone = []
+    alone = [plan_candidate(ctx, raw, i, g, place, time.monotonic() + BUDGET, robot_check=False)
+             for i, g in enumerate(grasps)]
+    warm_started = cold_too = 0
     for i, g in enumerate(grasps):
-        ctx.cache.pop("warm", None)
-        alone.append(plan_candidate(ctx, raw, i, g, place, time.monotonic() + BUDGET, robot_check=False))
-    ctx.cache.pop("warm", None)
-    warm_started = 0
-    for i, g in enumerate(grasps):
-        c = plan_candidate(ctx, raw, i, g, place, time.monotonic() + BUDGET, robot_check=False)
+        others = [c.trajectory for c in alone if c.ok and c.index != i]
+        c = plan_candidate(ctx, raw, i, g, place, time.monotonic() + BUDGET, robot_check=False, warm=others)
         warm_started += bool(c.stats.get("warm"))
-        if c.ok and alone[i].ok and alone[i].trajectory is not None:
+        cold_too += bool(c.stats.get("cold_after_warm"))
+        assert c.ok == alone[i].ok, (i, c.message, alone[i].message)
+        if c.ok:
             assert c.duration <= alone[i].duration + 1e-9, (i, c.duration, alone[i].duration, c.horizons)
     assert warm_started >= 2  # the warm starts were taken

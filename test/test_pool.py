@@ -8,6 +8,8 @@ is compared with planning the same candidates in this process. Worker processes 
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import os
 import signal
 import threading
@@ -28,6 +30,7 @@ from gomp_ros.request import PlanRequest, choose
 from gomp_ros.request import plan as plan_request
 from gomp_ros.results import LATE_CHECK, CandidateOutcome, CheckReport, InvalidInput, Status, Trajectory
 from gomp_ros.scenegen import SceneSpec, generate, params_dict, render_scene_depth
+from gomp_ros.waves import warm_starts
 
 SEED = 2
 BUDGET = 30.0  # s: generous, so that nothing times out on a slow machine unless a test means it to
@@ -65,9 +68,13 @@ def pool(scene: Scene):
 
 @pytest.fixture(scope="module")
 def in_process(scene: Scene) -> list[CandidateOutcome]:
+    """The candidates planned in turn in this process, each warm-started as a request's waves do."""
     ctx = PlannerContext.create(scene.cfg)
-    return [plan_candidate(ctx, scene.raw, i, g, scene.place, time.monotonic() + BUDGET)
-            for i, g in enumerate(scene.grasps)]
+    out: list[CandidateOutcome] = []
+    for i, g in enumerate(scene.grasps):
+        out.append(plan_candidate(ctx, scene.raw, i, g, scene.place, time.monotonic() + BUDGET,
+                                  warm=warm_starts(out, i)))
+    return out
 
 
 def alive(pid: int) -> bool:
@@ -120,15 +127,20 @@ def test_same_results_as_in_process(pool: PlannerPool, scene: Scene, in_process:
 
 
 def test_each_worker_holds_its_next_candidate_while_enough_are_left(pool: PlannerPool, scene: Scene) -> None:
-    grasps = scene.grasps * 3  # 12 candidates on two workers
-    held: list[list[int]] = []
+    grasps = scene.grasps * 3  # 12 candidates on two workers: the waves 0-1, 2-5, 6-11
+    held: list[tuple[int, list[int]]] = []
     out = pool.plan(scene.raw, grasps, scene.place, deadline(),
-                    on_result=lambda c: held.append(sorted(len(w.held) for w in pool._workers)))
+                    on_result=lambda c: held.append((c.index, sorted(len(w.held) for w in pool._workers))))
     assert [c.status for c in out] == [Status.SUCCESS] * 12
-    # at the first answer the worker that gave it is already on its queued candidate, the other one
-    # holds the candidate it plans and the next
-    assert held[0] == [1, 2]
-    assert max(max(h) for h in held) == 2  # never more than the one planned and the next
+    # at the first answer of the last wave the worker that gave it is already on its queued candidate, the
+    # other one holds the candidate it plans and the next
+    first = next(h for i, h in held if i >= 6)
+    assert first == [1, 2], held
+    assert max(max(h) for _, h in held) == 2  # never more than the one planned and the next
+    # no candidate of a wave before the waves before it are answered
+    order = [i for i, _ in held]
+    assert all(order.index(i) < order.index(j) for i in (0, 1) for j in range(2, 12))
+    assert all(order.index(i) < order.index(j) for i in range(2, 6) for j in range(6, 12))
 
 
 def test_skipped_candidates_are_passed_through(pool: PlannerPool, scene: Scene,
@@ -317,8 +329,10 @@ def test_the_answers_check_fits_a_short_budget(pool: PlannerPool, scene: Scene) 
 
 def test_a_deferred_check_gives_the_same_outcome(scene: Scene, in_process: list[CandidateOutcome]) -> None:
     ctx = PlannerContext.create(scene.cfg)
-    later = [plan_candidate(ctx, scene.raw, i, g, scene.place, time.monotonic() + BUDGET, robot_check=False)
-             for i, g in enumerate(scene.grasps)]
+    later: list[CandidateOutcome] = []
+    for i, g in enumerate(scene.grasps):
+        later.append(plan_candidate(ctx, scene.raw, i, g, scene.place, time.monotonic() + BUDGET, robot_check=False,
+                                    warm=warm_starts(later, i)))
     assert all(c.ok and not c.check.robot_checked for c in later)
     assert set(pending_checks(ctx)) == set(range(len(scene.grasps)))
     for c, ref in zip(later, in_process, strict=True):
@@ -344,3 +358,37 @@ def test_unchecked_motions_faster_than_the_checked_answer_are_not_answers() -> N
     alone = {0: ok(0, 0.8, False)}
     _settle_unchecked(alone)
     assert alone[0].status == Status.TIMED_OUT
+
+
+def test_the_same_request_gets_the_same_answer_with_one_worker_or_two(pool: PlannerPool) -> None:
+    """Which worker plans a candidate, and in which order they finish, changes nothing in the answer: the same
+    chosen candidate and motion with 1 worker as with 2, twice, and as planning the candidates in turn in this
+    process (warm starts by waves, the fastest motion so far as the bound). Eight candidates: three waves."""
+    spec = SceneSpec(n_candidates=(8, 8), n_objects=(4, 4))
+    truth = generate(spec, 7)
+    cfg = PlannerConfig.from_params(flatten(params_dict(spec, truth)["gomp_planner"]["ros__parameters"]))
+    cfg = dataclasses.replace(cfg, time_budget=BUDGET)
+    req = PlanRequest(render_scene_depth(truth, spec), np.array(truth.intrinsics.k).reshape(3, 3),
+                      truth.camera_matrix(), list(truth.candidate_matrices()), pose_to_matrix(cfg.place_pose))
+    answers = [plan_request(pool, req, cfg), plan_request(pool, req, cfg)]
+    with PlannerPool(cfg, size=1) as alone:
+        answers.append(plan_request(alone, req, cfg))
+    assert answers[0].success, answers[0].message
+    assert len({(a.chosen, a.best.duration) for a in answers}) == 1, [(a.chosen, a.best.duration) for a in answers]
+    np.testing.assert_array_equal(answers[0].best.trajectory.q, answers[2].best.trajectory.q)
+    # every candidate searched to its end (not stopped for a faster one) has the same motion in each
+    for cands in zip(*(a.candidates for a in answers), strict=True):
+        full = [c for c in cands if c.ok and not c.stats.get("settled")]
+        assert len({c.duration for c in full}) <= 1, [(c.index, c.duration) for c in cands]
+    # in this process, in turn
+    ctx = PlannerContext.create(cfg)
+    raw = build_height_map(req.depth, req.k, req.camera)
+    done: list[CandidateOutcome] = []
+    beat = math.inf
+    for i, g in enumerate(req.grasps):
+        done.append(plan_candidate(ctx, raw, i, g, req.place, time.monotonic() + BUDGET, beat, robot_check=False,
+                                   warm=warm_starts(done, i)))
+        if done[-1].ok:
+            beat = min(beat, done[-1].duration)
+    assert choose(done) == answers[0].chosen
+    assert done[answers[0].chosen].duration == answers[0].best.duration

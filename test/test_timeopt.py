@@ -34,9 +34,11 @@ from gomp_ros.sqp import (
     stage_layout,
 )
 from gomp_ros.timeopt import (
+    BLOCKED_GUESSES,
     COARSE,
     GALLOP,
     MAX_COARSE_STEP,
+    MAX_DURATION,
     REPAIR_TRIES,
     SearchResult,
     _Search,
@@ -487,3 +489,27 @@ def test_the_arm_comes_out_of_the_table(ctx: PlannerContext) -> None:
     spheres = ctx.arm.spheres
     lowest = float(ctx.model.point_positions(r.q, spheres.fine_points())[..., 2].min()) - spheres.delta
     assert lowest >= problem.obstacles.sphere_clearance - OBSTACLE_TOL
+
+
+def test_a_guess_whose_path_is_blocked_at_every_horizon_is_given_up(ctx: PlannerContext) -> None:
+    """A floor far above the robot: the first QP is infeasible at the guess, at every horizon the bracket
+    tries. A longer horizon follows the same path: after BLOCKED_GUESSES of them the search gives up, it does
+    not grow the horizon to MAX_DURATION."""
+    out = minimize_horizon(free_problem(ctx, DT, floor=2.0), Q_START, Q_GOAL, [], time.monotonic() + 30.0)
+    assert out.best is None and not out.timed_out
+    assert len(out.tried) == BLOCKED_GUESSES and not any(ok for _, ok in out.tried)
+    assert out.stats["blocked_guess"] == 1.0
+    assert max(h for h, _ in out.tried) * DT < 0.5 * MAX_DURATION
+
+
+def test_the_same_search_gives_the_same_answer(ctx: PlannerContext, search) -> None:
+    """No choice of the search depends on a clock: with a warm start (a neighbour's motion, bent) and a bound
+    to beat, twice the same horizons tried and the same motion."""
+    src = search.best
+    shifted = src.q + np.linspace(0.0, 0.05, len(src.q))[:, None]
+    warm = [(shifted, src.v, src.t_step)]
+    runs = [minimize_horizon(free_problem(ctx, DT), Q_START, Q_GOAL, [], time.monotonic() + 30.0, warm=warm,
+                             beat=src.horizon * src.t_step) for _ in range(2)]
+    assert runs[0].stats.get("warm") == 1.0
+    assert runs[0].tried == runs[1].tried
+    np.testing.assert_array_equal(runs[0].best.q, runs[1].best.q)

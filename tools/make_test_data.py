@@ -3,7 +3,7 @@
 
 Usage (from the repository root, in the venv)::
 
-    .venv/bin/python tools/make_test_data.py [--only NAME]
+    .venv/bin/python tools/make_test_data.py [--only NAME] [--figures-only]
 
 Each scene is a directory ``test/data/<name>/`` with ``bag/`` (a ROS 2 bag as ``ros2 bag record`` writes
 it), ``params.yaml`` (the node's parameters for that cell), ``scene.json`` (ground truth) and
@@ -76,14 +76,16 @@ SCENES: dict[str, tuple[str, SceneSpec, int]] = {
 STORAGE = {"slow_fixed_sqlite": "sqlite3"}
 
 
-def record(name: str) -> dict:
-    """Write scene ``name`` and replay it once; returns its expected figures."""
+def record(name: str, figures_only: bool = False) -> dict:
+    """Write scene ``name`` (unless ``figures_only``: its bag as it is) and replay it once; returns its
+    expected figures."""
     what, spec, seed = SCENES[name]
     out = DATA / name
-    if out.exists():
-        shutil.rmtree(out)
-    truth = generate(spec, seed)
-    write_scene(truth, spec, out, storage=STORAGE.get(name, "mcap"))
+    if not figures_only:
+        if out.exists():
+            shutil.rmtree(out)
+        truth = generate(spec, seed)
+        write_scene(truth, spec, out, storage=STORAGE.get(name, "mcap"))
     params = yaml.safe_load((out / "params.yaml").read_text())
     params["gomp_planner"]["ros__parameters"]["planner"]["time_budget"] = BUDGET
     with tempfile.TemporaryDirectory() as tmp:
@@ -122,15 +124,17 @@ def sync_config() -> None:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--only", default=None)
+    ap.add_argument("--figures-only", action="store_true",
+                    help="keep the bags and scenes, record only what the planner makes of them (expected.json)")
     args = ap.parse_args()
     names = [n for n in SCENES if args.only in (None, n)]
     for name in names:
-        exp = record(name)
+        exp = record(name, args.figures_only)
         ok = sum(s == "success" for r in exp["requests"] for s in r["statuses"])
         total = sum(len(r["statuses"]) for r in exp["requests"])
         print(f"{name}: {len(exp['requests'])} requests, {ok}/{total} candidates planned, chosen "
               f"{[r['duration'] for r in exp['requests']]} s")
-    if "sample" in names:
+    if "sample" in names and not args.figures_only:
         sync_config()
     return 0
 
