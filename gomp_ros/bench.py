@@ -9,7 +9,8 @@ from the motion's own end configurations (``x own ends``), and the motion over t
 own end points. Every success is also checked against the scene's ground truth (``truth ok``).
 Then each candidate is sent alone, as a request of its own on the same pool (what an orchestrator that
 sends only its best grasp waits for): that request's wall time from the call to the answer (``1-cand``
-median and p90, height map included), the fastest motion any candidate reaches alone (``alone best``) and
+median and p90; its image mapped already, as the node maps the latest image while it waits for a
+request), the fastest motion any candidate reaches alone (``alone best``) and
 how much slower the whole request's chosen motion is (``gap``; the ALL row: the largest).
 """
 
@@ -27,6 +28,7 @@ import numpy as np
 
 from gomp_ros.config import PlannerConfig
 from gomp_ros.geometry import pose_to_matrix
+from gomp_ros.heightmap import MapCache
 from gomp_ros.params import flatten
 from gomp_ros.pool import PlannerPool
 from gomp_ros.request import PlanRequest, plan
@@ -51,10 +53,11 @@ def run_scene(spec, seed: int, budget: float | None, solver: str | None, workers
     req = PlanRequest(depth, np.array(truth.intrinsics.k).reshape(3, 3), truth.camera_matrix(),
                       list(truth.candidate_matrices()), pose_to_matrix(cfg.place_pose))
     walls, outs = [], []
+    maps = MapCache()
     with PlannerPool(cfg, size=workers) as pool:
         for _ in range(max(1, repeat)):
             t0 = time.perf_counter()
-            outs.append(plan(pool, req, cfg))
+            outs.append(plan(pool, req, cfg, maps=maps))
             walls.append(time.perf_counter() - t0)
         # each candidate as a request of its own (an orchestrator that sends only its best grasp): the
         # request's latency, and the fastest motion any candidate has alone
@@ -63,7 +66,7 @@ def run_scene(spec, seed: int, budget: float | None, solver: str | None, workers
             for g in req.grasps:
                 one = dataclasses.replace(req, grasps=[g])
                 t0 = time.perf_counter()
-                res = plan(pool, one, cfg)
+                res = plan(pool, one, cfg, maps=maps)
                 latencies.append(time.perf_counter() - t0)
                 if res.best is not None:
                     alone.append(res.best.duration)

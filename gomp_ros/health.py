@@ -111,22 +111,26 @@ class TopicStats:
 
 
 class RequestStats:
-    """Answered requests: latency (s from arrival to answer) over the last minute, failures by status, and
-    how old the depth image each was planned against was (s from its arrival to the request's)."""
+    """Answered requests: latency (s from arrival to answer) over the last minute, failures by status, how
+    old the depth image each was planned against was (s from its arrival to the request's), and how many
+    found their image's height map built already (while the node waited)."""
 
     def __init__(self) -> None:
         self.count = 0
+        self.premapped = 0
         self.failures: Counter[str] = Counter()
         self.oldest_depth = 0.0
         self._recent: deque[tuple[float, float, str | None]] = deque()  # (answered at, latency, failure)
         self._depth_ages: deque[tuple[float, float]] = deque()
         self._lock = threading.Lock()
 
-    def note(self, now: float, latency: float, failure: str | None, depth_age: float | None = None) -> None:
+    def note(self, now: float, latency: float, failure: str | None, depth_age: float | None = None,
+             premapped: bool = False) -> None:
         """One answer; ``failure`` the status name when it failed, ``depth_age`` None for a request that
-        brought its own image."""
+        brought its own image, ``premapped`` when its image's height map was built before it came."""
         with self._lock:
             self.count += 1
+            self.premapped += premapped
             if failure is not None:
                 self.failures[failure] += 1
             self._recent.append((now, latency, failure))
@@ -152,7 +156,8 @@ class RequestStats:
                       ("failures by status", _counts(self.failures)),
                       ("failures by status last minute", _counts(failed)),
                       ("oldest depth image planned against last minute (s)", _fmt(max(ages, default=float("nan")))),
-                      ("oldest depth image planned against since start (s)", _fmt(self.oldest_depth)))
+                      ("oldest depth image planned against since start (s)", _fmt(self.oldest_depth)),
+                      ("requests whose height map was built before they came", str(self.premapped)))
             msg = f"{len(recent)} in the last minute, {sum(failed.values())} failed" if recent else "no request yet" \
                 if not self.count else "none in the last minute"
             return Report("requests", Level.OK, msg, values)

@@ -8,6 +8,8 @@ gradient near walls instead of a cliff (a plain max-pooled map sat 5-8 cm below 
 
 from __future__ import annotations
 
+import hashlib
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -215,3 +217,38 @@ def _fill_unobserved(z: np.ndarray, observed: np.ndarray, rounds: int = 200) -> 
     if far.any():
         z[far] = np.nanmax(np.where(np.isfinite(z), z, np.nan))
     return z
+
+
+class MapCache:
+    """The height maps of the last ``size`` depth images, by content (the image, its intrinsics and the
+    camera's pose): a request against an image already mapped -- the node maps the latest image while it is
+    idle, an orchestrator may send several requests per frame -- does not build it again (a hash of the image,
+    ~1 ms at 640x480, instead of 10-16 ms). A map is never changed once built: the cached one is shared."""
+
+    def __init__(self, size: int = 2) -> None:
+        self.size = size
+        self.hits = 0
+        self._maps: OrderedDict[bytes, HeightMap] = OrderedDict()
+
+    @staticmethod
+    def key(depth: np.ndarray, k: np.ndarray, cam_pose: np.ndarray) -> bytes:
+        d = np.ascontiguousarray(depth)
+        h = hashlib.sha1(d)
+        h.update(repr((d.shape, d.dtype.str)).encode())
+        for a in (k, cam_pose):
+            h.update(np.ascontiguousarray(a, dtype=float).tobytes())
+        return h.digest()
+
+    def build(self, depth: np.ndarray, k: np.ndarray, cam_pose: np.ndarray) -> HeightMap:
+        """``build_height_map(depth, k, cam_pose)``, or the map already built for the same inputs."""
+        key = self.key(depth, k, cam_pose)
+        hm = self._maps.get(key)
+        if hm is not None:
+            self._maps.move_to_end(key)
+            self.hits += 1
+            return hm
+        hm = build_height_map(depth, k, cam_pose)  # (InvalidInput: nothing is cached)
+        self._maps[key] = hm
+        while len(self._maps) > self.size:
+            self._maps.popitem(last=False)
+        return hm

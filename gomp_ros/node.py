@@ -44,8 +44,18 @@ from visualization_msgs.msg import MarkerArray
 from gomp_interfaces.msg import PlanResult
 from gomp_interfaces.srv import PlanPick
 from gomp_ros.config import PlannerConfig
-from gomp_ros.convert import diagnostics_msg, plan_request, plan_result_msg, stamp_ns, trajectory_msg
+from gomp_ros.convert import (
+    depth_from_image,
+    diagnostics_msg,
+    intrinsics,
+    plan_request,
+    plan_result_msg,
+    stamp_ns,
+    trajectory_msg,
+)
+from gomp_ros.geometry import pose_to_matrix
 from gomp_ros.health import RequestStats, TopicStats, WorkerStats
+from gomp_ros.heightmap import MapCache
 from gomp_ros.markers import plan_markers
 from gomp_ros.params import NODE_NAME, ParameterError, validate
 from gomp_ros.pool import GRACE, PlannerPool
@@ -67,6 +77,7 @@ JOINTS_STALE = 1.0  # s without /joint_states before diagnostics warn
 # s of a request's budget kept for what follows the plan: the pool's grace to collect answers, building
 # and sending the result, the answer's way back (measured 10-100 ms together on the 2-core machine under load)
 ANSWER_RESERVE = GRACE + 0.1
+IDLE_POLL = 0.005  # s the planning thread waits for a request before it maps the latest depth image
 
 
 def _sensor_qos(depth: int) -> QoSProfile:
@@ -187,6 +198,8 @@ class GompPlanner(Node):
         self.create_service(PlanPick, "~/plan_pick", self._on_plan_pick, callback_group=group)
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics, callback_group=group)
         self._jobs: queue.Queue[_Job | None] = queue.Queue()
+        self.maps = MapCache()  # height maps of the latest images: built while idle, taken by the requests
+        self._premapped: Any = None  # the depth image last mapped while idle
         self._markers = _MarkerView(self)
         self._planner = threading.Thread(target=self._plan_loop, name="planning", daemon=True)
         self._planner.start()
@@ -291,7 +304,14 @@ class GompPlanner(Node):
 
     # --- planning (the planning thread) ---------------------------------------------------------------
     def _plan_loop(self) -> None:
-        while (job := self._jobs.get()) is not None:
+        while True:
+            try:
+                job = self._jobs.get(timeout=IDLE_POLL)
+            except queue.Empty:
+                self._premap()
+                continue
+            if job is None:
+                return
             try:
                 self._run(job)
             except Exception as exc:  # a bug here must cost this request, never the planning thread
@@ -301,11 +321,26 @@ class GompPlanner(Node):
                                      time.perf_counter(), Status.WORKER_FAILED)
                     job.answer(plan_result_msg(outcome, self._config(), 0, ros_type))
 
+    def _premap(self) -> None:
+        """While no request waits: the height map of the latest depth image, for the request that comes next
+        (in a cell every request plans against a fresh image; mapping it then would be its latency)."""
+        depth, _ = self.depth.get()
+        info, _ = self.info.get()
+        if depth is None or info is None or depth is self._premapped:
+            return
+        self._premapped = depth
+        try:
+            image = depth_from_image(depth)
+            self.maps.build(image, intrinsics(info, image.shape), pose_to_matrix(self._config().camera_pose))
+        except Exception:  # (a bad image is the request's to report, with its reason)
+            return
+
     def _run(self, job: _Job) -> None:
         t0 = time.perf_counter() - (time.monotonic() - job.arrival)
         cfg = self._config()
         n = len(job.grasps.poses)
         grasps = None
+        hits = self.maps.hits
         if job.error is not None:
             outcome = failed(job.error, n, t0)
         else:
@@ -323,7 +358,7 @@ class GompPlanner(Node):
         self.result_pub.publish(result)
         now = time.monotonic()
         failure = None if outcome.success else _failure(outcome)
-        self.request_stats.note(now, now - job.arrival, failure, job.depth_age)
+        self.request_stats.note(now, now - job.arrival, failure, job.depth_age, self.maps.hits > hits)
         if not outcome.success:
             self.get_logger().warn(f"plan failed: {outcome.message}", throttle_duration_sec=WARN_PERIOD)
         self._markers.show(outcome, cfg, grasps)
@@ -346,7 +381,7 @@ class GompPlanner(Node):
                           for i, g in enumerate(req.grasps))
             return PlanOutcome(False, why, -1, cands, time.perf_counter() - t0), req.grasps
         try:
-            return plan(self.pool, req, cfg, budget=job.budget - reserve, t0=t0), req.grasps
+            return plan(self.pool, req, cfg, budget=job.budget - reserve, t0=t0, maps=self.maps), req.grasps
         except Exception as exc:  # a core bug costs this request, not the node
             self.get_logger().error(f"planning failed: {type(exc).__name__}: {exc}")
             return failed(f"internal error: {type(exc).__name__}: {exc}", n, t0, Status.WORKER_FAILED), req.grasps

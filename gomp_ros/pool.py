@@ -84,6 +84,8 @@ def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
         kind, payload = item
         if kind == "map":
             request, hmap, new_cfg = payload
+            if hmap is None:  # the same map as the last request's (its envelope, cached, stays good)
+                hmap = next(iter(maps.values()))
             maps = {request: hmap}
             fastest = {request: math.inf}
             library = {}  # another scene: its trajectories are no warm start here
@@ -182,6 +184,7 @@ class _Worker:
         self.checks: list[int] = []  # candidates of the current request sent to it for their robot check
         self.ready = False
         self.map_request = -1
+        self.map: HeightMap | None = None  # the last map sent (a request with the same one sends none)
         self.warm_sent: set[int] = set()  # candidates of map_request whose motions it has
         self.cfg_version = cfg_version
 
@@ -353,13 +356,13 @@ class PlannerPool:
     def _send_task(self, w: _Worker, req: int, hmap: HeightMap, pending: list[int],
                    grasps: Sequence[np.ndarray | None], place: np.ndarray, deadline: float, beat: float,
                    below: int, planned: dict[int, Trajectory]) -> None:
-        """Send worker ``w`` the next pending candidate (the request's map first, once, and the motions of
-        the candidates below ``below`` that it lacks)."""
+        """Send worker ``w`` the next pending candidate (the request's map first, once -- just a mark when it
+        is the map the worker has already -- and the motions of the candidates below ``below`` it lacks)."""
         if w.map_request != req:
             new_cfg = self.cfg if w.cfg_version != self._cfg_version else None
-            if not w.send(("map", (req, hmap, new_cfg))):
+            if not w.send(("map", (req, None if hmap is w.map else hmap, new_cfg))):
                 return
-            w.map_request, w.cfg_version, w.warm_sent = req, self._cfg_version, set()
+            w.map_request, w.map, w.cfg_version, w.warm_sent = req, hmap, self._cfg_version, set()
         motions = {i: t for i, t in planned.items() if i < below and i not in w.warm_sent}
         if motions:
             if not w.send(("warm", (req, motions))):

@@ -1,8 +1,9 @@
 """``gomp_replay IN_BAG OUT_BAG [--params-file F]``: plan every recorded request offline.
 
 For each PoseArray on /grasp_candidates (bag order) it plans against the latest depth image and camera info
-recorded before it, writes a PlanResult on /gomp_planner/result (always) and, on success, the trajectory on
-the driver topic, and prints one JSON line per request. Exit 0 when the bag was processed; non-zero with a
+recorded before it (each image mapped as it is read, as the node maps the latest image while it waits),
+writes a PlanResult on /gomp_planner/result (always) and, on success, the trajectory on the driver topic,
+and prints one JSON line per request. Exit 0 when the bag was processed; non-zero with a
 one-line reason for an unreadable bag, a bad params file or missing topics.
 """
 
@@ -17,7 +18,9 @@ from typing import Any
 
 from gomp_ros.bagio import BagError, BagWriter, bag_info, make_typestore, read_bag
 from gomp_ros.config import PlannerConfig
-from gomp_ros.convert import plan_request, plan_result_msg, stamp_ns, trajectory_msg
+from gomp_ros.convert import depth_from_image, intrinsics, plan_request, plan_result_msg, stamp_ns, trajectory_msg
+from gomp_ros.geometry import pose_to_matrix
+from gomp_ros.heightmap import MapCache
 from gomp_ros.params import ParameterError, load_params_file
 from gomp_ros.pool import PlannerPool
 from gomp_ros.request import PlanRequest, failed, plan
@@ -63,6 +66,17 @@ def summary_line(index: int, stamp: int, outcome: PlanOutcome) -> str:
     })
 
 
+def _premap(maps: MapCache, depth: Any, cam: Any, cfg: PlannerConfig) -> None:
+    """The height map of a depth image as it is read (a bad one is its requests' to report)."""
+    if cam is None:
+        return
+    try:
+        image = depth_from_image(depth)
+        maps.build(image, intrinsics(cam, image.shape), pose_to_matrix(cfg.camera_pose))
+    except Exception:  # (InvalidInput, a malformed message: the request says why)
+        return
+
+
 def replay(in_bag: Path, out_bag: Path, cfg: PlannerConfig, out=sys.stdout) -> int:
     """Replay ``in_bag`` into ``out_bag``; returns the number of requests planned."""
     try:
@@ -78,6 +92,7 @@ def replay(in_bag: Path, out_bag: Path, cfg: PlannerConfig, out=sys.stdout) -> i
     types = store.types.__getitem__
     depth = cam = None
     n = 0
+    maps = MapCache()
     with PlannerPool(cfg) as pool, BagWriter(out_bag, typestore=store) as writer:
         writer.add_topic(TOPIC_RESULT, "gomp_interfaces/msg/PlanResult")
         writer.add_topic(TOPIC_TRAJECTORY, "trajectory_msgs/msg/JointTrajectory")
@@ -85,13 +100,14 @@ def replay(in_bag: Path, out_bag: Path, cfg: PlannerConfig, out=sys.stdout) -> i
             for m in read_bag(in_bag, topics=[TOPIC_DEPTH, TOPIC_INFO, TOPIC_GRASPS], typestore=store):
                 if m.topic == TOPIC_DEPTH:
                     depth = m.msg
+                    _premap(maps, depth, cam, cfg)
                 elif m.topic == TOPIC_INFO:
                     cam = m.msg
                 else:
                     t0 = time.perf_counter()
                     try:
                         req = build_request(depth, cam, m.msg, cfg)
-                        outcome = plan(pool, req, cfg, t0=t0)
+                        outcome = plan(pool, req, cfg, t0=t0, maps=maps)
                     except InvalidInput as exc:
                         outcome = failed(str(exc), len(m.msg.poses), t0)
                     stamp = stamp_ns(m.msg.header)

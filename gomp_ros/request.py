@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gomp_ros.config import PlannerConfig
-from gomp_ros.heightmap import build_height_map
+from gomp_ros.heightmap import MapCache, build_height_map
 from gomp_ros.pool import PlannerPool
 from gomp_ros.results import CandidateOutcome, InvalidInput, PlanOutcome, Status
 
@@ -54,13 +54,15 @@ def failed(message: str, n: int, t0: float, status: Status = Status.INVALID_INPU
 
 
 def plan(pool: PlannerPool, req: PlanRequest, cfg: PlannerConfig, budget: float | None = None,
-         t0: float | None = None) -> PlanOutcome:
-    """Plan every candidate of ``req`` within ``budget`` s (default ``planner.time_budget``)."""
+         t0: float | None = None, maps: MapCache | None = None) -> PlanOutcome:
+    """Plan every candidate of ``req`` within ``budget`` s (default ``planner.time_budget``); ``maps``: the
+    height maps already built (a map of the same image is taken from there, a new one kept there)."""
     t0 = time.perf_counter() if t0 is None else t0
     budget = cfg.time_budget if budget is None or budget <= 0 else budget
     deadline = time.monotonic() + budget - (time.perf_counter() - t0)
     try:
-        hmap = build_height_map(req.depth, req.k, req.camera)
+        hmap = maps.build(req.depth, req.k, req.camera) if maps is not None else \
+            build_height_map(req.depth, req.k, req.camera)
     except InvalidInput as exc:
         return failed(str(exc), len(req.grasps), t0)
     skip = {i: CandidateOutcome(index=i, status=Status.INVALID_INPUT, message=str(g))

@@ -29,6 +29,7 @@ COARSE = 3  # search grid, times the controller's period
 MAX_COARSE_STEP = 0.025  # s
 REPAIR_GROWTHS = 2  # horizons, each GALLOP times longer than the last, that a repair may add
 REPAIR_TRIES = 3  # longer horizons a repair tries
+WARM_ITERATIONS = 4  # SQP iterations a warm start gets at its first horizon (a near one converges in 1-3)
 BOUND_TRY = 2.0  # times the warm run's SQP iterations that the try at the bound of its end points may take
 ADAPT_REACH = 0.5  # rad, how far another candidate's end points may be for its trajectory to warm-start
 
@@ -298,10 +299,10 @@ def _warm_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_
                  warm: list[tuple[np.ndarray, np.ndarray, float]], h_lb: int, h_max: int, lo: int,
                  beat: float) -> tuple[SQPResult, int, bool] | None:
     """The nearest of the ``warm`` trajectories bent to the end points, solved one step above their bound
-    h_lb and, when that is feasible and the bound could tie ``beat``, at the bound (capped at BOUND_TRY times
-    the first run's SQP iterations: a feasible bound converges about as fast). Returns the best, the largest
-    horizon found infeasible and whether the bound was left untried for ``beat``; None when no warm start is
-    near or its first run is infeasible."""
+    h_lb (in WARM_ITERATIONS: a guess that needs more is a poor one) and, when that is feasible and the bound
+    could tie ``beat``, at the bound (capped at BOUND_TRY times the first run's SQP iterations: a feasible
+    bound converges about as fast). Returns the best, the largest horizon found infeasible and whether the
+    bound was left untried for ``beat``; None when no warm start is near or its first run is infeasible."""
     bent, bent_dt = None, coarse.t_step
     for wq, wv, wdt in warm:
         b = adapt(wq, wv, wdt, q_start, q_goal, coarse.q_min, coarse.q_max)
@@ -312,7 +313,7 @@ def _warm_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_
     dt = coarse.t_step
     h = min(h_max, h_lb + 1)
     q0, v0 = retime(bent[0], bent[1], bent_dt, h, dt)
-    r = search.run(coarse, h, q0, v0)
+    r = search.run(coarse, h, q0, v0, max_iterations=WARM_ITERATIONS)
     if not r.feasible:
         return None
     if not (lo < h_lb < h) or search.out.timed_out:

@@ -13,7 +13,7 @@ import pytest
 from scipy import ndimage
 
 from gomp_ros.geometry import rot_x, rot_y
-from gomp_ros.heightmap import FLOOR_Z, HeightMap, build_height_map
+from gomp_ros.heightmap import FLOOR_Z, HeightMap, MapCache, build_height_map
 from gomp_ros.results import InvalidInput
 
 BOX_LO = np.array([0.45, -0.05, 0.0])
@@ -317,3 +317,35 @@ def test_a_big_image_gives_the_map_of_its_pixels() -> None:
     assert observed and box_top == pytest.approx(BOX_TOP, abs=1e-9)
     floor, _ = at(b, 0.5 + 0.1, 0.1)
     assert floor == pytest.approx(0.0, abs=1e-9)
+
+
+def test_the_map_cache_builds_an_image_once_and_tells_images_apart(
+        straight: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
+    depth, k, pose = straight
+    maps = MapCache(size=2)
+    first = maps.build(depth, k, pose)
+    assert maps.hits == 0
+    np.testing.assert_array_equal(first.z, build_height_map(depth, k, pose).z)
+    # the same image again, as another array (a request decodes its image anew): the same map, not rebuilt
+    assert maps.build(depth.copy(), k, pose) is first and maps.hits == 1
+    # one pixel changed, other intrinsics, another camera pose, another dtype: each a map of its own
+    other = depth.copy()
+    other[10, 10] += 0.01
+    assert maps.build(other, k, pose) is not first
+    shifted = pose.copy()
+    shifted[0, 3] += 0.001
+    for args in ((depth, k * 1.001, pose), (depth, k, shifted), (depth.astype(np.float64), k, pose)):
+        assert maps.build(*args) is not first
+    assert maps.hits == 1
+    # the oldest went (two are kept)
+    assert maps.build(depth, k, pose) is not first
+
+
+def test_the_map_cache_keeps_no_invalid_image(straight: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
+    depth, k, pose = straight
+    maps = MapCache()
+    bad = np.full_like(depth, np.nan)
+    for _ in range(2):
+        with pytest.raises(InvalidInput):
+            maps.build(bad, k, pose)
+    assert maps.hits == 0

@@ -198,6 +198,8 @@ def test_a_reliable_camera_streams_then_goes_stale(rig: Any, cell: dict[str, Any
         assert float(v["latency p50 last minute (s)"]) > 0 and float(v["latency p95 last minute (s)"]) > 0
         assert "invalid_input 1" in v["failures by status"], v  # the request of the best-effort test
         assert 0.0 <= float(v["oldest depth image planned against since start (s)"]) < 1.0
+        # the streamed image was mapped while the node waited: the request took that map
+        assert int(v["requests whose height map was built before they came"]) >= 1, v
     stale = diag.wait(f"input {DEPTH}", lambda s, v: level(s) == 2, "the depth input did not go stale")
     assert "stale" in stale.message, _show(stale)
 

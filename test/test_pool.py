@@ -392,3 +392,17 @@ def test_the_same_request_gets_the_same_answer_with_one_worker_or_two(pool: Plan
             beat = min(beat, done[-1].duration)
     assert choose(done) == answers[0].chosen
     assert done[answers[0].chosen].duration == answers[0].best.duration
+
+
+def test_a_request_with_the_map_a_worker_has_sends_none_and_plans_the_same(pool: PlannerPool, scene: Scene) -> None:
+    """The same map object (a request against an image already mapped): the workers keep theirs (and its
+    envelope); the outcomes are those of a request with a copy of it, which is sent."""
+    copy = dataclasses.replace(scene.raw)  # another object: sent
+    sent = pool.plan(copy, scene.grasps, scene.place, deadline())
+    assert all(w.map is copy for w in pool._workers)
+    kept = pool.plan(copy, scene.grasps, scene.place, deadline())
+    assert [c.status for c in kept] == [c.status for c in sent]
+    assert choose(kept) == choose(sent) and kept[choose(kept)].duration == sent[choose(sent)].duration
+    for a, b in zip(kept, sent, strict=True):
+        if a.ok and not (a.stats.get("settled") or b.stats.get("settled")):
+            np.testing.assert_array_equal(a.trajectory.q, b.trajectory.q)
