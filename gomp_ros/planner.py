@@ -63,6 +63,7 @@ PROJECT_JUMP = 0.2  # rad, largest joint change accepted from projecting an end 
 MAX_PAIRS = 64  # end point pairs tried, fastest first, for can_rise
 ARM_BATCH = 4  # start configurations whose robot spheres are evaluated at a time (fastest pairs first)
 TABLE_CLEARANCE = 0.005  # m, the arm's link origins above the table (a first filter of IK branches)
+TIE = 1e-6  # s: a motion this much faster than ``beat`` is one that beats it, one as fast is not
 ROTATION_PENALTY = 0.02  # s per rad, prefer the nominal grasp when the bound ties
 BRANCH_TRIES = 3  # end point pairs of different IK branches searched when the first has no feasible horizon
 ADDED_STATS = ("qp_time", "qp_iterations", "sqp_iterations", "horizons")  # summed over those searches
@@ -596,7 +597,7 @@ def _guess(problem: MotionProblem, q_start: np.ndarray, q_goal: np.ndarray, q_li
 
 def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.ndarray, place: np.ndarray,
                    deadline: float, beat: float = math.inf, robot_check: bool = True,
-                   warm: Sequence[Trajectory] = ()) -> CandidateOutcome:
+                   warm: Sequence[Trajectory] = (), beat_index: int | None = None) -> CandidateOutcome:
     """Plan candidate ``index`` whose TCP pose at the pick is ``grasp`` (4, 4) to ``place`` (4, 4).
 
     deadline: time.monotonic() by which to return (the best trajectory found by then is kept).
@@ -605,12 +606,15 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     checked, its motion is feasible but not minimal, and the message says so).
     warm: motions of other candidates of the scene (``waves.warm_starts``); the nearest is this one's first guess
     (``minimize_horizon``). The outcome depends on these inputs alone (but for ``deadline``).
+    beat_index: the candidate whose motion ``beat`` is: when it is below ``index`` a motion as fast as
+    ``beat`` could not be the answer either (of equal motions the lower index wins), and is not searched.
     robot_check: check a motion no slower than ``beat`` with the robot's own geometry (``robotcheck``) here;
     when False, the outcome is not robot-checked and its check waits in ``pending_checks`` (a request's pool
     checks only the motions that can be its answer, after planning).
     """
     t0 = time.perf_counter()
     cfg, model = ctx.cfg, ctx.model
+    bound = beat - TIE if beat_index is not None and beat_index < index else beat  # what the search must beat
 
     def done(status: Status, message: str, **kw) -> CandidateOutcome:
         return CandidateOutcome(index=index, status=status, message=message,
@@ -649,7 +653,7 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
         searched.add(branch_class(q_start, q_goal))
         q_lift, q_over, lift, lower = _vias(ctx, raw, q_start, q_goal)
         search = minimize_horizon(problem, q_start, q_goal, partial(_guess, problem, q_start, q_goal, q_lift, q_over),
-                                  deadline, [(t.q, t.v, t.t_step) for t in warm], beat)
+                                  deadline, [(t.q, t.v, t.t_step) for t in warm], bound)
         tried += search.tried
         for k, v in search.stats.items():
             stats[k] = stats.get(k, 0.0) + v if k in ADDED_STATS else v

@@ -8,7 +8,7 @@ run DDS threads).
 A request's candidates are handed out in index order and in waves (``waves``): a candidate is
 sent once every candidate of the waves before its own is decided, with their motions as its warm starts,
 so its outcome does not depend on which worker plans it or when (with 1 worker or 8, the same request gets
-the same answer; branch and bound's ``beat`` only stops searches that cannot tie the answer). Within a wave
+the same answer; branch and bound's ``beat`` only stops searches that cannot be the answer). Within a wave
 a worker never waits idle between two candidates: while enough candidates are left, each holds the next
 one queued behind the one it plans, and after an answer it polls for the next task for a few milliseconds
 before blocking. On this project's machines a process that sleeps even 0.2 ms between
@@ -27,6 +27,7 @@ import os
 import signal
 import time
 import traceback
+from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from multiprocessing.connection import Connection, wait
@@ -43,6 +44,7 @@ log = logging.getLogger(__name__)
 GRACE = 0.05  # s past the deadline to collect answers from workers that are finishing
 THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 MIN_SHARE = 0.12  # s, the least a candidate is given (a typical plan): better some planned than all cut
+NONE_YET = (math.inf, -1)  # (s, candidate) of the fastest motion of a request before any is planned
 QUEUE = 2  # candidates a worker holds while more are pending than workers: the one it plans, the next
 SPIN = 0.005  # s a worker polls for its next task before it blocks
 CHECK_RESERVE = 0.1  # s of a request's budget kept for the robot check of its answer (a quarter at most)
@@ -56,7 +58,8 @@ class Task:
     place: np.ndarray  # (4, 4)
     deadline: float  # time.monotonic(), the request's
     share: float  # s, the most this candidate may take from when its worker starts it
-    beat: float = math.inf  # s, the fastest motion of the request known when the task was sent
+    beat: tuple[float, int] = NONE_YET  # the fastest motion of the request known when the task was sent (s)
+    # and the candidate that has it (of equal motions the lower index wins)
     warm_below: int = 0  # the candidates below this index warm-start it (sent to the worker before it)
 
 
@@ -71,23 +74,40 @@ def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
     warm_up(ctx)
     conn.send(("ready", None, None))
     maps: dict[int, HeightMap] = {}
-    fastest: dict[int, float] = {}  # per request, the fastest motion this worker planned
+    fastest: dict[int, float] = {}  # per request, the fastest motion known to this worker
     library: dict[int, Trajectory] = {}  # the request's motions sent as warm starts, by candidate index
+    inbox: deque = deque()  # messages read, not handled yet
     while True:
         try:
-            _spin_until_readable(conn, SPIN)
-            item = conn.recv()
+            if not inbox:
+                _spin_until_readable(conn, SPIN)
+                inbox.append(conn.recv())
+            while conn.poll():  # (a task queued behind the one just planned may have a faster motion behind it)
+                inbox.append(conn.recv())
         except (EOFError, OSError):
             return  # the parent is gone
+        item = inbox.popleft()
         if item is None:
             return
         kind, payload = item
+        if kind == "beat":
+            request, best = payload
+            if request in fastest:
+                fastest[request] = min(fastest[request], best)
+            continue
+        if kind == "task":
+            # the fastest motions the parent learnt of since it queued this task: branch and bound's bound
+            for other in [m for m in inbox if m is not None and m[0] == "beat"]:
+                inbox.remove(other)
+                request, best = other[1]
+                if request in fastest:
+                    fastest[request] = min(fastest[request], best)
         if kind == "map":
             request, hmap, new_cfg = payload
             if hmap is None:  # the same map as the last request's (its envelope, cached, stays good)
                 hmap = next(iter(maps.values()))
             maps = {request: hmap}
-            fastest = {request: math.inf}
+            fastest = {request: NONE_YET}
             library = {}  # another scene: its trajectories are no warm start here
             ctx.cache.pop("pending_checks", None)  # the last request's plans waiting for their check
             if new_cfg is not None:
@@ -119,12 +139,12 @@ def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
         t0 = time.perf_counter()
         deadline = min(task.deadline, time.monotonic() + task.share)
         try:
-            beat = min(task.beat, fastest.get(task.request, math.inf))
+            beat, beat_index = min(task.beat, fastest.get(task.request, NONE_YET))
             warm = [library[i] for i in sorted(library) if i < task.warm_below]
             out = plan_candidate(ctx, maps[task.request], task.index, task.grasp, task.place, deadline, beat,
-                                 robot_check=False, warm=warm)
+                                 robot_check=False, warm=warm, beat_index=beat_index)
             if out.ok:
-                fastest[task.request] = min(out.duration, fastest.get(task.request, math.inf))
+                fastest[task.request] = min((out.duration, out.index), fastest.get(task.request, NONE_YET))
         except Exception as exc:  # a bug must cost one candidate, not the request
             log.error("candidate %d failed: %s", task.index, traceback.format_exc())
             out = CandidateOutcome(index=task.index, status=Status.WORKER_FAILED,
@@ -256,6 +276,7 @@ class PlannerPool:
         out: dict[int, CandidateOutcome] = dict(skip or {})
         owner: dict[int, _Worker] = {}  # who planned each candidate (and holds it for its check)
         planned: dict[int, Trajectory] = {}  # the motions planned (before their robot check): warm starts
+        planned_best: list[tuple[float, int]] = []  # the fastest planned motions (s, index), each faster
         pending = [i for i, g in enumerate(grasps) if g is not None and i not in out]
         pending.reverse()
         # the plans end early enough for the answer's check to fit in the budget
@@ -276,7 +297,7 @@ class PlannerPool:
             if not (pending or unchecked is not None or any(w.held or w.checks for w in self._workers)):
                 break
             # branch and bound: every task carries the fastest motion planned so far (see plan_candidate)
-            beat = min((c.duration for c in out.values() if c.ok), default=math.inf)
+            beat = min(((c.duration, c.index) for c in out.values() if c.ok), default=NONE_YET)
             self._assign(req, hmap, pending, grasps, place, plan_deadline, beat, out, planned)
             if unchecked is not None and not pending and unchecked not in owner[unchecked].checks:
                 if owner[unchecked].send(("check", (req, unchecked, deadline))):
@@ -303,6 +324,12 @@ class PlannerPool:
                     w.held = [t for t in w.held if (t.request, t.index) != (r, outcome.index)]
                     if r == req and outcome.ok and outcome.trajectory is not None:
                         planned[outcome.index] = outcome.trajectory
+                        best = (outcome.duration, outcome.index)
+                        if best < min(planned_best, default=NONE_YET):
+                            planned_best.append(best)
+                            for other in self._workers:  # for the tasks they hold (branch and bound)
+                                if other is not w and other.held:
+                                    other.send(("beat", (req, best)))
                 if r == req:
                     owner[outcome.index] = w
                     take(outcome)
@@ -337,7 +364,7 @@ class PlannerPool:
                                      message="the worker that planned it died before its robot check"))
 
     def _assign(self, req: int, hmap: HeightMap, pending: list[int], grasps: Sequence[np.ndarray | None],
-                place: np.ndarray, deadline: float, beat: float, out: dict[int, CandidateOutcome],
+                place: np.ndarray, deadline: float, beat: tuple[float, int], out: dict[int, CandidateOutcome],
                 planned: dict[int, Trajectory]) -> None:
         # first every free worker one candidate, then (while more are left than workers) one queued each;
         # none after the deadline, none before the waves before its own are decided
@@ -354,7 +381,7 @@ class PlannerPool:
                     self._send_task(w, req, hmap, pending, grasps, place, deadline, beat, below, planned)
 
     def _send_task(self, w: _Worker, req: int, hmap: HeightMap, pending: list[int],
-                   grasps: Sequence[np.ndarray | None], place: np.ndarray, deadline: float, beat: float,
+                   grasps: Sequence[np.ndarray | None], place: np.ndarray, deadline: float, beat: tuple[float, int],
                    below: int, planned: dict[int, Trajectory]) -> None:
         """Send worker ``w`` the next pending candidate (the request's map first, once -- just a mark when it
         is the map the worker has already -- and the motions of the candidates below ``below`` it lacks)."""

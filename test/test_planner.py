@@ -672,3 +672,29 @@ def test_a_warm_start_does_not_leave_a_candidate_slower_than_alone(name: str) ->
         if c.ok:
             assert c.duration <= alone[i].duration + 1e-9, (i, c.duration, alone[i].duration, c.horizons)
     assert warm_started >= 2  # the warm starts were taken
+
+
+def test_a_motion_as_fast_as_a_lower_candidates_is_not_searched_for() -> None:
+    """Of equal motions the lower index wins: told that a lower candidate has a motion as fast as its own
+    best, a candidate stops short of it (no more horizons than alone, never faster than alone); told that a
+    higher one has it, it searches exactly as alone (it would win the tie)."""
+    truth, cfg, ctx, raw = suite_scene("crowded_mm_camera_frame", 0)
+    place = pose_to_matrix(cfg.place_pose)
+    grasps = truth.candidate_matrices()
+    alones = [plan_candidate(ctx, raw, i, g, place, time.monotonic() + BUDGET, robot_check=False)
+              for i, g in enumerate(grasps)]
+    # the three whose searches ran the most horizons (a bisection, where the bound can cut)
+    searched = sorted((c for c in alones if c.ok), key=lambda c: (-len(c.horizons), c.index))[:3]
+    assert len(searched[-1].horizons) >= 4
+    checked = 0
+    for alone in searched:
+        i = alone.index
+        higher = plan_candidate(ctx, raw, i, grasps[i], place, time.monotonic() + BUDGET, alone.duration,
+                                robot_check=False, beat_index=i + 1)
+        assert higher.horizons == alone.horizons and higher.duration == alone.duration
+        lower = plan_candidate(ctx, raw, i, grasps[i], place, time.monotonic() + BUDGET, alone.duration,
+                               robot_check=False, beat_index=i - 1)
+        assert lower.ok and lower.duration >= alone.duration - 1e-9
+        assert len(lower.horizons) <= len(alone.horizons)
+        checked += len(lower.horizons) < len(alone.horizons) or lower.duration > alone.duration + 1e-9
+    assert checked >= 1  # it did stop short somewhere
