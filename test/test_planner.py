@@ -672,6 +672,7 @@ def test_a_warm_start_does_not_leave_a_candidate_slower_than_alone(name: str) ->
         if c.ok:
             assert c.duration <= alone[i].duration + 1e-9, (i, c.duration, alone[i].duration, c.horizons)
     assert warm_started >= 2  # the warm starts were taken
+    assert cold_too >= 1, name  # and a search without one followed a warm start that ended above its bound
 
 
 def test_a_motion_as_fast_as_a_lower_candidates_is_not_searched_for() -> None:
