@@ -74,7 +74,7 @@ def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
     warm_up(ctx)
     conn.send(("ready", None, None))
     maps: dict[int, HeightMap] = {}
-    fastest: dict[int, float] = {}  # per request, the fastest motion known to this worker
+    fastest: dict[int, tuple[float, int]] = {}  # per request, the fastest motion known to this worker (s, index)
     library: dict[int, Trajectory] = {}  # the request's motions sent as warm starts, by candidate index
     inbox: deque = deque()  # messages read, not handled yet
     while True:
