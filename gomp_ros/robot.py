@@ -280,11 +280,23 @@ class RobotModel:
     # --- batched (compiled), the planner's hot path --------------------------------------------------------
     def frame_poses(self, q_batch: ArrayLike, frame_name: str) -> FloatArray:
         """Poses (M, 4, 4) of ``frame_name`` in the base frame at q_batch (M, n) rad."""
-        frame = self._model.frames[self.frame_id(frame_name)]
-        placement = frame.placement.homogeneous
-        if frame.parentJoint == 0:
-            return np.broadcast_to(self._base_inv @ placement, (len(self._as_batch(q_batch)), 4, 4)).copy()
-        return self._joint_transforms(q_batch)[frame.parentJoint - 1] @ placement
+        return self.frames_poses(q_batch, [frame_name])[frame_name]
+
+    def frames_poses(self, q_batch: ArrayLike, frame_names: Sequence[str]) -> dict[str, FloatArray]:
+        """``frame_poses`` of several frames at once (the chain's transforms computed once): name -> (M, 4, 4)."""
+        q = self._as_batch(q_batch)
+        joints: FloatArray | None = None
+        out: dict[str, FloatArray] = {}
+        for name in frame_names:
+            frame = self._model.frames[self.frame_id(name)]
+            placement = frame.placement.homogeneous
+            if frame.parentJoint == 0:
+                out[name] = np.broadcast_to(self._base_inv @ placement, (len(q), 4, 4)).copy()
+                continue
+            if joints is None:
+                joints = self._joint_transforms(q)
+            out[name] = joints[frame.parentJoint - 1] @ placement
+        return out
 
     def point_positions(self, q_batch: ArrayLike, points: Sequence[BodyPoint]) -> FloatArray:
         """Base-frame positions (M, P, 3) m of P body-fixed points at M configurations q_batch (M, n) rad."""

@@ -194,7 +194,7 @@ def check_robot(traj: Trajectory, geom: RobotGeometry, model: RobotModel, scene:
         held = _box_body(HELD, TCP_FRAME, scene.held.size, scene.held.placement())
         bodies.append(held)
     failures: list[str] = []
-    poses = {f: model.frame_poses(qs, f) for f in dict.fromkeys(b.frame for b in bodies)}
+    poses = model.frames_poses(qs, list(dict.fromkeys(b.frame for b in bodies)))
     hm = scene.height
     # a group's broad phase: the highest block within REACH_BLOCKS of the block of its centre
     reach_tops = block_tops(hm.z)[REACH_BLOCKS]
@@ -204,7 +204,7 @@ def check_robot(traj: Trajectory, geom: RobotGeometry, model: RobotModel, scene:
         world = poses[body.frame]
         pose = world @ body.placement
         # the table: the lowest corner
-        z = np.einsum("sj,vj->sv", world[:, 2, :3], body.hull) + world[:, 2, 3:4]
+        z = world[:, 2, :3] @ body.hull.T + world[:, 2, 3:4]  # (a matrix product: 3x einsum's speed here)
         low = float(z.min())
         lowest = min(lowest, low)
         if low < FLOOR_Z:

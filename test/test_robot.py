@@ -157,6 +157,14 @@ def test_frame_poses_batched(model: RobotModel) -> None:
             np.testing.assert_allclose(poses[m], model.fk_frame(q, frame), atol=1e-13)
 
 
+def test_several_frames_at_once_are_each_frames_poses(model: RobotModel) -> None:
+    names = ["tcp", "base", "upper_arm_link", "wrist_2_link", "tool0"]
+    together = model.frames_poses(Q_BATCH, names)
+    assert list(together) == names
+    for name in names:
+        np.testing.assert_array_equal(together[name], model.frame_poses(Q_BATCH, name))
+
+
 def test_joint_order_is_the_given_one(model: RobotModel) -> None:
     order = [4, 2, 0, 5, 1, 3]
     names = [UR_JOINTS[i] for i in order]
