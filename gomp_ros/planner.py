@@ -719,6 +719,7 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
             horizons=tuple(search.tried),
             history=tuple(checked[id(r)][0] if id(r) in checked else to_controller_grid(r, cfg.t_step)
                           for r in search.history),
+            warm_source=None if search.seed is None else Trajectory(search.seed.q, search.seed.v, search.seed.t_step),
             check=report, stats={**search.stats, "initial_grasp_rotation": th, "initial_place_rotation": ph,
                                   "initial_lower_bound": bang_bang_time(q_start, q_goal, cfg.v_max, cfg.a_max)},
         )

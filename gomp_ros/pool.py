@@ -61,6 +61,8 @@ class Task:
     beat: tuple[float, int] = NONE_YET  # the fastest motion of the request known when the task was sent (s)
     # and the candidate that has it (of equal motions the lower index wins)
     warm_below: int = 0  # the candidates below this index warm-start it (sent to the worker before it)
+    again: bool = False  # planned again after the answer failed its check: ``beat`` replaces what the worker knew
+    round: int = 0  # the request's answers that had failed their check when it was sent
 
 
 def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
@@ -102,6 +104,8 @@ def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
                 request, best = other[1]
                 if request in fastest:
                     fastest[request] = min(fastest[request], best)
+            if payload.again and payload.request in fastest:  # (the fastest it knew failed its check)
+                fastest[payload.request] = payload.beat
         if kind == "map":
             request, hmap, new_cfg = payload
             if hmap is None:  # the same map as the last request's (its envelope, cached, stays good)
@@ -275,8 +279,12 @@ class PlannerPool:
         req = self._request
         out: dict[int, CandidateOutcome] = dict(skip or {})
         owner: dict[int, _Worker] = {}  # who planned each candidate (and holds it for its check)
-        planned: dict[int, Trajectory] = {}  # the motions planned (before their robot check): warm starts
+        planned: dict[int, Trajectory] = {}  # the planned candidates' warm sources (``waves.warm_starts``)
         planned_best: list[tuple[float, int]] = []  # the fastest planned motions (s, index), each faster
+        # an answer that fails its robot check (or is repaired to a longer motion) frees the bound that stopped
+        # other candidates' searches short: those are planned again against the new one (``again``), once per
+        # such failure (``failures``; ``round_of``: the failures counted when each outcome was planned)
+        failures, round_of, again = 0, {}, set()
         pending = [i for i, g in enumerate(grasps) if g is not None and i not in out]
         pending.reverse()
         # the plans end early enough for the answer's check to fit in the budget
@@ -290,15 +298,17 @@ class PlannerPool:
         while True:
             if pending and time.monotonic() >= plan_deadline:
                 for i in pending:
-                    out[i] = CandidateOutcome(index=i, status=Status.TIMED_OUT,
-                                              message="not started before the deadline")
+                    if i not in out:  # (one to be planned again keeps the outcome it has)
+                        out[i] = CandidateOutcome(index=i, status=Status.TIMED_OUT,
+                                                  message="not started before the deadline")
                 pending.clear()
-            unchecked = self._to_check(out, owner, take)
+                again.clear()
+            unchecked = self._to_check(out, owner, take, again)
             if not (pending or unchecked is not None or any(w.held or w.checks for w in self._workers)):
                 break
             # branch and bound: every task carries the fastest motion planned so far (see plan_candidate)
             beat = min(((c.duration, c.index) for c in out.values() if c.ok), default=NONE_YET)
-            self._assign(req, hmap, pending, grasps, place, plan_deadline, beat, out, planned)
+            self._assign(req, hmap, pending, grasps, place, plan_deadline, beat, out, planned, again, failures)
             if unchecked is not None and not pending and unchecked not in owner[unchecked].checks:
                 if owner[unchecked].send(("check", (req, unchecked, deadline))):
                     owner[unchecked].checks.append(unchecked)
@@ -320,10 +330,26 @@ class PlannerPool:
                     continue
                 if kind == "checked":
                     w.checks = [i for i in w.checks if i != outcome.index]
+                    before = out.get(outcome.index)
+                    if r == req and before is not None and (
+                            not outcome.ok or outcome.duration > before.duration + 1e-9):
+                        failures += 1
+                        stopped = [i for i, c in out.items() if c.ok and c.stats.get("settled") and i not in again
+                                   and round_of.get(i, 0) < failures and i != outcome.index]
+                        again.update(stopped)
+                        pending.extend(sorted(stopped, reverse=True))
                 else:
+                    if r == req:  # (its search stopped against the bounds known when it was sent)
+                        sent = [t for t in w.held if (t.request, t.index) == (r, outcome.index)]
+                        round_of[outcome.index] = sent[0].round if sent else failures
+                        again.discard(outcome.index)
+                        if outcome.ok and outcome.stats.get("settled") and round_of[outcome.index] < failures:
+                            again.add(outcome.index)  # stopped against a bound that has failed since
+                            pending.insert(0, outcome.index)
                     w.held = [t for t in w.held if (t.request, t.index) != (r, outcome.index)]
                     if r == req and outcome.ok and outcome.trajectory is not None:
-                        planned[outcome.index] = outcome.trajectory
+                        if outcome.warm_source is not None:  # (see waves.warm_starts)
+                            planned[outcome.index] = outcome.warm_source
                         best = (outcome.duration, outcome.index)
                         if best < min(planned_best, default=NONE_YET):
                             planned_best.append(best)
@@ -337,7 +363,8 @@ class PlannerPool:
                 if not w.proc.is_alive() and not w.conn.poll():
                     self._replace(w, req, out, pending)
         for i in pending:
-            out[i] = CandidateOutcome(index=i, status=Status.TIMED_OUT, message="not started before the deadline")
+            if i not in out:
+                out[i] = CandidateOutcome(index=i, status=Status.TIMED_OUT, message="not started before the deadline")
         for w in self._workers:
             for k, t in enumerate(w.held):  # the worker plans its first; the others wait behind it
                 if t.request == req and t.index not in out:
@@ -348,15 +375,16 @@ class PlannerPool:
         return [out[i] for i in range(len(grasps))]
 
     def _to_check(self, out: dict[int, CandidateOutcome], owner: dict[int, _Worker],
-                  take: Callable[[CandidateOutcome], None]) -> int | None:
+                  take: Callable[[CandidateOutcome], None], busy: set[int] | None = None) -> int | None:
         """The fastest successful candidate when it is not checked with the robot's geometry yet (None when
-        it is, or none succeeded); one whose worker has died since cannot be: WORKER_FAILED."""
+        it is, or none succeeded, or it is ``busy``: being planned again); one whose worker has died since
+        cannot be: WORKER_FAILED."""
         while True:
             ok = [c for c in out.values() if c.ok and c.trajectory is not None]
             if not ok:
                 return None
             best = min(ok, key=CandidateOutcome.answer_order)  # the one request.choose would take
-            if best.robot_checked:
+            if best.robot_checked or best.index in (busy or ()):
                 return None
             if owner.get(best.index) in self._workers:
                 return best.index
@@ -365,7 +393,7 @@ class PlannerPool:
 
     def _assign(self, req: int, hmap: HeightMap, pending: list[int], grasps: Sequence[np.ndarray | None],
                 place: np.ndarray, deadline: float, beat: tuple[float, int], out: dict[int, CandidateOutcome],
-                planned: dict[int, Trajectory]) -> None:
+                planned: dict[int, Trajectory], again: set[int], failures: int) -> None:
         # first every free worker one candidate, then (while more are left than workers) one queued each;
         # none after the deadline, none before the waves before its own are decided
         if time.monotonic() >= deadline:
@@ -378,11 +406,12 @@ class PlannerPool:
                 if any(j not in out for j in range(below)):
                     return
                 if len(w.held) < depth and w.proc.is_alive():
-                    self._send_task(w, req, hmap, pending, grasps, place, deadline, beat, below, planned)
+                    self._send_task(w, req, hmap, pending, grasps, place, deadline, beat, below, planned, again,
+                                    failures)
 
     def _send_task(self, w: _Worker, req: int, hmap: HeightMap, pending: list[int],
                    grasps: Sequence[np.ndarray | None], place: np.ndarray, deadline: float, beat: tuple[float, int],
-                   below: int, planned: dict[int, Trajectory]) -> None:
+                   below: int, planned: dict[int, Trajectory], again: set[int], failures: int) -> None:
         """Send worker ``w`` the next pending candidate (the request's map first, once -- just a mark when it
         is the map the worker has already -- and the motions of the candidates below ``below`` it lacks)."""
         if w.map_request != req:
@@ -398,7 +427,8 @@ class PlannerPool:
         # a fair share of what is left, so one slow candidate cannot starve the others; each stops at its
         # share (counted from when its worker starts it) with the best trajectory it has
         share = (deadline - time.monotonic()) * self.size / max(1, len(pending))
-        task = Task(req, pending[-1], grasps[pending[-1]], place, deadline, max(share, MIN_SHARE), beat, below)
+        task = Task(req, pending[-1], grasps[pending[-1]], place, deadline, max(share, MIN_SHARE), beat, below,
+                    again=pending[-1] in again, round=failures)
         if w.send(("task", task)):
             pending.pop()
             w.held.append(task)

@@ -109,6 +109,8 @@ class CandidateOutcome:
     history: tuple[Trajectory, ...] = ()  # feasible trajectories found, longest first (for plots)
     check: CheckReport | None = None
     stats: dict[str, float] = field(default_factory=dict)
+    # the search's motion before anything depended on the other candidates (``waves.warm_starts``)
+    warm_source: Trajectory | None = None
 
     @property
     def duration(self) -> float:

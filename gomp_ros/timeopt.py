@@ -148,6 +148,9 @@ class SearchResult:
     history: list[SQPResult] = field(default_factory=list)
     timed_out: bool = False
     stats: dict[str, float] = field(default_factory=dict)
+    # the best motion the search had before any choice that depends on ``beat``: the same whatever the other
+    # candidates' motions are (the warm start's first horizon, or the search alone up to its bisection)
+    seed: SQPResult | None = None
 
 
 class _Search:
@@ -265,7 +268,7 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
     warmed = _warm_search(search, coarse, q_start, q_goal, warm or [], h_lb, h_max, lo, beat)
     limit = beat
     if warmed is not None:
-        best_w, lo_w, cut = warmed
+        best_w, lo_w, cut, out.seed = warmed
         out.stats["warm"] = 1.0
         # the search without the warm start, for what could beat its motion (it ends no lower than lo + 1)
         cap = (best_w.horizon - 1) * dt + 1e-9
@@ -297,7 +300,7 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
 
 def _warm_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_goal: np.ndarray,
                  warm: list[tuple[np.ndarray, np.ndarray, float]], h_lb: int, h_max: int, lo: int,
-                 beat: float) -> tuple[SQPResult, int, bool] | None:
+                 beat: float) -> tuple[SQPResult, int, bool, SQPResult] | None:
     """The nearest of the ``warm`` trajectories bent to the end points, solved one step above their bound
     h_lb (in WARM_ITERATIONS: a guess that needs more is a poor one) and, when that is feasible and the bound
     could tie ``beat``, at the bound (capped at BOUND_TRY times the first run's SQP iterations: a feasible
@@ -317,13 +320,13 @@ def _warm_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_
     if not r.feasible:
         return None
     if not (lo < h_lb < h) or search.out.timed_out:
-        return r, max(lo, h - 2), False
+        return r, max(lo, h - 2), False, r
     if h_lb * dt > beat + 1e-9:
-        return r, max(lo, h - 2), True
+        return r, max(lo, h - 2), True, r
     r2 = search.retimed(coarse, r, h_lb, max_iterations=max(2, math.ceil(BOUND_TRY * r.iterations)))
     if r2.feasible:
-        return r2, max(lo, h_lb - 2), False
-    return r, h_lb, False
+        return r2, max(lo, h_lb - 2), False, r
+    return r, h_lb, False, r
 
 
 def _cold_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_goal: np.ndarray,
@@ -332,7 +335,8 @@ def _cold_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_
     """The search from a smooth path between the end points: bracket, the own end points' bound, bisection
     (see ``minimize_horizon``); the bisection stops once no horizon left can be shorter than ``beat``, and with
     ``strict`` so do the tries at the own bound. Returns the best and the largest horizon found infeasible,
-    None when no horizon is feasible (or the search ran out of time first)."""
+    None when no horizon is feasible (or the search ran out of time first). Without ``strict`` the best
+    before the bisection is the search's ``seed``."""
     out = search.out
     dt = coarse.t_step
 
@@ -385,6 +389,8 @@ def _cold_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_
                     r, h = r3, near
                 else:
                     lo = near
+    if not strict:
+        out.seed = r  # (the bracket and these tries are made whatever ``beat`` is)
     return search.bisect(coarse, r, lo, h, stop=settled)
 
 

@@ -25,7 +25,9 @@ def wave_start(index: int) -> int:
 
 
 def warm_starts(outcomes: Iterable[CandidateOutcome], index: int) -> list[Trajectory]:
-    """The motions planned for candidate ``index``'s earlier waves, by index: its warm starts."""
-    done = sorted((c for c in outcomes if c.index < wave_start(index) and c.ok and c.trajectory is not None),
+    """The motions of candidate ``index``'s earlier waves, by index: its warm starts. Each is its search's
+    ``warm_source``, the motion it had before any choice that depends on the other candidates (branch and
+    bound's bound), so that the warm starts are the same however the workers shared the candidates out."""
+    done = sorted((c for c in outcomes if c.index < wave_start(index) and c.ok and c.warm_source is not None),
                   key=lambda c: c.index)
-    return [c.trajectory for c in done]
+    return [c.warm_source for c in done]

@@ -360,12 +360,22 @@ def test_unchecked_motions_faster_than_the_checked_answer_are_not_answers() -> N
     assert alone[0].status == Status.TIMED_OUT
 
 
-def test_the_same_request_gets_the_same_answer_with_one_worker_or_two(pool: PlannerPool) -> None:
+def _suite_spec(name: str) -> SceneSpec:
+    from gomp_ros.scenegen import scene_suite
+
+    return next(s for s in scene_suite() if s.name == name)
+
+
+@pytest.mark.parametrize("which", ["eight candidates", "tilted_camera_frame"])
+def test_the_same_request_gets_the_same_answer_with_one_worker_or_two(pool: PlannerPool, which: str) -> None:
     """Which worker plans a candidate, and in which order they finish, changes nothing in the answer: the same
     chosen candidate and motion with 1 worker as with 2, twice, and as planning the candidates in turn in this
-    process (warm starts by waves, the fastest motion so far as the bound). Eight candidates: three waves."""
-    spec = SceneSpec(n_candidates=(8, 8), n_objects=(4, 4))
-    truth = generate(spec, 7)
+    process (warm starts by waves, the fastest motion so far as the bound, every motion checked with the
+    robot's geometry). Eight candidates: three waves. The suite's tilted cell at seed 1: here (2026-12-18)
+    the fastest motion with 1 worker failed its robot check after it had stopped another candidate's search,
+    which then had to be planned again for the answer to be the same."""
+    spec = SceneSpec(n_candidates=(8, 8), n_objects=(4, 4)) if which == "eight candidates" else _suite_spec(which)
+    truth = generate(spec, 7 if which == "eight candidates" else 1)
     cfg = PlannerConfig.from_params(flatten(params_dict(spec, truth)["gomp_planner"]["ros__parameters"]))
     cfg = dataclasses.replace(cfg, time_budget=BUDGET)
     req = PlanRequest(render_scene_depth(truth, spec), np.array(truth.intrinsics.k).reshape(3, 3),
@@ -378,7 +388,7 @@ def test_the_same_request_gets_the_same_answer_with_one_worker_or_two(pool: Plan
     np.testing.assert_array_equal(answers[0].best.trajectory.q, answers[2].best.trajectory.q)
     # every candidate searched to its end (not stopped for a faster one) has the same motion in each
     for cands in zip(*(a.candidates for a in answers), strict=True):
-        full = [c for c in cands if c.ok and not c.stats.get("settled")]
+        full = [c for c in cands if c.ok and not c.stats.get("settled") and not c.check.robot_checked]
         assert len({c.duration for c in full}) <= 1, [(c.index, c.duration) for c in cands]
     # in this process, in turn
     ctx = PlannerContext.create(cfg)
@@ -386,7 +396,7 @@ def test_the_same_request_gets_the_same_answer_with_one_worker_or_two(pool: Plan
     done: list[CandidateOutcome] = []
     beat = math.inf
     for i, g in enumerate(req.grasps):
-        done.append(plan_candidate(ctx, raw, i, g, req.place, time.monotonic() + BUDGET, beat, robot_check=False,
+        done.append(plan_candidate(ctx, raw, i, g, req.place, time.monotonic() + BUDGET, beat,
                                    warm=warm_starts(done, i)))
         if done[-1].ok:
             beat = min(beat, done[-1].duration)

@@ -513,3 +513,18 @@ def test_the_same_search_gives_the_same_answer(ctx: PlannerContext, search) -> N
     assert runs[0].stats.get("warm") == 1.0
     assert runs[0].tried == runs[1].tried
     np.testing.assert_array_equal(runs[0].best.q, runs[1].best.q)
+
+
+def test_the_searchs_seed_does_not_depend_on_beat(ctx: PlannerContext, search) -> None:
+    """``seed``, what later candidates warm-start from, is the motion the search had before any choice that
+    depends on ``beat``: the same whether the bound lets the warm start try its end points' bound or not."""
+    src = search.best
+    warm = [(src.q + np.linspace(0.0, 0.05, len(src.q))[:, None], src.v, src.t_step)]
+    bounds = (math.inf, 1.5 * src.horizon * src.t_step, 0.5 * src.horizon * src.t_step)
+    runs = [minimize_horizon(free_problem(ctx, DT), Q_START, Q_GOAL, [], time.monotonic() + 30.0, warm=warm,
+                             beat=b) for b in bounds]
+    assert all(r.stats.get("warm") == 1.0 for r in runs)
+    assert len(runs[2].tried) < len(runs[0].tried)  # the bound changed what was tried
+    for r in runs:
+        assert r.seed is not None
+        np.testing.assert_array_equal(r.seed.q, runs[0].seed.q)
