@@ -7,8 +7,8 @@ run DDS threads).
 
 A request's candidates are handed out in index order and in waves (``waves``): a candidate is
 sent once every candidate of the waves before its own is decided, with their motions as its warm starts,
-so its outcome does not depend on which worker plans it or when (with 1 worker or 8, the same request gets
-the same answer; branch and bound's ``beat`` only stops searches that cannot be the answer). Within a wave
+so its outcome does not depend on which worker plans it or when (with any number of workers the same request
+gets the same answer; branch and bound's ``beat`` only stops searches that cannot be the answer). Within a wave
 a worker never waits idle between two candidates: while enough candidates are left, each holds the next
 one queued behind the one it plans, and after an answer it polls for the next task for a few milliseconds
 before blocking. On this project's machines a process that sleeps even 0.2 ms between
