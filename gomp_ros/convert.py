@@ -17,6 +17,7 @@ import numpy as np
 from gomp_ros.config import PlannerConfig
 from gomp_ros.geometry import matrix_to_quat, pose_to_matrix, quat_to_matrix
 from gomp_ros.health import Report
+from gomp_ros.heightmap import MapCache
 from gomp_ros.request import PlanRequest
 from gomp_ros.results import CandidateOutcome, InvalidInput, PlanOutcome, Trajectory
 
@@ -178,18 +179,33 @@ def grasps_from_pose_array(msg: Any, cfg: PlannerConfig) -> list[np.ndarray | In
     return out
 
 
+def premap(maps: MapCache, depth: Any, info: Any, cfg: PlannerConfig) -> None:
+    """The height map of an Image (with its CameraInfo) into ``maps`` before a request plans against it, the
+    image decoded as ``plan_request`` decodes it (so the request finds the map). A bad image or message is
+    left to the request, which says why (nothing is kept)."""
+    try:
+        maps.build(*_camera_inputs(depth, info, cfg))
+    except Exception:  # (InvalidInput, a malformed message)
+        return
+
+
+def _camera_inputs(depth: Any, info: Any, cfg: PlannerConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """An Image and its CameraInfo as a height map takes them: depth (h, w) m, K (3, 3), the camera's pose."""
+    image = depth_from_image(depth)
+    return image, intrinsics(info, image.shape), pose_to_matrix(cfg.camera_pose)
+
+
 def plan_request(depth: Any, info: Any, grasps: Any, cfg: PlannerConfig, place: Any = None) -> PlanRequest:
     """A PlanRequest from an Image, its CameraInfo, a PoseArray of candidates and a PoseStamped place (None:
     the ``place.pose`` parameter); InvalidInput when the scene itself is unusable."""
-    image = depth_from_image(depth)
-    k = intrinsics(info, image.shape)
+    image, k, camera = _camera_inputs(depth, info, cfg)
     candidates = grasps_from_pose_array(grasps, cfg)
     if place is None:
         place_t = pose_to_matrix(cfg.place_pose)
     else:
         place_t = in_workspace(frame_transform(place.header.frame_id, cfg) @ pose_matrix(place.pose, "place pose"),
                                "place pose")
-    return PlanRequest(image, k, pose_to_matrix(cfg.camera_pose), candidates, place_t)
+    return PlanRequest(image, k, camera, candidates, place_t)
 
 
 def _pose_msg(t: np.ndarray | None, types: MsgTypes) -> Any:

@@ -44,16 +44,7 @@ from visualization_msgs.msg import MarkerArray
 from gomp_interfaces.msg import PlanResult
 from gomp_interfaces.srv import PlanPick
 from gomp_ros.config import PlannerConfig
-from gomp_ros.convert import (
-    depth_from_image,
-    diagnostics_msg,
-    intrinsics,
-    plan_request,
-    plan_result_msg,
-    stamp_ns,
-    trajectory_msg,
-)
-from gomp_ros.geometry import pose_to_matrix
+from gomp_ros.convert import diagnostics_msg, plan_request, plan_result_msg, premap, stamp_ns, trajectory_msg
 from gomp_ros.health import RequestStats, TopicStats, WorkerStats
 from gomp_ros.heightmap import MapCache
 from gomp_ros.markers import plan_markers
@@ -329,11 +320,7 @@ class GompPlanner(Node):
         if depth is None or info is None or depth is self._premapped:
             return
         self._premapped = depth
-        try:
-            image = depth_from_image(depth)
-            self.maps.build(image, intrinsics(info, image.shape), pose_to_matrix(self._config().camera_pose))
-        except Exception:  # (a bad image is the request's to report, with its reason)
-            return
+        premap(self.maps, depth, info, self._config())
 
     def _run(self, job: _Job) -> None:
         t0 = time.perf_counter() - (time.monotonic() - job.arrival)

@@ -79,6 +79,11 @@ def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
     fastest: dict[int, tuple[float, int]] = {}  # per request, the fastest motion known to this worker (s, index)
     library: dict[int, Trajectory] = {}  # the request's motions sent as warm starts, by candidate index
     inbox: deque = deque()  # messages read, not handled yet
+
+    def note_beat(request: int, best: tuple[float, int]) -> None:
+        if request in fastest:
+            fastest[request] = min(fastest[request], best)
+
     while True:
         try:
             if not inbox:
@@ -93,17 +98,13 @@ def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
             return
         kind, payload = item
         if kind == "beat":
-            request, best = payload
-            if request in fastest:
-                fastest[request] = min(fastest[request], best)
+            note_beat(*payload)
             continue
         if kind == "task":
             # the fastest motions the parent learnt of since it queued this task: branch and bound's bound
             for other in [m for m in inbox if m is not None and m[0] == "beat"]:
                 inbox.remove(other)
-                request, best = other[1]
-                if request in fastest:
-                    fastest[request] = min(fastest[request], best)
+                note_beat(*other[1])
             if payload.again and payload.request in fastest:  # (the fastest it knew failed its check)
                 fastest[payload.request] = payload.beat
         if kind == "map":
@@ -280,7 +281,7 @@ class PlannerPool:
         out: dict[int, CandidateOutcome] = dict(skip or {})
         owner: dict[int, _Worker] = {}  # who planned each candidate (and holds it for its check)
         planned: dict[int, Trajectory] = {}  # the planned candidates' warm sources (``waves.warm_starts``)
-        planned_best: list[tuple[float, int]] = []  # the fastest planned motions (s, index), each faster
+        planned_best = NONE_YET  # the fastest planned motion (s, index), sent to the workers
         # an answer that fails its robot check (or is repaired to a longer motion) frees the bound that stopped
         # other candidates' searches short: those are planned again against the new one (``again``), once per
         # such failure (``failures``; ``round_of``: the failures counted when each outcome was planned)
@@ -350,12 +351,11 @@ class PlannerPool:
                     if r == req and outcome.ok and outcome.trajectory is not None:
                         if outcome.warm_source is not None:  # (see waves.warm_starts)
                             planned[outcome.index] = outcome.warm_source
-                        best = (outcome.duration, outcome.index)
-                        if best < min(planned_best, default=NONE_YET):
-                            planned_best.append(best)
+                        if (outcome.duration, outcome.index) < planned_best:
+                            planned_best = (outcome.duration, outcome.index)
                             for other in self._workers:  # for the tasks they hold (branch and bound)
                                 if other is not w and other.held:
-                                    other.send(("beat", (req, best)))
+                                    other.send(("beat", (req, planned_best)))
                 if r == req:
                     owner[outcome.index] = w
                     take(outcome)

@@ -18,8 +18,7 @@ from typing import Any
 
 from gomp_ros.bagio import BagError, BagWriter, bag_info, make_typestore, read_bag
 from gomp_ros.config import PlannerConfig
-from gomp_ros.convert import depth_from_image, intrinsics, plan_request, plan_result_msg, stamp_ns, trajectory_msg
-from gomp_ros.geometry import pose_to_matrix
+from gomp_ros.convert import plan_request, plan_result_msg, premap, stamp_ns, trajectory_msg
 from gomp_ros.heightmap import MapCache
 from gomp_ros.params import ParameterError, load_params_file
 from gomp_ros.pool import PlannerPool
@@ -66,17 +65,6 @@ def summary_line(index: int, stamp: int, outcome: PlanOutcome) -> str:
     })
 
 
-def _premap(maps: MapCache, depth: Any, cam: Any, cfg: PlannerConfig) -> None:
-    """The height map of a depth image as it is read (a bad one is its requests' to report)."""
-    if cam is None:
-        return
-    try:
-        image = depth_from_image(depth)
-        maps.build(image, intrinsics(cam, image.shape), pose_to_matrix(cfg.camera_pose))
-    except Exception:  # (InvalidInput, a malformed message: the request says why)
-        return
-
-
 def replay(in_bag: Path, out_bag: Path, cfg: PlannerConfig, out=sys.stdout) -> int:
     """Replay ``in_bag`` into ``out_bag``; returns the number of requests planned."""
     try:
@@ -100,7 +88,8 @@ def replay(in_bag: Path, out_bag: Path, cfg: PlannerConfig, out=sys.stdout) -> i
             for m in read_bag(in_bag, topics=[TOPIC_DEPTH, TOPIC_INFO, TOPIC_GRASPS], typestore=store):
                 if m.topic == TOPIC_DEPTH:
                     depth = m.msg
-                    _premap(maps, depth, cam, cfg)
+                    if cam is not None:
+                        premap(maps, depth, cam, cfg)
                 elif m.topic == TOPIC_INFO:
                     cam = m.msg
                 else:
