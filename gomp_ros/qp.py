@@ -153,12 +153,17 @@ PIQP_PRECONDITIONER_ITER = 1
 #: LDL' with the rows condensed in ('sparse_ldlt_cond', measured on 119 of the planner's own QPs: 2.1 against
 #: 2.7-3.0 ms a solve, the same iterations). On QPs without that structure it is much slower: use 'sparse_ldlt_cond'.
 PIQP_KKT = "sparse_multistage"
+#: GOMP's QPs that PIQP solves or proves infeasible take fewer than 50 iterations (the scene suite's 135
+#: candidates alone: solved median 15, at most 21; infeasible median 17, at most 42); one still going at 60 is
+#: one it cannot decide, and 200 iterations of it cost ~60 ms for the same answer ('max_iter': the SQP steps
+#: back with half the trust region, as from a QP that failed)
+PIQP_MAX_ITER = 60
 
 
 class PIQPSolver:
     """PIQP (proximal interior point, sparse). Equalities, inequalities and bounds kept apart."""
 
-    def __init__(self, eps: float = 1e-5, max_iter: int = 200, kkt: str | None = None) -> None:
+    def __init__(self, eps: float = 1e-5, max_iter: int = PIQP_MAX_ITER, kkt: str | None = None) -> None:
         self.eps = eps
         self.max_iter = max_iter
         self.kkt = kkt or PIQP_KKT

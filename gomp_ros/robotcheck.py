@@ -193,13 +193,14 @@ def check_robot(traj: Trajectory, geom: RobotGeometry, model: RobotModel, scene:
     if scene.held is not None:
         held = _box_body(HELD, TCP_FRAME, scene.held.size, scene.held.placement())
         bodies.append(held)
-    failures: list[str] = []
     poses = model.frames_poses(qs, list(dict.fromkeys(b.frame for b in bodies)))
     hm = scene.height
     # a group's broad phase: the highest block within REACH_BLOCKS of the block of its centre
     reach_tops = block_tops(hm.z)[REACH_BLOCKS]
+    failures: list[str] = []
     lowest = math.inf
     pairs = samples = 0
+    boxes = np.asarray(scene.boxes, dtype=float).reshape(-1, 6)
     for body in bodies:
         world = poses[body.frame]
         pose = world @ body.placement
@@ -213,9 +214,12 @@ def check_robot(traj: Trajectory, geom: RobotGeometry, model: RobotModel, scene:
                             f"t={times[s]:.3f} s")
         # the static boxes
         centre = np.einsum("sij,j->si", world[:, :3, :3], body.centre) + world[:, :3, 3]
-        for k, box in enumerate(np.asarray(scene.boxes, dtype=float).reshape(-1, 6)):
-            gap = np.maximum(np.abs(centre - box[:3]) - box[3:] / 2, 0.0)
-            near = np.nonzero(np.sqrt((gap * gap).sum(axis=1)) < body.radius)[0]
+        # (the samples at which its bounding sphere meets each box, for every box at once: (S, K))
+        gap = np.maximum(np.abs(centre[:, None, :] - boxes[None, :, :3]) - boxes[None, :, 3:] / 2, 0.0)
+        meets = (gap * gap).sum(axis=2) < body.radius ** 2
+        for k in np.nonzero(meets.any(axis=0))[0]:
+            box = boxes[k]
+            near = np.nonzero(meets[:, k])[0]
             hit = _first_box_hit(body, pose, near, box)
             pairs += len(near)
             if hit is not None:
