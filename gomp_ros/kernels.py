@@ -568,14 +568,40 @@ def _highest_near(x: float, y: float, radius: float, z: np.ndarray, ox: float, o
 
 
 @numba.njit(inline="always")
-def _group_clear(f: np.ndarray, centres: np.ndarray, half: np.ndarray, g: int, ox: float, oy: float, cell: float,
-                 reach_tops: np.ndarray, block: int, reach_blocks: int, floor_z: float, delta: float,
+def _outer_clear(f: np.ndarray, box: np.ndarray, ny: int, nx: int, ox: float, oy: float, cell: float,
+                 tops0: np.ndarray, block: int, floor_z: float, delta: float, tol: float) -> bool:
+    """Whether every sample inside ``box`` (6,) (centre, half sizes in the body's frame) at pose f (4, 4) is
+    above every cell that its test reads (the blocks' maxima tops0 under the box, a cell around it, or the
+    floor), by a margin over the round-off between this bound and a sample's own transform: then none of its
+    samples could fail."""
+    cx = f[0, 0] * box[0] + f[0, 1] * box[1] + f[0, 2] * box[2] + f[0, 3]
+    cy = f[1, 0] * box[0] + f[1, 1] * box[1] + f[1, 2] * box[2] + f[1, 3]
+    cz = f[2, 0] * box[0] + f[2, 1] * box[1] + f[2, 2] * box[2] + f[2, 3]
+    ex = abs(f[0, 0]) * box[3] + abs(f[0, 1]) * box[4] + abs(f[0, 2]) * box[5]
+    ey = abs(f[1, 0]) * box[3] + abs(f[1, 1]) * box[4] + abs(f[1, 2]) * box[5]
+    low = cz - abs(f[2, 0]) * box[3] - abs(f[2, 1]) * box[4] - abs(f[2, 2]) * box[5]
+    x0 = max(0, int(math.floor((cx - ex - ox) / cell + 0.5)) - 1)
+    x1 = min(nx - 1, int(math.floor((cx + ex - ox) / cell + 0.5)) + 1)
+    y0 = max(0, int(math.floor((cy - ey - oy) / cell + 0.5)) - 1)
+    y1 = min(ny - 1, int(math.floor((cy + ey - oy) / cell + 0.5)) + 1)
+    top = floor_z
+    if x0 <= x1 and y0 <= y1:  # (else it is off the map: only the floor is under it)
+        for by in range(y0 // block, y1 // block + 1):
+            for bx in range(x0 // block, x1 // block + 1):
+                top = max(top, tops0[by, bx])
+    return low - delta >= top - tol + 1e-9
+
+
+@numba.njit(inline="always")
+def _group_clear(f: np.ndarray, centres: np.ndarray, half: np.ndarray, g: int, z: np.ndarray, ox: float, oy: float,
+                 cell: float, reach_tops: np.ndarray, block: int, reach_blocks: int, floor_z: float, delta: float,
                  tol: float) -> bool:
     """Whether group g of a body at pose f (4, 4) (its bounding box: centres[g], half[g] in the body's frame)
     passes whole without a look at its samples: its box's lowest point, less delta, is above the blocks near
     it (reach_tops); or only the table is in its reach, off the map or over cells all the table within tol,
-    where the exact test of the body's lowest corner decides. (A block off the map but within reach of it:
-    the nearest map block's bound holds its cells too.)"""
+    where the exact test of the body's lowest corner decides (a block off the map but within reach of it:
+    the nearest map block's bound holds its cells too); or, when the blocks are too coarse to tell, it is
+    above the highest of the cells under its box."""
     by, bx = reach_tops.shape
     cx = f[0, 0] * centres[g, 0] + f[0, 1] * centres[g, 1] + f[0, 2] * centres[g, 2] + f[0, 3]
     cy = f[1, 0] * centres[g, 0] + f[1, 1] * centres[g, 1] + f[1, 2] * centres[g, 2] + f[1, 3]
@@ -586,34 +612,59 @@ def _group_clear(f: np.ndarray, centres: np.ndarray, half: np.ndarray, g: int, o
         return True
     top = max(floor_z, reach_tops[min(max(jy, 0), by - 1), min(max(jx, 0), bx - 1)])
     low = cz - abs(f[2, 0]) * half[g, 0] - abs(f[2, 1]) * half[g, 1] - abs(f[2, 2]) * half[g, 2]
-    return low - delta >= top + 1e-12 or top <= floor_z + tol
+    if low - delta >= top + 1e-12 or top <= floor_z + tol:
+        return True
+    # the cells under its box (and a cell around it: every cell ``_highest_near`` reads for its samples)
+    ex = abs(f[0, 0]) * half[g, 0] + abs(f[0, 1]) * half[g, 1] + abs(f[0, 2]) * half[g, 2]
+    ey = abs(f[1, 0]) * half[g, 0] + abs(f[1, 1]) * half[g, 1] + abs(f[1, 2]) * half[g, 2]
+    ny, nx = z.shape
+    x0 = max(0, int(math.floor((cx - ex - ox) / cell + 0.5)) - 1)
+    x1 = min(nx - 1, int(math.floor((cx + ex - ox) / cell + 0.5)) + 1)
+    y0 = max(0, int(math.floor((cy - ey - oy) / cell + 0.5)) - 1)
+    y1 = min(ny - 1, int(math.floor((cy + ey - oy) / cell + 0.5)) + 1)
+    top = floor_z
+    for iy in range(y0, y1 + 1):
+        for ix in range(x0, x1 + 1):
+            top = max(top, z[iy, ix])
+    # every sample is at least ``low`` high, every cell near it at most ``top``: none can fail (by a margin
+    # over the round-off between this bound and a sample's own transform)
+    return low - delta >= top - tol + 1e-9
 
 
 @numba.njit(cache=True, nogil=True)
 def surface_hits(world: np.ndarray, steps: np.ndarray, centres: np.ndarray, half: np.ndarray, start: np.ndarray,
-                 pts: np.ndarray, z: np.ndarray, ox: float, oy: float, cell: float, reach_tops: np.ndarray,
-                 block: int, reach_blocks: int, floor_z: float, delta: float, tol: float) -> tuple[int, float, int]:
+                 pts: np.ndarray, outer: np.ndarray, outer_start: np.ndarray, z: np.ndarray, ox: float, oy: float,
+                 cell: float, tops: np.ndarray, block: int, reach_blocks: int, floor_z: float, delta: float,
+                 tol: float) -> tuple[int, float, int]:
     """``robotcheck``'s height-map test of one body: at each pose world[s] (S, 4, 4) of the steps, the groups
     (their bounding boxes' centres (G, 3) and half sizes (G, 3), samples pts[start[g]:start[g + 1]] (N, 3),
-    all in the body's frame) whose box reaches below the blocks near them (reach_tops (by, bx), block cells
-    each) have every sample tested: it must be above every cell within ``delta`` of it (``_highest_near``),
-    lowered by delta and ``tol``. Groups out of the map's reach, or over cells that are all the table within
-    ``tol``, are not: there the table is the body's lowest corner's exact test. Returns (the first step with
-    a failing sample or -1, how deep its worst sample is, m; how many samples were tested)."""
+    all in the body's frame; in outer groups, ``robotcheck.Groups``) whose box reaches below the blocks near
+    them (tops[reach_blocks] (by, bx), block cells each), and whose outer group's box reaches below the blocks
+    under it (tops[0]), have every sample tested: it must be above every cell within ``delta`` of it
+    (``_highest_near``), lowered by delta and ``tol``. Groups out of the map's reach, or over cells that are
+    all the table within ``tol``, are not: there the table is the body's lowest corner's exact test. Returns
+    (the first step with a failing sample or -1, how deep its worst sample is, m; how many samples were
+    tested)."""
+    ny, nx = z.shape
+    reach_tops = tops[reach_blocks]
     tested = 0
     for s in steps:
         f = world[s]
         worst = 0.0
-        for g in range(centres.shape[0]):
-            if _group_clear(f, centres, half, g, ox, oy, cell, reach_tops, block, reach_blocks, floor_z, delta, tol):
+        for o in range(outer.shape[0]):
+            if _outer_clear(f, outer[o], ny, nx, ox, oy, cell, tops[0], block, floor_z, delta, tol):
                 continue
-            for k in range(start[g], start[g + 1]):
-                px = f[0, 0] * pts[k, 0] + f[0, 1] * pts[k, 1] + f[0, 2] * pts[k, 2] + f[0, 3]
-                py = f[1, 0] * pts[k, 0] + f[1, 1] * pts[k, 1] + f[1, 2] * pts[k, 2] + f[1, 3]
-                pz = f[2, 0] * pts[k, 0] + f[2, 1] * pts[k, 1] + f[2, 2] * pts[k, 2] + f[2, 3]
-                tested += 1
-                depth = _highest_near(px, py, delta, z, ox, oy, cell, floor_z) - tol - (pz - delta)
-                worst = max(worst, depth)
+            for g in range(outer_start[o], outer_start[o + 1]):
+                if _group_clear(f, centres, half, g, z, ox, oy, cell, reach_tops, block, reach_blocks, floor_z,
+                                delta, tol):
+                    continue
+                for k in range(start[g], start[g + 1]):
+                    px = f[0, 0] * pts[k, 0] + f[0, 1] * pts[k, 1] + f[0, 2] * pts[k, 2] + f[0, 3]
+                    py = f[1, 0] * pts[k, 0] + f[1, 1] * pts[k, 1] + f[1, 2] * pts[k, 2] + f[1, 3]
+                    pz = f[2, 0] * pts[k, 0] + f[2, 1] * pts[k, 1] + f[2, 2] * pts[k, 2] + f[2, 3]
+                    tested += 1
+                    depth = _highest_near(px, py, delta, z, ox, oy, cell, floor_z) - tol - (pz - delta)
+                    worst = max(worst, depth)
         if worst > 0.0:
             return s, worst, tested
     return -1, 0.0, tested
@@ -621,15 +672,16 @@ def surface_hits(world: np.ndarray, steps: np.ndarray, centres: np.ndarray, half
 
 @numba.njit(cache=True, nogil=True)
 def held_hits(world: np.ndarray, steps: np.ndarray, centres: np.ndarray, half: np.ndarray, start: np.ndarray,
-              pts: np.ndarray, z: np.ndarray, ox: float, oy: float, cell: float, cleared: np.ndarray, slide: float,
-              reach_tops: np.ndarray, block: int, reach_blocks: int, floor_z: float, delta: float,
-              tol: float) -> tuple[int, float, int]:
+              pts: np.ndarray, outer: np.ndarray, outer_start: np.ndarray, z: np.ndarray, ox: float, oy: float,
+              cell: float, cleared: np.ndarray, slide: float, tops: np.ndarray, block: int, reach_blocks: int,
+              floor_z: float, delta: float, tol: float) -> tuple[int, float, int]:
     """``robotcheck``'s height-map test of the held object's box (samples pts (N, 3) in the TCP frame in groups
     as for ``surface_hits``, whose poses world (S, 4, 4) start where it lies, at world[0]): ``surface_hits``
     for each sample, except that over its own cells (``cleared`` (ny, nx), and cells no more than ``slide``
     above where the sample started: what it stands on) a sample may stay as low as it started; samples that
     start inside the map (the box bounds the sensed object, which cannot be in what it touches) are left out.
-    A group above the blocks near it passes whole (its samples' floors are at most those blocks' tops).
+    A group above the blocks near it, or an outer group above the blocks under it, passes whole (its samples'
+    floors are at most those blocks' tops).
     Returns (the first of the steps with a failing sample or -1, how deep, m; how many samples were
     tested)."""
     ny, nx = z.shape
@@ -645,25 +697,30 @@ def held_hits(world: np.ndarray, steps: np.ndarray, centres: np.ndarray, half: n
         ix, iy = int(np.rint((px - ox) / cell)), int(np.rint((py - oy) / cell))
         own = 0 <= ix < nx and 0 <= iy < ny and (cleared[iy, ix] or z[iy, ix] <= pz + slide)
         keep[k] = own or pz - delta >= _highest_near(px, py, delta, z, ox, oy, cell, floor_z) - tol
+    reach_tops = tops[reach_blocks]
     tested = 0
     for s in steps:
         f = world[s]
         worst = 0.0
-        for g in range(centres.shape[0]):
-            if _group_clear(f, centres, half, g, ox, oy, cell, reach_tops, block, reach_blocks, floor_z, delta, tol):
+        for o in range(outer.shape[0]):
+            if _outer_clear(f, outer[o], ny, nx, ox, oy, cell, tops[0], block, floor_z, delta, tol):
                 continue
-            for k in range(start[g], start[g + 1]):
-                if not keep[k]:
+            for g in range(outer_start[o], outer_start[o + 1]):
+                if _group_clear(f, centres, half, g, z, ox, oy, cell, reach_tops, block, reach_blocks, floor_z,
+                                delta, tol):
                     continue
-                px = f[0, 0] * pts[k, 0] + f[0, 1] * pts[k, 1] + f[0, 2] * pts[k, 2] + f[0, 3]
-                py = f[1, 0] * pts[k, 0] + f[1, 1] * pts[k, 1] + f[1, 2] * pts[k, 2] + f[1, 3]
-                pz = f[2, 0] * pts[k, 0] + f[2, 1] * pts[k, 1] + f[2, 2] * pts[k, 2] + f[2, 3]
-                tested += 1
-                floor = _highest_near(px, py, delta, z, ox, oy, cell, floor_z) - tol
-                ix, iy = int(np.rint((px - ox) / cell)), int(np.rint((py - oy) / cell))
-                if 0 <= ix < nx and 0 <= iy < ny and (cleared[iy, ix] or z[iy, ix] <= z0[k] + slide):
-                    floor = min(floor, z0[k] - delta - 0.001)
-                worst = max(worst, floor - (pz - delta))
+                for k in range(start[g], start[g + 1]):
+                    if not keep[k]:
+                        continue
+                    px = f[0, 0] * pts[k, 0] + f[0, 1] * pts[k, 1] + f[0, 2] * pts[k, 2] + f[0, 3]
+                    py = f[1, 0] * pts[k, 0] + f[1, 1] * pts[k, 1] + f[1, 2] * pts[k, 2] + f[1, 3]
+                    pz = f[2, 0] * pts[k, 0] + f[2, 1] * pts[k, 1] + f[2, 2] * pts[k, 2] + f[2, 3]
+                    tested += 1
+                    floor = _highest_near(px, py, delta, z, ox, oy, cell, floor_z) - tol
+                    ix, iy = int(np.rint((px - ox) / cell)), int(np.rint((py - oy) / cell))
+                    if 0 <= ix < nx and 0 <= iy < ny and (cleared[iy, ix] or z[iy, ix] <= z0[k] + slide):
+                        floor = min(floor, z0[k] - delta - 0.001)
+                    worst = max(worst, floor - (pz - delta))
         if worst > 0.0:
             return s, worst, tested
     return -1, 0.0, tested

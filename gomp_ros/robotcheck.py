@@ -12,8 +12,9 @@ held object's box, each at the controller's interpolation (``check.hermite``, SU
   HEIGHT_TOL of noise): a body's surface is sampled so that every point of it lies within SAMPLE_DELTA of a
   sample (``spherefit.subdivide``), and a sample must be above every cell within SAMPLE_DELTA of it,
   lowered by SAMPLE_DELTA: a point of the surface inside a column would need a sample that fails, so nothing
-  that penetrates the map passes (a surface nearer than SAMPLE_DELTA may fail). Samples are grouped, and a
-  group whose bounding sphere is above the highest cells under it is skipped.
+  that penetrates the map passes (a surface nearer than SAMPLE_DELTA may fail). Samples are grouped (in
+  cubes, the cubes in larger ones: ``Groups``), and a group whose box is above the highest cells under it is
+  skipped whole, so a long link far above the map costs a few tests a step.
 
 The held object starts where it lies, in contact with what it stands on: over its own (cleared) cells and
 cells no higher than where a sample starts (``obstacles.CAP_SLIDE`` of noise) a sample may stay as low as it
@@ -25,6 +26,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import coal
 import numpy as np
@@ -50,9 +52,10 @@ SUBSTEPS = 4  # samples per controller period
 SAMPLE_DELTA = 0.0025  # m, every point of a body's surface is within this of one of its samples
 HEIGHT_TOL = 0.003  # m below the raw height map (its noise)
 GROUP = 0.03  # m, samples are grouped in cubes of this size (in the body's frame) for the broad phase
+OUTER = 4  # groups a side of the outer groups
 REACH_BLOCKS = 2  # blocks (obstacles.BLOCK cells each) around a group's centre that hold every cell it can reach
 HELD = "held object"
-_HELD_GROUPS: dict[bytes, tuple[FloatArray, FloatArray, np.ndarray, FloatArray]] = {}  # a held box's samples
+_HELD_GROUPS: dict[bytes, Groups] = {}  # a held box's samples
 
 
 @dataclass(frozen=True)
@@ -85,7 +88,7 @@ class _Body:
     centre: FloatArray = field(init=False)
     radius: float = field(init=False)
     hull: FloatArray = field(init=False)
-    _groups: tuple[FloatArray, FloatArray, np.ndarray, FloatArray] | None = None
+    _groups: Groups | None = None
 
     def __post_init__(self) -> None:
         lo, hi = self.corners.min(axis=0), self.corners.max(axis=0)
@@ -105,27 +108,46 @@ class _Body:
         grid = box_surface_grid(np.zeros(3), size, SAMPLE_DELTA)
         return np.ascontiguousarray(grid @ self.placement[:3, :3].T + self.placement[:3, 3])
 
-    def groups(self) -> tuple[FloatArray, FloatArray, np.ndarray, FloatArray]:
-        """The surface samples in groups, in the body's frame: the centres (G, 3) and half sizes (G, 3) of their
-        bounding boxes, start (G + 1,) and samples (N, 3) (group g's are samples[start[g]:start[g + 1]]); every
-        point of the surface is within SAMPLE_DELTA of a sample."""
+    def groups(self) -> Groups:
+        """The surface samples in groups, in the body's frame (``Groups``); every point of the surface is within
+        SAMPLE_DELTA of a sample."""
         if self._groups is None:
             pts = subdivide(self.triangles, SAMPLE_DELTA * math.sqrt(3.0) * (1 - 1e-9)).reshape(-1, 3)
             self._groups = _grouped(np.unique(np.round(pts, 7), axis=0))
         return self._groups
 
 
-def _grouped(pts: FloatArray) -> tuple[FloatArray, FloatArray, np.ndarray, FloatArray]:
-    """Samples (N, 3) in groups of the GROUP cubes they fall in: the groups' bounding box centres (G, 3) and
-    half sizes (G, 3), start (G + 1,) and the samples in group order."""
-    _, label = np.unique(row_keys(np.floor(pts / GROUP).astype(np.int64)), return_inverse=True)
-    label = label.ravel()
-    order = np.argsort(label, kind="stable")
-    pts, label = pts[order], label[order]
-    start = np.searchsorted(label, np.arange(label[-1] + 2))
+class Groups(NamedTuple):
+    """A body's surface samples pts (N, 3) in groups, group g's samples pts[start[g]:start[g + 1]] with the
+    bounding box centres[g] (3,), half[g] (3,); the groups in outer groups, outer group o's groups
+    outer_start[o] .. outer_start[o + 1] - 1 with the bounding box outer[o] (6,) (centre, half sizes). All in
+    the body's frame. (The height-map test skips an outer group at once where it is clear: a long link far
+    above the map costs a test per outer group, not one per group.)"""
+
+    centres: FloatArray
+    half: FloatArray
+    start: np.ndarray
+    pts: FloatArray
+    outer: FloatArray
+    outer_start: np.ndarray
+
+
+def _grouped(pts: FloatArray) -> Groups:
+    """Samples (N, 3) in groups of the GROUP cubes they fall in, and those in outer groups of the cubes OUTER
+    groups a side."""
+    cells = np.floor(pts / GROUP).astype(np.int64)
+    outer_key, key = row_keys(np.floor_divide(cells, OUTER)), row_keys(cells)
+    order = np.lexsort((key, outer_key))
+    pts, outer_key, key = pts[order], outer_key[order], key[order]
+    start = np.append(np.flatnonzero(np.r_[True, key[1:] != key[:-1]]), len(pts))
     lo = np.minimum.reduceat(pts, start[:-1], axis=0)
     hi = np.maximum.reduceat(pts, start[:-1], axis=0)
-    return (lo + hi) / 2, (hi - lo) / 2, start.astype(np.int64), np.ascontiguousarray(pts)
+    of_group = outer_key[start[:-1]]
+    outer_start = np.append(np.flatnonzero(np.r_[True, of_group[1:] != of_group[:-1]]), len(lo))
+    olo = np.minimum.reduceat(lo, outer_start[:-1], axis=0)
+    ohi = np.maximum.reduceat(hi, outer_start[:-1], axis=0)
+    return Groups((lo + hi) / 2, (hi - lo) / 2, start.astype(np.int64), np.ascontiguousarray(pts),
+                  np.ascontiguousarray(np.hstack([(olo + ohi) / 2, (ohi - olo) / 2])), outer_start.astype(np.int64))
 
 
 class RobotGeometry:
@@ -195,8 +217,9 @@ def check_robot(traj: Trajectory, geom: RobotGeometry, model: RobotModel, scene:
         bodies.append(held)
     poses = model.frames_poses(qs, list(dict.fromkeys(b.frame for b in bodies)))
     hm = scene.height
-    # a group's broad phase: the highest block within REACH_BLOCKS of the block of its centre
-    reach_tops = block_tops(hm.z)[REACH_BLOCKS]
+    # the broad phase: the blocks' maxima (an outer group's: those under it; a group's: the highest block within
+    # REACH_BLOCKS of the block of its centre)
+    tops = block_tops(hm.z)
     failures: list[str] = []
     lowest = math.inf
     pairs = samples = 0
@@ -227,9 +250,9 @@ def check_robot(traj: Trajectory, geom: RobotGeometry, model: RobotModel, scene:
                                 f"t={times[hit]:.3f} s")
         # the height map
         if body.name == HELD:
-            found, n = _held_hit(body, world, hm, scene.cleared, reach_tops)
+            found, n = _held_hit(body, world, hm, scene.cleared, tops)
         else:
-            found, n = _height_hit(body, world, hm, reach_tops)
+            found, n = _height_hit(body, world, hm, tops)
         samples += n
         if found is not None:
             s, depth = found
@@ -256,7 +279,7 @@ def _first_box_hit(body: _Body, pose: FloatArray, near: np.ndarray, box: FloatAr
     return None
 
 
-def _held_hit(body: _Body, world: FloatArray, hm: HeightMap, cleared: np.ndarray | None, reach_tops: FloatArray
+def _held_hit(body: _Body, world: FloatArray, hm: HeightMap, cleared: np.ndarray | None, tops: FloatArray
               ) -> tuple[tuple[int, float] | None, int]:
     """``_height_hit`` for the held object (``kernels.held_hits``): over its own cells (``cleared``) and what
     it stands on it may stay where it starts; samples that start inside the map are not its surface."""
@@ -268,28 +291,28 @@ def _held_hit(body: _Body, world: FloatArray, hm: HeightMap, cleared: np.ndarray
         if len(_HELD_GROUPS) >= 16:
             _HELD_GROUPS.clear()
         _HELD_GROUPS[key] = _grouped(body.box_samples())
-    centres, half, start, pts = _HELD_GROUPS[key]
+    centres, half, start, pts, outer, outer_start = _HELD_GROUPS[key]
     own = np.zeros(hm.shape, dtype=np.bool_) if cleared is None else np.ascontiguousarray(cleared, dtype=np.bool_)
     # the start decides which samples count; then only the steps at which it may reach the map's highest cell
     high = max(FLOOR_Z, float(hm.z.max()))
     centre = np.einsum("sij,j->si", world[:, :3, :3], body.centre) + world[:, :3, 3]
     steps = np.nonzero((centre[:, 2] - body.radius - SAMPLE_DELTA < high + 1e-12) | (np.arange(len(world)) == 0))[0]
-    s, depth, tested = held_hits(np.ascontiguousarray(world), steps, centres, half, start, pts,
+    s, depth, tested = held_hits(np.ascontiguousarray(world), steps, centres, half, start, pts, outer, outer_start,
                                  np.ascontiguousarray(hm.z), float(hm.origin[0]), float(hm.origin[1]), float(hm.cell),
-                                 own, CAP_SLIDE, reach_tops, BLOCK, REACH_BLOCKS, FLOOR_Z, SAMPLE_DELTA, HEIGHT_TOL)
+                                 own, CAP_SLIDE, tops, BLOCK, REACH_BLOCKS, FLOOR_Z, SAMPLE_DELTA, HEIGHT_TOL)
     return ((int(s), float(depth)) if s >= 0 else None), int(tested)
 
 
-def _height_hit(body: _Body, world: FloatArray, hm: HeightMap, reach_tops: FloatArray
+def _height_hit(body: _Body, world: FloatArray, hm: HeightMap, tops: FloatArray
                 ) -> tuple[tuple[int, float] | None, int]:
     """The first sample time at which a surface sample of the body (frame poses world (S, 4, 4)) is inside
     the height map (with SAMPLE_DELTA and HEIGHT_TOL), and how deep; and how many samples were tested
-    (``kernels.surface_hits``). reach_tops: block maxima grown by REACH_BLOCKS (a bound of every cell near a
-    group)."""
+    (``kernels.surface_hits``). tops: ``obstacles.block_tops`` of the map (the blocks' maxima grown by 0 ..
+    levels - 1 blocks)."""
     from gomp_ros.kernels import surface_hits
     from gomp_ros.obstacles import BLOCK
 
-    centres, half, start, pts = body.groups()
+    centres, half, start, pts, outer, outer_start = body.groups()
     high = max(FLOOR_Z, float(hm.z.max()))
     # broad phase: the body's sphere above the map's highest cell, then a group's above the blocks near it
     body_c = np.einsum("sij,j->si", world[:, :3, :3], body.centre) + world[:, :3, 3]
@@ -300,7 +323,7 @@ def _height_hit(body: _Body, world: FloatArray, hm: HeightMap, reach_tops: Float
     steps = np.nonzero((body_c[:, 2] - body.radius - SAMPLE_DELTA < high + 1e-12)
                        & (np.hypot(off[:, 0], off[:, 1]) < body.radius + SAMPLE_DELTA))[0]
     s, depth, tested = surface_hits(np.ascontiguousarray(world), steps.astype(np.int64), centres, half, start,
-                                    pts, np.ascontiguousarray(hm.z), float(hm.origin[0]), float(hm.origin[1]),
-                                    float(hm.cell), reach_tops, BLOCK, REACH_BLOCKS, FLOOR_Z, SAMPLE_DELTA,
-                                    HEIGHT_TOL)
+                                    pts, outer, outer_start, np.ascontiguousarray(hm.z), float(hm.origin[0]),
+                                    float(hm.origin[1]), float(hm.cell), tops, BLOCK, REACH_BLOCKS, FLOOR_Z,
+                                    SAMPLE_DELTA, HEIGHT_TOL)
     return ((int(s), float(depth)) if s >= 0 else None), int(tested)

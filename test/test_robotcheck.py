@@ -260,3 +260,24 @@ def test_a_wall_at_the_map_edge_is_no_less_a_wall(geom: RobotGeometry, robot: Ro
         report = check_robot(standing(Q_START), geom, robot,
                              Scene(HeightMap(origin, CELL, z, np.ones(z.shape, dtype=bool)), NO_BOXES))
         assert failures_with(report, name, "into the height map"), (inset, report.failures)
+
+
+@pytest.mark.parametrize("link", ARM_LINKS)
+def test_a_single_cell_spike_under_any_links_lowest_point_is_found(link: str, geom: RobotGeometry,
+                                                                   robot: RobotModel) -> None:
+    """A one-cell spike 6 mm into a link's lowest point fails naming the link, wherever the map's cells fall
+    (random sub-cell offsets of its origin); 6 mm below it, the link passes. (The long links are where the
+    height-map test skips the most: whole outer groups of their samples at once.)"""
+    pts = body_corners(geom, robot, link, Q_START)
+    low = pts[np.argmin(pts[:, 2])]
+    if low[2] < FLOOR_Z + 0.02:
+        pytest.skip(f"{link} stands on the table at this pose")
+    rng = np.random.default_rng(1)
+    for _ in range(6):
+        origin = ORIGIN + rng.uniform(0, CELL, size=2)
+        for offset, hits in ((0.006, True), (-0.006, False)):
+            hm = with_cells(flat_map(origin=origin), (low[0] - 1e-4, low[0] + 1e-4, low[1] - 1e-4, low[1] + 1e-4),
+                            low[2] + offset)
+            assert int(np.count_nonzero(hm.z > FLOOR_Z)) <= 4  # (the cells whose squares meet the point)
+            report = check_robot(standing(Q_START), geom, robot, Scene(hm, NO_BOXES))
+            assert bool(failures_with(report, link, "into the height map")) == hits, (origin, offset, report.failures)
