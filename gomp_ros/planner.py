@@ -788,8 +788,13 @@ def warm_up(ctx: PlannerContext) -> None:
     table = HeightMap(origin, 0.005, np.zeros((n, n)), np.ones((n, n), dtype=bool))
     try:
         plan_candidate(ctx, table, 0, grasp, place, time.monotonic() + 1.0)
+        # the check's kernels with a held object too (that plan holds none): else a worker's first request
+        # loads that one from numba's cache within its deadline
+        still = Trajectory(np.zeros((2, ctx.model.n_joints)), np.zeros((2, ctx.model.n_joints)), ctx.cfg.t_step)
+        held = HeldObject(np.array([0.0, 0.0, -0.03]), np.eye(3), np.full(3, 0.03))
+        check_robot(still, ctx.geometry, ctx.model, Scene(table, ctx.cfg.boxes, held, np.zeros((n, n), dtype=bool)))
     except Exception as exc:  # a warm-up must never keep a worker from starting
-        log.debug("warm-up plan failed: %s", exc)
+        log.debug("warm-up failed: %s", exc)
     for body in ctx.geometry.bodies:  # the check's surface samples, whether or not that plan reached the check
         body.groups()
     for key in ("envelope", "lifted", "goal_arm", "pending_checks"):
