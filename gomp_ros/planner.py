@@ -672,6 +672,7 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     cm = CheckModel(model, base_map.dilated(CHECK_DILATE), region, caps - 0.001, cfg.boxes, (), start, goal,
                     q_min, q_max, cfg.v_max, cfg.a_max, slides)
     checked: dict[int, tuple[Trajectory, CheckReport]] = {}
+    ends: dict[int, dict] = {}  # ``finish``'s figures of a motion's end points, by the SQP result's id
     held_at = partial(held_object, raw, region, grasp, cfg.gripper_half_width - JAW_MARGIN, extent)
 
     def passes(r: SQPResult, robot: bool, until: float, slowest: float) -> bool:
@@ -706,16 +707,19 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
             repaired = f"the {old.duration:.3f} s motion failed the check ({why.message}); {how}"
             search.stats["repaired"] = 1.0
         traj, report = checked[id(search.best)]
-        t_start, t_goal = model.fk(traj.q[0]), model.fk(traj.q[-1])
-        own = baseline_times(traj.q[0], q_lift, q_over, traj.q[-1], lift, lower, cfg.v_max, cfg.a_max)
-        base = _nominal_baseline(ctx, raw, grasp, goal, traj.q[0], traj.q[-1]) or own
+        if id(search.best) not in ends:  # (the motion's end figures: the same when its check comes later)
+            t_start, t_goal = model.fk(traj.q[0]), model.fk(traj.q[-1])
+            own = baseline_times(traj.q[0], q_lift, q_over, traj.q[-1], lift, lower, cfg.v_max, cfg.a_max)
+            base = _nominal_baseline(ctx, raw, grasp, goal, traj.q[0], traj.q[-1]) or own
+            ends[id(search.best)] = dict(
+                grasp_rotation=start.nearest_angle(t_start[:3, :3]),
+                place_rotation=goal.nearest_angle(t_goal[:3, :3]),
+                grasp_pose=t_start, place_pose=t_goal,
+                baseline_duration=base.default_speed, baseline_limits_duration=base.at_limits,
+                baseline_own_ends_duration=own.at_limits,
+                lower_bound=bang_bang_time(traj.q[0], traj.q[-1], cfg.v_max, cfg.a_max))
         common = dict(
-            grasp_rotation=start.nearest_angle(t_start[:3, :3]),
-            place_rotation=goal.nearest_angle(t_goal[:3, :3]),
-            grasp_pose=t_start, place_pose=t_goal,
-            baseline_duration=base.default_speed, baseline_limits_duration=base.at_limits,
-            baseline_own_ends_duration=own.at_limits,
-            lower_bound=bang_bang_time(traj.q[0], traj.q[-1], cfg.v_max, cfg.a_max),
+            **ends[id(search.best)],
             horizons=tuple(search.tried),
             history=tuple(checked[id(r)][0] if id(r) in checked else to_controller_grid(r, cfg.t_step)
                           for r in search.history),
