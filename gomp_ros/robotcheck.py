@@ -219,7 +219,7 @@ def check_robot(traj: Trajectory, geom: RobotGeometry, model: RobotModel, scene:
     hm = scene.height
     # the broad phase: the blocks' maxima (an outer group's: those under it; a group's: the highest block within
     # REACH_BLOCKS of the block of its centre)
-    tops = block_tops(hm.z)
+    tops = block_tops(hm.z, levels=REACH_BLOCKS + 1)
     failures: list[str] = []
     lowest = math.inf
     pairs = samples = 0
@@ -308,7 +308,7 @@ def _height_hit(body: _Body, world: FloatArray, hm: HeightMap, tops: FloatArray
     """The first sample time at which a surface sample of the body (frame poses world (S, 4, 4)) is inside
     the height map (with SAMPLE_DELTA and HEIGHT_TOL), and how deep; and how many samples were tested
     (``kernels.surface_hits``). tops: ``obstacles.block_tops`` of the map (the blocks' maxima grown by 0 ..
-    levels - 1 blocks)."""
+    REACH_BLOCKS blocks)."""
     from gomp_ros.kernels import surface_hits
     from gomp_ros.obstacles import BLOCK
 
