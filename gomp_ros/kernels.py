@@ -568,22 +568,32 @@ def _highest_near(x: float, y: float, radius: float, z: np.ndarray, ox: float, o
 
 
 @numba.njit(inline="always")
+def _box_over(f: np.ndarray, c0: float, c1: float, c2: float, h0: float, h1: float, h2: float, ny: int, nx: int,
+              ox: float, oy: float, cell: float) -> tuple[float, float, float, int, int, int, int]:
+    """A box (centre c, half sizes h in a body's frame) at pose f (4, 4): its centre's x, y and its lowest z in
+    the world, and the cells (x0 .. x1, y0 .. y1, clipped to the map: empty when it is off it) under it and a
+    cell around it, every cell ``_highest_near`` reads for a sample inside it."""
+    cx = f[0, 0] * c0 + f[0, 1] * c1 + f[0, 2] * c2 + f[0, 3]
+    cy = f[1, 0] * c0 + f[1, 1] * c1 + f[1, 2] * c2 + f[1, 3]
+    cz = f[2, 0] * c0 + f[2, 1] * c1 + f[2, 2] * c2 + f[2, 3]
+    low = cz - abs(f[2, 0]) * h0 - abs(f[2, 1]) * h1 - abs(f[2, 2]) * h2
+    ex = abs(f[0, 0]) * h0 + abs(f[0, 1]) * h1 + abs(f[0, 2]) * h2
+    ey = abs(f[1, 0]) * h0 + abs(f[1, 1]) * h1 + abs(f[1, 2]) * h2
+    x0 = max(0, int(math.floor((cx - ex - ox) / cell + 0.5)) - 1)
+    x1 = min(nx - 1, int(math.floor((cx + ex - ox) / cell + 0.5)) + 1)
+    y0 = max(0, int(math.floor((cy - ey - oy) / cell + 0.5)) - 1)
+    y1 = min(ny - 1, int(math.floor((cy + ey - oy) / cell + 0.5)) + 1)
+    return cx, cy, low, x0, x1, y0, y1
+
+
+@numba.njit(inline="always")
 def _outer_clear(f: np.ndarray, box: np.ndarray, ny: int, nx: int, ox: float, oy: float, cell: float,
                  tops0: np.ndarray, block: int, floor_z: float, delta: float, tol: float) -> bool:
     """Whether every sample inside ``box`` (6,) (centre, half sizes in the body's frame) at pose f (4, 4) is
     above every cell that its test reads (the blocks' maxima tops0 under the box, a cell around it, or the
     floor), by a margin over the round-off between this bound and a sample's own transform: then none of its
     samples could fail."""
-    cx = f[0, 0] * box[0] + f[0, 1] * box[1] + f[0, 2] * box[2] + f[0, 3]
-    cy = f[1, 0] * box[0] + f[1, 1] * box[1] + f[1, 2] * box[2] + f[1, 3]
-    cz = f[2, 0] * box[0] + f[2, 1] * box[1] + f[2, 2] * box[2] + f[2, 3]
-    ex = abs(f[0, 0]) * box[3] + abs(f[0, 1]) * box[4] + abs(f[0, 2]) * box[5]
-    ey = abs(f[1, 0]) * box[3] + abs(f[1, 1]) * box[4] + abs(f[1, 2]) * box[5]
-    low = cz - abs(f[2, 0]) * box[3] - abs(f[2, 1]) * box[4] - abs(f[2, 2]) * box[5]
-    x0 = max(0, int(math.floor((cx - ex - ox) / cell + 0.5)) - 1)
-    x1 = min(nx - 1, int(math.floor((cx + ex - ox) / cell + 0.5)) + 1)
-    y0 = max(0, int(math.floor((cy - ey - oy) / cell + 0.5)) - 1)
-    y1 = min(ny - 1, int(math.floor((cy + ey - oy) / cell + 0.5)) + 1)
+    _, _, low, x0, x1, y0, y1 = _box_over(f, box[0], box[1], box[2], box[3], box[4], box[5], ny, nx, ox, oy, cell)
     top = floor_z
     if x0 <= x1 and y0 <= y1:  # (else it is off the map: only the floor is under it)
         for by in range(y0 // block, y1 // block + 1):
@@ -603,31 +613,22 @@ def _group_clear(f: np.ndarray, centres: np.ndarray, half: np.ndarray, g: int, z
     the nearest map block's bound holds its cells too); or, when the blocks are too coarse to tell, it is
     above the highest of the cells under its box."""
     by, bx = reach_tops.shape
-    cx = f[0, 0] * centres[g, 0] + f[0, 1] * centres[g, 1] + f[0, 2] * centres[g, 2] + f[0, 3]
-    cy = f[1, 0] * centres[g, 0] + f[1, 1] * centres[g, 1] + f[1, 2] * centres[g, 2] + f[1, 3]
-    cz = f[2, 0] * centres[g, 0] + f[2, 1] * centres[g, 1] + f[2, 2] * centres[g, 2] + f[2, 3]
+    ny, nx = z.shape
+    cx, cy, low, x0, x1, y0, y1 = _box_over(f, centres[g, 0], centres[g, 1], centres[g, 2], half[g, 0], half[g, 1],
+                                            half[g, 2], ny, nx, ox, oy, cell)
     jx = int(math.floor((cx - ox) / cell + 0.5)) // block
     jy = int(math.floor((cy - oy) / cell + 0.5)) // block
     if not (-reach_blocks <= jx < bx + reach_blocks and -reach_blocks <= jy < by + reach_blocks):
         return True
     top = max(floor_z, reach_tops[min(max(jy, 0), by - 1), min(max(jx, 0), bx - 1)])
-    low = cz - abs(f[2, 0]) * half[g, 0] - abs(f[2, 1]) * half[g, 1] - abs(f[2, 2]) * half[g, 2]
     if low - delta >= top + 1e-12 or top <= floor_z + tol:
         return True
-    # the cells under its box (and a cell around it: every cell ``_highest_near`` reads for its samples)
-    ex = abs(f[0, 0]) * half[g, 0] + abs(f[0, 1]) * half[g, 1] + abs(f[0, 2]) * half[g, 2]
-    ey = abs(f[1, 0]) * half[g, 0] + abs(f[1, 1]) * half[g, 1] + abs(f[1, 2]) * half[g, 2]
-    ny, nx = z.shape
-    x0 = max(0, int(math.floor((cx - ex - ox) / cell + 0.5)) - 1)
-    x1 = min(nx - 1, int(math.floor((cx + ex - ox) / cell + 0.5)) + 1)
-    y0 = max(0, int(math.floor((cy - ey - oy) / cell + 0.5)) - 1)
-    y1 = min(ny - 1, int(math.floor((cy + ey - oy) / cell + 0.5)) + 1)
+    # the cells under its box: every sample is at least ``low`` high, every cell near it at most ``top``, so
+    # none can fail (by a margin over the round-off between this bound and a sample's own transform)
     top = floor_z
     for iy in range(y0, y1 + 1):
         for ix in range(x0, x1 + 1):
             top = max(top, z[iy, ix])
-    # every sample is at least ``low`` high, every cell near it at most ``top``: none can fail (by a margin
-    # over the round-off between this bound and a sample's own transform)
     return low - delta >= top - tol + 1e-9
 
 
