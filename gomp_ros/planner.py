@@ -779,6 +779,15 @@ def check_pending(ctx: PlannerContext, index: int, until: float) -> CandidateOut
     return later(until)
 
 
+def check_holding(ctx: PlannerContext, hm: HeightMap) -> None:
+    """The robot check of the arm standing still over ``hm`` with a held object: every kernel of the check
+    used once (``warm_up``, ``precompile``)."""
+    q = np.zeros((2, ctx.model.n_joints))
+    held = HeldObject(np.array([0.0, 0.0, -0.03]), np.eye(3), np.array([0.03, 0.03, 0.05]))
+    check_robot(Trajectory(q, np.zeros_like(q), ctx.cfg.t_step), ctx.geometry, ctx.model,
+                Scene(hm, ctx.cfg.boxes, held, np.zeros(hm.shape, dtype=bool)))
+
+
 def warm_up(ctx: PlannerContext) -> None:
     """Plan one made-up candidate (a grasp 10 cm above the place pose, over an empty table) so that a
     worker's first real request does not pay for first calls: the place pose's IK branches and their lift
@@ -792,11 +801,8 @@ def warm_up(ctx: PlannerContext) -> None:
     table = HeightMap(origin, 0.005, np.zeros((n, n)), np.ones((n, n), dtype=bool))
     try:
         plan_candidate(ctx, table, 0, grasp, place, time.monotonic() + 1.0)
-        # the check's kernels with a held object too (that plan holds none): else a worker's first request
-        # loads that one from numba's cache within its deadline
-        still = Trajectory(np.zeros((2, ctx.model.n_joints)), np.zeros((2, ctx.model.n_joints)), ctx.cfg.t_step)
-        held = HeldObject(np.array([0.0, 0.0, -0.03]), np.eye(3), np.full(3, 0.03))
-        check_robot(still, ctx.geometry, ctx.model, Scene(table, ctx.cfg.boxes, held, np.zeros((n, n), dtype=bool)))
+        # (that plan holds nothing: else a worker's first request loads the held object's kernel within its deadline)
+        check_holding(ctx, table)
     except Exception as exc:  # a warm-up must never keep a worker from starting
         log.debug("warm-up failed: %s", exc)
     for body in ctx.geometry.bodies:  # the check's surface samples, whether or not that plan reached the check

@@ -26,9 +26,7 @@ _CELL = {"camera.pose_in_base": [0.5, 0.0, 0.8, 1.0, 0.0, 0.0, 0.0],
 def compile_kernels() -> float:
     """Plan and check a made-up pick with no deadline (every kernel compiled or loaded); returns seconds."""
     from gomp_ros.heightmap import HeightMap, build_height_map
-    from gomp_ros.planner import PlannerContext, plan_candidate
-    from gomp_ros.results import Trajectory
-    from gomp_ros.robotcheck import HeldObject, Scene, check_robot
+    from gomp_ros.planner import PlannerContext, check_holding, plan_candidate
 
     t0 = time.perf_counter()
     # a flat depth image 0.8 m under a camera looking down: the height map's kernels
@@ -52,10 +50,7 @@ def compile_kernels() -> float:
     place[:3, :3] = np.diag([1.0, -1.0, -1.0])
     place[:3, 3] = (0.0, 0.5, 0.25)
     plan_candidate(ctx, table, 0, grasp, place, time.monotonic() + 600.0)
-    q = np.array([[0.0, -1.57, 1.57, -1.57, -1.57, 0.0]] * 2)  # the arm up, the TCP over the table
-    traj = Trajectory(q=q, v=np.zeros_like(q), t_step=cfg.t_step)
-    held = HeldObject(np.array([0.0, 0.0, -0.03]), np.eye(3), np.array([0.03, 0.03, 0.05]))
-    check_robot(traj, ctx.geometry, ctx.model, Scene(table, cfg.boxes, held, np.zeros((n, n), dtype=bool)))
+    check_holding(ctx, table)
     return time.perf_counter() - t0
 
 
