@@ -8,14 +8,13 @@ gradient near walls instead of a cliff (a plain max-pooled map sat 5-8 cm below 
 
 from __future__ import annotations
 
-import hashlib
-from collections import OrderedDict
+import functools
 from dataclasses import dataclass
 
 import numpy as np
 from scipy import ndimage
 
-from gomp_ros.kernels import back_project, carve, max_pool
+from gomp_ros.kernels import back_project, carve, max_pool, run_max
 from gomp_ros.results import InvalidInput
 
 CELL = 0.005  # m
@@ -87,13 +86,64 @@ class HeightMap:
             return self
         yy, xx = np.mgrid[-r: r + 1, -r: r + 1]
         disk = (yy**2 + xx**2) <= (radius / self.cell) ** 2 + 1e-9
-        z = ndimage.maximum_filter(self.z, footprint=disk, mode="nearest")
+        z = grey_dilation(self.z, disk, None, "nearest")
         return HeightMap(self.origin, self.cell, z, self.observed)
 
     def smoothed(self, radius: float) -> HeightMap:
         """Box mean over a (2r+1) cell square; below the input by at most the input's variation there."""
         z = box_mean(self.z, radius, self.cell)
         return self if z is self.z else HeightMap(self.origin, self.cell, z, self.observed)
+
+
+def grey_dilation(z: np.ndarray, footprint: np.ndarray, structure: np.ndarray | None, mode: str,
+                  cval: float = 0.0) -> np.ndarray:
+    """``ndimage.grey_dilation(z, footprint=footprint, structure=structure, mode=mode, cval=cval)`` (without a
+    structure: ``ndimage.maximum_filter``), the same numbers, in a compiled pass per row of the footprint and
+    value of the structure there (``kernels.run_max``): for a footprint of odd size whose rows are each one
+    run about its centre column, and whose structure in each row is no lower nearer that column (a disk, a
+    rounded square; 4-5x faster than scipy's filters, which visit every cell of the footprint at every cell).
+    Any other footprint or mode goes to scipy as it is."""
+    fp = np.asarray(footprint, dtype=bool)
+    values = None if structure is None else np.asarray(structure, dtype=float)
+    terms = _run_terms(fp.tobytes(), fp.shape, None if values is None else values.tobytes()) \
+        if mode in ("nearest", "constant") else None
+    if terms is None:
+        if structure is None:
+            return ndimage.maximum_filter(z, footprint=fp, mode=mode, cval=cval)
+        return ndimage.grey_dilation(z, footprint=fp, structure=structure, mode=mode, cval=cval)
+    r = max(fp.shape) // 2
+    pad = ((r, r), (r, r))
+    padded = np.pad(z.astype(float), pad, mode="edge") if mode == "nearest" else \
+        np.pad(z.astype(float), pad, mode="constant", constant_values=cval)
+    rows, widths, adds = terms
+    out = np.empty(z.shape)
+    run_max(padded, r, rows + (r - fp.shape[0] // 2), widths, adds, out)
+    return out
+
+
+@functools.lru_cache(maxsize=32)
+def _run_terms(footprint: bytes, shape: tuple[int, ...], structure: bytes | None
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """``kernels.run_max``'s terms for a footprint of ``shape`` (and structure), as bytes (the few the
+    planner uses are cached): per row, per value of the structure in it, the run of the cells whose value
+    is at least that (row, half width, value); None when a row's run is not centred or contiguous, or the
+    footprint's size is even or it is empty."""
+    fp = np.frombuffer(footprint, dtype=bool).reshape(shape)
+    if fp.ndim != 2 or fp.shape[0] % 2 == 0 or fp.shape[1] % 2 == 0 or not fp.any():
+        return None
+    cx = fp.shape[1] // 2
+    values = np.zeros(fp.shape) if structure is None else np.frombuffer(structure).reshape(shape)
+    rows, widths, adds = [], [], []
+    for k in range(fp.shape[0]):
+        for v in np.unique(values[k][fp[k]]):
+            cols = np.flatnonzero(fp[k] & (values[k] >= v)) - cx
+            w = int(cols.max())
+            if cols.min() != -w or len(cols) != 2 * w + 1:
+                return None
+            rows.append(k)
+            widths.append(w)
+            adds.append(float(v))
+    return np.array(rows, dtype=np.int64), np.array(widths, dtype=np.int64), np.array(adds)
 
 
 def box_mean(z: np.ndarray, radius: float, cell: float) -> np.ndarray:
@@ -222,33 +272,32 @@ def _fill_unobserved(z: np.ndarray, observed: np.ndarray, rounds: int = 200) -> 
 class MapCache:
     """The height maps of the last ``size`` depth images, by content (the image, its intrinsics and the
     camera's pose): a request against an image already mapped -- the node maps the latest image while it is
-    idle, an orchestrator may send several requests per frame -- does not build it again (a hash of the image,
-    ~1 ms at 640x480, instead of 10-16 ms). A map is never changed once built: the cached one is shared."""
+    idle, an orchestrator may send several requests per frame -- does not build it again (the image compared
+    with the kept copy of each, byte for byte: ~0.1 ms at 640x480, where a hash of it took 0.8 ms and building
+    the map 10-16 ms). A map is never changed once built: the cached one is shared."""
 
     def __init__(self, size: int = 2) -> None:
         self.size = size
         self.hits = 0
-        self._maps: OrderedDict[bytes, HeightMap] = OrderedDict()
+        self._maps: list[tuple[np.ndarray, bytes, HeightMap]] = []  # (image, intrinsics and pose, map), newest last
 
     @staticmethod
-    def key(depth: np.ndarray, k: np.ndarray, cam_pose: np.ndarray) -> bytes:
-        d = np.ascontiguousarray(depth)
-        h = hashlib.sha1(d)
-        h.update(repr((d.shape, d.dtype.str)).encode())
-        for a in (k, cam_pose):
-            h.update(np.ascontiguousarray(a, dtype=float).tobytes())
-        return h.digest()
+    def _bits(a: np.ndarray) -> np.ndarray:
+        """The array's bytes as unsigned integers of its item size (NaN payloads compare as they are)."""
+        a = np.ascontiguousarray(a)
+        return a.view(f"u{a.itemsize}") if a.itemsize in (1, 2, 4, 8) else a.view(np.uint8)
 
     def build(self, depth: np.ndarray, k: np.ndarray, cam_pose: np.ndarray) -> HeightMap:
         """``build_height_map(depth, k, cam_pose)``, or the map already built for the same inputs."""
-        key = self.key(depth, k, cam_pose)
-        hm = self._maps.get(key)
-        if hm is not None:
-            self._maps.move_to_end(key)
-            self.hits += 1
-            return hm
+        camera = b"".join(np.ascontiguousarray(a, dtype=float).tobytes() for a in (k, cam_pose))
+        bits = self._bits(depth)
+        for n, (image, cam, hm) in enumerate(self._maps):
+            if cam == camera and image.dtype == depth.dtype and image.shape == depth.shape \
+                    and np.array_equal(self._bits(image), bits):
+                self._maps.append(self._maps.pop(n))
+                self.hits += 1
+                return hm
         hm = build_height_map(depth, k, cam_pose)  # (InvalidInput: nothing is cached)
-        self._maps[key] = hm
-        while len(self._maps) > self.size:
-            self._maps.popitem(last=False)
+        self._maps.append((np.array(depth, copy=True), camera, hm))
+        del self._maps[: max(0, len(self._maps) - self.size)]
         return hm

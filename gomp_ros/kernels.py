@@ -788,3 +788,71 @@ def back_project(depth: np.ndarray, fx: float, fy: float, cx: float, cy: float, 
                     out[i, j] = rot[j, 0] * x + rot[j, 1] * y + rot[j, 2] * d + shift[j]
                 i += 1
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def run_max(padded: np.ndarray, r: int, rows: np.ndarray, widths: np.ndarray, adds: np.ndarray,
+            out: np.ndarray) -> None:
+    """A grey dilation whose footprint is one run about the centre column per row: out (ny, nx)[y, x] = the
+    largest, over terms t, of padded[y + rows[t], x + r + d] + adds[t] for |d| <= widths[t] (rows[t] in
+    0 .. 2r, widths[t] <= r). padded (ny + 2r, nx + 2r): the input extended by r cells on every side as the
+    filter's mode extends it. The runs' maxima of every width are built one cell wider at a time (two
+    comparisons a cell each), then each term is one pass: the same sums and maxima as a grey dilation's."""
+    py, px = padded.shape
+    ny, nx = out.shape
+    wmax = 0
+    for t in range(widths.shape[0]):
+        wmax = max(wmax, widths[t])
+    # level[w, y, x]: the largest of padded[y, x + r - w .. x + r + w]
+    level = np.empty((wmax + 1, py, nx))
+    prev = padded.copy()
+    cur = padded.copy()
+    for y in range(py):
+        for x in range(nx):
+            level[0, y, x] = padded[y, x + r]
+    for w in range(1, wmax + 1):
+        for y in range(py):
+            for c in range(w, px - w):
+                a = prev[y, c - 1]
+                b = prev[y, c + 1]
+                m = a if a > b else b
+                if w == 1:
+                    e = prev[y, c]
+                    m = m if m > e else e
+                cur[y, c] = m
+            for x in range(nx):
+                level[w, y, x] = cur[y, x + r]
+        prev, cur = cur, prev
+    for t in range(rows.shape[0]):
+        k, w, add = rows[t], widths[t], adds[t]
+        for y in range(ny):
+            for x in range(nx):
+                v = level[w, y + k, x] + add
+                if t == 0 or v > out[y, x]:
+                    out[y, x] = v
+
+
+@numba.njit(cache=True, nogil=True)
+def block_maxima(z: np.ndarray, block: int, out: np.ndarray) -> None:
+    """out (levels, by, bx): level 0 the maxima of z (ny, nx) over blocks of block x block cells (the last
+    blocks cut at the map's edge), level k the maxima of level k - 1 over the 3 x 3 blocks around each (cut at
+    the edge): those of level 0 over the (2k + 1) x (2k + 1) blocks around each."""
+    ny, nx = z.shape
+    levels, by, bx = out.shape
+    for i in range(by):
+        for j in range(bx):
+            m = -np.inf
+            for y in range(i * block, min(ny, (i + 1) * block)):
+                for x in range(j * block, min(nx, (j + 1) * block)):
+                    if z[y, x] > m:
+                        m = z[y, x]
+            out[0, i, j] = m
+    for k in range(1, levels):
+        for i in range(by):
+            for j in range(bx):
+                m = -np.inf
+                for a in range(max(0, i - 1), min(by, i + 2)):
+                    for b in range(max(0, j - 1), min(bx, j + 2)):
+                        if out[k - 1, a, b] > m:
+                            m = out[k - 1, a, b]
+                out[k, i, j] = m

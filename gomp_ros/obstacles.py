@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from gomp_ros.heightmap import FLOOR_Z, HeightMap, box_mean
-from gomp_ros.kernels import box_distances, required_heights
+from gomp_ros.heightmap import FLOOR_Z, HeightMap, box_mean, grey_dilation
+from gomp_ros.kernels import block_maxima, box_distances, required_heights
 
 DILATE_FAR = 0.02  # m, envelope radius away from the grasp
 DILATE_NEAR = 0.01  # m, envelope radius in the pick zone (fingers go between objects)
@@ -48,7 +48,7 @@ def sphere_field(z: np.ndarray, reach: float, cell: float) -> np.ndarray:
     d2 = gap[:, None] ** 2 + gap[None, :] ** 2
     footprint = d2 < reach * reach
     structure = np.where(footprint, np.sqrt(np.maximum(reach * reach - d2, 0.0)), 0.0)
-    out = ndimage.grey_dilation(z, footprint=footprint, structure=structure, mode="constant", cval=FLOOR_Z)
+    out = grey_dilation(z, footprint, structure, "constant", FLOOR_Z)
     return np.maximum(out, FLOOR_Z + reach)
 
 
@@ -56,13 +56,8 @@ def block_tops(z: np.ndarray, block: int = BLOCK, levels: int = TOP_LEVELS) -> n
     """(levels, ceil(ny / block), ceil(nx / block)): level 0 the maxima of z (ny, nx) over blocks of
     block x block cells, level k the maxima of level 0 over the (2k + 1) x (2k + 1) blocks around each."""
     ny, nx = z.shape
-    by, bx = -(-ny // block), -(-nx // block)
-    padded = np.full((by * block, bx * block), -np.inf)
-    padded[:ny, :nx] = z
-    tops = np.empty((levels, by, bx))
-    tops[0] = padded.reshape(by, block, bx, block).max(axis=(1, 3))
-    for k in range(1, levels):
-        tops[k] = ndimage.maximum_filter(tops[0], size=2 * k + 1, mode="nearest")
+    tops = np.empty((levels, -(-ny // block), -(-nx // block)))
+    block_maxima(np.ascontiguousarray(z, dtype=float), block, tops)
     return tops
 
 

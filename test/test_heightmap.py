@@ -13,7 +13,7 @@ import pytest
 from scipy import ndimage
 
 from gomp_ros.geometry import rot_x, rot_y
-from gomp_ros.heightmap import FLOOR_Z, HeightMap, MapCache, build_height_map
+from gomp_ros.heightmap import FLOOR_Z, HeightMap, MapCache, build_height_map, grey_dilation
 from gomp_ros.results import InvalidInput
 
 BOX_LO = np.array([0.45, -0.05, 0.0])
@@ -341,6 +341,22 @@ def test_the_map_cache_builds_an_image_once_and_tells_images_apart(
     assert maps.build(depth, k, pose) is not first
 
 
+def test_the_map_cache_takes_pixels_without_a_return_as_part_of_the_image(
+        straight: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
+    depth, k, pose = straight
+    holes = depth.copy()
+    holes[::7, ::5] = np.nan  # no return there
+    maps = MapCache()
+    first = maps.build(holes, k, pose)
+    assert maps.build(holes.copy(), k, pose) is first and maps.hits == 1
+    # the same holes elsewhere are another image; the image changed in place after it was mapped is too
+    moved = depth.copy()
+    moved[1::7, ::5] = np.nan
+    assert maps.build(moved, k, pose) is not first
+    holes[0, 0] = 0.5
+    assert maps.build(holes, k, pose) is not first and maps.hits == 1
+
+
 def test_the_map_cache_keeps_no_invalid_image(straight: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
     depth, k, pose = straight
     maps = MapCache()
@@ -349,3 +365,38 @@ def test_the_map_cache_keeps_no_invalid_image(straight: tuple[np.ndarray, np.nda
         with pytest.raises(InvalidInput):
             maps.build(bad, k, pose)
     assert maps.hits == 0
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_grey_dilation_gives_scipys_numbers_for_disks_and_rounded_squares(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    for _ in range(25):
+        ny, nx = (int(n) for n in rng.integers(1, 40, 2))
+        z = rng.normal(0.05, 0.05, (ny, nx)) * (rng.random((ny, nx)) < 0.7)
+        r = float(rng.uniform(0.0, 6.0))
+        half = int(np.ceil(r))
+        yy, xx = np.mgrid[-half: half + 1, -half: half + 1]
+        disk = yy**2 + xx**2 <= r * r + 1e-9
+        for mode, cval in (("nearest", 0.0), ("constant", -0.2)):
+            assert np.array_equal(grey_dilation(z, disk, None, mode, cval),
+                                  ndimage.maximum_filter(z, footprint=disk, mode=mode, cval=cval))
+        # a structure falling with the distance to the centre square (as the robot's sphere field has)
+        gap = np.maximum(np.abs(np.arange(-half, half + 1)) - 1, 0) * 0.005
+        d2 = gap[:, None] ** 2 + gap[None, :] ** 2
+        reach = 0.005 * max(r, 0.5)
+        fp = d2 < reach**2
+        structure = np.where(fp, np.sqrt(np.maximum(reach**2 - d2, 0.0)), 0.0)
+        want = ndimage.grey_dilation(z, footprint=fp, structure=structure, mode="constant", cval=FLOOR_Z)
+        assert np.array_equal(grey_dilation(z, fp, structure, "constant", FLOOR_Z), want)
+
+
+def test_grey_dilation_leaves_other_footprints_to_scipy() -> None:
+    z = np.random.default_rng(9).normal(size=(12, 15))
+    ring = np.ones((3, 3), dtype=bool)
+    ring[1, 1] = False  # not one run about the centre
+    for fp in (ring, np.eye(3, dtype=bool), np.ones((2, 3), dtype=bool)):
+        want = ndimage.maximum_filter(z, footprint=fp, mode="nearest")
+        assert np.array_equal(grey_dilation(z, fp, None, "nearest"), want)
+    square = np.ones((3, 3), dtype=bool)
+    want = ndimage.maximum_filter(z, footprint=square, mode="reflect")
+    assert np.array_equal(grey_dilation(z, square, None, "reflect"), want)
