@@ -40,6 +40,7 @@ SCREEN_STEPS = 2.0
 ARM_REACH = 0.05  # m: a ball of the arm this far clear of the obstacles has no row in a horizon's first QP
 ARM_SCREEN = 0.01  # m, SCREEN for the robot's balls (dozens a waypoint, most never near binding)
 STILL = 1e-4  # m/rad: a row whose coefficients are all smaller cannot be moved by the joints
+IMPLIED_MARGIN = 1e-6  # m: a row that holds by this much at every point of its QP's bounds is left out
 FIRST_REACH = 0.5  # m: a collision point this far above what it must clear has no row in the first QP
 MAX_ITERATIONS = 15
 PROJECT_ACCEPT = 5e-3  # rad, an end point projected by at most this counts as on its set
@@ -451,15 +452,6 @@ class HorizonQP:
         movable = np.abs(coef).max(axis=1) > STILL
         keep = keep & (movable | (lower > 0.0))
         self._last_pos = pos
-        ineq = self._rows(keep)
-        data = np.concatenate([ineq_data, coef[keep].ravel()])
-        # a row the joints can move asks for ROW_MARGIN more than the requirement: a step's linearization
-        # error over the top of a wall or a neighbour (a few mm where the requirement steps up) then leaves
-        # the next iterate within the check's tolerance instead of just below it, and a QP is saved (on the
-        # scene suite: a fifth fewer SQP iterations, motions no slower)
-        need = lower[keep] + np.where(movable[keep], ROW_MARGIN, 0.0)
-        lo = np.concatenate([g_l, need + np.einsum("mj,mj->m", coef[keep], q_k[st.obs_wp[keep]])])
-        hi = np.concatenate([g_u, np.full(int(keep.sum()), INF)])
         x_l = st.x_l.copy()
         x_u = st.x_u.copy()
         # the pose-set rows are the most nonlinear: the end waypoints get a tighter region
@@ -468,6 +460,22 @@ class HorizonQP:
         xl_q, xu_q = x_l.reshape(h + 1, 2 * n)[:, :n], x_u.reshape(h + 1, 2 * n)[:, :n]  # views
         np.maximum(xl_q, q_k - radius, out=xl_q)
         np.minimum(xu_q, q_k + radius, out=xu_q)
+        rows = np.flatnonzero(keep)
+        wp, c = st.obs_wp[rows], coef[rows]
+        # a row the joints can move asks for ROW_MARGIN more than the requirement: a step's linearization
+        # error over the top of a wall or a neighbour (a few mm where the requirement steps up) then leaves
+        # the next iterate within the check's tolerance instead of just below it, and a QP is saved (on the
+        # scene suite: a fifth fewer SQP iterations, motions no slower)
+        need = lower[rows] + np.where(movable[rows], ROW_MARGIN, 0.0) + np.einsum("mj,mj->m", c, q_k[wp])
+        # a row that holds wherever this QP's bounds (the trust region, the joint limits) let its waypoint go
+        # cannot bind: it is left out of this QP, which has the same solution without it (the next QP looks at
+        # it again; on the suite's QPs a quarter of the obstacle rows, 8 % of the solver's time)
+        binds = np.minimum(c * xl_q[wp], c * xu_q[wp]).sum(axis=1) < need + IMPLIED_MARGIN
+        keep[rows[~binds]] = False
+        ineq = self._rows(keep)
+        data = np.concatenate([ineq_data, c[binds].ravel()])
+        lo = np.concatenate([g_l, need[binds]])
+        hi = np.concatenate([g_u, np.full(int(binds.sum()), INF)])
         return QPData(st.p, self.c, st.eq, eq_data, b, ineq, data, lo, hi, x_l, x_u, p_upper=True)
 
     def solve(self, q_k: np.ndarray, v_k: np.ndarray, trust: float, lin: Linearization | None = None):

@@ -260,7 +260,64 @@ def test_an_obstacle_row_once_in_a_horizons_qp_stays_in_it(ctx: PlannerContext) 
     q2[1:-1] += 1e-4  # a tiny step: no row is within twice what the points moved
     hqp.qp(q2, 0.4)
     assert np.all(hqp.screened[in_first])
-    assert hqp._ineq.shape[0] - hqp.st.n_fixed == int(hqp.screened.sum())
+    # (in the QP: those of them that could bind within its bounds, ``test_a_qp_leaves_out_...``)
+    assert 0 < hqp._ineq.shape[0] - hqp.st.n_fixed <= int(hqp.screened.sum())
+
+
+def bumped_problem(ctx: PlannerContext, rise: float) -> tuple[MotionProblem, np.ndarray]:
+    """``free_problem`` over a floor with a block under the middle of the straight path whose requirement is
+    ``rise`` m above the gripper's lowest point there, and that path (a QP from it must lift the gripper)."""
+    free = free_problem(ctx, SQP_DT, floor=-0.2)
+    h = math.ceil(1.5 * bound(ctx) / SQP_DT)
+    q, _ = smooth_path([Q_START, Q_GOAL], h, SQP_DT)
+    mid = ctx.model.point_positions(q[h // 2][None], ctx.gripper_points)[0]
+    n = 121
+    hm = HeightMap(np.array([-1.2, -1.2]), 0.02, np.full((n, n), -0.2), np.ones((n, n), dtype=bool))
+    xs = hm.origin[0] + np.arange(n) * hm.cell
+    near = np.hypot(xs[None, :] - mid[:, 0].mean(), xs[:, None] - mid[:, 1].mean()) < 0.15
+    z = np.where(near, mid[:, 2].min() + rise - ctx.cfg.clearance, -0.2)
+    hm = HeightMap(hm.origin, hm.cell, z, hm.observed)
+    t0 = ctx.model.fk(Q_START)
+    obstacles = build_obstacles(hm, np.zeros((n, n), dtype=bool), t0, np.full(len(ctx.gripper_points), -1.0),
+                                np.zeros((0, 6)), ctx.cfg.clearance, pick_radius=ctx.cfg.gripper_half_width + 0.03)
+    return dataclasses.replace(free, obstacles=obstacles), q
+
+
+@pytest.mark.parametrize(("rise", "trust"), [(-0.3, 0.1), (-0.05, 0.05), (0.03, 0.4), (0.03, 0.2), (0.08, 0.4)])
+def test_a_qp_leaves_out_only_rows_that_hold_wherever_its_bounds_let_the_arm_go(
+        ctx: PlannerContext, rise: float, trust: float, monkeypatch: pytest.MonkeyPatch) -> None:
+    # the same QP with every screened row and without the ones that hold at every point of its trust region
+    # and joint limits: no more rows, the same solution, and that solution keeps every row left out (over a
+    # block the path runs through, rows bind: the QP lifts the gripper over it)
+    from gomp_ros import sqp
+    from gomp_ros.qp import PIQPSolver
+
+    problem, q = bumped_problem(ctx, rise)
+    h = len(q) - 1
+    lin = linearize(problem, q)
+    solved, margins = {}, (sqp.IMPLIED_MARGIN, math.inf)  # (an infinite margin keeps every screened row)
+    for margin in margins:
+        monkeypatch.setattr(sqp, "IMPLIED_MARGIN", margin)
+        data = HorizonQP(problem, h).qp(q, trust, lin)
+        solver = PIQPSolver()
+        solver.setup(data)
+        sol = solver.solve()
+        assert sol.solved
+        solved[margin] = data, sol.x
+    (few, x_few), (every, x_every) = (solved[m] for m in margins)
+    n_fixed = HorizonQP(problem, h).st.n_fixed
+    assert few.ineq.shape[0] <= every.ineq.shape[0]
+    if rise < 0:
+        assert few.ineq.shape[0] < every.ineq.shape[0]  # (rows far from binding within the trust region)
+    np.testing.assert_allclose(x_few, x_every, atol=1e-4)
+    rows = every.ineq.csc(every.ineq_data).tocsr()[n_fixed:]
+    assert (rows @ x_few >= every.g_l[n_fixed:] - 1e-5).all()
+    # the rows left out are exactly those whose least value over the QP's bounds meets them
+    lo, hi = np.maximum(every.x_l, -1e9), np.minimum(every.x_u, 1e9)
+    least = rows.maximum(0) @ lo + rows.minimum(0) @ hi
+    assert few.ineq.shape[0] - n_fixed == int((least < every.g_l[n_fixed:] + 1e-6).sum())
+    if rise > 0:
+        assert (rows @ x_every - every.g_l[n_fixed:] < 1e-4).any()  # some row binds at the solution
 
 
 def test_the_multistage_kkt_backend_solves_a_horizons_qp_as_the_general_one(ctx: PlannerContext) -> None:
