@@ -321,7 +321,7 @@ def _warm_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_
         return None
     if not (lo < h_lb < h) or search.out.timed_out:
         return r, max(lo, h - 2), False, r
-    if h_lb * dt > beat + 1e-9:
+    if h_lb * dt > beat + 1e-9 and (lo + 1) * dt > beat + 1e-9:
         return r, max(lo, h - 2), True, r
     r2 = search.retimed(coarse, r, h_lb, max_iterations=max(2, math.ceil(BOUND_TRY * r.iterations)))
     if r2.feasible:
