@@ -856,3 +856,67 @@ def block_maxima(z: np.ndarray, block: int, out: np.ndarray) -> None:
                         if out[k - 1, a, b] > m:
                             m = out[k - 1, a, b]
                 out[k, i, j] = m
+
+
+@numba.njit(inline="always")
+def _row_key(c0: int, c1: int, c2: int, m0: int, m1: int, m2: int, s1: int, s2: int) -> int:
+    return ((c0 - m0) * s1 + (c1 - m1)) * s2 + (c2 - m2)
+
+
+@numba.njit(cache=True, nogil=True)
+def group_samples(pts: np.ndarray, size: float, outer: int) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                                      np.ndarray, np.ndarray, np.ndarray]:
+    """Samples pts (N, 3) in groups of the cubes of ``size`` m they fall in (floor(p / size)), those in outer
+    groups of ``outer`` cubes a side: the samples ordered by outer group, then group, then as given, and per
+    group g samples start[g]:start[g + 1] with their bounds lo[g], hi[g] (3,), per outer group o groups
+    outer_start[o]:outer_start[o + 1]. Returns (order, start, lo, hi, outer_start, outer_bounds (O, 6): lo, hi)."""
+    n = pts.shape[0]
+    cells = np.empty((n, 3), dtype=np.int64)
+    outs = np.empty((n, 3), dtype=np.int64)
+    for i in range(n):
+        for a in range(3):
+            c = int(math.floor(pts[i, a] / size))
+            cells[i, a] = c
+            outs[i, a] = c // outer
+    key = np.empty(n, dtype=np.int64)
+    okey = np.empty(n, dtype=np.int64)
+    for arr, out in ((cells, key), (outs, okey)):
+        m0, m1, m2 = arr[:, 0].min(), arr[:, 1].min(), arr[:, 2].min()
+        s1, s2 = arr[:, 1].max() - m1 + 1, arr[:, 2].max() - m2 + 1
+        for i in range(n):
+            out[i] = _row_key(arr[i, 0], arr[i, 1], arr[i, 2], m0, m1, m2, s1, s2)
+    span = key.max() + 1
+    order = np.argsort(okey * span + key, kind="mergesort")
+    starts = [0]
+    for i in range(1, n):
+        if key[order[i]] != key[order[i - 1]]:
+            starts.append(i)
+    starts.append(n)
+    start = np.array(starts, dtype=np.int64)
+    g = start.shape[0] - 1
+    lo = np.empty((g, 3))
+    hi = np.empty((g, 3))
+    ostarts = [0]
+    for k in range(g):
+        for a in range(3):
+            lo[k, a] = pts[order[start[k]], a]
+            hi[k, a] = pts[order[start[k]], a]
+        for i in range(start[k] + 1, start[k + 1]):
+            for a in range(3):
+                lo[k, a] = min(lo[k, a], pts[order[i], a])
+                hi[k, a] = max(hi[k, a], pts[order[i], a])
+        if k > 0 and okey[order[start[k]]] != okey[order[start[k - 1]]]:
+            ostarts.append(k)
+    ostarts.append(g)
+    outer_start = np.array(ostarts, dtype=np.int64)
+    o = outer_start.shape[0] - 1
+    bounds = np.empty((o, 6))
+    for k in range(o):
+        for a in range(3):
+            bounds[k, a] = lo[outer_start[k], a]
+            bounds[k, 3 + a] = hi[outer_start[k], a]
+        for j in range(outer_start[k] + 1, outer_start[k + 1]):
+            for a in range(3):
+                bounds[k, a] = min(bounds[k, a], lo[j, a])
+                bounds[k, 3 + a] = max(bounds[k, 3 + a], hi[j, a])
+    return order, start, lo, hi, outer_start, bounds

@@ -39,7 +39,6 @@ from gomp_ros.collision import (
     coal_mesh,
     collision_meshes,
     gripper_triangles,
-    row_keys,
 )
 from gomp_ros.geometry import FloatArray
 from gomp_ros.heightmap import FLOOR_Z, HeightMap
@@ -134,20 +133,13 @@ class Groups(NamedTuple):
 
 def _grouped(pts: FloatArray) -> Groups:
     """Samples (N, 3) in groups of the GROUP cubes they fall in, and those in outer groups of the cubes OUTER
-    groups a side."""
-    cells = np.floor(pts / GROUP).astype(np.int64)
-    outer_key, key = row_keys(np.floor_divide(cells, OUTER)), row_keys(cells)
-    order = np.lexsort((key, outer_key))
-    pts, outer_key, key = pts[order], outer_key[order], key[order]
-    start = np.append(np.flatnonzero(np.r_[True, key[1:] != key[:-1]]), len(pts))
-    lo = np.minimum.reduceat(pts, start[:-1], axis=0)
-    hi = np.maximum.reduceat(pts, start[:-1], axis=0)
-    of_group = outer_key[start[:-1]]
-    outer_start = np.append(np.flatnonzero(np.r_[True, of_group[1:] != of_group[:-1]]), len(lo))
-    olo = np.minimum.reduceat(lo, outer_start[:-1], axis=0)
-    ohi = np.maximum.reduceat(hi, outer_start[:-1], axis=0)
-    return Groups((lo + hi) / 2, (hi - lo) / 2, start.astype(np.int64), np.ascontiguousarray(pts),
-                  np.ascontiguousarray(np.hstack([(olo + ohi) / 2, (ohi - olo) / 2])), outer_start.astype(np.int64))
+    groups a side (``kernels.group_samples``)."""
+    from gomp_ros.kernels import group_samples
+
+    order, start, lo, hi, outer_start, bounds = group_samples(np.ascontiguousarray(pts, dtype=float), GROUP, OUTER)
+    olo, ohi = bounds[:, :3], bounds[:, 3:]
+    return Groups((lo + hi) / 2, (hi - lo) / 2, start, np.ascontiguousarray(pts[order]),
+                  np.ascontiguousarray(np.hstack([(olo + ohi) / 2, (ohi - olo) / 2])), outer_start)
 
 
 class RobotGeometry:
@@ -220,39 +212,57 @@ def check_robot(traj: Trajectory, geom: RobotGeometry, model: RobotModel, scene:
     # the broad phase: the blocks' maxima (an outer group's: those under it; a group's: the highest block within
     # REACH_BLOCKS of the block of its centre)
     tops = block_tops(hm.z, levels=REACH_BLOCKS + 1)
-    failures: list[str] = []
-    lowest = math.inf
-    pairs = samples = 0
     boxes = np.asarray(scene.boxes, dtype=float).reshape(-1, 6)
-    for body in bodies:
+    # each body's bounding sphere at every sample
+    centres = [np.einsum("sij,j->si", poses[b.frame][:, :3, :3], b.centre) + poses[b.frame][:, :3, 3] for b in bodies]
+    # the table: a body's lowest corner, at the samples where its sphere goes lower than the lowest corner found
+    # so far (the bodies whose spheres go lowest first: the others then rarely need a corner; the same lowest
+    # point and deepest sample as every corner at every sample give)
+    below: dict[int, tuple[float, int]] = {}
+    lowest = math.inf
+    for k in sorted(range(len(bodies)), key=lambda i: float((centres[i][:, 2] - bodies[i].radius).min())):
+        body, world = bodies[k], poses[bodies[k].frame]
+        near = np.flatnonzero(centres[k][:, 2] - body.radius < max(lowest, FLOOR_Z))
+        if len(near) == 0:
+            continue
+        z = world[near, 2, :3] @ body.hull.T + world[near, 2, 3:4]  # (a matrix product: 3x einsum's speed here)
+        low_each = z.min(axis=1)
+        s = int(np.argmin(low_each))
+        lowest = min(lowest, float(low_each[s]))
+        if low_each[s] < FLOOR_Z:
+            below[k] = float(low_each[s]), int(near[s])
+    failures: list[str] = []
+    pairs = samples = 0
+    for k, body in enumerate(bodies):
         world = poses[body.frame]
-        pose = world @ body.placement
-        # the table: the lowest corner
-        z = world[:, 2, :3] @ body.hull.T + world[:, 2, 3:4]  # (a matrix product: 3x einsum's speed here)
-        low = float(z.min())
-        lowest = min(lowest, low)
-        if low < FLOOR_Z:
-            s = int(np.argmin(z.min(axis=1)))
+        if k in below:
+            low, s = below[k]
             failures.append(f"the {body.name} goes {1000 * (FLOOR_Z - low):.1f} mm below the table at "
                             f"t={times[s]:.3f} s")
-        # the static boxes
-        centre = np.einsum("sij,j->si", world[:, :3, :3], body.centre) + world[:, :3, 3]
-        # (the samples at which its bounding sphere meets each box, for every box at once: (S, K))
-        gap = np.maximum(np.abs(centre[:, None, :] - boxes[None, :, :3]) - boxes[None, :, 3:] / 2, 0.0)
-        meets = (gap * gap).sum(axis=2) < body.radius ** 2
-        for k in np.nonzero(meets.any(axis=0))[0]:
-            box = boxes[k]
-            near = np.nonzero(meets[:, k])[0]
+        # the static boxes: the samples at which its bounding sphere meets each box (only for the boxes that the
+        # box around all its spheres meets), each exactly
+        centre = centres[k]
+        lo, hi = centre.min(axis=0) - body.radius, centre.max(axis=0) + body.radius
+        swept = np.all((lo < boxes[:, :3] + boxes[:, 3:] / 2) & (hi > boxes[:, :3] - boxes[:, 3:] / 2), axis=1)
+        pose = None
+        for kb in np.flatnonzero(swept):
+            box = boxes[kb]
+            gap = np.maximum(np.abs(centre - box[:3]) - box[3:] / 2, 0.0)
+            near = np.flatnonzero((gap * gap).sum(axis=1) < body.radius ** 2)
+            if len(near) == 0:
+                continue
+            if pose is None:
+                pose = world @ body.placement
             hit = _first_box_hit(body, pose, near, box)
             pairs += len(near)
             if hit is not None:
-                failures.append(f"the {body.name} hits static box {k} (centre {_xyz(box[:3])}) at "
+                failures.append(f"the {body.name} hits static box {kb} (centre {_xyz(box[:3])}) at "
                                 f"t={times[hit]:.3f} s")
         # the height map
         if body.name == HELD:
-            found, n = _held_hit(body, world, hm, scene.cleared, tops)
+            found, n = _held_hit(body, world, centre, hm, scene.cleared, tops)
         else:
-            found, n = _height_hit(body, world, hm, tops)
+            found, n = _height_hit(body, world, centre, hm, tops)
         samples += n
         if found is not None:
             s, depth = found
@@ -279,8 +289,8 @@ def _first_box_hit(body: _Body, pose: FloatArray, near: np.ndarray, box: FloatAr
     return None
 
 
-def _held_hit(body: _Body, world: FloatArray, hm: HeightMap, cleared: np.ndarray | None, tops: FloatArray
-              ) -> tuple[tuple[int, float] | None, int]:
+def _held_hit(body: _Body, world: FloatArray, centre: FloatArray, hm: HeightMap, cleared: np.ndarray | None,
+              tops: FloatArray) -> tuple[tuple[int, float] | None, int]:
     """``_height_hit`` for the held object (``kernels.held_hits``): over its own cells (``cleared``) and what
     it stands on it may stay where it starts; samples that start inside the map are not its surface."""
     from gomp_ros.kernels import held_hits
@@ -295,7 +305,6 @@ def _held_hit(body: _Body, world: FloatArray, hm: HeightMap, cleared: np.ndarray
     own = np.zeros(hm.shape, dtype=np.bool_) if cleared is None else np.ascontiguousarray(cleared, dtype=np.bool_)
     # the start decides which samples count; then only the steps at which it may reach the map's highest cell
     high = max(FLOOR_Z, float(hm.z.max()))
-    centre = np.einsum("sij,j->si", world[:, :3, :3], body.centre) + world[:, :3, 3]
     steps = np.nonzero((centre[:, 2] - body.radius - SAMPLE_DELTA < high + 1e-12) | (np.arange(len(world)) == 0))[0]
     s, depth, tested = held_hits(np.ascontiguousarray(world), steps, centres, half, start, pts, outer, outer_start,
                                  np.ascontiguousarray(hm.z), float(hm.origin[0]), float(hm.origin[1]), float(hm.cell),
@@ -303,9 +312,10 @@ def _held_hit(body: _Body, world: FloatArray, hm: HeightMap, cleared: np.ndarray
     return ((int(s), float(depth)) if s >= 0 else None), int(tested)
 
 
-def _height_hit(body: _Body, world: FloatArray, hm: HeightMap, tops: FloatArray
+def _height_hit(body: _Body, world: FloatArray, body_c: FloatArray, hm: HeightMap, tops: FloatArray
                 ) -> tuple[tuple[int, float] | None, int]:
-    """The first sample time at which a surface sample of the body (frame poses world (S, 4, 4)) is inside
+    """The first sample time at which a surface sample of the body (frame poses world (S, 4, 4), its bounding
+    sphere's centre body_c (S, 3)) is inside
     the height map (with SAMPLE_DELTA and HEIGHT_TOL), and how deep; and how many samples were tested
     (``kernels.surface_hits``). tops: ``obstacles.block_tops`` of the map (the blocks' maxima grown by 0 ..
     REACH_BLOCKS blocks)."""
@@ -315,7 +325,6 @@ def _height_hit(body: _Body, world: FloatArray, hm: HeightMap, tops: FloatArray
     centres, half, start, pts, outer, outer_start = body.groups()
     high = max(FLOOR_Z, float(hm.z.max()))
     # broad phase: the body's sphere above the map's highest cell, then a group's above the blocks near it
-    body_c = np.einsum("sij,j->si", world[:, :3, :3], body.centre) + world[:, :3, 3]
     # ... and within reach of the map's cells (off the map there is only the table: the lowest corner's test)
     lo = hm.origin - hm.cell
     hi = hm.origin + np.array(hm.shape[::-1]) * hm.cell
