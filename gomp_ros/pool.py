@@ -63,6 +63,10 @@ class Task:
     warm_below: int = 0  # the candidates below this index warm-start it (sent to the worker before it)
     again: bool = False  # planned again after the answer failed its check: ``beat`` replaces what the worker knew
     round: int = 0  # the request's answers that had failed their check when it was sent
+    # the request's only candidate: its motion, the answer if it has one, checked with the robot's geometry
+    # right after it is planned, by this (monotonic s), as the parent would ask for once it is planned (the same
+    # check, without a message each way)
+    check_until: float | None = None
 
 
 def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
@@ -148,6 +152,8 @@ def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
             warm = [library[i] for i in sorted(library) if i < task.warm_below]
             out = plan_candidate(ctx, maps[task.request], task.index, task.grasp, task.place, deadline, beat,
                                  robot_check=False, warm=warm, beat_index=beat_index)
+            if out.ok and task.check_until is not None:
+                out = check_pending(ctx, task.index, task.check_until)
             if out.ok:
                 fastest[task.request] = min((out.duration, out.index), fastest.get(task.request, NONE_YET))
         except Exception as exc:  # a bug must cost one candidate, not the request
@@ -288,6 +294,7 @@ class PlannerPool:
         failures, round_of, again = 0, {}, set()
         pending = [i for i, g in enumerate(grasps) if g is not None and i not in out]
         pending.reverse()
+        alone = len(pending) == 1  # (its worker checks its motion as it plans it: ``Task.check_until``)
         # the plans end early enough for the answer's check to fit in the budget
         plan_deadline = deadline - min(CHECK_RESERVE, 0.25 * max(0.0, deadline - time.monotonic()))
 
@@ -309,7 +316,8 @@ class PlannerPool:
                 break
             # branch and bound: every task carries the fastest motion planned so far (see plan_candidate)
             beat = min(((c.duration, c.index) for c in out.values() if c.ok), default=NONE_YET)
-            self._assign(req, hmap, pending, grasps, place, plan_deadline, beat, out, planned, again, failures)
+            self._assign(req, hmap, pending, grasps, place, plan_deadline, beat, out, planned, again, failures,
+                         deadline if alone else None)
             if unchecked is not None and not pending and unchecked not in owner[unchecked].checks:
                 if owner[unchecked].send(("check", (req, unchecked, deadline))):
                     owner[unchecked].checks.append(unchecked)
@@ -393,7 +401,8 @@ class PlannerPool:
 
     def _assign(self, req: int, hmap: HeightMap, pending: list[int], grasps: Sequence[np.ndarray | None],
                 place: np.ndarray, deadline: float, beat: tuple[float, int], out: dict[int, CandidateOutcome],
-                planned: dict[int, Trajectory], again: set[int], failures: int) -> None:
+                planned: dict[int, Trajectory], again: set[int], failures: int, check_until: float | None = None
+                ) -> None:
         # first every free worker one candidate, then (while more are left than workers) one queued each;
         # none after the deadline, none before the waves before its own are decided
         if time.monotonic() >= deadline:
@@ -407,11 +416,12 @@ class PlannerPool:
                     return
                 if len(w.held) < depth and w.proc.is_alive():
                     self._send_task(w, req, hmap, pending, grasps, place, deadline, beat, below, planned, again,
-                                    failures)
+                                    failures, check_until)
 
     def _send_task(self, w: _Worker, req: int, hmap: HeightMap, pending: list[int],
                    grasps: Sequence[np.ndarray | None], place: np.ndarray, deadline: float, beat: tuple[float, int],
-                   below: int, planned: dict[int, Trajectory], again: set[int], failures: int) -> None:
+                   below: int, planned: dict[int, Trajectory], again: set[int], failures: int,
+                   check_until: float | None = None) -> None:
         """Send worker ``w`` the next pending candidate (the request's map first, once -- just a mark when it
         is the map the worker has already -- and the motions of the candidates below ``below`` it lacks)."""
         if w.map_request != req:
@@ -428,7 +438,7 @@ class PlannerPool:
         # share (counted from when its worker starts it) with the best trajectory it has
         share = (deadline - time.monotonic()) * self.size / max(1, len(pending))
         task = Task(req, pending[-1], grasps[pending[-1]], place, deadline, max(share, MIN_SHARE), beat, below,
-                    again=pending[-1] in again, round=failures)
+                    again=pending[-1] in again, round=failures, check_until=check_until)
         if w.send(("task", task)):
             pending.pop()
             w.held.append(task)

@@ -327,6 +327,20 @@ def test_the_answers_check_fits_a_short_budget(pool: PlannerPool, scene: Scene) 
     assert out[0].ok and out[0].check.robot_checked, out[0].message
 
 
+def test_a_request_of_one_candidate_gets_the_outcome_of_its_plan_and_deferred_check(pool: PlannerPool,
+                                                                                    scene: Scene) -> None:
+    # its worker checks the motion right after planning it (no message each way): the same outcome as planning
+    # it without the robot's geometry and then checking it, as a request of several checks its answer
+    ctx = PlannerContext.create(scene.cfg)
+    for g in scene.grasps[:2]:
+        got = pool.plan(scene.raw, [g], scene.place, deadline())[0]
+        plan_candidate(ctx, scene.raw, 0, g, scene.place, time.monotonic() + BUDGET, robot_check=False)
+        ref = check_pending(ctx, 0, time.monotonic() + BUDGET)
+        assert got.ok and got.check.robot_checked and got.stats["robot_check_time"] > 0, got.message
+        assert (got.status, got.duration, got.message) == (ref.status, ref.duration, ref.message)
+        np.testing.assert_allclose(got.trajectory.q, ref.trajectory.q, atol=1e-9)
+
+
 def test_a_deferred_check_gives_the_same_outcome(scene: Scene, in_process: list[CandidateOutcome]) -> None:
     ctx = PlannerContext.create(scene.cfg)
     later: list[CandidateOutcome] = []
