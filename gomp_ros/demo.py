@@ -67,7 +67,8 @@ def _plots(result, out: Path) -> list[Path]:
     q = np.array([p.positions for p in result.trajectory.points])
     tcp = ctx.model.point_positions(q, [("tcp", (0.0, 0.0, 0.0))])[:, 0] if len(q) else None
     if k >= 0:
-        replan = plan_candidate(ctx, hmap, k, grasps[k], pose_to_matrix(cfg.place_pose), time.monotonic() + 30)
+        replan = plan_candidate(ctx, hmap, k, grasps[k], pose_to_matrix(cfg.place_pose), time.monotonic() + 30,
+                                keep_history=True)
         if replan.history:
             paths.append(plot_horizons(replan.history, cfg.v_max, cfg.a_max, out / "trajectory.png",
                                        f"candidate {k}: feasible horizons of the search, shortest last"))

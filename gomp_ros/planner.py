@@ -597,7 +597,8 @@ def _guess(problem: MotionProblem, q_start: np.ndarray, q_goal: np.ndarray, q_li
 
 def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.ndarray, place: np.ndarray,
                    deadline: float, beat: float = math.inf, robot_check: bool = True,
-                   warm: Sequence[Trajectory] = (), beat_index: int | None = None) -> CandidateOutcome:
+                   warm: Sequence[Trajectory] = (), beat_index: int | None = None,
+                   keep_history: bool = False) -> CandidateOutcome:
     """Plan candidate ``index`` whose TCP pose at the pick is ``grasp`` (4, 4) to ``place`` (4, 4).
 
     deadline: time.monotonic() by which to return (the best trajectory found by then is kept).
@@ -611,6 +612,8 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     robot_check: check a motion no slower than ``beat`` with the robot's own geometry (``robotcheck``) here;
     when False, the outcome is not robot-checked and its check waits in ``pending_checks`` (a request's pool
     checks only the motions that can be its answer, after planning).
+    keep_history: the outcome's ``history`` holds every feasible motion of the search (for plots; otherwise
+    empty: each is converted to the controller's grid for it).
     """
     t0 = time.perf_counter()
     cfg, model = ctx.cfg, ctx.model
@@ -722,7 +725,7 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
             **ends[id(search.best)],
             horizons=tuple(search.tried),
             history=tuple(checked[id(r)][0] if id(r) in checked else to_controller_grid(r, cfg.t_step)
-                          for r in search.history),
+                          for r in search.history) if keep_history else (),
             warm_source=None if search.seed is None else Trajectory(search.seed.q, search.seed.v, search.seed.t_step),
             check=report, stats={**search.stats, "initial_grasp_rotation": th, "initial_place_rotation": ph,
                                   "initial_lower_bound": bang_bang_time(q_start, q_goal, cfg.v_max, cfg.a_max)},

@@ -106,7 +106,8 @@ class CandidateOutcome:
     baseline_own_ends_duration: float = 0.0  # s, at the limits from the trajectory's own end configurations
     lower_bound: float = 0.0  # s, bang-bang bound for the trajectory's own endpoints
     horizons: tuple[tuple[int, bool], ...] = ()  # (H, feasible) in the order tried
-    history: tuple[Trajectory, ...] = ()  # feasible trajectories found, longest first (for plots)
+    history: tuple[Trajectory, ...] = ()  # feasible trajectories found, longest first (for plots: plan_candidate
+    # keeps them when asked, ``keep_history``)
     check: CheckReport | None = None
     stats: dict[str, float] = field(default_factory=dict)
     # the search's motion before anything depended on the other candidates (``waves.warm_starts``)
