@@ -920,3 +920,23 @@ def group_samples(pts: np.ndarray, size: float, outer: int) -> tuple[np.ndarray,
                 bounds[k, a] = min(bounds[k, a], lo[j, a])
                 bounds[k, 3 + a] = max(bounds[k, 3 + a], hi[j, a])
     return order, start, lo, hi, outer_start, bounds
+
+
+@numba.njit(cache=True, nogil=True)
+def joint_frames(q: np.ndarray, col: np.ndarray, parent: np.ndarray, coeffs: np.ndarray, out: np.ndarray) -> None:
+    """``RobotModel._joint_transforms`` compiled: the chain's joint frames out (J, M, 4, 4) in the base frame
+    at configurations q (M, n) (chain joint k: q column col[k], its parent, Rodrigues coefficients coeffs
+    (J, 3, 16))."""
+    n_j = coeffs.shape[0]
+    local = np.empty((4, 4))
+    for m in range(q.shape[0]):
+        for k in range(n_j):
+            angle = q[m, col[k]]
+            s, c = math.sin(angle), 1.0 - math.cos(angle)
+            for i in range(4):
+                for j in range(4):
+                    local[i, j] = coeffs[k, 0, 4 * i + j] + s * coeffs[k, 1, 4 * i + j] + c * coeffs[k, 2, 4 * i + j]
+            if parent[k] < 0:
+                out[k, m] = local
+            else:
+                _matmul4(out[parent[k], m], local, out[k, m])

@@ -282,8 +282,11 @@ class RobotModel:
         """Poses (M, 4, 4) of ``frame_name`` in the base frame at q_batch (M, n) rad."""
         return self.frames_poses(q_batch, [frame_name])[frame_name]
 
-    def frames_poses(self, q_batch: ArrayLike, frame_names: Sequence[str]) -> dict[str, FloatArray]:
-        """``frame_poses`` of several frames at once (the chain's transforms computed once): name -> (M, 4, 4)."""
+    def frames_poses(self, q_batch: ArrayLike, frame_names: Sequence[str], compiled: bool = False
+                     ) -> dict[str, FloatArray]:
+        """``frame_poses`` of several frames at once (the chain's transforms computed once): name -> (M, 4, 4).
+        compiled: the chain's transforms in a compiled loop (``kernels.joint_frames``; the check's hundreds of
+        configurations), else with numpy (no numba needed: a node that only draws markers)."""
         q = self._as_batch(q_batch)
         joints: FloatArray | None = None
         out: dict[str, FloatArray] = {}
@@ -294,8 +297,18 @@ class RobotModel:
                 out[name] = np.broadcast_to(self._base_inv @ placement, (len(q), 4, 4)).copy()
                 continue
             if joints is None:
-                joints = self._joint_transforms(q)
+                joints = self._joint_frames(q) if compiled else self._joint_transforms(q)
             out[name] = joints[frame.parentJoint - 1] @ placement
+        return out
+
+    def _joint_frames(self, q_batch: ArrayLike) -> FloatArray:
+        """``_joint_transforms`` compiled (``kernels.joint_frames``)."""
+        from gomp_ros.kernels import joint_frames
+
+        ch = self._chain
+        q = np.ascontiguousarray(self._as_batch(q_batch))
+        out = np.empty((len(ch.parent), len(q), 4, 4))
+        joint_frames(q, ch.col, ch.parent, ch.coeffs, out)
         return out
 
     def point_positions(self, q_batch: ArrayLike, points: Sequence[BodyPoint]) -> FloatArray:

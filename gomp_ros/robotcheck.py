@@ -207,7 +207,7 @@ def check_robot(traj: Trajectory, geom: RobotGeometry, model: RobotModel, scene:
     if scene.held is not None:
         held = _box_body(HELD, TCP_FRAME, scene.held.size, scene.held.placement())
         bodies.append(held)
-    poses = model.frames_poses(qs, list(dict.fromkeys(b.frame for b in bodies)))
+    poses = model.frames_poses(qs, list(dict.fromkeys(b.frame for b in bodies)), compiled=True)
     hm = scene.height
     # the broad phase: the blocks' maxima (an outer group's: those under it; a group's: the highest block within
     # REACH_BLOCKS of the block of its centre)

@@ -163,6 +163,10 @@ def test_several_frames_at_once_are_each_frames_poses(model: RobotModel) -> None
     assert list(together) == names
     for name in names:
         np.testing.assert_array_equal(together[name], model.frame_poses(Q_BATCH, name))
+        # the compiled chain (the check's) gives the same poses, to round-off
+        for m, q in enumerate(Q_BATCH):
+            np.testing.assert_allclose(model.frames_poses(Q_BATCH, names, compiled=True)[name][m],
+                                       model.fk_frame(q, name), atol=1e-13)
 
 
 def test_joint_order_is_the_given_one(model: RobotModel) -> None:
