@@ -145,6 +145,16 @@ def _link(coeffs: np.ndarray, i: int, theta: float, out: np.ndarray) -> None:
 
 
 @numba.njit(inline="always")
+def _joint_local(coeffs: np.ndarray, k: int, angle: float, out: np.ndarray) -> None:
+    """out (4, 4) = chain joint k's frame in its parent's at ``angle`` (Rodrigues coefficients coeffs (J, 3, 16):
+    constant, sin and 1 - cos parts, as ``robot._Chain`` has them)."""
+    s, c = math.sin(angle), 1.0 - math.cos(angle)
+    for i in range(4):
+        for j in range(4):
+            out[i, j] = coeffs[k, 0, 4 * i + j] + s * coeffs[k, 1, 4 * i + j] + c * coeffs[k, 2, 4 * i + j]
+
+
+@numba.njit(inline="always")
 def _matmul4(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
     """out (4, 4) = a @ b, the sum over k in order (numpy's own order for small matrices); out not a or b."""
     for i in range(4):
@@ -169,11 +179,7 @@ def point_kinematics(q: np.ndarray, col: np.ndarray, parent: np.ndarray, coeffs:
     axes, origins = np.empty((n_j, 3)), np.empty((n_j, 3))
     for m in range(q.shape[0]):
         for k in range(n_j):
-            angle = q[m, col[k]]
-            s, c = math.sin(angle), 1.0 - math.cos(angle)
-            for i in range(4):
-                for j in range(4):
-                    local[i, j] = coeffs[k, 0, 4 * i + j] + s * coeffs[k, 1, 4 * i + j] + c * coeffs[k, 2, 4 * i + j]
+            _joint_local(coeffs, k, q[m, col[k]], local)
             if parent[k] < 0:
                 frames[k] = local
             else:
@@ -429,11 +435,7 @@ def arm_rows(q: np.ndarray, col: np.ndarray, parent: np.ndarray, coeffs: np.ndar
             highest = max(highest, tops[0, by, bx])
     for m in range(q.shape[0]):
         for k in range(n_j):
-            angle = q[m, col[k]]
-            s, c = math.sin(angle), 1.0 - math.cos(angle)
-            for i in range(4):
-                for j in range(4):
-                    local[i, j] = coeffs[k, 0, 4 * i + j] + s * coeffs[k, 1, 4 * i + j] + c * coeffs[k, 2, 4 * i + j]
+            _joint_local(coeffs, k, q[m, col[k]], local)
             if parent[k] < 0:
                 frames[k] = local
             else:
@@ -931,11 +933,7 @@ def joint_frames(q: np.ndarray, col: np.ndarray, parent: np.ndarray, coeffs: np.
     local = np.empty((4, 4))
     for m in range(q.shape[0]):
         for k in range(n_j):
-            angle = q[m, col[k]]
-            s, c = math.sin(angle), 1.0 - math.cos(angle)
-            for i in range(4):
-                for j in range(4):
-                    local[i, j] = coeffs[k, 0, 4 * i + j] + s * coeffs[k, 1, 4 * i + j] + c * coeffs[k, 2, 4 * i + j]
+            _joint_local(coeffs, k, q[m, col[k]], local)
             if parent[k] < 0:
                 out[k, m] = local
             else:
