@@ -8,12 +8,12 @@ boxes, and the end points against their pose sets.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from gomp_ros.heightmap import FLOOR_Z, HeightMap
+from gomp_ros.kernels import least_box_distance, lowest_gap
 from gomp_ros.obstacles import CAP_SLIDE
 from gomp_ros.posesets import PoseSet
 from gomp_ros.results import CheckReport, Trajectory
@@ -95,50 +95,23 @@ def _limit_failures(traj: Trajectory, cm: CheckModel, failures: list[str]) -> tu
     return vr, ar
 
 
-def _nearest_box_distance(pos: np.ndarray, boxes: np.ndarray) -> float:
-    """The smallest signed distance (m) of any point pos (..., 3) to any box (K, 6) (centre, size), negative
-    inside one.
-
-    Per pair the signed distance is ||max(d, 0)|| outside and max(d) inside, d the per-axis distances
-    beyond the box's faces; outside it lies between max(d) and sqrt(3) max(d). So when no pair is inside, the
-    nearest pair is among those whose max(d) is within sqrt(3) of the smallest: only those take the norm.
-    (Worked one box and one axis at a time on contiguous coordinates: numpy's reductions over a last axis of
-    3 are an order of magnitude slower than elementwise maxima of three arrays.)"""
-    xyz = np.ascontiguousarray(pos.reshape(-1, 3).T)
-    per_box = []
-    for centre, size in zip(boxes[:, :3], boxes[:, 3:], strict=True):
-        d = [np.abs(xyz[a] - centre[a]) - size[a] / 2 for a in range(3)]
-        per_box.append((np.maximum(np.maximum(d[0], d[1]), d[2]), d))
-    low = min(float(d_max.min()) for d_max, _ in per_box)
-    if low <= 0.0:
-        return low  # inside (or on) a box: its max(d) is the signed distance, and the least of all
-    best = math.inf
-    for d_max, d in per_box:
-        near = d_max <= low * (math.sqrt(3.0) + 1e-9)
-        if near.any():
-            ox, oy, oz = (np.maximum(a[near], 0.0) for a in d)
-            best = min(best, float(np.sqrt(ox * ox + oy * oy + oz * oz).min()))
-    return best
-
-
 def _clearance(traj: Trajectory, cm: CheckModel, failures: list[str]) -> float:
     (q,) = hermite(traj, np.arange(SUBSTEPS) / SUBSTEPS, "q")
     qs = np.concatenate([q.reshape(-1, q.shape[-1]), traj.q[-1:]])
     pos = cm.model.point_positions(qs, cm.points)
     hm = cm.height
-    iy, ix, inside = hm.index(pos[..., :2])
-    floor = np.where(inside, hm.z[iy, ix], FLOOR_Z)
     slides = cm.slides if cm.slides is not None else np.zeros(len(cm.caps), dtype=bool)
-    capped = inside & (cm.cleared[iy, ix] | (slides & (floor <= cm.caps + CAP_SLIDE)))
-    floor = np.where(capped, np.minimum(floor, cm.caps), floor)
-    height_gap = pos[..., 2] - floor
-    worst = float(np.min(height_gap))
+    # each point over the raw map's cell nearest it (``kernels.lowest_gap``)
+    worst, s, p = lowest_gap(pos, np.ascontiguousarray(hm.z, dtype=float), float(hm.origin[0]),
+                             float(hm.origin[1]), float(hm.cell), np.ascontiguousarray(cm.cleared, dtype=np.bool_),
+                             np.ascontiguousarray(cm.caps, dtype=float), np.ascontiguousarray(slides, dtype=np.bool_),
+                             CAP_SLIDE, FLOOR_Z)
     if worst < -HEIGHT_TOL:
-        k = np.unravel_index(np.argmin(height_gap), height_gap.shape)
-        failures.append(f"point {cm.points[k[1]][0]}{tuple(cm.points[k[1]][1])} {-worst * 1000:.1f} mm below "
-                        f"the height map at t={k[0] / SUBSTEPS * traj.t_step:.3f} s")
+        failures.append(f"point {cm.points[p][0]}{tuple(cm.points[p][1])} {-worst * 1000:.1f} mm below "
+                        f"the height map at t={s / SUBSTEPS * traj.t_step:.3f} s")
     if len(cm.boxes):
-        sd = _nearest_box_distance(pos, cm.boxes)
+        sd = least_box_distance(np.ascontiguousarray(pos.reshape(-1, 3)),
+                                np.asarray(cm.boxes, dtype=float).reshape(-1, 6))
         if sd <= 0.0:
             failures.append(f"inside a static box by {-sd * 1000:.1f} mm")
         worst = min(worst, sd)

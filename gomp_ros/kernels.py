@@ -938,3 +938,50 @@ def joint_frames(q: np.ndarray, col: np.ndarray, parent: np.ndarray, coeffs: np.
                 out[k, m] = local
             else:
                 _matmul4(out[parent[k], m], local, out[k, m])
+
+
+@numba.njit(cache=True, nogil=True)
+def lowest_gap(pos: np.ndarray, z: np.ndarray, ox: float, oy: float, cell: float, cleared: np.ndarray,
+               caps: np.ndarray, slides: np.ndarray, cap_slide: float, floor_z: float) -> tuple[float, int, int]:
+    """``check._clearance``'s height test: for points pos (S, P, 3), each point's height over the raw map's cell
+    nearest it (the floor off the map; at most its cap ``caps[p]`` over the picked object's ``cleared`` cells,
+    and for a point that ``slides``, over cells no more than ``cap_slide`` above its cap): the least of those
+    gaps and where (sample, point), the first of equals in order."""
+    ny, nx = z.shape
+    worst, ws, wp = np.inf, -1, -1
+    for s in range(pos.shape[0]):
+        for p in range(pos.shape[1]):
+            ix = int(np.rint((pos[s, p, 0] - ox) / cell))
+            iy = int(np.rint((pos[s, p, 1] - oy) / cell))
+            inside = 0 <= ix < nx and 0 <= iy < ny
+            floor = floor_z
+            if inside:
+                floor = z[iy, ix]
+                if cleared[iy, ix] or (slides[p] and floor <= caps[p] + cap_slide):
+                    floor = min(floor, caps[p])
+            gap = pos[s, p, 2] - floor
+            if gap < worst:
+                worst, ws, wp = gap, s, p
+    return worst, ws, wp
+
+
+@numba.njit(cache=True, nogil=True)
+def least_box_distance(pos: np.ndarray, boxes: np.ndarray) -> float:
+    """The smallest signed distance (m) of any point pos (N, 3) to any box (K, 6) (centre, size), negative
+    inside one: per pair max(d) inside and ||max(d, 0)|| outside, d the per-axis distances beyond the box's
+    faces (the check's distance to the static boxes)."""
+    best = np.inf
+    for i in range(pos.shape[0]):
+        for k in range(boxes.shape[0]):
+            d0 = abs(pos[i, 0] - boxes[k, 0]) - boxes[k, 3] / 2
+            d1 = abs(pos[i, 1] - boxes[k, 1]) - boxes[k, 4] / 2
+            d2 = abs(pos[i, 2] - boxes[k, 2]) - boxes[k, 5] / 2
+            d_max = max(max(d0, d1), d2)
+            if d_max <= 0.0:
+                sd = d_max
+            else:
+                o0, o1, o2 = max(d0, 0.0), max(d1, 0.0), max(d2, 0.0)
+                sd = math.sqrt(o0 * o0 + o1 * o1 + o2 * o2)
+            if sd < best:
+                best = sd
+    return best

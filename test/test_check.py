@@ -304,9 +304,8 @@ def test_make_consistent() -> None:
     assert v_noisy[0, 0] == 0.02
 
 
-def test_nearest_box_distance_is_the_least_signed_distance_of_all_pairs() -> None:
-    # only the pairs that can be nearest take the norm: the answer must be the brute-force one
-    from gomp_ros.check import _nearest_box_distance
+def test_the_checks_box_distance_is_the_least_signed_distance_of_all_pairs() -> None:
+    from gomp_ros.kernels import least_box_distance
 
     rng = np.random.default_rng(12)
     for k in range(300):
@@ -316,4 +315,4 @@ def test_nearest_box_distance_is_the_least_signed_distance_of_all_pairs() -> Non
         d = np.abs(pos[..., None, :] - boxes[:, :3]) - boxes[:, 3:] / 2  # beyond each face pair, per axis
         inside = (d <= 0).all(axis=-1)
         signed = np.where(inside, d.max(axis=-1), np.sqrt((np.maximum(d, 0.0) ** 2).sum(axis=-1)))
-        assert _nearest_box_distance(pos, boxes) == pytest.approx(float(signed.min()), abs=1e-15)
+        assert least_box_distance(pos.reshape(-1, 3), boxes) == pytest.approx(float(signed.min()), abs=1e-15)
