@@ -58,7 +58,7 @@ test: venv
 # The planner's tests again with numba's portable kernels (NUMBA_CPU_NAME=generic: other round-off than the
 # host's build, as another CPU has): a test that holds only on one CPU's numerical path fails here first.
 PLANNER_TESTS := test/test_planner.py test/test_timeopt.py test/test_obstacles.py test/test_obstacles_robot.py \
-	test/test_arm.py test/test_robotcheck.py test/test_robot.py test/test_ik.py test/test_check.py
+	test/test_arm.py test/test_robotcheck.py test/test_robot.py test/test_ik.py test/test_check.py test/test_heightmap.py
 test-generic: venv
 	NUMBA_CPU_NAME=generic NUMBA_CACHE_DIR=$(CURDIR)/out/numba-generic $(VPY) -m gomp_ros.precompile
 	$(ROS_ENV) NUMBA_CPU_NAME=generic NUMBA_CACHE_DIR=$(CURDIR)/out/numba-generic \
