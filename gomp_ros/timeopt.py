@@ -302,9 +302,11 @@ def _warm_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_
                  warm: list[tuple[np.ndarray, np.ndarray, float]], h_lb: int, h_max: int, lo: int,
                  beat: float) -> tuple[SQPResult, int, bool, SQPResult] | None:
     """The nearest of the ``warm`` trajectories bent to the end points, solved one step above their bound
-    h_lb (in WARM_ITERATIONS: a guess that needs more is a poor one) and, when that is feasible and the bound
-    could tie ``beat``, at the bound (capped at BOUND_TRY times the first run's SQP iterations: a feasible
-    bound converges about as fast). Returns the best, the largest horizon found infeasible and whether the
+    h_lb (in WARM_ITERATIONS: a guess that needs more is a poor one) and, when that is feasible and some
+    horizon the search could end at (above lo) could tie ``beat``, at the bound (capped at BOUND_TRY times the
+    first run's SQP iterations: a feasible bound converges about as fast; when the bound itself cannot tie
+    ``beat``, the search without the warm start would run anyway, and a warm start that ends at the bound
+    spares it). Returns the best, the largest horizon found infeasible and whether the
     bound was left untried for ``beat``; None when no warm start is near or its first run is infeasible."""
     bent, bent_dt = None, coarse.t_step
     for wq, wv, wdt in warm:
@@ -321,7 +323,7 @@ def _warm_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_
         return None
     if not (lo < h_lb < h) or search.out.timed_out:
         return r, max(lo, h - 2), False, r
-    if h_lb * dt > beat + 1e-9 and (lo + 1) * dt > beat + 1e-9:
+    if (lo + 1) * dt > beat + 1e-9:  # (lo < h_lb: then the bound cannot tie it either)
         return r, max(lo, h - 2), True, r
     r2 = search.retimed(coarse, r, h_lb, max_iterations=max(2, math.ceil(BOUND_TRY * r.iterations)))
     if r2.feasible:
