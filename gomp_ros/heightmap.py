@@ -113,8 +113,9 @@ def grey_dilation(z: np.ndarray, footprint: np.ndarray, structure: np.ndarray | 
         return ndimage.grey_dilation(z, footprint=fp, structure=structure, mode=mode, cval=cval)
     r = max(fp.shape) // 2
     pad = ((r, r), (r, r))
-    padded = np.pad(z.astype(float), pad, mode="edge") if mode == "nearest" else \
-        np.pad(z.astype(float), pad, mode="constant", constant_values=cval)
+    z = np.asarray(z, dtype=float)
+    padded = np.pad(z, pad, mode="edge") if mode == "nearest" else \
+        np.pad(z, pad, mode="constant", constant_values=cval)
     rows, widths, adds = terms
     out = np.empty(z.shape)
     run_max(padded, r, rows + (r - fp.shape[0] // 2), widths, adds, out)
