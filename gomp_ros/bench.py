@@ -1,6 +1,8 @@
 """``make bench``: plan every scene of the suite through the worker pool and print a table per scene.
 
-Per scene: candidates, success rate, per-candidate planning time (median, p90; one core each), the whole
+Per scene: candidates, successes of those planned, those branch and bound left unplanned (``pruned``: no
+motion of theirs could beat one the waves before had) and those whose search it stopped short
+(``settled``), per-candidate planning time of those planned (median, p90; one core each), the whole
 request's wall time (median of ``--repeat`` requests of the scene on the same pool, as a running node sees
 them; the other columns are the first request's), motion time of the successes (mean) and of the chosen
 one, and the median ratios to the motion time of: the paper's lift/move/lower baseline (the grasp and the
@@ -10,7 +12,8 @@ own end points. Every success is also checked against the scene's ground truth (
 Then each candidate is sent alone, as a request of its own on the same pool (what an orchestrator that
 sends only its best grasp waits for): that request's wall time from the call to the answer (``1-cand``
 median and p90; its image mapped already, as the node maps the latest image while it waits for a
-request), the fastest motion any candidate reaches alone (``alone best``) and
+request), how many are planned alone (``alone ok``), the fastest motion any candidate reaches alone
+(``alone best``) and
 how much slower the whole request's chosen motion is (``gap``; the ALL row: the largest).
 """
 
@@ -32,13 +35,14 @@ from gomp_ros.heightmap import MapCache
 from gomp_ros.params import flatten
 from gomp_ros.pool import PlannerPool
 from gomp_ros.request import PlanRequest, plan
+from gomp_ros.results import Status
 from gomp_ros.robot import RobotModel
 from gomp_ros.scenegen import generate, params_dict, render_scene_depth, scene_suite
 from gomp_ros.scenegen.verify import verify
 
-COLUMNS = ("scene", "cands", "ok", "settled", "t/cand med", "t/cand p90", "scene t", "motion mean", "chosen",
+COLUMNS = ("scene", "cands", "ok", "pruned", "settled", "t/cand med", "t/cand p90", "scene t", "motion mean", "chosen",
            "x UR default", "x limits", "x own ends", "/ bound", "truth ok", "1-cand med", "1-cand p90",
-           "alone best", "gap")
+           "alone ok", "alone best", "gap")
 
 
 def run_scene(spec, seed: int, budget: float | None, solver: str | None, workers: int | None,
@@ -71,6 +75,7 @@ def run_scene(spec, seed: int, budget: float | None, solver: str | None, workers
                 if res.best is not None:
                     alone.append(res.best.duration)
     out, wall = outs[0], statistics.median(walls)
+    pruned = [c for c in out.candidates if c.status == Status.PRUNED]
     model = RobotModel(joint_names=cfg.joint_names, tcp_offset=cfg.tcp_offset)
     ok = [c for c in out.candidates if c.ok]
     truth_ok = sum(
@@ -78,14 +83,17 @@ def run_scene(spec, seed: int, budget: float | None, solver: str | None, workers
                cfg.grasp_rotation_limit, cfg.place_rotation_limit, cfg.gripper_half_width, cfg.finger_length,
                cfg.gripper_boxes).ok
         for c in ok)
-    times = [c.planning_time for c in out.candidates]
+    times = [c.planning_time for c in out.candidates if c.status != Status.PRUNED]
     gap = out.best.duration - min(alone) if out.best and alone else None
     return {
-        "scene": spec.name, **figures(times, ok), "scene t": f"{wall:.2f}",
+        "scene": spec.name, **figures(times, ok), "cands": str(len(out.candidates)), "pruned": str(len(pruned)),
+        "scene t": f"{wall:.2f}",
         "chosen": f"{out.best.duration:.3f}" if out.best else "-", "truth ok": f"{truth_ok}/{len(ok)}",
         **latency_figures(latencies), "alone best": f"{min(alone):.3f}" if alone else "-",
+        "alone ok": f"{len(alone)}/{len(latencies)}" if single else "-",
         "gap": f"{1000 * gap:+.0f} ms" if gap is not None else "-",
-        "_times": times, "_ok": ok, "_latencies": latencies, "_gap": gap,
+        "_times": times, "_ok": ok, "_latencies": latencies, "_gap": gap, "_pruned": len(pruned),
+        "_alone_ok": len(alone),
     }
 
 
@@ -104,7 +112,7 @@ def figures(times: list[float], ok: list) -> dict[str, str]:
         return statistics.median(xs) if xs else float("nan")
 
     return {
-        "cands": str(len(times)), "ok": f"{len(ok)}/{len(times)}",
+        "cands": str(len(times)), "ok": f"{len(ok)}/{len(times)}",  # (of those planned: not pruned)
         "settled": str(sum(bool(c.stats.get("settled")) for c in ok)),
         "t/cand med": f"{med(times):.3f}", "t/cand p90": f"{np.percentile(times, 90):.3f}",
         "motion mean": f"{statistics.fmean([c.duration for c in ok]):.3f}" if ok else "-",
@@ -148,8 +156,12 @@ def main(argv: list[str] | None = None) -> int:
     all_times = [t for r in rows for t in r["_times"]]
     all_ok = [c for r in rows for c in r["_ok"]]
     gaps = [r["_gap"] for r in rows if r["_gap"] is not None]
-    total = {"scene": "ALL", **figures(all_times, all_ok), "scene t": "", "chosen": "", "truth ok": "",
+    n_alone = sum(len(r["_latencies"]) for r in rows)
+    total = {"scene": "ALL", **figures(all_times, all_ok), "cands": str(sum(int(r["cands"]) for r in rows)),
+             "pruned": str(sum(r["_pruned"] for r in rows)),
+             "scene t": "", "chosen": "", "truth ok": "",
              **latency_figures([t for r in rows for t in r["_latencies"]]), "alone best": "",
+             "alone ok": f"{sum(r['_alone_ok'] for r in rows)}/{n_alone}" if n_alone else "-",
              "gap": f"max {1000 * max(gaps):+.0f} ms" if gaps else "-"}
     print(f"gomp_ros benchmark, {datetime.date.today()}, {platform.machine()} {platform.processor() or ''}, "
           f"python {platform.python_version()}")

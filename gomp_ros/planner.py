@@ -38,6 +38,7 @@ from gomp_ros.posesets import PoseSet
 from gomp_ros.results import LATE_CHECK, CandidateOutcome, CheckReport, Status, Trajectory
 from gomp_ros.robot import RobotModel
 from gomp_ros.robotcheck import HeldObject, RobotGeometry, Scene, check_robot
+from gomp_ros.setbound import SetBoxes, least_time, member_poses, set_angles, set_boxes
 from gomp_ros.sqp import MotionProblem, SQPResult, object_points, violations
 from gomp_ros.timeopt import (
     bang_bang_time,
@@ -396,6 +397,45 @@ def choose_endpoints(ctx: PlannerContext, start: PoseSet, goal: PoseSet, obstacl
     return None, None, 0.0, 0.0, *failed
 
 
+def _set_boxes(ctx: PlannerContext, pset: PoseSet) -> SetBoxes | None:
+    angles, closed = set_angles(pset)
+    return set_boxes(kinematics_for(ctx.model).ik_branches_many, member_poses(pset, angles) @ ctx.tcp_to_tool0,
+                     closed)
+
+
+def motion_bound(ctx: PlannerContext, start: PoseSet, goal: PoseSet, within: float = -math.inf) -> float | None:
+    """A lower bound (s) on every motion from the pick set ``start`` to the place set ``goal`` (``setbound``),
+    or some time no greater than ``within`` once the search finds one; None when a set gives no bound. The
+    place set's boxes are kept per worker (every candidate of a request shares them)."""
+    cache = ctx.cache.setdefault("place_boxes", {})
+    key = (goal.rotation.tobytes(), goal.position.tobytes(), goal.axis, goal.limit)
+    if key not in cache:
+        if len(cache) > 8:
+            cache.clear()
+        cache[key] = _set_boxes(ctx, goal)
+    place = cache[key]
+    pick = _set_boxes(ctx, start) if place is not None else None
+    if pick is None or place is None:
+        return None
+    return least_time(pick, place, ctx.cfg.v_max, ctx.cfg.a_max, within)
+
+
+def _pruned(ctx: PlannerContext, start: PoseSet, goal: PoseSet, index: int, prune: float,
+            prune_index: int) -> tuple[str, float] | None:
+    """Why candidate ``index`` cannot be the answer when candidate ``prune_index`` has a ``prune`` s motion
+    (of equal motions the lower index wins; durations are whole controller steps), and its bound; None when
+    it could be."""
+    dt = ctx.cfg.t_step
+    limit = prune - TIE if prune_index < index else prune
+    within = math.floor(limit / dt + 1e-9) * dt  # the longest motion that could still be the answer
+    bound = motion_bound(ctx, start, goal, within)
+    if bound is None or bound <= within + 1e-9:
+        return None
+    return (f"cannot be faster than the {prune:.3f} s motion of candidate {prune_index}: every motion from its "
+            f"pick poses to the place poses takes {bound:.3f} s or more (the bang-bang bound over both pose "
+            "sets)"), bound
+
+
 def _deepest(ctx: PlannerContext, depth: np.ndarray, candidates: np.ndarray) -> str:
     """Words for the configuration whose deepest sphere is least deep, of depth (K, B) m and the rows
     ``candidates`` (K,) bool: what it is and how far in."""
@@ -598,7 +638,8 @@ def _guess(problem: MotionProblem, q_start: np.ndarray, q_goal: np.ndarray, q_li
 def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.ndarray, place: np.ndarray,
                    deadline: float, beat: float = math.inf, robot_check: bool = True,
                    warm: Sequence[Trajectory] = (), beat_index: int | None = None,
-                   keep_history: bool = False) -> CandidateOutcome:
+                   keep_history: bool = False, prune: float = math.inf, prune_index: int | None = None
+                   ) -> CandidateOutcome:
     """Plan candidate ``index`` whose TCP pose at the pick is ``grasp`` (4, 4) to ``place`` (4, 4).
 
     deadline: time.monotonic() by which to return (the best trajectory found by then is kept).
@@ -614,6 +655,9 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     checks only the motions that can be its answer, after planning).
     keep_history: the outcome's ``history`` holds every feasible motion of the search (for plots; otherwise
     empty: each is converted to the controller's grid for it).
+    prune, prune_index: a motion (s) another candidate has and that candidate: when no motion of this one
+    could beat it (``motion_bound`` over both pose sets), it is not planned (PRUNED). Unlike ``beat`` this
+    decides what the outcome is, so a pool passes only what does not depend on the order candidates finish.
     """
     t0 = time.perf_counter()
     cfg, model = ctx.cfg, ctx.model
@@ -625,6 +669,10 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
 
     start = PoseSet(grasp[:3, :3], grasp[:3, 3], 0, cfg.grasp_rotation_limit)
     goal = PoseSet(place[:3, :3], place[:3, 3], 2, cfg.place_rotation_limit)
+    if prune_index is not None and math.isfinite(prune):
+        pruned = _pruned(ctx, start, goal, index, prune, prune_index)
+        if pruned is not None:
+            return done(Status.PRUNED, pruned[0], stats={"set_bound": pruned[1]})
     base_map, region, floor = without_picked(raw, grasp, cfg.gripper_half_width - JAW_MARGIN)
     # the picked object rests on what is under it: it cannot hang lower than that at the pick
     extent = float(np.clip(grasp[2, 3] - floor, 0.0, cfg.object_extent))
@@ -794,8 +842,8 @@ def check_holding(ctx: PlannerContext, hm: HeightMap) -> None:
 def warm_up(ctx: PlannerContext) -> None:
     """Plan one made-up candidate (a grasp 10 cm above the place pose, over an empty table) so that a
     worker's first real request does not pay for first calls: the place pose's IK branches and their lift
-    checks (cached), the solvers' and filters' first use. What it leaves in the caches for the made-up
-    scene is dropped."""
+    checks (cached), its pose set's bound boxes (cached), the solvers' and filters' first use. What it leaves
+    in the caches for the made-up scene is dropped."""
     place = pose_to_matrix(ctx.cfg.place_pose)
     grasp = place.copy()
     grasp[2, 3] += 0.1
@@ -804,6 +852,9 @@ def warm_up(ctx: PlannerContext) -> None:
     table = HeightMap(origin, 0.005, np.zeros((n, n)), np.ones((n, n), dtype=bool))
     try:
         plan_candidate(ctx, table, 0, grasp, place, time.monotonic() + 1.0)
+        # branch and bound's pose-set bound: its kernels, and the place set's boxes (cached) for the place pose
+        motion_bound(ctx, PoseSet(grasp[:3, :3], grasp[:3, 3], 0, ctx.cfg.grasp_rotation_limit),
+                     PoseSet(place[:3, :3], place[:3, 3], 2, ctx.cfg.place_rotation_limit))
         # (that plan holds nothing: else a worker's first request loads the held object's kernel within its deadline)
         check_holding(ctx, table)
     except Exception as exc:  # a warm-up must never keep a worker from starting

@@ -67,6 +67,9 @@ class Task:
     # right after it is planned, by this (monotonic s), as the parent would ask for once it is planned (the same
     # check, without a message each way)
     check_until: float | None = None
+    # the fastest motion (s, candidate) of the waves before this candidate's (what does not depend on the order
+    # candidates finish): when no motion of this one could beat it, it is not planned (PRUNED)
+    prune: tuple[float, int] = NONE_YET
 
 
 def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
@@ -151,7 +154,8 @@ def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
             beat, beat_index = min(task.beat, fastest.get(task.request, NONE_YET))
             warm = [library[i] for i in sorted(library) if i < task.warm_below]
             out = plan_candidate(ctx, maps[task.request], task.index, task.grasp, task.place, deadline, beat,
-                                 robot_check=False, warm=warm, beat_index=beat_index)
+                                 robot_check=False, warm=warm, beat_index=beat_index, prune=task.prune[0],
+                                 prune_index=task.prune[1] if task.prune[1] >= 0 else None)
             if out.ok and task.check_until is not None:
                 out = check_pending(ctx, task.index, task.check_until)
             if out.ok:
@@ -162,6 +166,12 @@ def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
                                    message=f"planner error: {type(exc).__name__}: {exc}",
                                    planning_time=time.perf_counter() - t0)
         conn.send(("done", task.request, out))
+
+
+def _bounded(c: CandidateOutcome) -> bool:
+    """Branch and bound decided the outcome: its search stopped short of its own optimum, or it was not planned
+    (a bound that fails its check later frees it: planned again)."""
+    return (c.ok and bool(c.stats.get("settled"))) or c.status == Status.PRUNED
 
 
 def _settle_unchecked(out: dict[int, CandidateOutcome]) -> None:
@@ -343,7 +353,7 @@ class PlannerPool:
                     if r == req and before is not None and (
                             not outcome.ok or outcome.duration > before.duration + 1e-9):
                         failures += 1
-                        stopped = [i for i, c in out.items() if c.ok and c.stats.get("settled") and i not in again
+                        stopped = [i for i, c in out.items() if _bounded(c) and i not in again
                                    and round_of.get(i, 0) < failures and i != outcome.index]
                         again.update(stopped)
                         pending.extend(sorted(stopped, reverse=True))
@@ -352,7 +362,7 @@ class PlannerPool:
                         sent = [t for t in w.held if (t.request, t.index) == (r, outcome.index)]
                         round_of[outcome.index] = sent[0].round if sent else failures
                         again.discard(outcome.index)
-                        if outcome.ok and outcome.stats.get("settled") and round_of[outcome.index] < failures:
+                        if _bounded(outcome) and round_of[outcome.index] < failures:
                             again.add(outcome.index)  # stopped against a bound that has failed since
                             pending.insert(0, outcome.index)
                     w.held = [t for t in w.held if (t.request, t.index) != (r, outcome.index)]
@@ -416,12 +426,12 @@ class PlannerPool:
                     return
                 if len(w.held) < depth and w.proc.is_alive():
                     self._send_task(w, req, hmap, pending, grasps, place, deadline, beat, below, planned, again,
-                                    failures, check_until)
+                                    failures, out, check_until)
 
     def _send_task(self, w: _Worker, req: int, hmap: HeightMap, pending: list[int],
                    grasps: Sequence[np.ndarray | None], place: np.ndarray, deadline: float, beat: tuple[float, int],
                    below: int, planned: dict[int, Trajectory], again: set[int], failures: int,
-                   check_until: float | None = None) -> None:
+                   out: dict[int, CandidateOutcome], check_until: float | None = None) -> None:
         """Send worker ``w`` the next pending candidate (the request's map first, once -- just a mark when it
         is the map the worker has already -- and the motions of the candidates below ``below`` it lacks)."""
         if w.map_request != req:
@@ -437,8 +447,9 @@ class PlannerPool:
         # a fair share of what is left, so one slow candidate cannot starve the others; each stops at its
         # share (counted from when its worker starts it) with the best trajectory it has
         share = (deadline - time.monotonic()) * self.size / max(1, len(pending))
+        prune = min(((c.duration, c.index) for c in out.values() if c.ok and c.index < below), default=NONE_YET)
         task = Task(req, pending[-1], grasps[pending[-1]], place, deadline, max(share, MIN_SHARE), beat, below,
-                    again=pending[-1] in again, round=failures, check_until=check_until)
+                    again=pending[-1] in again, round=failures, check_until=check_until, prune=prune)
         if w.send(("task", task)):
             pending.pop()
             w.held.append(task)

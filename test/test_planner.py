@@ -159,6 +159,32 @@ def test_a_candidate_that_cannot_beat_a_faster_motion_keeps_a_checked_longer_one
     assert report.ok, report.failures
 
 
+def test_a_candidate_is_left_unplanned_only_when_no_motion_of_it_could_beat_the_others(
+        scene: Scene, outcomes: list[CandidateOutcome]) -> None:
+    dt = scene.cfg.t_step
+    ref = outcomes[1]
+    assert ref.ok
+
+    def with_prune(prune: float, prune_index: int) -> CandidateOutcome:
+        return plan_candidate(scene.ctx, scene.raw, 1, scene.grasps[1], scene.place, time.monotonic() + BUDGET,
+                              prune=prune, prune_index=prune_index)
+
+    # told of a motion no motion of it could beat: not planned, and it says why
+    c = with_prune(0.5 * ref.lower_bound, 0)
+    not_planned(c, Status.PRUNED)
+    bound = c.stats["set_bound"]
+    assert bound <= ref.lower_bound + 1e-9  # under its own motion's end points' bound: every motion's
+    assert "candidate 0" in c.message and f"{bound:.3f} s or more" in c.message
+    # the fastest motion above its bound that could still lose to it: one as fast from a lower candidate
+    edge = math.ceil(bound / dt - 1e-9) * dt
+    not_planned(with_prune(edge, 0), Status.PRUNED)
+    # and the same from a higher candidate, which it would beat in a tie: planned, as without the motion
+    kept = with_prune(edge, 2)
+    assert kept.status == Status.SUCCESS and kept.duration == ref.duration
+    # a motion it beats is no reason to leave it unplanned either
+    assert with_prune(ref.duration + dt, 0).duration == ref.duration
+
+
 def suite_scene(name: str, offset: int):
     """A suite scene generated from its seed plus ``offset``: (truth, config, context, raw height map)."""
     from gomp_ros.scenegen import scene_suite
@@ -365,8 +391,9 @@ def test_warm_up_plans_and_leaves_only_the_place_cache(scene: Scene) -> None:
     finally:
         planner.plan_candidate = original
     assert len(seen) == 1 and seen[0].ok, seen  # the made-up candidate ran the whole pipeline
-    # the place pose's branches (and their frames) and whether they can rise stay; the made-up scene's state does not
-    assert set(ctx.cache) == {"goals", "goal_rises"}
+    # the place pose's branches (and their frames), whether they can rise and its pose set's bound boxes stay; the
+    # made-up scene's state does not
+    assert set(ctx.cache) == {"goals", "goal_rises", "place_boxes"}
     # and a real candidate planned afterwards is the same as without the warm-up
     fresh = plan(scene, scene.grasps[0], ctx=PlannerContext.create(scene.cfg))
     after = plan(scene, scene.grasps[0], ctx=ctx)

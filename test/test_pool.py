@@ -112,7 +112,15 @@ def test_same_results_as_in_process(pool: PlannerPool, scene: Scene, in_process:
     assert again and all(out[i].check.robot_checked for i in again), seen
     fastest = min(range(4), key=lambda i: in_process[i].duration)
     for c, ref in zip(out, in_process, strict=True):
-        assert c.status == ref.status == Status.SUCCESS, (c.index, c.status, c.message)
+        assert ref.status == Status.SUCCESS, (c.index, ref.status, ref.message)
+        if c.status == Status.PRUNED:
+            # branch and bound: no motion between its pose sets could beat the fastest of the waves before it,
+            # a bound under its own motion's
+            assert c.index >= 2 and c.index != fastest  # (the first wave is never pruned)
+            assert c.stats["set_bound"] <= ref.lower_bound + 1e-9
+            assert ref.duration > min(x.duration for x in in_process[:2])
+            continue
+        assert c.status == Status.SUCCESS, (c.index, c.status, c.message)
         if c.message.startswith("stopped at"):
             # branch and bound: a candidate that could no longer beat one already planned is not shortened
             assert c.index != fastest
@@ -122,7 +130,7 @@ def test_same_results_as_in_process(pool: PlannerPool, scene: Scene, in_process:
         np.testing.assert_array_equal(c.trajectory.q, ref.trajectory.q)
         np.testing.assert_array_equal(c.trajectory.v, ref.trajectory.v)
     # the request's answer is the one planning every candidate to its minimum gives
-    assert out[fastest].duration == min(c.duration for c in out)
+    assert out[fastest].duration == min(c.duration for c in out if c.ok)
     assert pool.restarts == 0
 
 
@@ -131,7 +139,9 @@ def test_each_worker_holds_its_next_candidate_while_enough_are_left(pool: Planne
     held: list[tuple[int, list[int]]] = []
     out = pool.plan(scene.raw, grasps, scene.place, deadline(),
                     on_result=lambda c: held.append((c.index, sorted(len(w.held) for w in pool._workers))))
-    assert [c.status for c in out] == [Status.SUCCESS] * 12
+    # (a later copy of a candidate slower than the fastest copy before its wave is not planned: branch and bound)
+    assert {c.status for c in out[:2]} == {Status.SUCCESS}
+    assert {c.status for c in out} <= {Status.SUCCESS, Status.PRUNED}, [(c.status, c.message) for c in out]
     # at the first answer of the last wave the worker that gave it is already on its queued candidate, the
     # other one holds the candidate it plans and the next
     first = next(h for i, h in held if i >= 6)
@@ -162,9 +172,9 @@ def test_short_deadline(pool: PlannerPool, scene: Scene) -> None:
     assert elapsed < 0.2 + 1.0
     assert [c.index for c in out] == list(range(96))
     statuses = {c.status for c in out}
-    assert statuses <= {Status.SUCCESS, Status.TIMED_OUT}, [(c.status, c.message) for c in out]
+    assert statuses <= {Status.SUCCESS, Status.TIMED_OUT, Status.PRUNED}, [(c.status, c.message) for c in out]
     for c in out:
-        if c.status == Status.TIMED_OUT:
+        if c.status in (Status.TIMED_OUT, Status.PRUNED):
             assert c.trajectory is None and c.message
         else:
             assert c.trajectory is not None
@@ -198,14 +208,15 @@ def test_a_killed_worker_costs_its_candidate_only(pool: PlannerPool, scene: Scen
     assert statuses.count(Status.WORKER_FAILED) == 1, [(c.status, c.message) for c in out]
     failed = next(c for c in out if c.status == Status.WORKER_FAILED)
     assert "died" in failed.message
-    assert all(s == Status.SUCCESS for s in statuses if s != Status.WORKER_FAILED)
+    assert all(s in (Status.SUCCESS, Status.PRUNED) for s in statuses if s != Status.WORKER_FAILED)
     assert pool.restarts == before + 1
     pids = pool.worker_pids()
     assert victim not in pids and len(pids) == 2
     assert not alive(victim)
     # the next request works, on the replacement too
     again = pool.plan(scene.raw, scene.grasps, scene.place, deadline())
-    assert [c.status for c in again] == [Status.SUCCESS] * 4
+    assert [c.status for c in again[:2]] == [Status.SUCCESS] * 2
+    assert {c.status for c in again} <= {Status.SUCCESS, Status.PRUNED}
     assert pool.restarts == before + 1
 
 
@@ -312,12 +323,12 @@ def test_only_the_answer_pays_for_the_robot_check(pool: PlannerPool, scene: Scen
     chosen = choose(out)
     assert chosen >= 0 and out[chosen].check.robot_checked and out[chosen].check.ok
     for c in out:
-        assert c.ok, (c.index, c.status, c.message)
-        if not c.check.robot_checked:
+        assert c.ok or c.status == Status.PRUNED, (c.index, c.status, c.message)
+        if c.ok and not c.check.robot_checked:
             # one that was not checked with the robot's meshes cannot be the answer, and says so
             assert c.duration >= out[chosen].duration
             assert "not checked with the robot's meshes" in c.message
-    assert sum(not c.check.robot_checked for c in out) >= len(out) // 2
+    assert sum(c.ok and c.check.robot_checked for c in out) <= len(out) - len(out) // 2
 
 
 def test_the_answers_check_fits_a_short_budget(pool: PlannerPool, scene: Scene) -> None:
@@ -400,6 +411,9 @@ def test_the_same_request_gets_the_same_answer_with_one_worker_or_two(pool: Plan
     assert answers[0].success, answers[0].message
     assert len({(a.chosen, a.best.duration) for a in answers}) == 1, [(a.chosen, a.best.duration) for a in answers]
     np.testing.assert_array_equal(answers[0].best.trajectory.q, answers[2].best.trajectory.q)
+    # branch and bound leaves the same candidates unplanned in each (what the waves before them had)
+    pruned = [[c.index for c in a.candidates if c.status == Status.PRUNED] for a in answers]
+    assert pruned[0] == pruned[1] == pruned[2], pruned
     # every candidate searched to its end (not stopped for a faster one) has the same motion in each
     for cands in zip(*(a.candidates for a in answers), strict=True):
         full = [c for c in cands if c.ok and not c.stats.get("settled") and not c.check.robot_checked]
