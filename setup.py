@@ -8,7 +8,7 @@ package_name = "gomp_ros"
 
 setup(
     name=package_name,
-    version="0.5.5",
+    version="0.5.6",
     packages=find_packages(include=[package_name, f"{package_name}.*"]),
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{package_name}"]),
