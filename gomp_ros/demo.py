@@ -1,13 +1,15 @@
 """``make demo``: the node with the default configuration on the bundled sample scene.
 
-Starts ``gomp_planner`` (``config/gomp_planner.yaml``), plays ``test/data/sample/bag`` into its topics, prints
-the candidates of the first request as a table and the chosen grasp, writes plots to ``out/demo/`` and stops
-the node with SIGINT.
+Starts ``gomp_planner`` (``config/gomp_planner.yaml``, with the sample cell's ``planner.object_extent``: its
+objects hang up to 10.5 cm below a grasp, more than the default 6 cm), plays ``test/data/sample/bag`` into
+its topics, prints the candidates of the first request as a table and the chosen grasp, writes plots to
+``out/demo/`` and stops the node with SIGINT.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import signal
 import subprocess
@@ -21,6 +23,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 SAMPLE = REPO / "test" / "data" / "sample" / "bag"
 CONFIG = REPO / "config" / "gomp_planner.yaml"
+SAMPLE_PARAMS = REPO / "test" / "data" / "sample" / "params.yaml"
 STATUS = {0: "success", 1: "IK failed", 2: "start in collision", 3: "infeasible", 4: "timed out", 5: "pruned",
           6: "invalid input", 7: "check failed", 8: "place IK failed", 9: "worker failed"}
 
@@ -53,7 +56,7 @@ def _plots(result, out: Path) -> list[Path]:
     from gomp_ros.plots import plot_horizons, plot_top_view
     from gomp_ros.results import Status
 
-    cfg = PlannerConfig.from_params(load_params_file(CONFIG))
+    cfg = dataclasses.replace(PlannerConfig.from_params(load_params_file(CONFIG)), object_extent=_sample_extent())
     msgs = {m.topic: m.msg for m in read_bag(SAMPLE, topics=["/camera/depth/image_rect_raw",
                                                              "/camera/depth/camera_info"])}
     first = next(m.msg for m in read_bag(SAMPLE, topics=["/grasp_candidates"]))
@@ -71,7 +74,8 @@ def _plots(result, out: Path) -> list[Path]:
                                 keep_history=True)
         if replan.history:
             paths.append(plot_horizons(replan.history, cfg.v_max, cfg.a_max, out / "trajectory.png",
-                                       f"candidate {k}: feasible horizons of the search, shortest last"))
+                                       f"candidate {k} planned again alone (no other candidate's motion to start "
+                                       "from): feasible horizons of its search, shortest last"))
     statuses = [Status(int(c.status)) for c in result.candidates]
     arm = None
     if len(q):
@@ -82,6 +86,13 @@ def _plots(result, out: Path) -> list[Path]:
                                "height map from the depth image, candidates (green: planned), TCP path, "
                                "the arm at the pick", arm))
     return paths
+
+
+def _sample_extent() -> float:
+    """``planner.object_extent`` of the sample cell (m): how far its objects may hang below a grasp."""
+    from gomp_ros.params import load_params_file
+
+    return float(load_params_file(SAMPLE_PARAMS)["planner.object_extent"])
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -98,8 +109,11 @@ def main(argv: list[str] | None = None) -> int:
     from gomp_ros.player import BagPlayer
 
     exe = Path(sys.executable).parent / "gomp_planner"
-    print(f"starting {exe.name} with {CONFIG.relative_to(REPO)} ...", flush=True)
-    node_proc = subprocess.Popen([str(exe), "--ros-args", "--params-file", str(CONFIG)],
+    extent = _sample_extent()
+    print(f"starting {exe.name} with {CONFIG.relative_to(REPO)} and the sample cell's planner.object_extent "
+          f"{extent:.3f} m ...", flush=True)
+    node_proc = subprocess.Popen([str(exe), "--ros-args", "--params-file", str(CONFIG),
+                                  "-p", f"planner.object_extent:={extent!r}"],
                                  stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     log: list[str] = []
     threading.Thread(target=lambda: log.extend(node_proc.stdout), daemon=True).start()
