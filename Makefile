@@ -47,8 +47,8 @@ $(STAMP): $(VENV_INPUTS)
 
 # numba's cache of the planner's kernels, compiled again whenever they change (else the first planning
 # process after a change compiles them inside its first request's time budget)
-$(KERNELS_STAMP): $(STAMP) gomp_ros/kernels.py
-	$(VPY) -m gomp_ros.precompile
+$(KERNELS_STAMP): $(STAMP) gomp_ros/core/kernels.py
+	$(VPY) -m gomp_ros.core.precompile
 	@touch $@
 
 test: venv
@@ -57,10 +57,10 @@ test: venv
 
 # The planner's tests again with numba's portable kernels (NUMBA_CPU_NAME=generic: other round-off than the
 # host's build, as another CPU has): a test that holds only on one CPU's numerical path fails here first.
-PLANNER_TESTS := test/test_planner.py test/test_timeopt.py test/test_obstacles.py test/test_obstacles_robot.py \
-	test/test_arm.py test/test_robotcheck.py test/test_robot.py test/test_ik.py test/test_check.py test/test_heightmap.py
+PLANNER_TESTS := $(addprefix test/core/test_,planner.py timeopt.py obstacles.py obstacles_robot.py arm.py robotcheck.py \
+	robot.py ik.py check.py heightmap.py setbound.py)
 test-generic: venv
-	NUMBA_CPU_NAME=generic NUMBA_CACHE_DIR=$(CURDIR)/out/numba-generic $(VPY) -m gomp_ros.precompile
+	NUMBA_CPU_NAME=generic NUMBA_CACHE_DIR=$(CURDIR)/out/numba-generic $(VPY) -m gomp_ros.core.precompile
 	$(ROS_ENV) NUMBA_CPU_NAME=generic NUMBA_CACHE_DIR=$(CURDIR)/out/numba-generic \
 		$(VPY) -m pytest $(PLANNER_TESTS) $(if $(JUNIT),--junitxml=$(JUNIT:.xml=-generic.xml)) $(PYTEST_ARGS)
 
@@ -68,14 +68,14 @@ lint: venv
 	$(VENV)/bin/ruff check gomp_ros test
 
 demo: venv
-	$(ROS_ENV) $(VPY) -m gomp_ros.demo
+	$(ROS_ENV) $(VPY) -m gomp_ros.tools.demo
 
 bench: venv
-	$(ROS_ENV) $(VPY) -m gomp_ros.bench
+	$(ROS_ENV) $(VPY) -m gomp_ros.tools.bench
 
 SOAK_S ?= 600
 soak: venv
-	$(ROS_ENV) $(VPY) -m gomp_ros.soak --seconds $(SOAK_S)
+	$(ROS_ENV) $(VPY) -m gomp_ros.tools.soak --seconds $(SOAK_S)
 
 constraints:
 	@test -x $(VPY) || { echo "no $(VENV): run make venv first"; exit 1; }

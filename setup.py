@@ -1,14 +1,19 @@
 """ament_python package gomp_ros: the GOMP planning node and the offline replay tool."""
 
+import re
 from glob import glob
+from pathlib import Path
 
 from setuptools import find_packages, setup
 
 package_name = "gomp_ros"
+# the version's one place is package.xml (what colcon and ros2 read); this, the interfaces' package.xml (a test
+# keeps them equal) and gomp_ros.__version__ (the installed metadata) follow it
+version = re.search(r"<version>([^<]+)</version>", (Path(__file__).parent / "package.xml").read_text()).group(1)
 
 setup(
     name=package_name,
-    version="0.5.6",
+    version=version,
     packages=find_packages(include=[package_name, f"{package_name}.*"]),
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{package_name}"]),
@@ -16,7 +21,7 @@ setup(
         (f"share/{package_name}/config", sorted(glob("config/*.yaml"))),
     ],
     install_requires=["setuptools"],
-    package_data={package_name: ["data/*.npz"]},
+    package_data={f"{package_name}.core": ["data/*.npz"]},
     zip_safe=False,
     maintainer="gomp_ros maintainers",
     maintainer_email="gomp-maintainers@example.com",
@@ -25,8 +30,8 @@ setup(
     python_requires=">=3.11",
     entry_points={
         "console_scripts": [
-            "gomp_planner = gomp_ros.node:main",
-            "gomp_replay = gomp_ros.replay:main",
+            "gomp_planner = gomp_ros.ros.node:main",
+            "gomp_replay = gomp_ros.tools.replay:main",
         ],
     },
 )

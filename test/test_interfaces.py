@@ -14,6 +14,7 @@ import pytest
 import rclpy
 from builtin_interfaces.msg import Duration
 from geometry_msgs.msg import Pose, PoseArray
+from helpers import UR_JOINTS
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.serialization import deserialize_message, serialize_message
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -65,14 +66,6 @@ STATUS_NAMES = (
     "STATUS_INVALID_INPUT",
 )
 
-UR_JOINTS = [
-    "shoulder_pan_joint",
-    "shoulder_lift_joint",
-    "elbow_joint",
-    "wrist_1_joint",
-    "wrist_2_joint",
-    "wrist_3_joint",
-]
 
 
 @pytest.mark.parametrize(

@@ -14,18 +14,11 @@ from unittest import mock
 import pytest
 import yaml
 from catkin_pkg.package import parse_package
+from helpers import UR_JOINTS
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config" / "gomp_planner.yaml"
 
-UR_JOINTS = [
-    "shoulder_pan_joint",
-    "shoulder_lift_joint",
-    "elbow_joint",
-    "wrist_1_joint",
-    "wrist_2_joint",
-    "wrist_3_joint",
-]
 
 # The contract's parameter table (INTERFACE.md) and the planner's additions: name -> default.
 # None: no default in the contract (the file has to give a value).
@@ -150,7 +143,7 @@ def test_setup_py_matches_package_xml_and_installs_ament_files(setup_kwargs):
         s.split("=")[0].strip(): s.split("=")[1].strip()
         for s in setup_kwargs["entry_points"]["console_scripts"]
     }
-    assert scripts == {"gomp_planner": "gomp_ros.node:main", "gomp_replay": "gomp_ros.replay:main"}
+    assert scripts == {"gomp_planner": "gomp_ros.ros.node:main", "gomp_replay": "gomp_ros.tools.replay:main"}
 
 
 def test_setup_cfg_puts_executables_where_ros2_run_looks():
@@ -165,7 +158,7 @@ def test_console_scripts_are_installed_in_the_environment():
         for ep in importlib.metadata.entry_points(group="console_scripts")
         if ep.dist is not None and ep.dist.metadata["Name"] == "gomp_ros"
     }
-    assert scripts == {"gomp_planner": "gomp_ros.node:main", "gomp_replay": "gomp_ros.replay:main"}
+    assert scripts == {"gomp_planner": "gomp_ros.ros.node:main", "gomp_replay": "gomp_ros.tools.replay:main"}
     for name in scripts:
         assert (Path(os.path.dirname(sys.executable)) / name).is_file(), f"{name} not in the venv's bin/"
 
@@ -246,7 +239,7 @@ def test_rcl_reads_the_default_parameter_file_with_the_right_types():
 
 
 def test_default_parameter_file_passes_the_planner_schema():
-    params_mod = pytest.importorskip("gomp_ros.params", reason="gomp_ros.params not written yet")
+    params_mod = pytest.importorskip("gomp_ros.core.params", reason="gomp_ros.core.params not written yet")
     values = params_mod.load_params_file(CONFIG)
     params_mod.validate(values)
     declared = {spec.name for spec in params_mod.SCHEMA}
@@ -315,3 +308,16 @@ def test_ci_script_runs_make_test_and_is_executable():
 def test_gitignore_keeps_build_outputs_out():
     lines = set((ROOT / ".gitignore").read_text().split())
     assert {".venv/", "build/", "install/", "log/", "out/", "__pycache__/", "*.egg-info/"} <= lines
+
+
+def test_one_version_read_from_package_xml():
+    # package.xml is the one place; setup.py, the interfaces' build and gomp_ros.__version__ read it, and the
+    # interfaces' own package.xml (a ROS package's version is literal there) is kept the same
+    import gomp_ros
+
+    version = parse_package(ROOT).version
+    assert parse_package(ROOT / "gomp_interfaces").version == version
+    assert gomp_ros.__version__ == version
+    assert importlib.metadata.version("gomp-interfaces") == version
+    assert "version =" not in (ROOT / "gomp_interfaces" / "pyproject.toml").read_text().split("[tool.")[0]
+    assert re.search(r"version\s*=\s*[\"']", (ROOT / "setup.py").read_text()) is None

@@ -5,7 +5,7 @@ Usage (from the repository root)::
 
     .venv/bin/python tools/fit_spheres.py [--urdf URDF] [--out FILE] [--delta M] [--max-radius M]
 
-Defaults: example-robot-data's ``ur5_robot.urdf`` into ``gomp_ros/data/ur5_spheres.npz``. Per link it prints the
+Defaults: example-robot-data's ``ur5_robot.urdf`` into ``gomp_ros/core/data/ur5_spheres.npz``. Per link it prints the
 fine spheres, the coarse balls and their radii. Deterministic: the same meshes give the same file. Re-run it
 after changing the URDF's collision meshes (a test compares the stored hashes with the installed meshes).
 """
@@ -20,8 +20,8 @@ from pathlib import Path
 _REPO_ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(_REPO_ROOT))
 
-from gomp_ros.collision import ARM_BALL_RADIUS, DELTA, PLANNED_LINKS, UR5_SPHERES, fit_arm, save_spheres  # noqa: E402
-from gomp_ros.robot import default_urdf_path  # noqa: E402
+from gomp_ros.core.collision import ARM_BALL_RADIUS, DELTA, PLANNED_LINKS, UR5_SPHERES, fit_arm, save_spheres  # noqa: E402
+from gomp_ros.core.robot import default_urdf_path  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -68,7 +68,7 @@ def _remove(path: Path) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     sg = _scenegen()
-    from gomp_ros.bagio import BagError
+    from gomp_ros.bags.bagio import BagError
 
     suite = sg.scene_suite()
     args = _parser(len(suite)).parse_args(argv)

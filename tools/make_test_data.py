@@ -91,7 +91,7 @@ def record(name: str, figures_only: bool = False) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         pfile = Path(tmp) / "params.yaml"
         pfile.write_text(yaml.safe_dump(params))
-        run = subprocess.run([sys.executable, "-m", "gomp_ros.replay", str(out / "bag"), str(Path(tmp) / "out"),
+        run = subprocess.run([sys.executable, "-m", "gomp_ros.tools.replay", str(out / "bag"), str(Path(tmp) / "out"),
                               "--params-file", str(pfile)], capture_output=True, text=True, check=True)
     requests = [json.loads(line) for line in run.stdout.splitlines() if line.startswith("{")]
     expected = {"what": what, "seed": seed, "time_budget": BUDGET, "requests": [

@@ -17,6 +17,8 @@ from typing import Any, Literal, get_args
 import numpy as np
 from numpy.typing import ArrayLike
 
+from gomp_ros.core.params import UR_JOINTS as PARAM_UR_JOINTS
+
 from .geometry import Bin, Box, FloatArray, Pose7, heights, matrix_to_pose, pose_to_matrix
 
 __all__ = [
@@ -37,14 +39,7 @@ __all__ = [
 
 BASE_FRAME = "base_link"
 OPTICAL_FRAME = "camera_depth_optical_frame"
-UR_JOINTS: tuple[str, ...] = (
-    "shoulder_pan_joint",
-    "shoulder_lift_joint",
-    "elbow_joint",
-    "wrist_1_joint",
-    "wrist_2_joint",
-    "wrist_3_joint",
-)
+UR_JOINTS: tuple[str, ...] = PARAM_UR_JOINTS  # the planner's default joint order
 SCENE_FORMAT = "gomp_scene/1"
 
 DepthEncoding = Literal["32FC1", "16UC1"]

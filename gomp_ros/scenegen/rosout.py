@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from ..bagio import BagWriter, Storage, make_typestore
+from ..bags.bagio import BagWriter, Storage, make_typestore
 from .geometry import Pose7
 from .model import OPTICAL_FRAME, UR_JOINTS, SceneSpec, SceneTruth, save_scene
 from .render import encode_depth, render_scene_depth

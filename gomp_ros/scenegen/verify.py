@@ -14,8 +14,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from gomp_ros.geometry import pose_to_matrix, rot_x, rot_z
-from gomp_ros.robot import RobotModel
+from gomp_ros.core.geometry import pose_to_matrix, rot_x, rot_z
+from gomp_ros.core.robot import RobotModel
 
 from .model import SceneTruth
 
@@ -102,7 +102,7 @@ def verify(truth: SceneTruth, candidate: int, q: np.ndarray, v: np.ndarray, t_st
     if ge[0] > POS_TOL or ge[1] > ANGLE_TOL:
         failures.append(f"end {ge[0] * 1000:.2f} mm / {np.rad2deg(ge[1]):.2f} deg from the place set")
     if gripper_boxes is None:
-        from gomp_ros.params import DEFAULT_GRIPPER_BOXES
+        from gomp_ros.core.params import DEFAULT_GRIPPER_BOXES
 
         gripper_boxes = np.array(DEFAULT_GRIPPER_BOXES)
     failures += verify_robot(truth, candidate, q, v, t_step, model, gripper_boxes).failures
@@ -132,7 +132,7 @@ def verify_robot(truth: SceneTruth, candidate: int, q: np.ndarray, v: np.ndarray
     by more than CONTACT_TOL, the table, the bins or the other objects (coal, exact)."""
     import coal
 
-    from gomp_ros.collision import ARM_LINKS, coal_mesh, collision_meshes
+    from gomp_ros.core.collision import ARM_LINKS, coal_mesh, collision_meshes
 
     pos, _, _ = _hermite(q, v, t_step, np.arange(samples + 1) / samples)
     qs = pos.reshape(-1, q.shape[1])

@@ -1,0 +1,293 @@
+"""The robot's collision geometry: the arm's links from the URDF's collision meshes, the gripper's body from
+``robot.gripper_boxes`` (boxes in the TCP frame).
+
+Two views of it. ``SphereModel`` is the planner's: two-level spheres (``spherefit``) fitted to the same meshes
+by ``tools/fit_spheres.py`` and stored next to this module (``data/ur5_spheres.npz``), plus the gripper's boxes
+covered the same way when the configuration is built. ``collision_meshes`` gives the check the meshes
+themselves (vertices and faces in each link's frame, as pinocchio loads them with coal).
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import sysconfig
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from gomp_ros.core.geometry import FloatArray
+from gomp_ros.core.spherefit import Ball, assign, box_triangles, cover, mesh_triangles, surface_points
+
+ARM_LINKS = ("shoulder_link", "upper_arm_link", "forearm_link", "wrist_1_link", "wrist_2_link", "wrist_3_link")
+#: The links the planner's spheres cover: the shoulder turns in place on the base at a fixed height (what is
+#: under it cannot be avoided by moving), so only the check looks at it.
+PLANNED_LINKS = ARM_LINKS[1:]
+GRIPPER = "gripper"  # the label of the gripper's spheres
+TCP_FRAME = "tcp"
+DELTA = 0.007  # m, radius of the fine spheres: every point of the surface within it of a fine centre
+ARM_BALL_RADIUS = 0.1  # m, largest coarse ball of an arm link
+GRIPPER_BALL_RADIUS = 0.05  # m, largest coarse ball of the gripper (it is nearest the bin's contents)
+GROUP_RADIUS = 0.02  # m, largest group of fine spheres within a ball
+DATA_DIR = Path(__file__).resolve().parent / "data"
+UR5_SPHERES = DATA_DIR / "ur5_spheres.npz"
+FORMAT = "gomp_spheres/1"
+
+
+@dataclass(frozen=True, eq=False)
+class SphereModel:
+    """Coarse balls, each holding groups of fine spheres, on frames of the robot model.
+
+    frames, labels: (B,) the frame each ball is fixed to and what it covers (a link name or ``"gripper"``).
+    centres (B, 3) m in those frames, radii (B,) m. Ball b holds the groups ``group_start[b]:group_start[b + 1]``
+    (group_centres (G, 3), group_radii (G,), in ball b's frame); group g holds the fine spheres
+    ``fine[fine_start[g]:fine_start[g + 1]]`` (F, 3), every one of radius ``delta`` m. Every fine sphere lies
+    whole in its group and in its ball (a group, the enclosing ball of some of a ball's fine spheres, may stick
+    out of that ball).
+    """
+
+    frames: tuple[str, ...]
+    labels: tuple[str, ...]
+    centres: FloatArray
+    radii: FloatArray
+    group_start: np.ndarray
+    group_centres: FloatArray
+    group_radii: FloatArray
+    fine_start: np.ndarray
+    fine: FloatArray
+    delta: float
+
+    def __post_init__(self) -> None:
+        b, g = len(self.frames), len(self.group_radii)
+        if (self.centres.shape != (b, 3) or self.radii.shape != (b,) or self.group_start.shape != (b + 1,)
+                or len(self.labels) != b or self.group_centres.shape != (g, 3) or self.group_start[-1] != g
+                or self.fine_start.shape != (g + 1,) or self.fine.ndim != 2 or self.fine.shape[1] != 3
+                or self.fine_start[-1] != len(self.fine)):
+            raise ValueError("inconsistent sphere model arrays")
+
+    @property
+    def n_balls(self) -> int:
+        return len(self.frames)
+
+    def group_owner(self) -> np.ndarray:
+        """(G,) the ball of each group."""
+        return np.repeat(np.arange(self.n_balls), np.diff(self.group_start))
+
+    def fine_owner(self) -> np.ndarray:
+        """(F,) the ball of each fine sphere."""
+        return self.group_owner()[np.repeat(np.arange(len(self.group_radii)), np.diff(self.fine_start))]
+
+    def fine_points(self) -> tuple[tuple[str, tuple[float, float, float]], ...]:
+        """Every fine sphere's centre as a body point (frame, offset), ball by ball."""
+        return tuple((self.frames[b], (float(p[0]), float(p[1]), float(p[2])))
+                     for b, p in zip(self.fine_owner(), self.fine, strict=True))
+
+    def __add__(self, other: SphereModel) -> SphereModel:
+        if other.delta != self.delta:
+            raise ValueError("sphere models with different fine radii cannot be joined")
+        return SphereModel(self.frames + other.frames, self.labels + other.labels,
+                           np.concatenate([self.centres, other.centres]), np.concatenate([self.radii, other.radii]),
+                           np.concatenate([self.group_start, other.group_start[1:] + self.group_start[-1]]),
+                           np.concatenate([self.group_centres, other.group_centres]),
+                           np.concatenate([self.group_radii, other.group_radii]),
+                           np.concatenate([self.fine_start, other.fine_start[1:] + self.fine_start[-1]]),
+                           np.concatenate([self.fine, other.fine]), self.delta)
+
+
+def _model(frame: str, label: str, fine: FloatArray, balls: Sequence[Ball], delta: float) -> SphereModel:
+    """One frame's sphere model: the fine spheres given to the balls that hold them, grouped within each."""
+    owner = assign(fine, delta, tuple(balls))
+    keep = [b for b in range(len(balls)) if (owner == b).any()]  # a ball that holds no fine sphere covers nothing
+    group_start, g_centres, g_radii, fine_start, ordered = [0], [], [], [0], []
+    for b in keep:
+        mine = fine[owner == b]
+        groups = cover(mine, delta, GROUP_RADIUS)
+        member = assign(mine, delta, groups)
+        for g, grp in enumerate(groups):
+            pts = mine[member == g]
+            if len(pts):
+                ordered.append(pts)
+                g_centres.append(grp.centre)
+                g_radii.append(grp.radius)
+                fine_start.append(fine_start[-1] + len(pts))
+        group_start.append(len(g_radii))
+    return SphereModel((frame,) * len(keep), (label,) * len(keep),
+                       np.array([balls[b].centre for b in keep]).reshape(-1, 3),
+                       np.array([balls[b].radius for b in keep]), np.array(group_start, dtype=np.int64),
+                       np.array(g_centres).reshape(-1, 3), np.array(g_radii), np.array(fine_start, dtype=np.int64),
+                       np.concatenate(ordered), delta)
+
+
+def fit_solid(frame: str, label: str, tris: FloatArray, max_radius: float, delta: float = DELTA) -> SphereModel:
+    """The sphere model of one closed surface (T, 3, 3) m in ``frame``."""
+    fine = surface_points(tris, delta)
+    return _model(frame, label, fine, cover(fine, delta, max_radius), delta)
+
+
+def gripper_spheres(boxes: FloatArray, delta: float = DELTA) -> SphereModel | None:
+    """The sphere model of the gripper's boxes (K, 6) (centre xyz, size xyz, m, in the TCP frame); None when
+    there are none. A box's faces carry square grids of fine centres no farther than delta sqrt(2) apart, so
+    every point of a face is within delta of one."""
+    boxes = np.asarray(boxes, dtype=float).reshape(-1, 6)
+    models = []
+    for box in boxes:
+        fine = box_surface_grid(box[:3], box[3:], delta)
+        balls = cover(fine, delta, GRIPPER_BALL_RADIUS)
+        models.append(_model(TCP_FRAME, GRIPPER, fine, balls, delta))
+    return functools.reduce(lambda a, b: a + b, models) if models else None
+
+
+def box_surface_grid(centre: FloatArray, size: FloatArray, delta: float) -> FloatArray:
+    """(N, 3) grids on the six faces of a box, spaced at most delta sqrt(2) (each point of a face within delta
+    of a grid point), corners and edges included."""
+    h = 0.5 * np.asarray(size, dtype=float)
+    ticks = [np.linspace(-h[a], h[a], max(2, int(np.ceil(2 * h[a] / (delta * np.sqrt(2)))) + 1)) for a in range(3)]
+    pts = []
+    for axis in range(3):
+        u, v = (axis + 1) % 3, (axis + 2) % 3
+        uu, vv = np.meshgrid(ticks[u], ticks[v], indexing="ij")
+        for side in (-1.0, 1.0):
+            p = np.empty((uu.size, 3))
+            p[:, axis], p[:, u], p[:, v] = side * h[axis], uu.ravel(), vv.ravel()
+            pts.append(p)
+    pts = np.concatenate(pts)
+    # (each point once: the edges and corners are on several faces)
+    _, first = np.unique(row_keys(np.round(pts * 1e6).astype(np.int64)), return_index=True)
+    return pts[np.sort(first)] + np.asarray(centre, dtype=float)
+
+
+def row_keys(rows: np.ndarray) -> np.ndarray:
+    """(N,) int64, one integer per row of the integers rows (N, 3), ordered as the rows are
+    lexicographically: a 1-D ``np.unique`` of them does what one of the rows (``axis=0``) does, faster."""
+    r = rows - rows.min(axis=0)
+    span = r.max(axis=0) + 1
+    return (r[:, 0] * span[1] + r[:, 1]) * span[2] + r[:, 2]
+
+
+def gripper_triangles(boxes: FloatArray) -> FloatArray:
+    """(12 K, 3, 3) the faces of the gripper's boxes (K, 6) in the TCP frame."""
+    boxes = np.asarray(boxes, dtype=float).reshape(-1, 6)
+    return np.concatenate([box_triangles(b[:3], b[3:]) for b in boxes]) if len(boxes) else np.zeros((0, 3, 3))
+
+
+# --- the URDF's collision meshes ----------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class LinkMesh:
+    """A link's collision mesh in the link's own frame: vertices (V, 3) m, faces (F, 3), and the SHA-256 of the
+    mesh file (what the stored spheres were fitted to)."""
+
+    link: str
+    vertices: FloatArray
+    faces: np.ndarray
+    source: str
+    sha256: str
+
+    @property
+    def triangles(self) -> FloatArray:
+        return mesh_triangles(self.vertices, self.faces)
+
+
+def package_dirs() -> list[str]:
+    """Where ``package://`` mesh paths resolve: the cmeel prefix's share/ (example-robot-data's meshes)."""
+    import pinocchio as pin
+
+    dirs = [Path(sysconfig.get_paths()["purelib"]) / "cmeel.prefix" / "share",
+            Path(pin.__file__).resolve().parents[4] / "share"]
+    return [str(d) for d in dirs if d.is_dir()]
+
+
+@functools.lru_cache(maxsize=4)
+def collision_meshes(urdf_path: str, links: tuple[str, ...] = ARM_LINKS) -> tuple[LinkMesh, ...]:
+    """The collision meshes of ``links`` from the URDF (pinocchio's ``buildGeomFromUrdf``, coal's loader), each
+    moved into its link's frame; ValueError when a link has none or is not a mesh."""
+    import pinocchio as pin
+
+    model = pin.buildModelFromUrdf(urdf_path)
+    geom = pin.buildGeomFromUrdf(model, urdf_path, pin.COLLISION, package_dirs=package_dirs())
+    out = []
+    for link in links:
+        objs = [g for g in geom.geometryObjects if model.frames[g.parentFrame].name == link]
+        if not objs:
+            raise ValueError(f"link {link!r} has no collision geometry in {Path(urdf_path).name}")
+        verts, faces = [], []
+        digest = hashlib.sha256()
+        for g in objs:
+            mesh = g.geometry
+            if not hasattr(mesh, "vertices"):
+                raise ValueError(f"link {link!r}: collision geometry {g.name!r} is not a mesh")
+            v = np.asarray(mesh.vertices(), dtype=float) * np.asarray(g.meshScale, dtype=float)
+            # geometry placements are in the parent joint's frame; the link frame's too
+            to_link = model.frames[g.parentFrame].placement.inverse() * g.placement
+            v = v @ to_link.rotation.T + to_link.translation
+            f = np.array([[mesh.tri_indices(i)[k] for k in range(3)] for i in range(mesh.num_tris)], dtype=np.int64)
+            faces.append(f + sum(len(x) for x in verts))
+            verts.append(v)
+            path = Path(g.meshPath)
+            digest.update(path.read_bytes() if path.is_file() else g.meshPath.encode())
+        out.append(LinkMesh(link, np.concatenate(verts), np.concatenate(faces), ", ".join(g.meshPath for g in objs),
+                            digest.hexdigest()))
+    return tuple(out)
+
+
+def coal_mesh(vertices: FloatArray, faces: np.ndarray):  # -> coal.BVHModelOBBRSS
+    """A coal BVH of a triangle mesh (vertices (V, 3) m, faces (F, 3)), for exact collision tests."""
+    import coal
+
+    verts = coal.StdVec_Vec3s()
+    verts.extend(np.asarray(v, dtype=float) for v in vertices)
+    tris = coal.StdVec_Triangle()
+    tris.extend(coal.Triangle(int(a), int(b), int(c)) for a, b, c in faces)
+    bvh = coal.BVHModelOBBRSS()
+    bvh.beginModel(len(faces), len(vertices))
+    bvh.addSubModel(verts, tris)
+    bvh.endModel()
+    return bvh
+
+
+def fit_arm(urdf_path: str, links: tuple[str, ...] = PLANNED_LINKS, delta: float = DELTA,
+            max_radius: float = ARM_BALL_RADIUS) -> tuple[SphereModel, tuple[LinkMesh, ...]]:
+    """The arm's sphere model fitted to the URDF's collision meshes (slow: seconds per link), and the meshes."""
+    meshes = collision_meshes(urdf_path, links)
+    models = [fit_solid(m.link, m.link, m.triangles, max_radius, delta) for m in meshes]
+    return functools.reduce(lambda a, b: a + b, models), meshes
+
+
+def save_spheres(path: Path, model: SphereModel, meshes: Sequence[LinkMesh], urdf_name: str) -> None:
+    """Write a sphere model and what it was fitted to (mesh file hashes) as a compressed .npz."""
+    np.savez_compressed(path, format=np.array(FORMAT), urdf=np.array(urdf_name), frames=np.array(model.frames),
+                        labels=np.array(model.labels), centres=model.centres, radii=model.radii,
+                        group_start=model.group_start, group_centres=model.group_centres,
+                        group_radii=model.group_radii, fine_start=model.fine_start, fine=model.fine,
+                        delta=np.array(model.delta), mesh_links=np.array([m.link for m in meshes]),
+                        mesh_sha256=np.array([m.sha256 for m in meshes]))
+
+
+@functools.lru_cache(maxsize=4)
+def load_spheres(path: Path = UR5_SPHERES) -> SphereModel:
+    """The stored sphere model (``save_spheres``); ValueError when the file is not one."""
+    try:
+        with np.load(path, allow_pickle=False) as d:
+            if str(d["format"]) != FORMAT:
+                raise ValueError(f"{path} is not a {FORMAT} file")
+            return SphereModel(tuple(str(f) for f in d["frames"]), tuple(str(x) for x in d["labels"]),
+                               d["centres"].astype(float), d["radii"].astype(float),
+                               d["group_start"].astype(np.int64), d["group_centres"].astype(float),
+                               d["group_radii"].astype(float), d["fine_start"].astype(np.int64),
+                               d["fine"].astype(float), float(d["delta"]))
+    except (OSError, KeyError) as exc:
+        raise ValueError(f"cannot read the sphere model {path}: {exc}") from exc
+
+
+def stored_mesh_hashes(path: Path = UR5_SPHERES) -> dict[str, str]:
+    """Per link, the SHA-256 of the mesh the stored spheres were fitted to."""
+    with np.load(path, allow_pickle=False) as d:
+        return dict(zip((str(x) for x in d["mesh_links"]), (str(x) for x in d["mesh_sha256"]), strict=True))
+
+
+def robot_spheres(gripper_boxes: FloatArray, path: Path = UR5_SPHERES) -> SphereModel:
+    """The planner's model of the whole robot: the stored arm spheres, then the gripper's."""
+    arm = load_spheres(path)
+    grip = gripper_spheres(gripper_boxes, arm.delta)
+    return arm if grip is None else arm + grip

@@ -1,0 +1,865 @@
+"""One candidate from grasp pose to checked trajectory: IK end points, obstacle model, horizon search,
+consistent data, independent check, baselines. Runs in a worker process; imports no ROS.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import logging
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from functools import cached_property, partial
+
+import numpy as np
+from scipy import ndimage
+
+from gomp_ros.core.arm import ArmModel
+from gomp_ros.core.baseline import Baseline, baseline_times
+from gomp_ros.core.check import CheckModel, check_trajectory
+from gomp_ros.core.collision import robot_spheres
+from gomp_ros.core.config import PlannerConfig
+from gomp_ros.core.geometry import invert_transform, pose_to_matrix
+from gomp_ros.core.heightmap import HeightMap
+from gomp_ros.core.ik import ARM_FRAMES, kinematics_for
+from gomp_ros.core.kernels import nearest_equivalents
+from gomp_ros.core.obstacles import (
+    CAP_SLIDE,
+    DILATE_NEAR,
+    Envelope,
+    ObstacleModel,
+    build_obstacles,
+    scene_envelope,
+    without_picked,
+)
+from gomp_ros.core.posesets import PoseSet
+from gomp_ros.core.results import LATE_CHECK, CandidateOutcome, CheckReport, Status, Trajectory
+from gomp_ros.core.robot import RobotModel
+from gomp_ros.core.robotcheck import HeldObject, RobotGeometry, Scene, check_robot
+from gomp_ros.core.setbound import SetBoxes, least_time, member_poses, set_angles, set_boxes
+from gomp_ros.core.sqp import MotionProblem, SQPResult, object_points, violations
+from gomp_ros.core.timeopt import (
+    bang_bang_time,
+    bang_bang_times,
+    minimize_horizon,
+    repair,
+    smooth_path,
+    to_controller_grid,
+)
+
+log = logging.getLogger(__name__)
+
+JAW_MARGIN = 0.003  # m, the picked object ends at least this far inside the jaws
+CAP_MARGIN = 0.002  # m, how far below its nominal start height a gripper point in the picked cells may go
+SAFE_MARGIN = 0.03  # m, baseline lift above everything plus the held object
+GRASP_SAMPLES = 5
+PLACE_SAMPLES = 12
+CHECK_DILATE = 0.0  # m, the check takes the raw max-pooled cells (the planner's envelope is wider)
+RISE_CHECK = 0.1  # m, an end configuration must be able to move this far up in its own branch
+RISE_JUMP = 0.6  # rad, largest joint change allowed for that rise
+VIA_JUMP = 1.0  # rad, largest joint change from an end point to its via that the initial guess goes through
+PROJECT_JUMP = 0.2  # rad, largest joint change accepted from projecting an end point onto its set
+MAX_PAIRS = 64  # end point pairs tried, fastest first, for can_rise
+ARM_BATCH = 4  # start configurations whose robot spheres are evaluated at a time (fastest pairs first)
+TABLE_CLEARANCE = 0.005  # m, the arm's link origins above the table (a first filter of IK branches)
+TIE = 1e-6  # s: a motion this much faster than ``beat`` is one that beats it, one as fast is not
+ROTATION_PENALTY = 0.02  # s per rad, prefer the nominal grasp when the bound ties
+BRANCH_TRIES = 3  # end point pairs of different IK branches searched when the first has no feasible horizon
+ADDED_STATS = ("qp_time", "qp_iterations", "sqp_iterations", "horizons")  # summed over those searches
+_NO_POINTS = np.zeros((0, 1, 1))  # an obstacle model for the robot's spheres alone has no points' maps
+
+
+@dataclass(frozen=True)
+class PlannerContext:
+    """Per-process state: the configuration, the robot model and the robot's spheres (loaded once per
+    worker)."""
+
+    cfg: PlannerConfig
+    model: RobotModel
+    arm: ArmModel
+    cache: dict = field(default_factory=dict, compare=False)
+
+    @classmethod
+    def create(cls, cfg: PlannerConfig) -> PlannerContext:
+        """A context for ``cfg``; the robot's spheres, their model and the check's geometry (seconds to make)
+        are shared with earlier contexts of the same robot and gripper (a parameter change costs ~1 ms)."""
+        model = RobotModel(joint_names=cfg.joint_names, tcp_offset=cfg.tcp_offset)
+        arm = _arm_model(tuple(cfg.joint_names), np.asarray(cfg.tcp_offset, dtype=float).tobytes(),
+                         np.asarray(cfg.gripper_boxes, dtype=float).tobytes())
+        return cls(cfg, model, arm)
+
+    @property
+    def gripper_points(self) -> tuple[tuple[str, tuple[float, float, float]], ...]:
+        """Collision points of the gripper: TCP, fingertips, finger roots, flange."""
+        w, length = self.cfg.gripper_half_width, self.cfg.finger_length
+        return (("tcp", (0.0, 0.0, 0.0)), ("tcp", (w, 0.0, 0.0)), ("tcp", (-w, 0.0, 0.0)),
+                ("tcp", (w, 0.0, -length)), ("tcp", (-w, 0.0, -length)), ("tool0", (0.0, 0.0, 0.0)))
+
+    def points_holding(self, tcp_at_pick: np.ndarray, extent: float | None = None,
+                       footprint: tuple[tuple[float, float], ...] = ()
+                       ) -> tuple[tuple[str, tuple[float, float, float]], ...]:
+        """Gripper points plus the held object's bottom, ``extent`` (default ``object_extent``) m below
+        the TCP at ``tcp_at_pick`` (4, 4), and its corners (``sqp.object_points``)."""
+        e = self.cfg.object_extent if extent is None else extent
+        return object_points(self.gripper_points, e, tcp_at_pick, footprint)
+
+    @cached_property
+    def geometry(self) -> RobotGeometry:
+        """The robot's own geometry for the exact check (the URDF's meshes, the gripper's boxes)."""
+        return _geometry(str(self.model.urdf_path), np.asarray(self.cfg.gripper_boxes, dtype=float).tobytes())
+
+    @cached_property
+    def tcp_to_tool0(self) -> np.ndarray:
+        """(4, 4) the tool0 pose of a TCP pose t is t @ this (the TCP offset's inverse)."""
+        return invert_transform(self.model.tcp_offset)
+
+    @property
+    def q_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.model.q_min, self.model.q_max
+
+
+@functools.lru_cache(maxsize=4)
+def _arm_model(joint_names: tuple[str, ...], tcp_offset: bytes, gripper_boxes: bytes) -> ArmModel:
+    model = RobotModel(joint_names=joint_names, tcp_offset=np.frombuffer(tcp_offset))
+    return ArmModel(model, robot_spheres(np.frombuffer(gripper_boxes).reshape(-1, 6)))
+
+
+@functools.lru_cache(maxsize=4)
+def _geometry(urdf_path: str, gripper_boxes: bytes) -> RobotGeometry:
+    return RobotGeometry(urdf_path, np.frombuffer(gripper_boxes).reshape(-1, 6))
+
+
+def _nearest_equivalent(q: np.ndarray, ref: np.ndarray, q_min: np.ndarray, q_max: np.ndarray) -> np.ndarray:
+    """Per joint, the 2pi-equivalent of each row of q (K, n) nearest ref (n,) within the limits (NaN if none):
+    ``kernels.nearest_equivalents`` for one reference."""
+    out = np.empty(q.shape)
+    nearest_equivalents(np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(ref, dtype=float).reshape(1, -1),
+                        q_min, q_max, out[None])
+    return out
+
+
+def _arm_above_table(ctx: PlannerContext, q: np.ndarray) -> np.ndarray:
+    """(K,) bool: every arm frame of configurations q (K, n) is TABLE_CLEARANCE above the table."""
+    pos = ctx.model.point_positions(q, [(f, (0.0, 0.0, 0.0)) for f in ARM_FRAMES])
+    return (pos[..., 2] > TABLE_CLEARANCE).all(axis=1)
+
+
+def _analytic_branches(ctx: PlannerContext, t_tcp: np.ndarray) -> np.ndarray:
+    """The analytic IK branches (K, n) for a TCP pose (4, 4), wrapped, limits not applied."""
+    return kinematics_for(ctx.model).ik_branches(t_tcp @ ctx.tcp_to_tool0)
+
+
+def ik_branches_many(ctx: PlannerContext, t_tcp: np.ndarray) -> list[np.ndarray]:
+    """IK solutions of M TCP poses (M, 4, 4), one (K_m, n) array per pose: each analytic branch, every joint
+    taken at its 2pi-equivalent nearest 0 within the joint limits, with the arm above the table."""
+    q, ok = kinematics_for(ctx.model).ik_branches_many(t_tcp @ ctx.tcp_to_tool0)
+    owner = np.nonzero(ok)[0]
+    q_min, q_max = ctx.q_limits
+    q = _nearest_equivalent(q[ok], np.zeros(q.shape[-1]), q_min, q_max)
+    keep = ~np.isnan(q).any(axis=1)
+    q, owner = q[keep], owner[keep]
+    if len(q):
+        keep = _arm_above_table(ctx, q)
+        q, owner = q[keep], owner[keep]
+    return [q[owner == m] for m in range(len(t_tcp))]
+
+
+def _members(pset: PoseSet, samples: int) -> list[tuple[float, np.ndarray]]:
+    if pset.limit <= 0:
+        return [(0.0, pset.member(0.0))]
+    if pset.unlimited:
+        angles = np.linspace(-math.pi, math.pi, samples, endpoint=False)
+    else:
+        angles = np.linspace(-pset.limit, pset.limit, samples)
+    angles = sorted(set(np.round(np.concatenate([[0.0], angles]), 12)), key=abs)
+    return [(float(a), pset.member(float(a))) for a in angles]
+
+
+def _member_branches(ctx: PlannerContext, pset: PoseSet, samples: int) -> list[tuple[float, np.ndarray, np.ndarray]]:
+    """(angle, q, member pose) for every sampled member of a pose set and each of its ``ik_branches_many``."""
+    members = _members(pset, samples)
+    branches = ik_branches_many(ctx, np.array([t for _, t in members]))
+    return [(a, q, t) for (a, t), qs in zip(members, branches, strict=True) for q in qs]
+
+
+def clear_of(problem_obstacles: ObstacleModel, ctx: PlannerContext, q: np.ndarray,
+             points: tuple[tuple[str, tuple[float, float, float]], ...]) -> np.ndarray:
+    """(M,) how far (m) the worst collision point is inside the obstacle model at each q (M, n); <= 0 clear."""
+    return _depth(problem_obstacles, ctx.model.point_positions(q, points))
+
+
+def _depth(obstacles: ObstacleModel, pos: np.ndarray) -> np.ndarray:
+    """(M,) how far (m) the worst of the points pos (M, P, 3) is inside the obstacle model; <= 0 clear."""
+    r, _ = obstacles.required(pos)
+    worst = (r - pos[..., 2]).max(axis=1)
+    sd, _ = obstacles.box_distance(pos)
+    if np.isfinite(sd).any():
+        worst = np.maximum(worst, (obstacles.clearance - sd).max(axis=1))
+    return worst
+
+
+def nearest_branch(ctx: PlannerContext, t: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, float] | None:
+    """The IK solution for TCP pose t (4, 4) nearest q (n,), and its largest joint change (rad); None when
+    the pose has no valid solution (within the joint limits, the arm above the table)."""
+    return _nearest_of(ctx, _analytic_branches(ctx, t), q)
+
+
+def _nearest_of(ctx: PlannerContext, branches: np.ndarray, q: np.ndarray, above_table: bool = False
+                ) -> tuple[np.ndarray, float] | None:
+    """Of IK branches (K, n), the 2pi-equivalent (within the joint limits) nearest q (n,), with the arm above
+    the table (``above_table``: the branches are known to be), and its largest joint change (rad)."""
+    if len(branches) == 0:
+        return None
+    q_min, q_max = ctx.q_limits
+    near = _nearest_equivalent(branches, q, q_min, q_max)
+    jumps = np.where(np.isnan(near).any(axis=1), np.inf, np.abs(near - q).max(axis=1))
+    # nearest first; the arm-above-table test (forward kinematics) only as far as needed
+    for k in np.argsort(jumps, kind="stable"):
+        if not np.isfinite(jumps[k]):
+            return None
+        if above_table or _arm_above_table(ctx, near[k][None])[0]:
+            return near[k], float(jumps[k])
+    return None
+
+
+def can_rise(ctx: PlannerContext, q: np.ndarray, t: np.ndarray, rise: float = RISE_CHECK) -> bool:
+    """The branch of q (n,) at TCP pose t (4, 4) still reaches ``rise`` m higher nearby: not at the edge of
+    the workspace or a branch that only exists at that height, from which the arm could not lift."""
+    up = t.copy()
+    up[2, 3] += rise
+    near = nearest_branch(ctx, up, q)
+    return near is not None and near[1] <= RISE_JUMP
+
+
+def project_ends(ctx: PlannerContext, q: np.ndarray, psets: tuple[PoseSet, ...]) -> list[np.ndarray | None]:
+    """For each configuration q[k] (K, n), the configuration in its IK branch whose TCP is exactly on the
+    member of psets[k] nearest its TCP pose (None when that member has no IK solution near it); the K poses'
+    IK in one batched call."""
+    members = np.array([p.member(p.nearest_angle(ctx.model.fk(qk)[:3, :3])) for qk, p in zip(q, psets, strict=True)])
+    branches, ok = kinematics_for(ctx.model).ik_branches_many(members @ ctx.tcp_to_tool0)
+    out: list[np.ndarray | None] = []
+    for k in range(len(q)):
+        near = _nearest_of(ctx, branches[k, ok[k]], q[k])
+        out.append(near[0] if near is not None and near[1] <= PROJECT_JUMP else None)
+    return out
+
+
+@dataclass
+class _PlaceCache:
+    """What every candidate of a place pose shares, per worker: (angle, q, member pose) for every sampled
+    member of the place set and IK branch, and the frames' poses at those configurations, by frame name."""
+
+    branches: list[tuple[float, np.ndarray, np.ndarray]]
+    frames: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+def _place_cache(ctx: PlannerContext, goal: PoseSet) -> _PlaceCache:
+    key = (goal.rotation.tobytes(), goal.position.tobytes(), goal.axis, goal.limit)
+    cache = ctx.cache.setdefault("goals", {})
+    if key not in cache:
+        if len(cache) > 8:
+            cache.clear()
+        cache[key] = _PlaceCache(_member_branches(ctx, goal, PLACE_SAMPLES))
+    return cache[key]
+
+
+def _goal_branches(ctx: PlannerContext, goal: PoseSet) -> list[tuple[float, np.ndarray, np.ndarray]]:
+    """(angle, q, member pose) for every sampled member of the place set and IK branch; the place is the
+    same for every candidate of a request, so this is cached per place pose."""
+    return _place_cache(ctx, goal).branches
+
+
+def _goal_positions(ctx: PlannerContext, goal: PoseSet, points: tuple[tuple[str, tuple[float, float, float]], ...]
+                    ) -> np.ndarray:
+    """Positions (G, P, 3) m of body points at every configuration of ``_goal_branches(ctx, goal)``; the
+    frames' poses there are computed once per worker and place pose, the points (the held object's differ
+    by candidate) placed in them."""
+    place = _place_cache(ctx, goal)
+    out = np.empty((len(place.branches), len(points), 3))
+    for k, (name, offset) in enumerate(points):
+        if name not in place.frames:
+            place.frames[name] = ctx.model.frame_poses(np.array([g[1] for g in place.branches]), name)
+        pose = place.frames[name]
+        out[:, k] = pose[:, :3, :3] @ np.asarray(offset, dtype=float) + pose[:, :3, 3]
+    return out
+
+
+def branch_class(q_start: np.ndarray, q_goal: np.ndarray) -> tuple[bool, ...]:
+    """The IK branches of an end point pair: elbow up or down, wrist flipped or not, at each end."""
+    return (bool(q_start[2] > 0), bool(np.sin(q_start[4]) > 0), bool(q_goal[2] > 0), bool(np.sin(q_goal[4]) > 0))
+
+
+def choose_endpoints(ctx: PlannerContext, start: PoseSet, goal: PoseSet, obstacles: ObstacleModel,
+                     extent: float, footprint: tuple[tuple[float, float], ...] = (),
+                     exclude: frozenset[tuple[bool, ...]] = frozenset()
+                     ) -> tuple[np.ndarray | None, np.ndarray | None, float, float, Status, str]:
+    """Pick IK end points: over sampled members of both sets and every IK branch (within limits, arm above
+    the table) whose gripper points and robot spheres are clear of the obstacles (the held object's points
+    too at the place), the pair with the smallest bang-bang time (a small penalty on rotating away from the
+    nominal grasp breaks ties) whose two configurations can also rise in their own branch (``can_rise``: not
+    at the edge of the workspace). At the place the spheres are checked against the raw map (``_goal_arm``).
+    exclude: the ``branch_class`` of pairs already searched without a feasible horizon, not taken again.
+
+    Returns (q_start, q_goal, grasp angle, place angle, status, message); q None when none is valid.
+    """
+    cfg = ctx.cfg
+    starts = _member_branches(ctx, start, GRASP_SAMPLES)
+    if not starts:
+        return None, None, 0.0, 0.0, Status.IK_FAILED, \
+            "no IK solution for the grasp within joint limits with the arm above the table"
+    # the held object hangs under the TCP at the pick whatever the rotation: the gripper's points and the
+    # robot's spheres are checked
+    q_starts = np.array([s[1] for s in starts])
+    depth = clear_of(obstacles, ctx, q_starts, ctx.gripper_points)
+    if depth.min() > 0.0:
+        return None, None, 0.0, 0.0, Status.START_IN_COLLISION, \
+            f"every grasp rotation puts the gripper {1000 * depth.min():.1f} mm or more into obstacles " \
+            "(clearance included)"
+    # the robot's spheres at a start are looked at only when a pair with it comes up, fastest first (most
+    # candidates take one of their first few): a batch of the next fastest starts at a time
+    gripper_clear = depth <= 0.0
+    arm_depth: dict[int, float] = {}
+
+    def blocked_starts() -> tuple[Status, str] | None:
+        """START_IN_COLLISION when the robot is in the cell at every start the gripper clears."""
+        arm = ctx.arm.rows(q_starts, obstacles, jacobians=False).lower  # (S, B)
+        if ((arm.max(axis=1) <= 0.0) & gripper_clear).any():
+            return None
+        return Status.START_IN_COLLISION, \
+            f"every grasp rotation and IK branch puts the robot into the cell: {_deepest(ctx, arm, gripper_clear)}"
+
+    goals = _goal_branches(ctx, goal)
+    if not goals:
+        failed = blocked_starts() or (Status.GOAL_IK_FAILED, "no IK solution for the place pose within joint limits")
+        return None, None, 0.0, 0.0, *failed
+    g_depth = _depth(obstacles, _goal_positions(ctx, goal, ctx.points_holding(start.member(0.0), extent, footprint)))
+    if g_depth.min() > 0.0:
+        failed = blocked_starts() or (Status.INFEASIBLE, "the held object at the place pose is "
+                                      f"{1000 * g_depth.min():.1f} mm or more into obstacles")
+        return None, None, 0.0, 0.0, *failed
+    arm = _goal_arm(ctx, goal, obstacles)
+    clear = (g_depth <= 0.0) & (arm.max(axis=1) <= 0.0)
+    if not clear.any():
+        failed = blocked_starts() or (Status.INFEASIBLE, "every place rotation and IK branch puts the robot into "
+                                      f"the cell: {_deepest(ctx, arm, g_depth <= 0.0)}")
+        return None, None, 0.0, 0.0, *failed
+    goals = [g for g, c in zip(goals, clear, strict=True) if c]
+    starts = [s for s, c in zip(starts, gripper_clear, strict=True) if c]
+    qs = q_starts[gripper_clear]
+    q_min, q_max = ctx.q_limits
+    qg = np.empty((len(qs), len(goals), qs.shape[1]))
+    nearest_equivalents(np.array([g[1] for g in goals]), np.ascontiguousarray(qs), q_min, q_max, qg)
+    t = bang_bang_times(qs[:, None, :], np.where(np.isnan(qg), np.inf, qg), cfg.v_max, cfg.a_max)
+    t += ROTATION_PENALTY * np.abs(np.array([s[0] for s in starts]))[:, None]
+    rises: dict[tuple[str, int], bool] = {}
+    # the place configurations are the same for every candidate: their answers are kept per worker
+    goal_rises = ctx.cache.setdefault("goal_rises", {})
+
+    def rises_ok(kind: str, k: int, q: np.ndarray, pose: np.ndarray) -> bool:
+        if kind == "g":
+            key = (q.tobytes(), pose.tobytes())
+            if key not in goal_rises:
+                if len(goal_rises) > 512:
+                    goal_rises.clear()
+                goal_rises[key] = can_rise(ctx, q, pose)
+            return goal_rises[key]
+        if (kind, k) not in rises:
+            rises[(kind, k)] = can_rise(ctx, q, pose)
+        return rises[(kind, k)]
+
+    order = np.argsort(t, axis=None)
+    rows = order // t.shape[1]
+    by_start = rows[np.sort(np.unique(rows, return_index=True)[1])].tolist()  # starts by their fastest pair
+
+    def arm_clear(i: int) -> bool:
+        if i not in arm_depth:
+            batch = [k for k in by_start if k not in arm_depth][:ARM_BATCH]
+            worst = ctx.arm.rows(qs[batch], obstacles, jacobians=False).lower.max(axis=1)
+            arm_depth.update(zip(batch, worst.tolist(), strict=True))
+        return arm_depth[i] <= 0.0
+
+    tried = 0
+    for flat in order:
+        i, j = np.unravel_index(flat, t.shape)
+        if not np.isfinite(t[i, j]) or tried >= MAX_PAIRS:
+            break
+        if not arm_clear(int(i)):
+            continue
+        tried += 1
+        if branch_class(qs[i], qg[i, j]) in exclude:
+            continue
+        if rises_ok("s", i, qs[i], starts[i][2]) and rises_ok("g", j, goals[j][1], goals[j][2]):
+            return qs[i], qg[i, j], starts[i][0], goals[j][0], Status.SUCCESS, ""
+    failed = blocked_starts() or (Status.IK_FAILED,
+                                  "no pair of grasp and place configurations from which the arm can lift straight up")
+    return None, None, 0.0, 0.0, *failed
+
+
+def _set_boxes(ctx: PlannerContext, pset: PoseSet) -> SetBoxes | None:
+    angles, closed = set_angles(pset)
+    return set_boxes(kinematics_for(ctx.model).ik_branches_many, member_poses(pset, angles) @ ctx.tcp_to_tool0,
+                     closed)
+
+
+def motion_bound(ctx: PlannerContext, start: PoseSet, goal: PoseSet, within: float = -math.inf) -> float | None:
+    """A lower bound (s) on every motion from the pick set ``start`` to the place set ``goal`` (``setbound``),
+    or some time no greater than ``within`` once the search finds one; None when a set gives no bound. The
+    place set's boxes are kept per worker (every candidate of a request shares them)."""
+    cache = ctx.cache.setdefault("place_boxes", {})
+    key = (goal.rotation.tobytes(), goal.position.tobytes(), goal.axis, goal.limit)
+    if key not in cache:
+        if len(cache) > 8:
+            cache.clear()
+        cache[key] = _set_boxes(ctx, goal)
+    place = cache[key]
+    pick = _set_boxes(ctx, start) if place is not None else None
+    if pick is None or place is None:
+        return None
+    return least_time(pick, place, ctx.cfg.v_max, ctx.cfg.a_max, within)
+
+
+def _pruned(ctx: PlannerContext, start: PoseSet, goal: PoseSet, index: int, prune: float,
+            prune_index: int) -> tuple[str, float] | None:
+    """Why candidate ``index`` cannot be the answer when candidate ``prune_index`` has a ``prune`` s motion
+    (of equal motions the lower index wins; durations are whole controller steps), and its bound; None when
+    it could be."""
+    dt = ctx.cfg.t_step
+    limit = prune - TIE if prune_index < index else prune
+    within = math.floor(limit / dt + 1e-9) * dt  # the longest motion that could still be the answer
+    bound = motion_bound(ctx, start, goal, within)
+    if bound is None or bound <= within + 1e-9:
+        return None
+    return (f"cannot be faster than the {prune:.3f} s motion of candidate {prune_index}: every motion from its "
+            f"pick poses to the place poses takes {bound:.3f} s or more (the bang-bang bound over both pose "
+            "sets)"), bound
+
+
+def _deepest(ctx: PlannerContext, depth: np.ndarray, candidates: np.ndarray) -> str:
+    """Words for the configuration whose deepest sphere is least deep, of depth (K, B) m and the rows
+    ``candidates`` (K,) bool: what it is and how far in."""
+    worst = np.where(candidates, depth.max(axis=1), np.inf)
+    k = int(np.argmin(worst))
+    b = int(np.argmax(depth[k]))
+    return (f"at best the {ctx.arm.labels[b]} {1000 * depth[k, b]:.1f} mm into the obstacles "
+            f"(planner.robot_clearance {1000 * ctx.cfg.robot_clearance:.0f} mm included)")
+
+
+def _goal_arm(ctx: PlannerContext, goal: PoseSet, obstacles: ObstacleModel) -> np.ndarray:
+    """(G, B) m how far each ball's worst sphere is into the scene at every configuration of
+    ``_goal_branches(ctx, goal)``: once per request and place pose, against the raw map (every object still
+    in it, a bound for every candidate) and the boxes; against ``obstacles`` when no request's envelope is
+    known."""
+    q = np.array([g[1] for g in _goal_branches(ctx, goal)]).reshape(-1, ctx.model.n_joints)
+    env = ctx.cache.get("envelope")
+    if env is None:
+        return ctx.arm.rows(q, obstacles, jacobians=False).lower
+    cache = ctx.cache.setdefault("goal_arm", {})
+    if cache.get("envelope") is not env:
+        cache.clear()
+        cache["envelope"] = env
+    key = (goal.rotation.tobytes(), goal.position.tobytes(), goal.axis, goal.limit)
+    if key not in cache:
+        raw = env.raw
+        scene = ObstacleModel(origin=raw.origin, cell=raw.cell, req=_NO_POINTS, guide=_NO_POINTS,
+                              boxes=ctx.cfg.boxes, clearance=ctx.cfg.clearance, ground=raw.z, tops=env.tops,
+                              robot_clearance=ctx.cfg.robot_clearance, sphere_reach=env.sphere_reach,
+                              sphere_own=env.sphere[None])
+        cache[key] = ctx.arm.rows(q, scene, jacobians=False).lower
+    return cache[key]
+
+
+_FaceBox = tuple[np.ndarray, np.ndarray, np.ndarray, tuple[float, float], tuple[float, float], np.ndarray]
+
+
+def _face_box(raw: HeightMap, region: np.ndarray, grasp: np.ndarray, jaw: float) -> _FaceBox | None:
+    """The picked object's box in the plane, as the planner's outline (``object_footprint``) and the check's
+    held object (``held_object``) both take it: the grasp axis a (2,) (horizontal, unit), the top face's cell
+    centres' offsets from the TCP of the grasp (4, 4) along it (u) and its normal (w), their extents (lo, hi)
+    (u's no farther than ``jaw`` m either way across the jaws), and the face (ny, nx) bool. None for an empty
+    face or a grasp axis that is not near horizontal."""
+    axis = grasp[:2, 0]
+    norm = float(np.hypot(axis[0], axis[1]))
+    face = _top_face(raw, region)
+    ys, xs = np.nonzero(face)
+    if len(ys) == 0 or norm < 0.3:
+        return None
+    a = axis / norm
+    dx = raw.origin[0] + xs * raw.cell - grasp[0, 3]
+    dy = raw.origin[1] + ys * raw.cell - grasp[1, 3]
+    u, w = dx * a[0] + dy * a[1], -dx * a[1] + dy * a[0]
+    return (a, u, w, (max(float(u.min()), -jaw), min(float(u.max()), jaw)), (float(w.min()), float(w.max())),
+            face)
+
+
+def object_footprint(raw: HeightMap, region: np.ndarray, grasp: np.ndarray, jaw: float, extent: float = 0.0
+                     ) -> tuple[tuple[float, float], ...]:
+    """The picked object's bottom outline as (x, y) m offsets in the base frame from the TCP of the grasp
+    (4, 4), in each of the eight directions of the grasp axis and its normal (horizontal) and their diagonals:
+    the corner or side's middle of the box that ``held_object`` (and so the check) takes for it (the extent
+    of its top face's cells along the axis, no farther than ``jaw`` m across the jaws, and along the normal);
+    where that point is over a neighbour at the pick (a cell off the object within DILATE_NEAR higher than
+    CAP_SLIDE above its bottom, ``extent`` m under the TCP: the box is larger than an object turned against
+    the jaws, and the check passes what starts inside), the face's own farthest cell in that direction.
+    Empty for a grasp whose axis is not near horizontal or an empty region."""
+    box = _face_box(raw, region, grasp, jaw)
+    if box is None:
+        return ()
+    a, u, w, us, ws, _ = box
+    others = np.where(region, -np.inf, raw.z)
+    reach = int(np.ceil(DILATE_NEAR / raw.cell))
+    bottom = float(grasp[2, 3]) - extent
+
+    def over_neighbour(x: float, y: float) -> bool:
+        ix = int(round((grasp[0, 3] + x - raw.origin[0]) / raw.cell))
+        iy = int(round((grasp[1, 3] + y - raw.origin[1]) / raw.cell))
+        near = others[max(iy - reach, 0): iy + reach + 1, max(ix - reach, 0): ix + reach + 1]
+        return near.size > 0 and float(near.max()) > bottom + CAP_SLIDE
+
+    out: list[tuple[float, float]] = []
+    for su, sw in ((1, 1), (1, 0), (1, -1), (0, -1), (-1, -1), (-1, 0), (-1, 1), (0, 1)):
+        uk = us[1] if su > 0 else us[0] if su < 0 else (us[0] + us[1]) / 2
+        wk = ws[1] if sw > 0 else ws[0] if sw < 0 else (ws[0] + ws[1]) / 2
+        corner = (uk * a[0] - wk * a[1], uk * a[1] + wk * a[0])
+        if extent > 0 and over_neighbour(*corner):
+            k = int(np.argmax(su * u + sw * w))
+            uk, wk = min(max(float(u[k]), -jaw), jaw), float(w[k])
+            corner = (uk * a[0] - wk * a[1], uk * a[1] + wk * a[0])
+        if corner not in out:
+            out.append(corner)
+    return tuple(out)
+
+
+def _top_face(raw: HeightMap, region: np.ndarray) -> np.ndarray:
+    """The picked object's top face: its cells (``obstacles.picked_region``, grown by a cell for its edges and
+    with its shadow) less a cell all round, and only those the camera saw (a filled shadow between the object
+    and a wall looks like more of its top); the region itself when nothing is left."""
+    inner = ndimage.binary_erosion(region, iterations=1) & raw.observed
+    return inner if inner.any() else region
+
+
+def held_object(raw: HeightMap, region: np.ndarray, grasp: np.ndarray, jaw: float, extent: float,
+                tcp_start: np.ndarray) -> HeldObject | None:
+    """The held object as a box fixed to the TCP, from its sensed top face at the grasp (4, 4): across the
+    grasp axis (horizontal) and along its normal the extent of the face's cell centres (max-pooled cells at
+    its edges hold its top wherever it covers them: the centres are within half a cell of its sides; at most
+    ``jaw`` m either way across the jaws), from ``extent`` m below the TCP up to the face's highest cell;
+    placed in the TCP frame of the motion's start tcp_start (4, 4). None when nothing is held or sensed, or
+    the grasp axis is not near horizontal."""
+    box = _face_box(raw, region, grasp, jaw) if extent > 0 else None
+    if box is None:
+        return None
+    a2, _, _, (u_lo, u_hi), (w_lo, w_hi), face = box
+    a = np.array([a2[0], a2[1], 0.0])
+    b = np.array([-a[1], a[0], 0.0])
+    bottom = float(grasp[2, 3]) - extent
+    top = max(float(raw.z[face].max()), bottom + raw.cell)
+    centre = grasp[:3, 3] + (u_lo + u_hi) / 2 * a + (w_lo + w_hi) / 2 * b
+    centre[2] = (bottom + top) / 2
+    size = np.array([max(u_hi - u_lo, raw.cell), w_hi - w_lo, top - bottom])
+    rot = tcp_start[:3, :3].T
+    return HeldObject(rot @ (centre - tcp_start[:3, 3]), rot @ np.column_stack([a, b, [0.0, 0.0, 1.0]]), size)
+
+
+def nominal_points(ctx: PlannerContext, tcp: np.ndarray, extent: float,
+                   footprint: tuple[tuple[float, float], ...] = ()) -> np.ndarray:
+    """(P, 3) m, the collision points with the TCP at pose tcp (4, 4), whatever the IK branch."""
+    tool0 = tcp @ invert_transform(ctx.model.tcp_offset)
+    frames = {"tcp": tcp, "tool0": tool0}
+    return np.array([frames[f][:3, :3] @ np.asarray(o) + frames[f][:3, 3]
+                     for f, o in ctx.points_holding(tcp, extent, footprint)])
+
+
+def _vias(ctx: PlannerContext, raw: HeightMap, q_start: np.ndarray, q_goal: np.ndarray
+          ) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """Configurations above the start and the goal at a safe height, same orientations (the baseline's
+    via points, and the initial guess when the direct path collides): (q_lift, q_over, lift m, lower m).
+
+    A via that needs no raise, or has no IK solution, is its end point itself."""
+    cfg = ctx.cfg
+    tops = [float(raw.z.max())]
+    if len(cfg.boxes):
+        tops.append(float((cfg.boxes[:, 2] + cfg.boxes[:, 5] / 2).max()))
+    safe = max(tops) + cfg.object_extent + cfg.clearance + SAFE_MARGIN
+    out = []
+    lifted = ctx.cache.setdefault("lifted", {})  # the place end is often the same configuration
+    for q_end in (q_start, q_goal):
+        key = (q_end.tobytes(), safe)
+        if key not in lifted:
+            if len(lifted) > 256:
+                lifted.clear()
+            up = ctx.model.fk(q_end)
+            rise = max(0.0, safe - up[2, 3])
+            up[2, 3] += rise
+            near = nearest_branch(ctx, up, q_end) if rise > 0.01 else None
+            lifted[key] = (near[0], rise) if near is not None else (q_end, 0.0)
+        out.append(lifted[key])
+    return out[0][0], out[1][0], out[0][1], out[1][1]
+
+
+def _nominal_baseline(ctx: PlannerContext, raw: HeightMap, grasp: np.ndarray, goal: PoseSet,
+                      q_pick: np.ndarray, q_place: np.ndarray) -> Baseline | None:
+    """The paper's baseline: lift/move/lower from the grasp (4, 4) as the grasp planner gave it to the
+    place pose as given (the goal set's member 0) -- no rotation about either free axis -- in the IK branches
+    of the planned motion's ends q_pick, q_place (n,); None when either pose has no IK solution there."""
+    pick = nearest_branch(ctx, grasp, q_pick)
+    # the place pose's own branches are the goal set's unrotated members, solved once per worker
+    placed = np.array([q for a, q, _ in _goal_branches(ctx, goal) if a == 0.0])
+    put = _nearest_of(ctx, placed, q_place, above_table=True)
+    if pick is None or put is None:
+        return None
+    q0, q1 = pick[0], put[0]
+    q_lift, q_over, lift, lower = _vias(ctx, raw, q0, q1)
+    return baseline_times(q0, q_lift, q_over, q1, lift, lower, ctx.cfg.v_max, ctx.cfg.a_max)
+
+
+def _envelope(ctx: PlannerContext, raw: HeightMap) -> Envelope:
+    """The scene's envelope, computed once per raw map (every candidate of a request shares it)."""
+    env = ctx.cache.get("envelope")
+    reach = ctx.arm.fine_reach(ctx.cfg.robot_clearance)
+    if env is None or env.raw is not raw or env.clearance != ctx.cfg.clearance or env.sphere_reach != reach:
+        env = ctx.cache["envelope"] = scene_envelope(raw, ctx.cfg.clearance, reach)
+    return env
+
+
+def _guess(problem: MotionProblem, q_start: np.ndarray, q_goal: np.ndarray, q_lift: np.ndarray,
+           q_over: np.ndarray) -> list[np.ndarray]:
+    """The vias of a search's first initial guess: none when the straight joint-space path is clear (asked for
+    only when no warm start ends the search first)."""
+    v_direct = violations(problem, smooth_path([q_start, q_goal], 64, problem.t_step)[0])
+    if max(v_direct.obstacle, v_direct.box, v_direct.arm) <= 0.0:
+        return []
+    # a via in another IK branch than its end point (the lift left the branch's reach) is no guide: the path
+    # through it swings the arm around
+    return [via for via, end in ((q_lift, q_start), (q_over, q_goal)) if np.abs(via - end).max() <= VIA_JUMP]
+
+
+def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.ndarray, place: np.ndarray,
+                   deadline: float, beat: float = math.inf, robot_check: bool = True,
+                   warm: Sequence[Trajectory] = (), beat_index: int | None = None,
+                   keep_history: bool = False, prune: float = math.inf, prune_index: int | None = None
+                   ) -> CandidateOutcome:
+    """Plan candidate ``index`` whose TCP pose at the pick is ``grasp`` (4, 4) to ``place`` (4, 4).
+
+    deadline: time.monotonic() by which to return (the best trajectory found by then is kept).
+    beat: the fastest motion (s) another candidate of the request already has; once this one provably
+    cannot be faster, its horizon is not shortened further (branch and bound: it is still planned and
+    checked, its motion is feasible but not minimal, and the message says so).
+    warm: motions of other candidates of the scene (``waves.warm_starts``); the nearest is this one's first guess
+    (``minimize_horizon``). The outcome depends on these inputs alone (but for ``deadline``).
+    beat_index: the candidate whose motion ``beat`` is: when it is below ``index`` a motion as fast as
+    ``beat`` could not be the answer either (of equal motions the lower index wins), and is not searched.
+    robot_check: check a motion no slower than ``beat`` with the robot's own geometry (``robotcheck``) here;
+    when False, the outcome is not robot-checked and its check waits in ``pending_checks`` (a request's pool
+    checks only the motions that can be its answer, after planning).
+    keep_history: the outcome's ``history`` holds every feasible motion of the search (for plots; otherwise
+    empty: each is converted to the controller's grid for it).
+    prune, prune_index: a motion (s) another candidate has and that candidate: when no motion of this one
+    could beat it (``motion_bound`` over both pose sets), it is not planned (PRUNED). Unlike ``beat`` this
+    decides what the outcome is, so a pool passes only what does not depend on the order candidates finish.
+    """
+    t0 = time.perf_counter()
+    cfg, model = ctx.cfg, ctx.model
+    bound = beat - TIE if beat_index is not None and beat_index < index else beat  # what the search must beat
+
+    def done(status: Status, message: str, **kw) -> CandidateOutcome:
+        return CandidateOutcome(index=index, status=status, message=message,
+                                planning_time=time.perf_counter() - t0, **kw)
+
+    start = PoseSet(grasp[:3, :3], grasp[:3, 3], 0, cfg.grasp_rotation_limit)
+    goal = PoseSet(place[:3, :3], place[:3, 3], 2, cfg.place_rotation_limit)
+    if prune_index is not None and math.isfinite(prune):
+        pruned = _pruned(ctx, start, goal, index, prune, prune_index)
+        if pruned is not None:
+            return done(Status.PRUNED, pruned[0], stats={"set_bound": pruned[1]})
+    base_map, region, floor = without_picked(raw, grasp, cfg.gripper_half_width - JAW_MARGIN)
+    # the picked object rests on what is under it: it cannot hang lower than that at the pick
+    extent = float(np.clip(grasp[2, 3] - floor, 0.0, cfg.object_extent))
+    footprint = object_footprint(raw, region, grasp, cfg.gripper_half_width - JAW_MARGIN, extent)
+    slides = np.arange(len(ctx.points_holding(grasp, extent, footprint))) >= len(ctx.gripper_points)  # held
+    # the held object rests on what is under it: its points may not go below where they start
+    caps = nominal_points(ctx, grasp, extent, footprint)[:, 2] - np.where(slides, 0.0, CAP_MARGIN)
+    obstacles = build_obstacles(base_map, region, grasp, caps, cfg.boxes, cfg.clearance,
+                                pick_radius=cfg.gripper_half_width + 0.03, envelope=_envelope(ctx, raw),
+                                sphere_reach=ctx.arm.fine_reach(cfg.robot_clearance),
+                                robot_clearance=cfg.robot_clearance, slides=slides)
+    q_min, q_max = ctx.q_limits
+    problem = MotionProblem(model, obstacles, ctx.gripper_points, start, goal, cfg.v_max, cfg.a_max, cfg.t_step,
+                            q_min, q_max, cfg.qp_solver, extent, partial(project_ends, ctx), ctx.arm,
+                            object_footprint=footprint)
+    # the fastest pair of end points first; when its search finds no feasible horizon (the pair changes the
+    # elbow or the wrist branch and every path between them sweeps the arm through the cell), the fastest pair
+    # of other branches, BRANCH_TRIES pairs at most
+    searched: set[tuple[bool, ...]] = set()
+    tried: list[tuple[int, bool]] = []
+    stats: dict[str, float] = {}
+    while True:
+        q_start, q_goal, th, ph, status, msg = choose_endpoints(ctx, start, goal, obstacles, extent, footprint,
+                                                                frozenset(searched))
+        if q_start is None or q_goal is None:
+            if not searched:
+                return done(status, msg)
+            break
+        searched.add(branch_class(q_start, q_goal))
+        q_lift, q_over, lift, lower = _vias(ctx, raw, q_start, q_goal)
+        search = minimize_horizon(problem, q_start, q_goal, partial(_guess, problem, q_start, q_goal, q_lift, q_over),
+                                  deadline, [(t.q, t.v, t.t_step) for t in warm], bound)
+        tried += search.tried
+        for k, v in search.stats.items():
+            stats[k] = stats.get(k, 0.0) + v if k in ADDED_STATS else v
+        if search.best is not None or search.timed_out or len(searched) >= BRANCH_TRIES:
+            break
+    if search.best is None:
+        status = Status.TIMED_OUT if search.timed_out else Status.INFEASIBLE
+        pairs = f" from {len(searched)} pairs of IK branches" if len(searched) > 1 else ""
+        blocked = " (the initial path runs too deep into the cell at every horizon tried)" \
+            if stats.get("blocked_guess") else ""
+        why = "the time budget ran out before a feasible horizon" if search.timed_out else \
+            f"no feasible trajectory up to {max(h for h, _ in tried) * cfg.t_step:.2f} s{pairs}{blocked}"
+        return done(status, why, horizons=tuple(tried), stats=stats)
+    search.tried[:0] = tried[:len(tried) - len(search.tried)]
+    search.stats.update({k: stats[k] for k in ADDED_STATS if k in stats}, branch_pairs=float(len(searched)))
+    cm = CheckModel(model, base_map.dilated(CHECK_DILATE), region, caps - 0.001, cfg.boxes, (), start, goal,
+                    q_min, q_max, cfg.v_max, cfg.a_max, slides)
+    checked: dict[int, tuple[Trajectory, CheckReport]] = {}
+    ends: dict[int, dict] = {}  # ``finish``'s figures of a motion's end points, by the SQP result's id
+    held_at = partial(held_object, raw, region, grasp, cfg.gripper_half_width - JAW_MARGIN, extent)
+
+    def passes(r: SQPResult, robot: bool, until: float, slowest: float) -> bool:
+        """r on the controller's grid passes the check (the held object as grasped at its start); with
+        ``robot``, a motion no slower than ``slowest`` (the others cannot be chosen: they need not pay for
+        it) is checked with the robot's own geometry too, unless ``until`` (monotonic s) has passed."""
+        prior = checked.get(id(r))
+        if prior is not None and prior[1].ok and not prior[1].robot_checked:
+            t, report = prior  # (passed without the robot's geometry while planning)
+        else:
+            t = to_controller_grid(r, cfg.t_step)
+            report = check_trajectory(t, dataclasses.replace(cm, points=problem.points_for(t.q[0])))
+        if report.ok and robot and t.duration <= slowest + 1e-9 and time.monotonic() > until:
+            # (the answer is being sent without this candidate: its check would only hold the core up)
+            report = dataclasses.replace(report, ok=False, failures=(*report.failures, LATE_CHECK))
+        elif report.ok and robot and t.duration <= slowest + 1e-9:
+            scene = Scene(base_map, cfg.boxes, held_at(model.fk(t.q[0])), region)
+            found = check_robot(t, ctx.geometry, model, scene)
+            report = dataclasses.replace(report, ok=found.ok, failures=report.failures + found.failures,
+                                         robot_checked=True)
+        checked[id(r)] = t, report
+        return report.ok
+
+    def finish(first: SQPResult, elapsed: float) -> CandidateOutcome:
+        """The outcome of search.best (``checked``), ``first`` the one the search or the check started from."""
+        repaired = ""
+        if search.best is not first:
+            # a point dipped into an obstacle between waypoints: constrained at every controller step, or longer
+            (old, why), (new, _) = checked[id(first)], checked[id(search.best)]
+            how = "this longer one passes" if new.duration > old.duration else \
+                "re-solved at every controller step, the same duration passes"
+            repaired = f"the {old.duration:.3f} s motion failed the check ({why.message}); {how}"
+            search.stats["repaired"] = 1.0
+        traj, report = checked[id(search.best)]
+        if id(search.best) not in ends:  # (the motion's end figures: the same when its check comes later)
+            t_start, t_goal = model.fk(traj.q[0]), model.fk(traj.q[-1])
+            own = baseline_times(traj.q[0], q_lift, q_over, traj.q[-1], lift, lower, cfg.v_max, cfg.a_max)
+            base = _nominal_baseline(ctx, raw, grasp, goal, traj.q[0], traj.q[-1]) or own
+            ends[id(search.best)] = dict(
+                grasp_rotation=start.nearest_angle(t_start[:3, :3]),
+                place_rotation=goal.nearest_angle(t_goal[:3, :3]),
+                grasp_pose=t_start, place_pose=t_goal,
+                baseline_duration=base.default_speed, baseline_limits_duration=base.at_limits,
+                baseline_own_ends_duration=own.at_limits,
+                lower_bound=bang_bang_time(traj.q[0], traj.q[-1], cfg.v_max, cfg.a_max))
+        common = dict(
+            **ends[id(search.best)],
+            horizons=tuple(search.tried),
+            history=tuple(checked[id(r)][0] if id(r) in checked else to_controller_grid(r, cfg.t_step)
+                          for r in search.history) if keep_history else (),
+            warm_source=None if search.seed is None else Trajectory(search.seed.q, search.seed.v, search.seed.t_step),
+            check=report, stats={**search.stats, "initial_grasp_rotation": th, "initial_place_rotation": ph,
+                                  "initial_lower_bound": bang_bang_time(q_start, q_goal, cfg.v_max, cfg.a_max)},
+        )
+        out = partial(CandidateOutcome, index=index, planning_time=elapsed, **common)
+        if not report.ok and LATE_CHECK in report.failures:
+            return out(status=Status.TIMED_OUT, message=f"{LATE_CHECK} of its {traj.duration:.3f} s motion")
+        if not report.ok:
+            return out(status=Status.CHECK_FAILED, message=f"trajectory failed the check: {report.message}")
+        settled = (f"stopped at {traj.duration:.3f} s: no shorter horizon left could beat the {beat:.3f} s motion "
+                   "already planned" if search.stats.get("settled") else "")
+        # a motion slower than one already planned cannot be the answer: the robot's own geometry was not checked
+        unchecked = "" if report.robot_checked or not robot_check else \
+            f"not checked with the robot's meshes: slower than the {beat:.3f} s motion already planned"
+        return out(status=Status.SUCCESS, message="; ".join(m for m in (settled, repaired, unchecked) if m),
+                   trajectory=traj)
+
+    first = search.best
+    if not passes(first, robot_check, deadline, beat):
+        repair(problem, search, deadline, partial(passes, robot=robot_check, until=deadline, slowest=beat))
+    outcome = finish(first, time.perf_counter() - t0)
+    if robot_check or not outcome.ok:
+        return outcome
+
+    def check_later(until: float) -> CandidateOutcome:
+        """This candidate's motion checked with the robot's own geometry by ``until`` (monotonic s), and
+        repaired (``timeopt.repair``) when it fails: the outcome anew."""
+        t1 = time.perf_counter()
+        before = search.best
+        if not passes(before, True, until, math.inf):
+            repair(problem, search, until, partial(passes, robot=True, until=until, slowest=math.inf))
+        # (the message tells of the last repair: the check's, or the one made while planning)
+        done = finish(before if search.best is not before else first, outcome.planning_time)
+        done.stats["robot_check_time"] = time.perf_counter() - t1
+        return done
+
+    pending_checks(ctx)[index] = check_later
+    return outcome
+
+
+def pending_checks(ctx: PlannerContext) -> dict[int, Callable[[float], CandidateOutcome]]:
+    """The candidates of the current request planned without the robot's geometry (``plan_candidate``'s
+    ``robot_check=False``), by index: each a function that checks it by a deadline (monotonic s), repairs
+    it when it fails, and gives its outcome anew. A worker drops them with its request's map."""
+    return ctx.cache.setdefault("pending_checks", {})
+
+
+def check_pending(ctx: PlannerContext, index: int, until: float) -> CandidateOutcome:
+    """Candidate ``index``'s deferred check (``pending_checks``), by ``until`` (monotonic s)."""
+    later = pending_checks(ctx).pop(index, None)
+    if later is None:
+        return CandidateOutcome(index=index, status=Status.WORKER_FAILED,
+                                message="its plan is no longer held by the worker that made it")
+    return later(until)
+
+
+def check_holding(ctx: PlannerContext, hm: HeightMap) -> None:
+    """The robot check of the arm standing still over ``hm`` with a held object: every kernel of the check
+    used once (``warm_up``, ``precompile``)."""
+    q = np.zeros((2, ctx.model.n_joints))
+    held = HeldObject(np.array([0.0, 0.0, -0.03]), np.eye(3), np.array([0.03, 0.03, 0.05]))
+    check_robot(Trajectory(q, np.zeros_like(q), ctx.cfg.t_step), ctx.geometry, ctx.model,
+                Scene(hm, ctx.cfg.boxes, held, np.zeros(hm.shape, dtype=bool)))
+
+
+def warm_up(ctx: PlannerContext) -> None:
+    """Plan one made-up candidate (a grasp 10 cm above the place pose, over an empty table) so that a
+    worker's first real request does not pay for first calls: the place pose's IK branches and their lift
+    checks (cached), its pose set's bound boxes (cached), the solvers' and filters' first use. What it leaves
+    in the caches for the made-up scene is dropped."""
+    place = pose_to_matrix(ctx.cfg.place_pose)
+    grasp = place.copy()
+    grasp[2, 3] += 0.1
+    n = 41
+    origin = place[:2, 3] - 0.1
+    table = HeightMap(origin, 0.005, np.zeros((n, n)), np.ones((n, n), dtype=bool))
+    try:
+        plan_candidate(ctx, table, 0, grasp, place, time.monotonic() + 1.0)
+        # branch and bound's pose-set bound: its kernels, and the place set's boxes (cached) for the place pose
+        motion_bound(ctx, PoseSet(grasp[:3, :3], grasp[:3, 3], 0, ctx.cfg.grasp_rotation_limit),
+                     PoseSet(place[:3, :3], place[:3, 3], 2, ctx.cfg.place_rotation_limit))
+        # (that plan holds nothing: else a worker's first request loads the held object's kernel within its deadline)
+        check_holding(ctx, table)
+    except Exception as exc:  # a warm-up must never keep a worker from starting
+        log.debug("warm-up failed: %s", exc)
+    for body in ctx.geometry.bodies:  # the check's surface samples, whether or not that plan reached the check
+        body.groups()
+    for key in ("envelope", "lifted", "goal_arm", "pending_checks"):
+        ctx.cache.pop(key, None)

@@ -1,0 +1,496 @@
+"""Worker processes that plan candidates in parallel; started once, model loaded once per worker.
+
+Each worker has its own task queue, so the parent always knows which candidates a worker holds: a worker
+that dies is replaced and the candidate it was planning reported as WORKER_FAILED (the ones queued behind
+it go to the others), the others go on. Processes are started with 'spawn' (never fork a process that may
+run DDS threads).
+
+A request's candidates are handed out in index order and in waves (``waves``): a candidate is
+sent once every candidate of the waves before its own is decided, with their motions as its warm starts,
+so its outcome does not depend on which worker plans it or when (with any number of workers the same request
+gets the same answer; branch and bound's ``beat`` only stops searches that cannot be the answer). Within a wave
+a worker never waits idle between two candidates: while enough candidates are left, each holds the next
+one queued behind the one it plans, and after an answer it polls for the next task for a few milliseconds
+before blocking. On this project's machines a process that sleeps even 0.2 ms between
+candidates plans the next one 15-20 % slower (measured: the same candidates, the same process, with and
+without a sleep between them).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import logging
+import math
+import multiprocessing as mp
+import os
+import signal
+import time
+import traceback
+from collections import deque
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from multiprocessing.connection import Connection, wait
+
+import numpy as np
+
+from gomp_ros.core.config import PlannerConfig
+from gomp_ros.core.heightmap import HeightMap
+from gomp_ros.core.results import LATE_CHECK, CandidateOutcome, Status, Trajectory
+from gomp_ros.parallel.waves import wave_start
+
+log = logging.getLogger(__name__)
+
+GRACE = 0.05  # s past the deadline to collect answers from workers that are finishing
+THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+MIN_SHARE = 0.12  # s, the least a candidate is given (a typical plan): better some planned than all cut
+NONE_YET = (math.inf, -1)  # (s, candidate) of the fastest motion of a request before any is planned
+QUEUE = 2  # candidates a worker holds while more are pending than workers: the one it plans, the next
+SPIN = 0.005  # s a worker polls for its next task before it blocks
+CHECK_RESERVE = 0.1  # s of a request's budget kept for the robot check of its answer (a quarter at most)
+
+
+@dataclass(frozen=True)
+class Task:
+    request: int
+    index: int
+    grasp: np.ndarray  # (4, 4)
+    place: np.ndarray  # (4, 4)
+    deadline: float  # time.monotonic(), the request's
+    share: float  # s, the most this candidate may take from when its worker starts it
+    beat: tuple[float, int] = NONE_YET  # the fastest motion of the request known when the task was sent (s)
+    # and the candidate that has it (of equal motions the lower index wins)
+    warm_below: int = 0  # the candidates below this index warm-start it (sent to the worker before it)
+    again: bool = False  # planned again after the answer failed its check: ``beat`` replaces what the worker knew
+    round: int = 0  # the request's answers that had failed their check when it was sent
+    # the request's only candidate: its motion, the answer if it has one, checked with the robot's geometry
+    # right after it is planned, by this (monotonic s), as the parent would ask for once it is planned (the same
+    # check, without a message each way)
+    check_until: float | None = None
+    # the fastest motion (s, candidate) of the waves before this candidate's (what does not depend on the order
+    # candidates finish): when no motion of this one could beat it, it is not planned (PRUNED)
+    prune: tuple[float, int] = NONE_YET
+
+
+def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
+    # imported here so the parent does not pay for what only workers use
+    from gomp_ros.core.planner import PlannerContext, check_pending, plan_candidate, warm_up
+
+    # Ctrl-C in a terminal reaches the whole process group: the parent decides when workers stop
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    logging.basicConfig(level=logging.WARNING)
+    ctx = PlannerContext.create(cfg)
+    warm_up(ctx)
+    conn.send(("ready", None, None))
+    maps: dict[int, HeightMap] = {}
+    fastest: dict[int, tuple[float, int]] = {}  # per request, the fastest motion known to this worker (s, index)
+    library: dict[int, Trajectory] = {}  # the request's motions sent as warm starts, by candidate index
+    inbox: deque = deque()  # messages read, not handled yet
+
+    def note_beat(request: int, best: tuple[float, int]) -> None:
+        if request in fastest:
+            fastest[request] = min(fastest[request], best)
+
+    while True:
+        try:
+            if not inbox:
+                _spin_until_readable(conn, SPIN)
+                inbox.append(conn.recv())
+            while conn.poll():  # (a task queued behind the one just planned may have a faster motion behind it)
+                inbox.append(conn.recv())
+        except (EOFError, OSError):
+            return  # the parent is gone
+        item = inbox.popleft()
+        if item is None:
+            return
+        kind, payload = item
+        if kind == "beat":
+            note_beat(*payload)
+            continue
+        if kind == "task":
+            # the fastest motions the parent learnt of since it queued this task: branch and bound's bound
+            for other in [m for m in inbox if m is not None and m[0] == "beat"]:
+                inbox.remove(other)
+                note_beat(*other[1])
+            if payload.again and payload.request in fastest:  # (the fastest it knew failed its check)
+                fastest[payload.request] = payload.beat
+        if kind == "map":
+            request, hmap, new_cfg = payload
+            if hmap is None:  # the same map as the last request's (its envelope, cached, stays good)
+                hmap = next(iter(maps.values()))
+            maps = {request: hmap}
+            fastest = {request: NONE_YET}
+            library = {}  # another scene: its trajectories are no warm start here
+            ctx.cache.pop("pending_checks", None)  # the last request's plans waiting for their check
+            if new_cfg is not None:
+                ctx = PlannerContext.create(new_cfg)  # parameters changed: model and limits anew (~1 ms)
+            continue
+        if kind == "warm":
+            request, motions = payload
+            if request in maps:
+                library.update(motions)
+            continue
+        if kind == "check":
+            request, index, until = payload
+            t0 = time.perf_counter()
+            try:
+                out = check_pending(ctx, index, until) if request in maps else CandidateOutcome(
+                    index=index, status=Status.WORKER_FAILED, message="its request is no longer held")
+            except Exception as exc:
+                log.error("check of candidate %d failed: %s", index, traceback.format_exc())
+                out = CandidateOutcome(index=index, status=Status.WORKER_FAILED,
+                                       message=f"planner error in the check: {type(exc).__name__}: {exc}",
+                                       planning_time=time.perf_counter() - t0)
+            conn.send(("checked", request, out))
+            continue
+        task: Task = payload
+        if time.monotonic() >= task.deadline:  # queued behind others past the plans' deadline: not started
+            conn.send(("done", task.request, CandidateOutcome(
+                index=task.index, status=Status.TIMED_OUT, message="queued, not started before the deadline")))
+            continue
+        t0 = time.perf_counter()
+        deadline = min(task.deadline, time.monotonic() + task.share)
+        try:
+            beat, beat_index = min(task.beat, fastest.get(task.request, NONE_YET))
+            warm = [library[i] for i in sorted(library) if i < task.warm_below]
+            out = plan_candidate(ctx, maps[task.request], task.index, task.grasp, task.place, deadline, beat,
+                                 robot_check=False, warm=warm, beat_index=beat_index, prune=task.prune[0],
+                                 prune_index=task.prune[1] if task.prune[1] >= 0 else None)
+            if out.ok and task.check_until is not None:
+                out = check_pending(ctx, task.index, task.check_until)
+            if out.ok:
+                fastest[task.request] = min((out.duration, out.index), fastest.get(task.request, NONE_YET))
+        except Exception as exc:  # a bug must cost one candidate, not the request
+            log.error("candidate %d failed: %s", task.index, traceback.format_exc())
+            out = CandidateOutcome(index=task.index, status=Status.WORKER_FAILED,
+                                   message=f"planner error: {type(exc).__name__}: {exc}",
+                                   planning_time=time.perf_counter() - t0)
+        conn.send(("done", task.request, out))
+
+
+def _bounded(c: CandidateOutcome) -> bool:
+    """Branch and bound decided the outcome: its search stopped short of its own optimum, or it was not planned
+    (a bound that fails its check later frees it: planned again)."""
+    return (c.ok and bool(c.stats.get("settled"))) or c.status == Status.PRUNED
+
+
+def _settle_unchecked(out: dict[int, CandidateOutcome]) -> None:
+    """At the end of a request: a success not checked with the robot's geometry is TIMED_OUT when it is
+    faster than the fastest checked one (it would have been the answer), and says it was not checked when
+    not (``request.choose`` takes a checked one of equal duration first)."""
+    checked = [c for c in out.values() if c.ok and c.robot_checked]
+    fastest = min((c.duration for c in checked), default=math.inf)
+    for i, c in list(out.items()):
+        if not c.ok or c.robot_checked:
+            continue
+        if c.duration < fastest - 1e-9:
+            out[i] = dataclasses.replace(c, status=Status.TIMED_OUT, trajectory=None,
+                                         message=f"{LATE_CHECK} of its {c.duration:.3f} s motion")
+        else:
+            note = f"not checked with the robot's meshes: not faster than the {fastest:.3f} s motion chosen"
+            out[i] = dataclasses.replace(c, message="; ".join(m for m in (c.message, note) if m))
+
+
+def _spin_until_readable(conn: Connection, seconds: float) -> None:
+    """Poll ``conn`` without sleeping for up to ``seconds`` (then the caller's recv blocks)."""
+    end = time.perf_counter() + seconds
+    while not conn.poll() and time.perf_counter() < end:
+        pass
+
+
+@contextlib.contextmanager
+def _one_thread_per_worker() -> Iterator[None]:
+    """Start processes whose BLAS/OpenMP use one thread (unless the user chose): each worker is one core's
+    work already, more threads in it only compete with the other workers."""
+    added = [k for k in THREAD_VARIABLES if k not in os.environ]
+    for k in added:
+        os.environ[k] = "1"
+    try:
+        yield
+    finally:
+        for k in added:
+            os.environ.pop(k, None)
+
+
+class _Worker:
+    """One process and its own pipe: a worker killed mid-message breaks nothing but its own pipe."""
+
+    def __init__(self, ctx: mp.context.SpawnContext, cfg: PlannerConfig, cfg_version: int = 0) -> None:
+        self.conn, child = ctx.Pipe(duplex=True)
+        self.proc = ctx.Process(target=_worker_main, args=(cfg, child), daemon=True)
+        with _one_thread_per_worker():
+            self.proc.start()
+        child.close()
+        self.held: list[Task] = []  # sent and not answered, in the order the worker takes them
+        self.checks: list[int] = []  # candidates of the current request sent to it for their robot check
+        self.ready = False
+        self.map_request = -1
+        self.map: HeightMap | None = None  # the last map sent (a request with the same one sends none)
+        self.warm_sent: set[int] = set()  # candidates of map_request whose motions it has
+        self.cfg_version = cfg_version
+
+    def send(self, item: object) -> bool:
+        try:
+            self.conn.send(item)
+            return True
+        except (OSError, ValueError):
+            return False
+
+
+class PlannerPool:
+    """A pool of ``size`` planning processes for one configuration."""
+
+    def __init__(self, cfg: PlannerConfig, size: int | None = None, wait_ready: bool = True) -> None:
+        self.cfg = cfg
+        self._ctx = mp.get_context("spawn")
+        self._workers = [_Worker(self._ctx, cfg) for _ in range(size or cfg.n_workers)]
+        self._request = 0
+        self._cfg_version = 0
+        self.restarts = 0
+        if wait_ready:
+            self._wait_ready(timeout=120.0)
+
+    @property
+    def size(self) -> int:
+        return len(self._workers)
+
+    def _wait_ready(self, timeout: float) -> None:
+        """Wait for every worker to load its model; RuntimeError if one dies or time runs out."""
+        end = time.monotonic() + timeout
+        while not all(w.ready for w in self._workers):
+            if time.monotonic() > end:
+                self.close()
+                raise RuntimeError(f"planner workers did not start within {timeout:.0f} s")
+            for w in self._workers:
+                if w.ready:
+                    continue
+                if w.conn.poll(0.05):
+                    try:
+                        kind, _, _ = w.conn.recv()
+                    except (EOFError, OSError):
+                        code = w.proc.exitcode
+                        self.close()
+                        raise RuntimeError(f"a planner worker exited while starting (exit code {code})") from None
+                    w.ready = w.ready or kind == "ready"
+
+    def plan(self, hmap: HeightMap, grasps: Sequence[np.ndarray | None], place: np.ndarray, deadline: float,
+             on_result: Callable[[CandidateOutcome], None] | None = None,
+             skip: dict[int, CandidateOutcome] | None = None,
+             cfg: PlannerConfig | None = None) -> list[CandidateOutcome]:
+        """Plan every candidate; returns one outcome per grasp in order, by ``deadline`` (+ a grace).
+
+        grasps[i] None means the candidate was already decided (its outcome is in ``skip``). ``cfg``: a
+        changed configuration for this and later requests (workers rebuild their context, not restart).
+
+        Workers plan without the robot's own geometry; once every candidate is handed out, the fastest
+        motion is checked with it (``robotcheck``) by the worker that planned it (which repairs it when it
+        fails), then the next fastest if it failed, until the fastest planned motion has passed. A motion
+        faster than the fastest checked one that could not be checked by the deadline is TIMED_OUT; the
+        slower ones stay successes, not checked with the robot's meshes (they cannot be the answer).
+        ``on_result`` sees every outcome as it comes, a checked one again.
+        """
+        if cfg is not None and cfg is not self.cfg:
+            self.cfg = cfg
+            self._cfg_version += 1
+        self._request += 1
+        req = self._request
+        out: dict[int, CandidateOutcome] = dict(skip or {})
+        owner: dict[int, _Worker] = {}  # who planned each candidate (and holds it for its check)
+        planned: dict[int, Trajectory] = {}  # the planned candidates' warm sources (``waves.warm_starts``)
+        planned_best = NONE_YET  # the fastest planned motion (s, index), sent to the workers
+        # an answer that fails its robot check (or is repaired to a longer motion) frees the bound that stopped
+        # other candidates' searches short: those are planned again against the new one (``again``), once per
+        # such failure (``failures``; ``round_of``: the failures counted when each outcome was planned)
+        failures, round_of, again = 0, {}, set()
+        pending = [i for i, g in enumerate(grasps) if g is not None and i not in out]
+        pending.reverse()
+        alone = len(pending) == 1  # (its worker checks its motion as it plans it: ``Task.check_until``)
+        # the plans end early enough for the answer's check to fit in the budget
+        plan_deadline = deadline - min(CHECK_RESERVE, 0.25 * max(0.0, deadline - time.monotonic()))
+
+        def take(outcome: CandidateOutcome) -> None:
+            out[outcome.index] = outcome
+            if on_result is not None:
+                on_result(outcome)
+
+        while True:
+            if pending and time.monotonic() >= plan_deadline:
+                for i in pending:
+                    if i not in out:  # (one to be planned again keeps the outcome it has)
+                        out[i] = CandidateOutcome(index=i, status=Status.TIMED_OUT,
+                                                  message="not started before the deadline")
+                pending.clear()
+                again.clear()
+            unchecked = self._to_check(out, owner, take, again)
+            if not (pending or unchecked is not None or any(w.held or w.checks for w in self._workers)):
+                break
+            # branch and bound: every task carries the fastest motion planned so far (see plan_candidate)
+            beat = min(((c.duration, c.index) for c in out.values() if c.ok), default=NONE_YET)
+            self._assign(req, hmap, pending, grasps, place, plan_deadline, beat, out, planned, again, failures,
+                         deadline if alone else None)
+            if unchecked is not None and not pending and unchecked not in owner[unchecked].checks:
+                if owner[unchecked].send(("check", (req, unchecked, deadline))):
+                    owner[unchecked].checks.append(unchecked)
+            timeout = deadline + GRACE - time.monotonic()
+            if timeout <= 0:
+                break
+            by_conn = {id(w.conn): w for w in self._workers}
+            for conn in wait([w.conn for w in self._workers], timeout=min(timeout, 0.1)):
+                w = by_conn[id(conn)]
+                if w not in self._workers:
+                    continue
+                try:
+                    kind, r, outcome = conn.recv()
+                except (EOFError, OSError):
+                    self._replace(w, req, out, pending)
+                    continue
+                if kind == "ready":
+                    w.ready = True
+                    continue
+                if kind == "checked":
+                    w.checks = [i for i in w.checks if i != outcome.index]
+                    before = out.get(outcome.index)
+                    if r == req and before is not None and (
+                            not outcome.ok or outcome.duration > before.duration + 1e-9):
+                        failures += 1
+                        stopped = [i for i, c in out.items() if _bounded(c) and i not in again
+                                   and round_of.get(i, 0) < failures and i != outcome.index]
+                        again.update(stopped)
+                        pending.extend(sorted(stopped, reverse=True))
+                else:
+                    if r == req:  # (its search stopped against the bounds known when it was sent)
+                        sent = [t for t in w.held if (t.request, t.index) == (r, outcome.index)]
+                        round_of[outcome.index] = sent[0].round if sent else failures
+                        again.discard(outcome.index)
+                        if _bounded(outcome) and round_of[outcome.index] < failures:
+                            again.add(outcome.index)  # stopped against a bound that has failed since
+                            pending.insert(0, outcome.index)
+                    w.held = [t for t in w.held if (t.request, t.index) != (r, outcome.index)]
+                    if r == req and outcome.ok and outcome.trajectory is not None:
+                        if outcome.warm_source is not None:  # (see waves.warm_starts)
+                            planned[outcome.index] = outcome.warm_source
+                        if (outcome.duration, outcome.index) < planned_best:
+                            planned_best = (outcome.duration, outcome.index)
+                            for other in self._workers:  # for the tasks they hold (branch and bound)
+                                if other is not w and other.held:
+                                    other.send(("beat", (req, planned_best)))
+                if r == req:
+                    owner[outcome.index] = w
+                    take(outcome)
+            for w in list(self._workers):
+                if not w.proc.is_alive() and not w.conn.poll():
+                    self._replace(w, req, out, pending)
+        for i in pending:
+            if i not in out:
+                out[i] = CandidateOutcome(index=i, status=Status.TIMED_OUT, message="not started before the deadline")
+        for w in self._workers:
+            for k, t in enumerate(w.held):  # the worker plans its first; the others wait behind it
+                if t.request == req and t.index not in out:
+                    why = "still planning at the deadline" if k == 0 else "queued, not started before the deadline"
+                    out[t.index] = CandidateOutcome(index=t.index, status=Status.TIMED_OUT, message=why)
+            w.checks = []  # (an answer to a check still running is for a request that has ended: dropped)
+        _settle_unchecked(out)
+        return [out[i] for i in range(len(grasps))]
+
+    def _to_check(self, out: dict[int, CandidateOutcome], owner: dict[int, _Worker],
+                  take: Callable[[CandidateOutcome], None], busy: set[int] | None = None) -> int | None:
+        """The fastest successful candidate when it is not checked with the robot's geometry yet (None when
+        it is, or none succeeded, or it is ``busy``: being planned again); one whose worker has died since
+        cannot be: WORKER_FAILED."""
+        while True:
+            ok = [c for c in out.values() if c.ok and c.trajectory is not None]
+            if not ok:
+                return None
+            best = min(ok, key=CandidateOutcome.answer_order)  # the one request.choose would take
+            if best.robot_checked or best.index in (busy or ()):
+                return None
+            if owner.get(best.index) in self._workers:
+                return best.index
+            take(dataclasses.replace(best, status=Status.WORKER_FAILED,
+                                     message="the worker that planned it died before its robot check"))
+
+    def _assign(self, req: int, hmap: HeightMap, pending: list[int], grasps: Sequence[np.ndarray | None],
+                place: np.ndarray, deadline: float, beat: tuple[float, int], out: dict[int, CandidateOutcome],
+                planned: dict[int, Trajectory], again: set[int], failures: int, check_until: float | None = None
+                ) -> None:
+        # first every free worker one candidate, then (while more are left than workers) one queued each;
+        # none after the deadline, none before the waves before its own are decided
+        if time.monotonic() >= deadline:
+            return
+        for depth in range(1, QUEUE + 1):
+            for w in self._workers:
+                if not pending or (depth > 1 and len(pending) <= self.size):
+                    return
+                below = wave_start(pending[-1])
+                if any(j not in out for j in range(below)):
+                    return
+                if len(w.held) < depth and w.proc.is_alive():
+                    self._send_task(w, req, hmap, pending, grasps, place, deadline, beat, below, planned, again,
+                                    failures, out, check_until)
+
+    def _send_task(self, w: _Worker, req: int, hmap: HeightMap, pending: list[int],
+                   grasps: Sequence[np.ndarray | None], place: np.ndarray, deadline: float, beat: tuple[float, int],
+                   below: int, planned: dict[int, Trajectory], again: set[int], failures: int,
+                   out: dict[int, CandidateOutcome], check_until: float | None = None) -> None:
+        """Send worker ``w`` the next pending candidate (the request's map first, once -- just a mark when it
+        is the map the worker has already -- and the motions of the candidates below ``below`` it lacks)."""
+        if w.map_request != req:
+            new_cfg = self.cfg if w.cfg_version != self._cfg_version else None
+            if not w.send(("map", (req, None if hmap is w.map else hmap, new_cfg))):
+                return
+            w.map_request, w.map, w.cfg_version, w.warm_sent = req, hmap, self._cfg_version, set()
+        motions = {i: t for i, t in planned.items() if i < below and i not in w.warm_sent}
+        if motions:
+            if not w.send(("warm", (req, motions))):
+                return
+            w.warm_sent.update(motions)
+        # a fair share of what is left, so one slow candidate cannot starve the others; each stops at its
+        # share (counted from when its worker starts it) with the best trajectory it has
+        share = (deadline - time.monotonic()) * self.size / max(1, len(pending))
+        prune = min(((c.duration, c.index) for c in out.values() if c.ok and c.index < below), default=NONE_YET)
+        task = Task(req, pending[-1], grasps[pending[-1]], place, deadline, max(share, MIN_SHARE), beat, below,
+                    again=pending[-1] in again, round=failures, check_until=check_until, prune=prune)
+        if w.send(("task", task)):
+            pending.pop()
+            w.held.append(task)
+
+    def _replace(self, w: _Worker, req: int, out: dict[int, CandidateOutcome], pending: list[int]) -> None:
+        """A dead worker: report the candidate it was planning, give back the ones queued behind it, and
+        start a new worker in its place."""
+        if w not in self._workers:
+            return
+        w.proc.join(1.0)
+        mine = [t for t in w.held if t.request == req and t.index not in out]
+        if mine:
+            out[mine[0].index] = CandidateOutcome(
+                index=mine[0].index, status=Status.WORKER_FAILED,
+                message=f"worker process died (exit code {w.proc.exitcode}); it was replaced")
+            pending.extend(t.index for t in reversed(mine[1:]))  # queued behind it: planned by the others
+        k = self._workers.index(w)
+        log.warning("worker %d died with exit code %s; starting a new one", k, w.proc.exitcode)
+        w.conn.close()
+        self._workers[k] = _Worker(self._ctx, self.cfg, self._cfg_version)
+        self.restarts += 1
+
+    def worker_pids(self) -> list[int]:
+        return [w.proc.pid for w in self._workers if w.proc.pid is not None]
+
+    def close(self, timeout: float = 5.0) -> None:
+        """Stop every worker (politely, then by force)."""
+        for w in self._workers:
+            if w.proc.is_alive():
+                w.send(None)
+        end = time.monotonic() + timeout
+        for w in self._workers:
+            w.proc.join(max(0.0, end - time.monotonic()))
+            if w.proc.is_alive():
+                w.proc.kill()
+                w.proc.join(1.0)
+            w.conn.close()
+        self._workers = []
+
+    def __enter__(self) -> PlannerPool:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -1,0 +1,454 @@
+"""``gomp_planner``: the planning node (a thin adapter around the core; see ``../shared/spec``).
+
+Inputs: the depth image and camera info, /joint_states, and /grasp_candidates (each PoseArray plans once
+against the latest depth image); QoS from the standard ``qos_overrides.<topic>.subscription.*`` parameters.
+Service ~/plan_pick for an orchestrator. Outputs: the chosen trajectory on the UR driver's topic (only when
+the robot is at its start), ~/result always, ~/markers for RViz, /diagnostics at 1 Hz. Every subscription
+takes raw bytes and deserializes them itself, so garbage on a topic is a warning, not a crash.
+
+Threads: one executor thread does only quick work (takes the inputs the moment they arrive, notes each
+request with the inputs it will use, answers, parameters, diagnostics); one planning thread plans the
+requests in their order of arrival (conversion, height map, the worker pool, the result); one more draws
+the markers. A service call is a coroutine that waits for its plan without holding the executor.
+"""
+
+from __future__ import annotations
+
+import queue
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import PoseArray
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, qos_profile_sensor_data
+from rclpy.qos_overriding_options import QoSOverridingOptions
+from rclpy.serialization import deserialize_message
+from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
+from sensor_msgs.msg import CameraInfo, Image, JointState
+from trajectory_msgs.msg import JointTrajectory
+from visualization_msgs.msg import MarkerArray
+
+from gomp_interfaces.msg import PlanResult
+from gomp_interfaces.srv import PlanPick
+from gomp_ros.core.config import PlannerConfig
+from gomp_ros.core.heightmap import MapCache
+from gomp_ros.core.params import NODE_NAME, ParameterError, validate
+from gomp_ros.core.results import CandidateOutcome, InvalidInput, PlanOutcome, Status
+from gomp_ros.core.robot import RobotModel
+from gomp_ros.parallel.pool import GRACE, PlannerPool
+from gomp_ros.parallel.request import failed, plan
+from gomp_ros.ros.convert import diagnostics_msg, plan_request, plan_result_msg, premap, stamp_ns, trajectory_msg
+from gomp_ros.ros.health import RequestStats, TopicStats, WorkerStats
+from gomp_ros.ros.markers import plan_markers
+from gomp_ros.ros.ros_params import current_values, declare_all, with_changes
+from gomp_ros.ros.rosmsg import ros_type
+
+TOPIC_DEPTH = "/camera/depth/image_rect_raw"
+TOPIC_INFO = "/camera/depth/camera_info"
+TOPIC_GRASPS = "/grasp_candidates"
+TOPIC_JOINTS = "/joint_states"
+TOPIC_TRAJECTORY = "/scaled_joint_trajectory_controller/joint_trajectory"
+TOPIC_DIAGNOSTICS = "/diagnostics"
+WARN_PERIOD = 2.0  # s between repeats of the same warning
+DIAGNOSTICS_PERIOD = 1.0  # s
+JOINTS_STALE = 1.0  # s without /joint_states before diagnostics warn
+# s of a request's budget kept for what follows the plan: the pool's grace to collect answers, building
+# and sending the result, the answer's way back (measured 10-100 ms together on the 2-core machine under load)
+ANSWER_RESERVE = GRACE + 0.1
+IDLE_POLL = 0.005  # s the planning thread waits for a request before it maps the latest depth image
+
+
+def _sensor_qos(depth: int) -> QoSProfile:
+    """Sensor-data QoS keeping the ``depth`` newest messages, a new profile for each subscription (the QoS
+    overrides are applied to it in place). The images keep 1: an older one queued behind the newest is
+    never what a request should plan against."""
+    q = qos_profile_sensor_data
+    return QoSProfile(history=q.history, depth=depth, reliability=q.reliability, durability=q.durability)
+
+
+class _Latest:
+    """The latest valid message of a topic and when it arrived (monotonic s)."""
+
+    def __init__(self) -> None:
+        self.msg: Any = None
+        self.arrival = -np.inf
+        self.lock = threading.Lock()
+
+    def set(self, msg: Any, now: float) -> None:
+        with self.lock:
+            self.msg, self.arrival = msg, now
+
+    def get(self) -> tuple[Any, float]:
+        with self.lock:
+            return self.msg, self.arrival
+
+
+@dataclass
+class _Job:
+    """A request as it arrived, with the inputs it plans against (noted at its arrival)."""
+
+    grasps: Any
+    depth: Any
+    info: Any
+    place: Any
+    budget: float  # s from arrival
+    execute: bool
+    arrival: float  # time.monotonic()
+    depth_age: float | None  # s from the depth image's arrival to the request's; None: its own image
+    error: str | None  # why it cannot be planned, decided at arrival (no or stale inputs)
+    answer: Callable[[PlanResult], Any] | None  # the service call waiting for it
+
+
+class _MarkerView:
+    """Draws the markers of the latest outcome on a thread of its own, so that no request waits for them;
+    outcomes that come faster than they are drawn are skipped."""
+
+    def __init__(self, node: GompPlanner) -> None:
+        self._node = node
+        self._cond = threading.Condition()
+        self._latest: tuple | None = None
+        self._stop = False
+        self._thread = threading.Thread(target=self._run, name="markers", daemon=True)
+        self._thread.start()
+
+    def show(self, outcome: PlanOutcome, cfg: PlannerConfig, grasps: list | None) -> None:
+        with self._cond:
+            self._latest = (outcome, cfg, grasps)
+            self._cond.notify()
+
+    def close(self) -> None:
+        with self._cond:
+            self._stop = True
+            self._cond.notify()
+        self._thread.join(5.0)
+
+    def _run(self) -> None:
+        while True:
+            with self._cond:
+                while self._latest is None and not self._stop:
+                    self._cond.wait()
+                if self._stop:
+                    return
+                outcome, cfg, grasps = self._latest
+                self._latest = None
+            try:
+                poses = [g if isinstance(g, np.ndarray) else None for g in grasps] if grasps else None
+                self._node.marker_pub.publish(plan_markers(outcome, cfg, self._node.model, poses))
+            except Exception as exc:  # markers are a view; never let them cost anything else
+                self._node.get_logger().warn(f"markers: {exc}", throttle_duration_sec=WARN_PERIOD)
+
+
+class GompPlanner(Node):
+    """The planning node. Raises ParameterError at construction for invalid parameters."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        declare_all(self)
+        self.cfg = PlannerConfig.from_params(current_values(self))
+        self.pool = PlannerPool(self.cfg)
+        self.model = RobotModel(joint_names=self.cfg.joint_names, tcp_offset=self.cfg.tcp_offset)
+        self.model.point_positions(np.zeros((2, len(self.cfg.joint_names))), [("tcp", (0.0, 0.0, 0.0))])  # warm
+        self._cfg_lock = threading.Lock()
+        self.started = time.monotonic()
+        self.depth, self.info, self.joints = _Latest(), _Latest(), _Latest()
+        self.input_stats = {TOPIC_DEPTH: TopicStats(TOPIC_DEPTH, self.cfg.max_depth_age),
+                            TOPIC_INFO: TopicStats(TOPIC_INFO, self.cfg.max_depth_age),
+                            TOPIC_JOINTS: TopicStats(TOPIC_JOINTS, JOINTS_STALE, required=False)}
+        self.request_stats, self.worker_stats = RequestStats(), WorkerStats()
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        # reentrant: a service call waiting for its plan (a coroutine) must not keep the inputs out of the
+        # wait set, as the node's default mutually exclusive group would
+        group = ReentrantCallbackGroup()
+        inputs = ((Image, TOPIC_DEPTH, self._on_depth, _sensor_qos(1)), (CameraInfo, TOPIC_INFO, self._on_info,
+                                                                        _sensor_qos(1)),
+                  (JointState, TOPIC_JOINTS, self._on_joints, _sensor_qos(5)),
+                  (PoseArray, TOPIC_GRASPS, self._on_grasps, QoSProfile(depth=10)))
+        for cls, topic, callback, qos in inputs:
+            stats = self.input_stats.get(topic)
+            events = SubscriptionEventCallbacks(message_lost=lambda info, s=stats: s.note_lost(info.total_count)) \
+                if stats is not None else None
+            self.create_subscription(cls, topic, callback, qos, raw=True, event_callbacks=events, callback_group=group,
+                                     qos_overriding_options=QoSOverridingOptions.with_default_policies())
+        self.traj_pub = self.create_publisher(JointTrajectory, TOPIC_TRAJECTORY, 10)
+        self.result_pub = self.create_publisher(PlanResult, "~/result", 10)
+        self.marker_pub = self.create_publisher(MarkerArray, "~/markers", 10)
+        self.diag_pub = self.create_publisher(ros_type("diagnostic_msgs/msg/DiagnosticArray"), TOPIC_DIAGNOSTICS, 10)
+        self.create_service(PlanPick, "~/plan_pick", self._on_plan_pick, callback_group=group)
+        self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics, callback_group=group)
+        self._jobs: queue.Queue[_Job | None] = queue.Queue()
+        self.maps = MapCache()  # height maps of the latest images: built while idle, taken by the requests
+        self._premapped: Any = None  # the depth image last mapped while idle
+        self._markers = _MarkerView(self)
+        self._planner = threading.Thread(target=self._plan_loop, name="planning", daemon=True)
+        self._planner.start()
+        summary = ", ".join(f"{k}={v}" for k, v in sorted(current_values(self).items()))
+        self.get_logger().info(f"ready: {self.pool.size} planning workers; parameters: {summary}")
+
+    # --- parameters ---------------------------------------------------------------------------------
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        try:
+            cfg = PlannerConfig.from_params(validate(with_changes(self, params)))
+        except ParameterError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        with self._cfg_lock:
+            self.cfg = cfg
+            self.model = RobotModel(joint_names=cfg.joint_names, tcp_offset=cfg.tcp_offset)
+        for topic in (TOPIC_DEPTH, TOPIC_INFO):
+            self.input_stats[topic].stale_after = cfg.max_depth_age
+        return SetParametersResult(successful=True)
+
+    def _config(self) -> PlannerConfig:
+        with self._cfg_lock:
+            return self.cfg
+
+    # --- inputs (executor thread: quick work only) --------------------------------------------------
+    def _decode(self, raw: bytes, cls: type, topic: str) -> Any:
+        try:
+            return deserialize_message(raw, cls)
+        except Exception as exc:  # garbage bytes: rclpy raises several kinds
+            self.get_logger().warn(f"{topic}: dropped a message that does not deserialize as {cls.__name__} "
+                                   f"({len(raw)} bytes: {type(exc).__name__})",
+                                   throttle_duration_sec=WARN_PERIOD)
+            return None
+
+    def _take(self, raw: bytes, cls: type, topic: str, latest: _Latest) -> None:
+        now = time.monotonic()
+        msg = self._decode(raw, cls, topic)
+        if msg is not None:
+            latest.set(msg, now)
+            self.input_stats[topic].note(now)
+
+    def _on_depth(self, raw: bytes) -> None:
+        self._take(raw, Image, TOPIC_DEPTH, self.depth)
+
+    def _on_info(self, raw: bytes) -> None:
+        self._take(raw, CameraInfo, TOPIC_INFO, self.info)
+
+    def _on_joints(self, raw: bytes) -> None:
+        self._take(raw, JointState, TOPIC_JOINTS, self.joints)
+
+    def _on_grasps(self, raw: bytes) -> None:
+        arrival = time.monotonic()
+        msg = self._decode(raw, PoseArray, TOPIC_GRASPS)
+        cfg = self._config()
+        if msg is None:
+            outcome = failed(f"{TOPIC_GRASPS}: the message does not deserialize as a PoseArray", 0,
+                             time.perf_counter())
+            self.result_pub.publish(plan_result_msg(outcome, cfg, 0, ros_type))
+            self.request_stats.note(time.monotonic(), time.monotonic() - arrival, Status.INVALID_INPUT.name.lower())
+            return
+        self._jobs.put(self._job(msg, None, None, None, cfg.time_budget, True, arrival, None))
+
+    async def _on_plan_pick(self, request: PlanPick.Request, response: PlanPick.Response) -> PlanPick.Response:
+        arrival = time.monotonic()
+        cfg = self._config()
+        budget = request.time_budget if np.isfinite(request.time_budget) and request.time_budget > 0 \
+            else cfg.time_budget
+        depth = request.depth if request.depth.width > 0 else None
+        info = request.camera_info if request.camera_info.width > 0 else None
+        place = request.place if request.place.header.frame_id else None
+        answered = Future(executor=self.executor)
+        answered.add_done_callback(lambda _f: None)  # its completion from the planning thread wakes the executor
+        self._jobs.put(self._job(request.grasps, depth, info, place, budget, request.execute, arrival,
+                                 answered.set_result))
+        response.result = await answered
+        return response
+
+    def _job(self, grasps: Any, depth: Any, info: Any, place: Any, budget: float, execute: bool, arrival: float,
+             answer: Callable[[PlanResult], Any] | None) -> _Job:
+        """The request with the newest inputs that arrived before it, or why they cannot be used."""
+        cfg = self._config()
+        error, age = None, None
+        if depth is None:
+            depth, when = self.depth.get()
+            age = arrival - when
+            if depth is None:
+                error = f"no depth image received on {TOPIC_DEPTH}"
+            elif age > cfg.max_depth_age:
+                error = f"the latest depth image is {age:.2f} s old (planner.max_depth_age {cfg.max_depth_age:.2f} s)"
+        if info is None:
+            info, _ = self.info.get()
+            if info is None and error is None:
+                error = f"no camera_info received on {TOPIC_INFO}"
+        return _Job(grasps, depth, info, place, budget, execute, arrival, age if error is None else None, error,
+                    answer)
+
+    def _publish_diagnostics(self) -> None:
+        now = time.monotonic()
+        reports = [s.report(now, self.started) for s in self.input_stats.values()]
+        reports.append(self.worker_stats.report(now, self.pool.worker_pids(), self.pool.size, self.pool.restarts))
+        reports.append(self.request_stats.report(now))
+        self.diag_pub.publish(diagnostics_msg(reports, self.get_clock().now().nanoseconds, NODE_NAME, ros_type))
+
+    # --- planning (the planning thread) ---------------------------------------------------------------
+    def _plan_loop(self) -> None:
+        while True:
+            try:
+                job = self._jobs.get(timeout=IDLE_POLL)
+            except queue.Empty:
+                self._premap()
+                continue
+            if job is None:
+                return
+            try:
+                self._run(job)
+            except Exception as exc:  # a bug here must cost this request, never the planning thread
+                self.get_logger().error(f"request failed: {type(exc).__name__}: {exc}")
+                if job.answer is not None:
+                    outcome = failed(f"internal error: {type(exc).__name__}: {exc}", len(job.grasps.poses),
+                                     time.perf_counter(), Status.WORKER_FAILED)
+                    job.answer(plan_result_msg(outcome, self._config(), 0, ros_type))
+
+    def _premap(self) -> None:
+        """While no request waits: the height map of the latest depth image, for the request that comes next
+        (in a cell every request plans against a fresh image; mapping it then would be its latency)."""
+        depth, _ = self.depth.get()
+        info, _ = self.info.get()
+        if depth is None or info is None or depth is self._premapped:
+            return
+        self._premapped = depth
+        premap(self.maps, depth, info, self._config())
+
+    def _run(self, job: _Job) -> None:
+        t0 = time.perf_counter() - (time.monotonic() - job.arrival)
+        cfg = self._config()
+        n = len(job.grasps.poses)
+        grasps = None
+        hits = self.maps.hits
+        if job.error is not None:
+            outcome = failed(job.error, n, t0)
+        else:
+            outcome, grasps = self._plan(job, cfg, n, t0)
+        executed, note = False, None
+        if outcome.success and job.execute:
+            executed, why = self._execute(outcome, cfg)
+            note = f"{outcome.message}; executed" if executed else f"{outcome.message}; not executed: {why}"
+        elif outcome.success:
+            note = f"{outcome.message}; not executed (execute is false)"
+        result = plan_result_msg(outcome, cfg, stamp_ns(job.grasps.header), ros_type, executed=executed,
+                                 message=note)
+        if job.answer is not None:
+            job.answer(result)
+        self.result_pub.publish(result)
+        now = time.monotonic()
+        failure = None if outcome.success else _failure(outcome)
+        self.request_stats.note(now, now - job.arrival, failure, job.depth_age, self.maps.hits > hits)
+        if not outcome.success:
+            self.get_logger().warn(f"plan failed: {outcome.message}", throttle_duration_sec=WARN_PERIOD)
+        self._markers.show(outcome, cfg, grasps)
+
+    def _plan(self, job: _Job, cfg: PlannerConfig, n: int, t0: float) -> tuple[PlanOutcome, list | None]:
+        try:
+            req = plan_request(job.depth, job.info, job.grasps, cfg, job.place)
+        except InvalidInput as exc:
+            return failed(str(exc), n, t0), None
+        except Exception as exc:  # anything else a malformed request trips over: still an answer
+            return failed(f"invalid request: {type(exc).__name__}: {exc}", n, t0), None
+        reserve = min(ANSWER_RESERVE, job.budget / 2)
+        waited = time.monotonic() - job.arrival
+        if job.budget - waited <= reserve:
+            why = f"the time budget ({job.budget:g} s) ran out before planning started" + (
+                f" (the request waited {waited:.2f} s for earlier ones)" if waited > 0.01 else "")
+            cands = tuple(CandidateOutcome(index=i, status=Status.INVALID_INPUT, message=str(g))
+                          if isinstance(g, InvalidInput) else CandidateOutcome(index=i, status=Status.TIMED_OUT,
+                                                                                message=why)
+                          for i, g in enumerate(req.grasps))
+            return PlanOutcome(False, why, -1, cands, time.perf_counter() - t0), req.grasps
+        try:
+            return plan(self.pool, req, cfg, budget=job.budget - reserve, t0=t0, maps=self.maps), req.grasps
+        except Exception as exc:  # a core bug costs this request, not the node
+            self.get_logger().error(f"planning failed: {type(exc).__name__}: {exc}")
+            return failed(f"internal error: {type(exc).__name__}: {exc}", n, t0, Status.WORKER_FAILED), req.grasps
+
+    def _execute(self, outcome: PlanOutcome, cfg: PlannerConfig) -> tuple[bool, str]:
+        """Publish the chosen trajectory unless /joint_states puts the robot farther than
+        ``planner.start_tolerance`` from its first point (or lacks its joints). Without any joint state
+        there is nothing to compare with, and it is published."""
+        traj = outcome.best.trajectory
+        joints, _ = self.joints.get()
+        if joints is None:
+            # nothing to compare with (no driver publishing joint states): the controller decides
+            self.traj_pub.publish(trajectory_msg(traj, cfg.prefixed_joint_names, ros_type))
+            return True, ""
+        names = cfg.prefixed_joint_names
+        pos = dict(zip(joints.name, joints.position, strict=False))
+        missing = [j for j in names if j not in pos]
+        if missing:
+            return False, f"{TOPIC_JOINTS} lacks joints {', '.join(missing)}"
+        q = np.array([pos[j] for j in names])
+        dist = float(np.max(np.abs(q - traj.q[0])))
+        if not np.isfinite(dist) or dist > cfg.start_tolerance:
+            return False, (f"the robot is {dist:.3f} rad from the trajectory's start "
+                           f"(planner.start_tolerance {cfg.start_tolerance} rad)")
+        self.traj_pub.publish(trajectory_msg(traj, names, ros_type))
+        return True, ""
+
+    def close(self) -> None:
+        self._jobs.put(None)
+        self._planner.join(10.0)
+        self._markers.close()
+        self.pool.close()
+
+
+def _failure(outcome: PlanOutcome) -> str:
+    """A failed request's status for the statistics: the one most of its candidates have."""
+    counts: dict[str, int] = {}
+    for c in outcome.candidates:
+        counts[c.status.name.lower()] = counts.get(c.status.name.lower(), 0) + 1
+    return max(counts, key=lambda k: counts[k]) if counts else Status.INVALID_INPUT.name.lower()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the node until SIGINT or SIGTERM; exit 0 then, 2 for invalid parameters.
+
+    The signals are handled here, not by rclpy: the handler only sets an event that the spinning loop
+    checks, so a stop is never lost in a busy executor, and it works when the shell started the node with
+    SIGINT ignored (a background job).
+    """
+    args = sys.argv if argv is None else argv
+    try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except Exception as exc:  # e.g. an unparsable --params-file
+        print(f"gomp_planner: cannot start ROS 2: {exc}", file=sys.stderr)
+        return 2
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    node = None
+    code = 0
+    try:
+        node = GompPlanner()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while not stop.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+        executor.shutdown(timeout_sec=5.0)
+    except ParameterError as exc:
+        print(f"gomp_planner: invalid parameter: {exc}", file=sys.stderr)
+        code = 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.get_logger().info("stopping: closing the planning workers")
+            node.close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
