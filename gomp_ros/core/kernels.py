@@ -988,13 +988,19 @@ def least_box_distance(pos: np.ndarray, boxes: np.ndarray) -> float:
 
 
 @numba.njit(inline="always")
+def _wrapped(a: float) -> float:
+    """An angle difference (rad) wrapped into [-pi, pi)."""
+    return np.mod(a + math.pi, 2 * math.pi) - math.pi
+
+
+@numba.njit(inline="always")
 def _box_pair_time(sc: np.ndarray, sh: np.ndarray, i: int, gc: np.ndarray, gh: np.ndarray, j: int,
                    v_max: np.ndarray, a_max: np.ndarray, stop: float) -> float:
     """The bang-bang time between the nearest points of box i of (sc, sh) and box j of (gc, gh) (per joint
     centre and half width, distances modulo 2pi), or a time above ``stop`` once one joint takes longer."""
     worst = 0.0
     for k in range(sc.shape[1]):
-        d = abs(np.mod(gc[j, k] - sc[i, k] + math.pi, 2 * math.pi) - math.pi) - sh[i, k] - gh[j, k]
+        d = abs(_wrapped(gc[j, k] - sc[i, k])) - sh[i, k] - gh[j, k]
         if d <= 0.0:
             continue
         v, a = v_max[k], a_max[k]
@@ -1026,11 +1032,6 @@ def set_pair_bound(sc: np.ndarray, sh: np.ndarray, sgc: np.ndarray, sgh: np.ndar
                         if best <= within:
                             return best
     return best
-
-
-@numba.njit(inline="always")
-def _wrapped(a: float) -> float:
-    return np.mod(a + math.pi, 2 * math.pi) - math.pi
 
 
 @numba.njit(cache=True, nogil=True)

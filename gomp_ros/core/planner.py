@@ -249,10 +249,13 @@ def project_ends(ctx: PlannerContext, q: np.ndarray, psets: tuple[PoseSet, ...])
 @dataclass
 class _PlaceCache:
     """What every candidate of a place pose shares, per worker: (angle, q, member pose) for every sampled
-    member of the place set and IK branch, and the frames' poses at those configurations, by frame name."""
+    member of the place set and IK branch, the frames' poses at those configurations, by frame name, and the
+    set's boxes for ``motion_bound`` (None until first asked for: ``boxes_known``)."""
 
     branches: list[tuple[float, np.ndarray, np.ndarray]]
     frames: dict[str, np.ndarray] = field(default_factory=dict)
+    boxes: SetBoxes | None = None
+    boxes_known: bool = False
 
 
 def _place_cache(ctx: PlannerContext, goal: PoseSet) -> _PlaceCache:
@@ -397,6 +400,13 @@ def choose_endpoints(ctx: PlannerContext, start: PoseSet, goal: PoseSet, obstacl
     return None, None, 0.0, 0.0, *failed
 
 
+def pose_sets(cfg: PlannerConfig, grasp: np.ndarray, place: np.ndarray) -> tuple[PoseSet, PoseSet]:
+    """A candidate's pick and place pose sets: the grasp (4, 4) turned about its grasp axis, the place (4, 4)
+    about its approach axis, within the configured limits."""
+    return (PoseSet(grasp[:3, :3], grasp[:3, 3], 0, cfg.grasp_rotation_limit),
+            PoseSet(place[:3, :3], place[:3, 3], 2, cfg.place_rotation_limit))
+
+
 def _set_boxes(ctx: PlannerContext, pset: PoseSet) -> SetBoxes | None:
     angles, closed = set_angles(pset)
     return set_boxes(kinematics_for(ctx.model).ik_branches_many, member_poses(pset, angles) @ ctx.tcp_to_tool0,
@@ -406,14 +416,11 @@ def _set_boxes(ctx: PlannerContext, pset: PoseSet) -> SetBoxes | None:
 def motion_bound(ctx: PlannerContext, start: PoseSet, goal: PoseSet, within: float = -math.inf) -> float | None:
     """A lower bound (s) on every motion from the pick set ``start`` to the place set ``goal`` (``setbound``),
     or some time no greater than ``within`` once the search finds one; None when a set gives no bound. The
-    place set's boxes are kept per worker (every candidate of a request shares them)."""
-    cache = ctx.cache.setdefault("place_boxes", {})
-    key = (goal.rotation.tobytes(), goal.position.tobytes(), goal.axis, goal.limit)
-    if key not in cache:
-        if len(cache) > 8:
-            cache.clear()
-        cache[key] = _set_boxes(ctx, goal)
-    place = cache[key]
+    place set's boxes are kept per worker with its other shared figures (``_place_cache``)."""
+    shared = _place_cache(ctx, goal)
+    if not shared.boxes_known:
+        shared.boxes, shared.boxes_known = _set_boxes(ctx, goal), True
+    place = shared.boxes
     pick = _set_boxes(ctx, start) if place is not None else None
     if pick is None or place is None:
         return None
@@ -667,8 +674,7 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
         return CandidateOutcome(index=index, status=status, message=message,
                                 planning_time=time.perf_counter() - t0, **kw)
 
-    start = PoseSet(grasp[:3, :3], grasp[:3, 3], 0, cfg.grasp_rotation_limit)
-    goal = PoseSet(place[:3, :3], place[:3, 3], 2, cfg.place_rotation_limit)
+    start, goal = pose_sets(cfg, grasp, place)
     if prune_index is not None and math.isfinite(prune):
         pruned = _pruned(ctx, start, goal, index, prune, prune_index)
         if pruned is not None:
@@ -853,8 +859,7 @@ def warm_up(ctx: PlannerContext) -> None:
     try:
         plan_candidate(ctx, table, 0, grasp, place, time.monotonic() + 1.0)
         # branch and bound's pose-set bound: its kernels, and the place set's boxes (cached) for the place pose
-        motion_bound(ctx, PoseSet(grasp[:3, :3], grasp[:3, 3], 0, ctx.cfg.grasp_rotation_limit),
-                     PoseSet(place[:3, :3], place[:3, 3], 2, ctx.cfg.place_rotation_limit))
+        motion_bound(ctx, *pose_sets(ctx.cfg, grasp, place))
         # (that plan holds nothing: else a worker's first request loads the held object's kernel within its deadline)
         check_holding(ctx, table)
     except Exception as exc:  # a warm-up must never keep a worker from starting

@@ -26,8 +26,7 @@ _CELL = {"camera.pose_in_base": [0.5, 0.0, 0.8, 1.0, 0.0, 0.0, 0.0],
 def compile_kernels() -> float:
     """Plan and check a made-up pick with no deadline (every kernel compiled or loaded); returns seconds."""
     from gomp_ros.core.heightmap import HeightMap, build_height_map
-    from gomp_ros.core.planner import PlannerContext, check_holding, motion_bound, plan_candidate
-    from gomp_ros.core.posesets import PoseSet
+    from gomp_ros.core.planner import PlannerContext, check_holding, motion_bound, plan_candidate, pose_sets
 
     t0 = time.perf_counter()
     # a flat depth image 0.8 m under a camera looking down: the height map's kernels
@@ -52,7 +51,7 @@ def compile_kernels() -> float:
     place[:3, 3] = (0.0, 0.5, 0.25)
     plan_candidate(ctx, table, 0, grasp, place, time.monotonic() + 600.0)
     check_holding(ctx, table)
-    motion_bound(ctx, PoseSet(grasp[:3, :3], grasp[:3, 3], 0, 0.5), PoseSet(place[:3, :3], place[:3, 3], 2, 3.2))
+    motion_bound(ctx, *pose_sets(cfg, grasp, place))
     return time.perf_counter() - t0
 
 

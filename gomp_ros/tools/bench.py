@@ -106,13 +106,14 @@ def latency_figures(latencies: list[float]) -> dict[str, str]:
 
 
 def figures(times: list[float], ok: list) -> dict[str, str]:
-    """The columns over candidates: counts, planning times, motion times and the medians of the ratios."""
+    """The columns over the planned candidates: successes, planning times, motion times and the medians of
+    the ratios (the candidate count is the caller's: pruned ones count there)."""
 
     def med(xs: list[float]) -> float:
         return statistics.median(xs) if xs else float("nan")
 
     return {
-        "cands": str(len(times)), "ok": f"{len(ok)}/{len(times)}",  # (of those planned: not pruned)
+        "ok": f"{len(ok)}/{len(times)}",  # (of those planned: not pruned)
         "settled": str(sum(bool(c.stats.get("settled")) for c in ok)),
         "t/cand med": f"{med(times):.3f}", "t/cand p90": f"{np.percentile(times, 90):.3f}",
         "motion mean": f"{statistics.fmean([c.duration for c in ok]):.3f}" if ok else "-",

@@ -43,9 +43,10 @@ def _table(result) -> str:
     return "\n".join(lines)
 
 
-def _plots(result, out: Path) -> list[Path]:
+def _plots(result, out: Path, extent: float) -> list[Path]:
     """Fig. 4 of the paper for the chosen candidate (its horizon search, re-planned here in-process with
-    its history) and a top view of the height map with every candidate and the TCP path."""
+    its history, with the node's ``planner.object_extent`` ``extent``) and a top view of the height map with
+    every candidate and the TCP path."""
     from gomp_ros.bags.bagio import read_bag
     from gomp_ros.core.config import PlannerConfig
     from gomp_ros.core.geometry import pose_to_matrix
@@ -56,7 +57,7 @@ def _plots(result, out: Path) -> list[Path]:
     from gomp_ros.ros.convert import depth_from_image, grasps_from_pose_array, intrinsics
     from gomp_ros.tools.plots import plot_horizons, plot_top_view
 
-    cfg = dataclasses.replace(PlannerConfig.from_params(load_params_file(CONFIG)), object_extent=_sample_extent())
+    cfg = dataclasses.replace(PlannerConfig.from_params(load_params_file(CONFIG)), object_extent=extent)
     msgs = {m.topic: m.msg for m in read_bag(SAMPLE, topics=["/camera/depth/image_rect_raw",
                                                              "/camera/depth/camera_info"])}
     first = next(m.msg for m in read_bag(SAMPLE, topics=["/grasp_candidates"]))
@@ -157,7 +158,7 @@ def main(argv: list[str] | None = None) -> int:
                   f"{best.baseline_duration / first.duration:.1f}x faster than lift/move/lower at UR default speed")
         else:
             code = 1
-        paths = _plots(first, args.out)
+        paths = _plots(first, args.out, extent)
         print("\nplots:")
         for path in paths:
             print(f"  {path}")

@@ -391,9 +391,10 @@ def test_warm_up_plans_and_leaves_only_the_place_cache(scene: Scene) -> None:
     finally:
         planner.plan_candidate = original
     assert len(seen) == 1 and seen[0].ok, seen  # the made-up candidate ran the whole pipeline
-    # the place pose's branches (and their frames), whether they can rise and its pose set's bound boxes stay; the
+    # the place pose's branches (their frames, its pose set's bound boxes) and whether they can rise stay; the
     # made-up scene's state does not
-    assert set(ctx.cache) == {"goals", "goal_rises", "place_boxes"}
+    assert set(ctx.cache) == {"goals", "goal_rises"}
+    assert all(c.boxes_known and c.boxes is not None for c in ctx.cache["goals"].values())
     # and a real candidate planned afterwards is the same as without the warm-up
     fresh = plan(scene, scene.grasps[0], ctx=PlannerContext.create(scene.cfg))
     after = plan(scene, scene.grasps[0], ctx=ctx)
