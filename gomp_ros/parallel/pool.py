@@ -1,9 +1,13 @@
 """Worker processes that plan candidates in parallel; started once, model loaded once per worker.
 
 Each worker has its own task queue, so the parent always knows which candidates a worker holds: a worker
-that dies is replaced and the candidate it was planning reported as WORKER_FAILED (the ones queued behind
-it go to the others), the others go on. Processes are started with 'spawn' (never fork a process that may
-run DDS threads).
+that dies costs the candidate it was planning (WORKER_FAILED; the ones queued behind it go to the others),
+the others go on, and the request is answered within its deadline with the best of the rest. Its
+replacement is started on a thread of its own and gets no task before it has loaded its model and said so
+("ready"): a process that starts takes seconds (the wheels' bootstrapper re-executes Python, then the
+model and the compiled kernels load), far longer than a request's budget, and a candidate queued to it
+would hold up its wave and every wave after it. Processes are started with 'spawn' (never fork a process
+that may run DDS threads).
 
 A request's candidates are handed out in index order and in waves (``waves``): a candidate is
 sent once every candidate of the waves before its own is decided, with their motions as its warm starts,
@@ -25,6 +29,7 @@ import math
 import multiprocessing as mp
 import os
 import signal
+import threading
 import time
 import traceback
 from collections import deque
@@ -191,6 +196,12 @@ def _settle_unchecked(out: dict[int, CandidateOutcome]) -> None:
             out[i] = dataclasses.replace(c, message="; ".join(m for m in (c.message, note) if m))
 
 
+def _reaped(w: _Worker) -> bool:
+    """Reap a dead worker's process if it has exited (without waiting)."""
+    w.proc.join(0)
+    return w.proc.exitcode is not None
+
+
 def _spin_until_readable(conn: Connection, seconds: float) -> None:
     """Poll ``conn`` without sleeping for up to ``seconds`` (then the caller's recv blocks)."""
     end = time.perf_counter() + seconds
@@ -238,21 +249,41 @@ class _Worker:
 
 
 class PlannerPool:
-    """A pool of ``size`` planning processes for one configuration."""
+    """A pool of ``size`` planning processes for one configuration.
+
+    Not thread-safe: ``plan`` and ``maintain`` are called from one thread (the node's planning thread);
+    ``worker_pids``, ``ready_count`` and ``restarts`` may be read from any.
+    """
 
     def __init__(self, cfg: PlannerConfig, size: int | None = None, wait_ready: bool = True) -> None:
         self.cfg = cfg
         self._ctx = mp.get_context("spawn")
-        self._workers = [_Worker(self._ctx, cfg) for _ in range(size or cfg.n_workers)]
+        self._size = size or cfg.n_workers
+        self._workers = [_Worker(self._ctx, cfg) for _ in range(self._size)]
         self._request = 0
         self._cfg_version = 0
         self.restarts = 0
+        # replacements being started on threads of their own, and those started, not yet in ``_workers``
+        self._starting: list[threading.Thread] = []
+        self._started: list[_Worker] = []
+        self._started_lock = threading.Lock()
+        self._dead: list[_Worker] = []  # replaced, not reaped yet
+        self._closed = False
         if wait_ready:
             self._wait_ready(timeout=120.0)
 
     @property
     def size(self) -> int:
-        return len(self._workers)
+        """The workers the pool keeps (a dead one's replacement counts while it starts)."""
+        return self._size
+
+    @property
+    def ready_count(self) -> int:
+        """Workers that have loaded their model and take tasks."""
+        return sum(w.ready and w.proc.is_alive() for w in list(self._workers))
+
+    def _ready(self) -> list[_Worker]:
+        return [w for w in self._workers if w.ready]
 
     def _wait_ready(self, timeout: float) -> None:
         """Wait for every worker to load its model; RuntimeError if one dies or time runs out."""
@@ -272,6 +303,24 @@ class PlannerPool:
                         self.close()
                         raise RuntimeError(f"a planner worker exited while starting (exit code {code})") from None
                     w.ready = w.ready or kind == "ready"
+
+    def maintain(self) -> None:
+        """Between requests: take in the replacements started, note those that have become ready, and replace
+        (in the background) a worker that died. Cheap (no waiting); the node calls it while idle, so that a
+        worker lost between requests is back by the next one."""
+        self._adopt()
+        for w in list(self._workers):
+            if w.ready:
+                if not w.proc.is_alive():
+                    self._replace(w, -1, {}, [])
+                continue
+            try:
+                while w.conn.poll():
+                    kind, _, _ = w.conn.recv()
+                    w.ready = w.ready or kind == "ready"
+            except (EOFError, OSError):
+                self._replace(w, -1, {}, [])
+        self._dead = [w for w in self._dead if not _reaped(w)]
 
     def plan(self, hmap: HeightMap, grasps: Sequence[np.ndarray | None], place: np.ndarray, deadline: float,
              on_result: Callable[[CandidateOutcome], None] | None = None,
@@ -314,6 +363,7 @@ class PlannerPool:
                 on_result(outcome)
 
         while True:
+            self._adopt()
             if pending and time.monotonic() >= plan_deadline:
                 for i in pending:
                     if i not in out:  # (one to be planned again keeps the outcome it has)
@@ -414,12 +464,14 @@ class PlannerPool:
                 planned: dict[int, Trajectory], again: set[int], failures: int, check_until: float | None = None
                 ) -> None:
         # first every free worker one candidate, then (while more are left than workers) one queued each;
-        # none after the deadline, none before the waves before its own are decided
+        # none after the deadline, none before the waves before its own are decided, none to a worker that
+        # has not loaded its model yet (a replacement starting)
         if time.monotonic() >= deadline:
             return
+        ready = self._ready()
         for depth in range(1, QUEUE + 1):
-            for w in self._workers:
-                if not pending or (depth > 1 and len(pending) <= self.size):
+            for w in ready:
+                if not pending or (depth > 1 and len(pending) <= len(ready)):
                     return
                 below = wave_start(pending[-1])
                 if any(j not in out for j in range(below)):
@@ -446,7 +498,7 @@ class PlannerPool:
             w.warm_sent.update(motions)
         # a fair share of what is left, so one slow candidate cannot starve the others; each stops at its
         # share (counted from when its worker starts it) with the best trajectory it has
-        share = (deadline - time.monotonic()) * self.size / max(1, len(pending))
+        share = (deadline - time.monotonic()) * max(1, len(self._ready())) / max(1, len(pending))
         prune = min(((c.duration, c.index) for c in out.values() if c.ok and c.index < below), default=NONE_YET)
         task = Task(req, pending[-1], grasps[pending[-1]], place, deadline, max(share, MIN_SHARE), beat, below,
                     again=pending[-1] in again, round=failures, check_until=check_until, prune=prune)
@@ -456,38 +508,78 @@ class PlannerPool:
 
     def _replace(self, w: _Worker, req: int, out: dict[int, CandidateOutcome], pending: list[int]) -> None:
         """A dead worker: report the candidate it was planning, give back the ones queued behind it, and
-        start a new worker in its place."""
+        start a new worker in its place on a thread of its own (it takes tasks once it says it is ready)."""
         if w not in self._workers:
             return
-        w.proc.join(1.0)
+        self._workers.remove(w)
+        if w.proc.is_alive():  # (its pipe broke: it cannot be told anything any more)
+            w.proc.kill()
+        w.proc.join(0.05)  # reaped now or by maintain(): never wait here, a request's budget is running
         mine = [t for t in w.held if t.request == req and t.index not in out]
         if mine:
             out[mine[0].index] = CandidateOutcome(
                 index=mine[0].index, status=Status.WORKER_FAILED,
                 message=f"worker process died (exit code {w.proc.exitcode}); it was replaced")
             pending.extend(t.index for t in reversed(mine[1:]))  # queued behind it: planned by the others
-        k = self._workers.index(w)
-        log.warning("worker %d died with exit code %s; starting a new one", k, w.proc.exitcode)
+        log.warning("a planning worker (pid %s) died with exit code %s; starting a new one", w.proc.pid,
+                    w.proc.exitcode)
         w.conn.close()
-        self._workers[k] = _Worker(self._ctx, self.cfg, self._cfg_version)
+        self._dead.append(w)
         self.restarts += 1
+        self._start_replacement()
+
+    def _start_replacement(self) -> None:
+        cfg, version = self.cfg, self._cfg_version
+
+        def start() -> None:
+            try:
+                w = _Worker(self._ctx, cfg, version)
+            except Exception as exc:  # (no process: the next maintain() or request goes on without it)
+                log.error("could not start a planning worker: %s", exc)
+                return
+            with self._started_lock:
+                if not self._closed:
+                    self._started.append(w)
+                    return
+            w.proc.kill()
+            w.proc.join(5.0)
+            w.conn.close()
+
+        t = threading.Thread(target=start, name="gomp-worker-start", daemon=True)
+        self._starting.append(t)
+        t.start()
+
+    def _adopt(self) -> None:
+        """The replacements started since: into the pool, not ready yet."""
+        with self._started_lock:
+            started, self._started = self._started, []
+        self._workers.extend(started)
+        self._starting = [t for t in self._starting if t.is_alive()]
 
     def worker_pids(self) -> list[int]:
-        return [w.proc.pid for w in self._workers if w.proc.pid is not None]
+        """Every worker process the pool has, ready or starting."""
+        with self._started_lock:
+            workers = list(self._workers) + list(self._started)
+        return [w.proc.pid for w in workers if w.proc.pid is not None]
 
     def close(self, timeout: float = 5.0) -> None:
-        """Stop every worker (politely, then by force)."""
+        """Stop every worker (politely, then by force), a replacement being started too."""
+        with self._started_lock:
+            self._closed = True
+        for t in self._starting:
+            t.join(timeout)
+        self._adopt()
         for w in self._workers:
             if w.proc.is_alive():
                 w.send(None)
         end = time.monotonic() + timeout
-        for w in self._workers:
+        for w in self._workers + self._dead:
             w.proc.join(max(0.0, end - time.monotonic()))
             if w.proc.is_alive():
                 w.proc.kill()
                 w.proc.join(1.0)
             w.conn.close()
-        self._workers = []
+        self._workers, self._dead = [], []
 
     def __enter__(self) -> PlannerPool:
         return self

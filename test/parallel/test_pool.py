@@ -91,6 +91,40 @@ def deadline(seconds: float = BUDGET) -> float:
     return time.monotonic() + seconds
 
 
+def wait_for(pred, timeout: float, period: float = 0.05):
+    """``pred()`` once it is truthy, or its last value after ``timeout`` s."""
+    end = time.monotonic() + timeout
+    while not (value := pred()) and time.monotonic() < end:
+        time.sleep(period)
+    return value
+
+
+def whole(p: PlannerPool) -> bool:
+    """Every worker of ``p`` ready (replacements taken in as the node does while idle)."""
+    p.maintain()
+    return p.ready_count == p.size
+
+
+@dataclass(frozen=True)
+class Crowded:
+    """A generated 640x480 cell with 28 candidates, its height map built."""
+
+    cfg: PlannerConfig
+    raw: HeightMap
+    grasps: list[np.ndarray]
+    place: np.ndarray
+
+
+@pytest.fixture(scope="module")
+def crowded() -> Crowded:
+    spec = SceneSpec(n_candidates=(28, 28), n_objects=(6, 6), image_size=(640, 480), focal_length=(600.0, 600.0))
+    truth = generate(spec, 11)
+    cfg = PlannerConfig.from_params(flatten(params_dict(spec, truth)["gomp_planner"]["ros__parameters"]))
+    raw = build_height_map(render_scene_depth(truth, spec), np.array(truth.intrinsics.k).reshape(3, 3),
+                           truth.camera_matrix())
+    return Crowded(cfg, raw, list(truth.candidate_matrices()), pose_to_matrix(cfg.place_pose))
+
+
 # --- planning through the pool --------------------------------------------------------------------------------
 
 
@@ -210,14 +244,75 @@ def test_a_killed_worker_costs_its_candidate_only(pool: PlannerPool, scene: Scen
     assert "died" in failed.message
     assert all(s in (Status.SUCCESS, Status.PRUNED) for s in statuses if s != Status.WORKER_FAILED)
     assert pool.restarts == before + 1
-    pids = pool.worker_pids()
-    assert victim not in pids and len(pids) == 2
+    # its replacement is started in the background: a process soon, ready (taking tasks) a little later
+    pids = wait_for(lambda: len(pool.worker_pids()) == 2 and pool.worker_pids(), 60.0)
+    assert pids and victim not in pids
     assert not alive(victim)
     # the next request works, on the replacement too
     again = pool.plan(scene.raw, scene.grasps, scene.place, deadline())
     assert [c.status for c in again[:2]] == [Status.SUCCESS] * 2
     assert {c.status for c in again} <= {Status.SUCCESS, Status.PRUNED}
     assert pool.restarts == before + 1
+
+
+def test_a_worker_killed_mid_request_costs_its_candidate_and_the_rest_answer_within_the_budget(
+        crowded: Crowded) -> None:
+    """28 candidates, a 2 s budget, two workers, one killed while it plans: the other goes on, the replacement
+    starts in the background and takes no task before it is ready, and the request is answered by its
+    deadline with a checked motion of the rest (0.6.0 answered 3-4.5 s late with 27 candidates timed out:
+    tasks went to the replacement while it loaded its model, and each wave waited for them)."""
+    budget = 2.0
+    with PlannerPool(crowded.cfg, size=2) as p:
+        # (the first request of a pool pays for the workers' first solves: not the one measured)
+        first = p.plan(crowded.raw, crowded.grasps, crowded.place, deadline())
+        assert choose(first) >= 0
+        for trial in range(3):
+            before, victim = p.restarts, p.worker_pids()[trial % 2]
+            w = next(x for x in p._workers if x.proc.pid == victim)
+
+            def kill_when_busy(w=w, victim=victim) -> None:
+                end = time.monotonic() + 30.0
+                while not w.held and time.monotonic() < end:
+                    time.sleep(0.001)
+                os.kill(victim, signal.SIGKILL)
+
+            killer = threading.Thread(target=kill_when_busy)
+            killer.start()
+            t0 = time.monotonic()
+            try:
+                out = p.plan(crowded.raw, crowded.grasps, crowded.place, t0 + budget)
+            finally:
+                elapsed = time.monotonic() - t0
+                killer.join()
+            statuses = [c.status for c in out]
+            detail = [(c.index, c.status.name, c.message) for c in out]
+            assert elapsed <= budget + GRACE + 0.1, (trial, elapsed, detail)
+            assert statuses.count(Status.WORKER_FAILED) >= 1 and p.restarts == before + 1, detail
+            failed = [c for c in out if c.status == Status.WORKER_FAILED]
+            assert all("died" in c.message for c in failed), detail
+            # the one it was planning, and at most the one it had planned that was to be the answer
+            assert len(failed) <= 2, detail
+            k = choose(out)
+            assert k >= 0, detail
+            assert out[k].ok and out[k].robot_checked and out[k].trajectory is not None, detail
+            # the replacement becomes ready in the background, and the pool is whole again
+            assert wait_for(lambda: whole(p), 120.0), p.worker_pids()
+            assert victim not in p.worker_pids()
+
+
+def test_maintain_replaces_a_worker_that_died_between_requests(scene: Scene) -> None:
+    with PlannerPool(scene.cfg, size=2) as p:
+        victim = p.worker_pids()[1]
+        os.kill(victim, signal.SIGKILL)
+        wait_for(lambda: not alive(victim), 10.0)
+        p.maintain()  # notices it, starts the replacement in the background: no waiting
+        assert p.restarts == 1 and p.ready_count == 1
+
+        assert wait_for(lambda: whole(p), 120.0), p.worker_pids()
+        assert victim not in p.worker_pids() and len(p.worker_pids()) == 2
+        out = p.plan(scene.raw, scene.grasps, scene.place, deadline())
+        assert {c.status for c in out[:2]} == {Status.SUCCESS}
+        assert not any(c.status == Status.WORKER_FAILED for c in out)
 
 
 def test_changed_configuration_reaches_the_workers(pool: PlannerPool, scene: Scene) -> None:
