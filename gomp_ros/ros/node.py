@@ -1,7 +1,10 @@
 """``gomp_planner``: the planning node (a thin adapter around the core; see ``../shared/spec``).
 
 Inputs: the depth image and camera info, /joint_states, and /grasp_candidates (each PoseArray plans once
-against the latest depth image); QoS from the standard ``qos_overrides.<topic>.subscription.*`` parameters.
+against the latest depth image). The depth image and camera info subscriptions take the QoS their
+publishers offer (``inputs.py``) unless the standard ``qos_overrides.<topic>.subscription.*`` parameters
+fix it, and the process's DDS participant is reached over UDP with large buffers (``transport.py``), so
+that large images arrive whole; a request that finds no usable image says why.
 Service ~/plan_pick for an orchestrator. Outputs: the chosen trajectory on the UR driver's topic (only when
 the robot is at its start), ~/result always, ~/markers for RViz, /diagnostics at 1 Hz. Every subscription
 takes raw bytes and deserializes them itself, so garbage on a topic is a warning, not a crash.
@@ -52,9 +55,11 @@ from gomp_ros.parallel.pool import GRACE, PlannerPool
 from gomp_ros.parallel.request import failed, plan
 from gomp_ros.ros.convert import diagnostics_msg, plan_request, plan_result_msg, premap, stamp_ns, trajectory_msg
 from gomp_ros.ros.health import RequestStats, TopicStats, WorkerStats
+from gomp_ros.ros.inputs import MatchedInput
 from gomp_ros.ros.markers import plan_markers
 from gomp_ros.ros.ros_params import current_values, declare_all, with_changes
 from gomp_ros.ros.rosmsg import ros_type
+from gomp_ros.ros.transport import Participant, configure
 
 TOPIC_DEPTH = "/camera/depth/image_rect_raw"
 TOPIC_INFO = "/camera/depth/camera_info"
@@ -69,6 +74,8 @@ JOINTS_STALE = 1.0  # s without /joint_states before diagnostics warn
 # and sending the result, the answer's way back (measured 10-100 ms together on the 2-core machine under load)
 ANSWER_RESERVE = GRACE + 0.1
 IDLE_POLL = 0.005  # s the planning thread waits for a request before it maps the latest depth image
+GRAPH_PERIOD = 0.5  # s between looks at the inputs' publishers (their QoS: the subscriptions follow it)
+MAINTAIN_PERIOD = 0.1  # s between the idle planning thread's looks at the workers (a dead one replaced)
 
 
 def _sensor_qos(depth: int) -> QoSProfile:
@@ -154,7 +161,7 @@ class _MarkerView:
 class GompPlanner(Node):
     """The planning node. Raises ParameterError at construction for invalid parameters."""
 
-    def __init__(self, **kwargs: Any) -> None:
+    def __init__(self, participant: Participant | None = None, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
         declare_all(self)
         self.cfg = PlannerConfig.from_params(current_values(self))
@@ -164,23 +171,29 @@ class GompPlanner(Node):
         self._cfg_lock = threading.Lock()
         self.started = time.monotonic()
         self.depth, self.info, self.joints = _Latest(), _Latest(), _Latest()
-        self.input_stats = {TOPIC_DEPTH: TopicStats(TOPIC_DEPTH, self.cfg.max_depth_age),
-                            TOPIC_INFO: TopicStats(TOPIC_INFO, self.cfg.max_depth_age),
+        self.input_stats = {TOPIC_DEPTH: TopicStats(TOPIC_DEPTH, self.cfg.max_depth_age, what="depth image"),
+                            TOPIC_INFO: TopicStats(TOPIC_INFO, self.cfg.max_depth_age, what="camera_info"),
                             TOPIC_JOINTS: TopicStats(TOPIC_JOINTS, JOINTS_STALE, required=False)}
+        self.participant = participant
         self.request_stats, self.worker_stats = RequestStats(), WorkerStats()
         self.add_on_set_parameters_callback(self._on_set_parameters)
         # reentrant: a service call waiting for its plan (a coroutine) must not keep the inputs out of the
         # wait set, as the node's default mutually exclusive group would
         group = ReentrantCallbackGroup()
-        inputs = ((Image, TOPIC_DEPTH, self._on_depth, _sensor_qos(1)), (CameraInfo, TOPIC_INFO, self._on_info,
-                                                                        _sensor_qos(1)),
-                  (JointState, TOPIC_JOINTS, self._on_joints, _sensor_qos(5)),
-                  (PoseArray, TOPIC_GRASPS, self._on_grasps, QoSProfile(depth=10)))
-        for cls, topic, callback, qos in inputs:
-            stats = self.input_stats.get(topic)
-            events = SubscriptionEventCallbacks(message_lost=lambda info, s=stats: s.note_lost(info.total_count)) \
-                if stats is not None else None
-            self.create_subscription(cls, topic, callback, qos, raw=True, event_callbacks=events, callback_group=group,
+        # the camera's topics: matched to their publishers' QoS (inputs.py); the images keep 1, as an older one
+        # queued behind the newest is never what a request should plan against
+        self.inputs = {topic: MatchedInput(self, cls, topic, callback, _sensor_qos(1), group, self.input_stats[topic])
+                       for cls, topic, callback in ((Image, TOPIC_DEPTH, self._on_depth),
+                                                    (CameraInfo, TOPIC_INFO, self._on_info))}
+        hint = participant.warning if participant is not None else ""
+        for topic, matched in self.inputs.items():
+            self.input_stats[topic].name = matched.topic  # (as remapped)
+            self.input_stats[topic].hint = hint
+        joints = self.input_stats[TOPIC_JOINTS]
+        events = SubscriptionEventCallbacks(message_lost=lambda info: joints.note_lost(info.total_count))
+        for cls, topic, callback, qos, ev in ((JointState, TOPIC_JOINTS, self._on_joints, _sensor_qos(5), events),
+                                              (PoseArray, TOPIC_GRASPS, self._on_grasps, QoSProfile(depth=10), None)):
+            self.create_subscription(cls, topic, callback, qos, raw=True, event_callbacks=ev, callback_group=group,
                                      qos_overriding_options=QoSOverridingOptions.with_default_policies())
         self.traj_pub = self.create_publisher(JointTrajectory, TOPIC_TRAJECTORY, 10)
         self.result_pub = self.create_publisher(PlanResult, "~/result", 10)
@@ -188,14 +201,19 @@ class GompPlanner(Node):
         self.diag_pub = self.create_publisher(ros_type("diagnostic_msgs/msg/DiagnosticArray"), TOPIC_DIAGNOSTICS, 10)
         self.create_service(PlanPick, "~/plan_pick", self._on_plan_pick, callback_group=group)
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics, callback_group=group)
+        self.create_timer(GRAPH_PERIOD, self._refresh_inputs, callback_group=group)
         self._jobs: queue.Queue[_Job | None] = queue.Queue()
         self.maps = MapCache()  # height maps of the latest images: built while idle, taken by the requests
         self._premapped: Any = None  # the depth image last mapped while idle
         self._markers = _MarkerView(self)
         self._planner = threading.Thread(target=self._plan_loop, name="planning", daemon=True)
         self._planner.start()
+        self._next_maintain = 0.0
         summary = ", ".join(f"{k}={v}" for k, v in sorted(current_values(self).items()))
-        self.get_logger().info(f"ready: {self.pool.size} planning workers; parameters: {summary}")
+        transport = f"; transport: {participant.reason}" if participant is not None else ""
+        self.get_logger().info(f"ready: {self.pool.size} planning workers; parameters: {summary}{transport}")
+        if participant is not None and participant.warning:
+            self.get_logger().warn(participant.warning)
 
     # --- parameters ---------------------------------------------------------------------------------
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
@@ -275,21 +293,35 @@ class GompPlanner(Node):
         if depth is None:
             depth, when = self.depth.get()
             age = arrival - when
-            if depth is None:
-                error = f"no depth image received on {TOPIC_DEPTH}"
-            elif age > cfg.max_depth_age:
-                error = f"the latest depth image is {age:.2f} s old (planner.max_depth_age {cfg.max_depth_age:.2f} s)"
+            if depth is None or age > cfg.max_depth_age:
+                error = self._why_not(TOPIC_DEPTH, arrival)
         if info is None:
             info, _ = self.info.get()
             if info is None and error is None:
-                error = f"no camera_info received on {TOPIC_INFO}"
+                error = self._why_not(TOPIC_INFO, arrival)
         return _Job(grasps, depth, info, place, budget, execute, arrival, age if error is None else None, error,
                     answer)
+
+    def _why_not(self, topic: str, now: float) -> str:
+        """Why the input of ``topic`` cannot serve a request arriving ``now``: its publishers looked at again
+        first, so that the answer says what holds now."""
+        self.inputs[topic].refresh()
+        stats = self.input_stats[topic]
+        return stats.problem(now) or f"no {stats.what} received on {stats.name}"
+
+    def _refresh_inputs(self) -> None:
+        for matched in self.inputs.values():
+            try:
+                matched.refresh()
+            except Exception as exc:  # the graph is a view; a failure here must not stop the executor
+                self.get_logger().warn(f"{matched.topic}: looking at its publishers failed: {exc}",
+                                       throttle_duration_sec=WARN_PERIOD)
 
     def _publish_diagnostics(self) -> None:
         now = time.monotonic()
         reports = [s.report(now, self.started) for s in self.input_stats.values()]
-        reports.append(self.worker_stats.report(now, self.pool.worker_pids(), self.pool.size, self.pool.restarts))
+        reports.append(self.worker_stats.report(now, self.pool.worker_pids(), self.pool.size, self.pool.restarts,
+                                                self.pool.ready_count))
         reports.append(self.request_stats.report(now))
         self.diag_pub.publish(diagnostics_msg(reports, self.get_clock().now().nanoseconds, NODE_NAME, ros_type))
 
@@ -299,7 +331,7 @@ class GompPlanner(Node):
             try:
                 job = self._jobs.get(timeout=IDLE_POLL)
             except queue.Empty:
-                self._premap()
+                self._idle()
                 continue
             if job is None:
                 return
@@ -311,6 +343,18 @@ class GompPlanner(Node):
                     outcome = failed(f"internal error: {type(exc).__name__}: {exc}", len(job.grasps.poses),
                                      time.perf_counter(), Status.WORKER_FAILED)
                     job.answer(plan_result_msg(outcome, self._config(), 0, ros_type))
+
+    def _idle(self) -> None:
+        """While no request waits: a dead worker's replacement started and taken in, the next image mapped."""
+        now = time.monotonic()
+        if now >= self._next_maintain:
+            self._next_maintain = now + MAINTAIN_PERIOD
+            try:
+                self.pool.maintain()
+            except Exception as exc:  # never the planning thread
+                self.get_logger().error(f"worker upkeep failed: {type(exc).__name__}: {exc}",
+                                        throttle_duration_sec=WARN_PERIOD)
+        self._premap()
 
     def _premap(self) -> None:
         """While no request waits: the height map of the latest depth image, for the request that comes next
@@ -419,6 +463,7 @@ def main(argv: list[str] | None = None) -> int:
     SIGINT ignored (a background job).
     """
     args = sys.argv if argv is None else argv
+    participant = configure()  # before rclpy.init: Fast DDS reads its profile when it makes the participant
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:  # e.g. an unparsable --params-file
@@ -430,7 +475,7 @@ def main(argv: list[str] | None = None) -> int:
     node = None
     code = 0
     try:
-        node = GompPlanner()
+        node = GompPlanner(participant)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         while not stop.is_set() and rclpy.ok():

@@ -7,7 +7,21 @@ import os
 import subprocess
 import sys
 
-from gomp_ros.ros.health import WINDOW, Level, RequestStats, TopicStats, WorkerStats, percentile, process_alive
+from gomp_ros.ros.health import (
+    WINDOW,
+    Level,
+    Offer,
+    Requested,
+    RequestStats,
+    TopicStats,
+    WorkerStats,
+    incompatible,
+    match_offers,
+    percentile,
+    process_alive,
+)
+
+REL, BE, VOL, TL = "reliable", "best_effort", "volatile", "transient_local"
 
 
 def values(report) -> dict[str, str]:
@@ -95,3 +109,90 @@ def test_workers_alive_dead_and_replaced() -> None:
     r = w.report(2.0, [me, me], expected=2, restarts=1)
     assert r.level == Level.WARN and values(r)["replaced"] == "1"
     assert w.report(2.0 + WINDOW + 1, [me, me], expected=2, restarts=1).level == Level.OK
+
+
+def test_workers_starting_are_a_warning_until_ready() -> None:
+    w = WorkerStats()
+    me = os.getpid()
+    r = w.report(0.0, [me, me], expected=2, restarts=0, ready=1)
+    assert r.level == Level.WARN and "1 starting" in r.message
+    assert values(r)["ready"] == "1" and values(r)["starting"] == "1"
+    assert w.report(1.0, [me, me], expected=2, restarts=0, ready=2).level == Level.OK
+
+
+# --- the publishers' QoS and what a refusal says ---------------------------------------------------------------
+
+
+def test_the_subscription_takes_what_every_publisher_offers_and_best_effort_when_they_differ() -> None:
+    cam, other = "/camera/driver", "/other"
+    assert match_offers([]) == (BE, VOL)  # (accepts any publisher)
+    assert match_offers([Offer(cam, REL, VOL)]) == (REL, VOL)
+    assert match_offers([Offer(cam, BE, VOL)]) == (BE, VOL)
+    assert match_offers([Offer(cam, REL, VOL), Offer(other, BE, VOL)]) == (BE, VOL)
+    assert match_offers([Offer(cam, REL, TL), Offer(other, REL, TL)]) == (REL, TL)
+    assert match_offers([Offer(cam, REL, TL), Offer(other, REL, VOL)]) == (REL, VOL)
+    # what each matched choice asks, every publisher it was matched to can give
+    for offers in ([Offer(cam, REL, TL), Offer(other, BE, VOL)], [Offer(cam, BE, TL)], [Offer(cam, REL, VOL)]):
+        rel, dur = match_offers(offers)
+        assert all(incompatible(o, rel, dur) == [] for o in offers)
+    assert incompatible(Offer(cam, BE, VOL), REL, TL) == ["reliability", "durability"]
+    assert incompatible(Offer(cam, REL, TL), BE, VOL) == []
+
+
+def _requested(rel: str = BE, source: str = "matched to the publishers") -> Requested:
+    return Requested(rel, VOL, 1, source)
+
+
+def test_a_refusal_names_a_missing_publisher() -> None:
+    s = TopicStats("/cam/depth", stale_after=1.0, what="depth image")
+    s.set_graph([], _requested(source="no publisher yet: accepts any"))
+    why = s.problem(5.0)
+    assert why.startswith("no depth image received on /cam/depth: no publisher on /cam/depth"), why
+    r = s.report(5.0, started=0.0)
+    assert r.level == Level.ERROR and r.message == why
+    assert values(r)["publishers"] == "0" and values(r)["publishers' QoS"] == "none"
+
+
+def test_a_refusal_names_the_incompatible_qos_offered_and_requested() -> None:
+    s = TopicStats("/cam/depth", stale_after=1.0, what="depth image")
+    s.set_graph([Offer("/cam", BE, VOL)], _requested(REL, "qos_overrides: reliability"))
+    why = s.problem(5.0)
+    assert why == ("no depth image received on /cam/depth: incompatible QoS (reliability): /cam offers best_effort, "
+                   "volatile; the subscription requests reliable, volatile (qos_overrides: reliability)"), why
+    v = values(s.report(5.0, started=0.0))
+    assert v["incompatible QoS"] == "/cam offers best_effort, volatile: reliability"
+    assert v["subscription QoS"] == "reliable, volatile, keep last 1 (qos_overrides: reliability)"
+    # one publisher the subscription can hear is enough: then it is not the QoS
+    s.set_graph([Offer("/cam", BE, VOL), Offer("/cam2", REL, VOL)], _requested(REL, "qos_overrides: reliability"))
+    assert "incompatible" not in s.problem(5.0)
+
+
+def test_a_refusal_counts_the_frames_lost_in_transport() -> None:
+    s = TopicStats("/cam/depth", stale_after=1.0, what="depth image")
+    s.hint = "raise net.core.rmem_max"
+    s.set_graph([Offer("/cam", BE, VOL)], _requested())
+    s.note_lost(40, subscription=0)
+    s.note_lost(7, subscription=1)  # (a subscription made again counts anew)
+    why = s.problem(5.0)
+    assert why == ("no depth image received on /cam/depth: 47 messages lost in transport (the middleware's "
+                   "count); raise net.core.rmem_max"), why
+    # a stale image: the losses since it came
+    s.note(10.0)
+    s.note_lost(50, subscription=1)
+    why = s.problem(11.5)
+    assert why.startswith("the latest depth image is 1.50 s old (planner.max_depth_age 1.00 s): 43 messages lost "
+                          "in transport since it came"), why
+    assert s.problem(10.5) is None  # fresh
+
+
+def test_a_stale_image_with_no_loss_says_the_publisher_sent_nothing_the_node_heard() -> None:
+    s = TopicStats("/cam/depth", stale_after=1.0, what="depth image")
+    s.set_graph([Offer("/cam", REL, VOL)], _requested(REL))
+    s.note(1.0)
+    why = s.problem(3.25)
+    assert why == ("the latest depth image is 2.25 s old (planner.max_depth_age 1.00 s): 1 publisher "
+                   "(/cam (reliable, volatile)), none of its messages arrived since it came, none reported lost"), why
+    r = s.report(3.25, started=0.0)
+    assert r.level == Level.ERROR and r.message == f"stale: {why}"
+    s.set_graph([], _requested(REL))
+    assert "no publisher on /cam/depth now" in s.problem(3.25)

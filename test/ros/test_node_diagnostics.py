@@ -1,9 +1,10 @@
 """/diagnostics and the input QoS overrides of the live ``gomp_planner`` node, with real processes.
 
 The node runs the recorded ``sample`` cell with its params file plus, the ROS way, a ``qos_overrides``
-section that makes the depth image subscription reliable: a best-effort camera then never reaches it, a
-reliable one does, and the camera info (no override) still takes a best-effort publisher. A real subscriber
-reads ``/diagnostics``: the inputs' levels before, while and after they stream, a worker killed, requests.
+section that makes the depth image subscription reliable: a best-effort camera then never reaches it (and a
+request says so: incompatible QoS, offered and requested), a reliable one does, and the camera info (no
+override) follows its best-effort publisher. A real subscriber reads ``/diagnostics``: the inputs' levels
+before, while and after they stream, a worker killed, requests. (``test_node_qos.py``: the defaults.)
 """
 
 from __future__ import annotations
@@ -126,16 +127,21 @@ class Camera:
         self._thread.join(5.0)
 
 
+def plan_service(client: Client, node: NodeProcess, timeout: float = 120.0) -> Any:
+    """A client of the node's ~/plan_pick, once the service is there (the node's start takes seconds)."""
+    plan = client.node.create_client(PlanPick, SERVICE)
+    end = time.monotonic() + timeout
+    while not plan.wait_for_service(timeout_sec=0.5):
+        assert node.alive() and time.monotonic() < end, node.log()[-3000:]
+    return plan
+
+
 @pytest.fixture(scope="module")
 def rig(node: NodeProcess) -> tuple[Client, Diagnostics]:
     client = Client("gomp_diagnostics_test")
     try:
         diag = Diagnostics(client)
-        plan = client.node.create_client(PlanPick, SERVICE)
-        end = time.monotonic() + 120
-        while not plan.wait_for_service(timeout_sec=0.5):
-            assert node.alive() and time.monotonic() < end, node.log()[-3000:]
-        client.plan = plan
+        client.plan = plan_service(client, node)
         yield client, diag
     finally:
         client.close()
@@ -166,10 +172,15 @@ def test_the_override_is_a_declared_parameter_and_the_subscription_is_reliable(r
 def test_inputs_errors_before_any_message_then_workers_and_requests(rig: Any) -> None:
     client, diag = rig
     depth = diag.wait(f"input {DEPTH}", lambda s, v: True, "no depth status")
-    assert level(depth) == 2 and "no message" in depth.message, _show(depth)
+    assert level(depth) == 2 and depth.message.startswith(f"no depth image received on {DEPTH}: no publisher"), \
+        _show(depth)
+    v = {kv.key: kv.value for kv in depth.values}
+    assert v["publishers"] == "0" and v["subscription QoS"].startswith("reliable, volatile, keep last 2 "
+                                                                       "(qos_overrides: reliability"), v
     workers = diag.wait("planning workers", lambda s, v: True, "no worker status")
     v = {kv.key: kv.value for kv in workers.values}
-    assert level(workers) == 0 and v["alive"] == v["workers"] and v["replaced"] == "0", _show(workers)
+    assert level(workers) == 0 and v["alive"] == v["workers"] == v["ready"] and v["replaced"] == "0", \
+        _show(workers)
     assert diag.wait("requests", lambda s, v: True, "no request status")
 
 
@@ -178,10 +189,18 @@ def test_a_best_effort_camera_does_not_reach_the_reliable_override(rig: Any, cel
     with Camera(client, cell["raw"], reliable=False):
         info = diag.wait(f"input {INFO}", lambda s, v: int(v["messages"]) > 5, "camera_info (best effort) not seen")
         assert level(info) == 0, _show(info)
-        depth = diag.latest(0.0)[f"input {DEPTH}"]
-        assert {kv.key: kv.value for kv in depth.values}["messages"] == "0", _show(depth)
+        depth = diag.wait(f"input {DEPTH}", lambda s, v: v["publishers' QoS"].startswith("/gomp_diagnostics_test "),
+                          "the camera not seen")
+        v = {kv.key: kv.value for kv in depth.values}
+        assert v["messages"] == "0" and "best_effort, volatile" in v["publishers' QoS"], _show(depth)
+        assert v["incompatible QoS"].endswith("offers best_effort, volatile: reliability"), v
         result = plan(client, cell["raw"])
-        assert not result.success and "no depth image received" in result.message, result.message
+        # the refusal says why: which publisher offers what, what the subscription requests and from where
+        assert not result.success and result.message.startswith(
+            f"no depth image received on {DEPTH}: incompatible QoS (reliability): /gomp_diagnostics_test offers "
+            "best_effort, volatile; the subscription requests reliable, volatile (qos_overrides: reliability"), \
+            result.message
+        assert level(depth) == 2 and depth.message == diag.latest(0.0)[f"input {DEPTH}"].message
 
 
 def test_a_reliable_camera_streams_then_goes_stale(rig: Any, cell: dict[str, Any]) -> None:
@@ -204,17 +223,23 @@ def test_a_reliable_camera_streams_then_goes_stale(rig: Any, cell: dict[str, Any
     assert "stale" in stale.message, _show(stale)
 
 
-def test_a_dead_worker_is_an_error_then_replaced_a_warning(rig: Any, cell: dict[str, Any], node: NodeProcess) -> None:
+def test_a_worker_that_dies_between_requests_is_replaced_at_once_a_warning(rig: Any, cell: dict[str, Any],
+                                                                           node: NodeProcess) -> None:
     client, diag = rig
     workers = diag.wait("planning workers", lambda s, v: True, "no worker status")
     pid = int({kv.key: kv.value for kv in workers.values}["pids"].split()[0])
     assert pid in node.descendants()
     os.kill(pid, signal.SIGKILL)
-    dead = diag.wait("planning workers", lambda s, v: level(s) == 2, "a killed worker was not reported")
-    assert "not running" in dead.message, _show(dead)
+    # the idle node notices it and starts a replacement in the background, no request needed
+    replaced = diag.wait("planning workers", lambda s, v: v["replaced"] == "1", "the worker was not replaced")
+    v = {kv.key: kv.value for kv in replaced.values}
+    assert level(replaced) == 1 and "replaced" in replaced.message, _show(replaced)
+    assert str(pid) not in v["pids"].split(), _show(replaced)
+    ready = diag.wait("planning workers", lambda s, v: v["ready"] == v["workers"], "the replacement never got ready")
+    assert level(ready) == 1, _show(ready)  # (a warning for a minute after the replacement)
     with Camera(client, cell["raw"], reliable=True):
         diag.wait(f"input {DEPTH}", lambda s, v: level(s) == 0, "the camera did not come back")
-        plan(client, cell["raw"])  # the pool notices the dead worker and replaces it
-    replaced = diag.wait("planning workers", lambda s, v: v["replaced"] == "1", "the worker was not replaced")
-    assert level(replaced) == 1 and "replaced" in replaced.message, _show(replaced)
+        result = plan(client, cell["raw"])
+    assert result.success, result.message
+    assert not any(c.status == 9 for c in result.candidates)  # (no worker failed)
     assert node.alive()
