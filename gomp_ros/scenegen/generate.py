@@ -113,9 +113,9 @@ def _camera(spec: SceneSpec, pick: Bin, intr: Intrinsics, rng: np.random.Generat
     """Optical-frame pose looking at the pick bin floor centre; the image x axis follows the bin's x."""
     target = np.array([*pick.centre, pick.floor_top])
     hint = np.array([math.cos(pick.yaw), math.sin(pick.yaw), 0.0])
-    outline = [b.footprint() for b in pick.solids()[1:]]
+    outline = [b.footprint() for b in pick.walls()]
     rim = np.array([[x, y, pick.rim] for fp in outline for x, y in fp])
-    floor = np.array([[x, y, pick.floor_top] for x, y in pick.solids()[0].footprint()])
+    floor = np.array([[x, y, pick.floor_top] for x, y in pick.inner().footprint()])
     corners = np.vstack([rim, floor])
     for _ in range(_CAMERA_ATTEMPTS):
         height = _uniform(rng, spec.camera_height)
@@ -141,18 +141,22 @@ def _camera(spec: SceneSpec, pick: Bin, intr: Intrinsics, rng: np.random.Generat
 
 def _fingers_clear(spec: SceneSpec, t: np.ndarray, others: tuple[Box, ...], width: float) -> bool:
     """Both jaws of a grasp at TCP pose t (4, 4) on an object ``width`` wide clear every other solid by
-    ``finger_clearance``: nothing within that distance of a fingertip (at +-gripper_half_width on the grasp
-    axis) rises above the tip, and nothing stands in a jaw's way as it closes onto the object (between the
-    object's side and the open fingertip; else the finger would go down on the far side of a wall)."""
+    ``finger_clearance``: nothing within that distance of a finger (from its tip at +-gripper_half_width on
+    the grasp axis up its approach axis by ``finger_length``: a leaning finger reaches over its
+    neighbours) rises above that point of it, and nothing stands in a jaw's way as it closes onto the
+    object (between the object's side and the open fingertip; else the finger would go down on the far side
+    of a wall)."""
     r = spec.finger_clearance
     grid = np.linspace(-r, r, 7)
     dx, dy = np.meshgrid(grid, grid)
     disk = (dx**2 + dy**2) <= r * r
     steps = np.linspace(0.5 * width, spec.gripper_half_width, 9)
+    up = np.linspace(0.0, spec.finger_length, 6) if abs(t[2, 2] + 1.0) > 1e-9 else np.zeros(1)
     for side in (1.0, -1.0):
         tip = t[:3, 3] + side * spec.gripper_half_width * t[:3, 0]
-        if heights(tip[0] + dx[disk], tip[1] + dy[disk], others).max() > tip[2] - r:
-            return False
+        for p in tip[None] - up[:, None] * t[:3, 2][None]:
+            if heights(p[0] + dx[disk], p[1] + dy[disk], others).max() > p[2] - r:
+                return False
         path = t[:3, 3, None] + side * t[:3, 0, None] * steps  # (3, k): the jaw's closing path at the tip
         if heights(path[0], path[1], others).max() > tip[2]:
             return False
@@ -187,6 +191,9 @@ def _candidates(spec: SceneSpec, objects: tuple[Box, ...], walls: tuple[Box, ...
             sign = 1.0 if rng.random() < 0.5 else -1.0
             t = np.eye(4)
             t[:3, :3] = top_down_rotation(sign * short_dir)
+            if spec.approach_lean[1] > 0:  # (drawn only for specs that ask for it)
+                lean = _uniform(rng, spec.approach_lean) * (1.0 if rng.random() < 0.5 else -1.0)
+                t[:3, :3] = t[:3, :3] @ _rot_x(lean)
             t[:3, 3] = np.array(obj.centre) + along * long_dir
             t[2, 3] = obj.top - depth
             if _fingers_clear(spec, t, others, obj.size[1]):
@@ -198,6 +205,11 @@ def _candidates(spec: SceneSpec, objects: tuple[Box, ...], walls: tuple[Box, ...
         raise SceneError(f"scene {spec.name!r}: no object can be grasped without the jaws hitting a neighbour")
     order = rng.permutation(len(out))
     return tuple(out[i] for i in order)
+
+
+def _rot_x(angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
 
 
 def _requests(spec: SceneSpec, candidates: tuple[Candidate, ...]) -> tuple[tuple[int, ...], ...]:
@@ -237,7 +249,7 @@ def generate(spec: SceneSpec, seed: int | None = None) -> SceneTruth:
         spec.pick_bin_inner,
         _uniform(rng, spec.pick_bin_wall_height),
         spec.wall_thickness,
-        spec.floor_thickness,
+        spec.floor_thickness if spec.pick_floor_thickness is None else _uniform(rng, spec.pick_floor_thickness),
         spec.pick_bin_yaw,
     )
     place = Bin(
@@ -248,7 +260,7 @@ def generate(spec: SceneSpec, seed: int | None = None) -> SceneTruth:
         spec.floor_thickness,
         0.0,
     )
-    if _overlap(_grown(pick.solids()[0], 0.05).footprint(), _grown(place.solids()[0], 0.05).footprint()):
+    if _overlap(_grown(pick.inner(), 0.05).footprint(), _grown(place.inner(), 0.05).footprint()):
         raise SceneError(f"scene {spec.name!r}: the bins overlap")
     objects = _place_objects(spec, pick, _integer(rng, spec.n_objects), rng)
     intr = make_intrinsics(spec)

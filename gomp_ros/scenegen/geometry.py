@@ -191,7 +191,8 @@ class Bin:
         inner_size: (2,) m, inner length along the bin's x and y.
         wall_height: m, rim height above the table.
         wall_thickness: m.
-        floor_thickness: m; objects rest on z = ``floor_thickness``.
+        floor_thickness: m; objects rest on z = ``floor_thickness``; 0: the bin has no floor of its own and
+            its objects lie on the table.
         yaw: rad about world z.
     """
 
@@ -207,7 +208,7 @@ class Bin:
         object.__setattr__(self, "inner_size", _floats(self.inner_size, 2, "Bin.inner_size"))
         for name in ("wall_height", "wall_thickness", "floor_thickness"):
             value = float(getattr(self, name))
-            if not (math.isfinite(value) and value > 0):
+            if not (math.isfinite(value) and (value > 0 or (name == "floor_thickness" and value == 0))):
                 raise ValueError(f"Bin.{name} must be positive, got {value!r}")
             object.__setattr__(self, name, value)
         if self.floor_thickness >= self.wall_height:
@@ -230,8 +231,23 @@ class Bin:
         """m, outer length along the bin's x and y."""
         return (self.inner_size[0] + 2 * self.wall_thickness, self.inner_size[1] + 2 * self.wall_thickness)
 
+    def inner(self) -> Box:
+        """The space inside the walls from the table up to the rim, as a world box (its footprint is the
+        floor's)."""
+        return Box((*self.centre, 0.5 * self.wall_height), (*self.inner_size, self.wall_height), self.yaw)
+
+    def walls(self) -> tuple[Box, ...]:
+        """The walls at -x, +x (full outer length), -y, +y (inner length), as world boxes."""
+        return self.solids()[-4:]
+
+    def solid_names(self, prefix: str) -> tuple[str, ...]:
+        """Words for each of ``solids()``: ``<prefix> floor``, ``<prefix> wall k``."""
+        return (*((f"{prefix} floor",) if self.floor_thickness > 0 else ()),
+                *(f"{prefix} wall {k}" for k in range(4)))
+
     def solids(self) -> tuple[Box, ...]:
-        """Floor, then the walls at -x, +x (full outer length), -y, +y (inner length), as world boxes."""
+        """Floor (none when ``floor_thickness`` is 0), then the walls at -x, +x (full outer length), -y, +y
+        (inner length), as world boxes."""
         ix, iy = self.inner_size
         t, h, f = self.wall_thickness, self.wall_height, self.floor_thickness
         rot = rot_z(self.yaw)[:2, :2]
@@ -244,6 +260,8 @@ class Bin:
             ((0.0, 0.5 * (iy + t), 0.5 * h), (ix, t, h)),
         ]
         boxes = []
+        if f == 0:
+            local = local[1:]
         for (lx, ly, lz), size in local:
             xy = rot @ np.array([lx, ly]) + centre
             boxes.append(Box((float(xy[0]), float(xy[1]), lz), size, self.yaw))

@@ -76,8 +76,9 @@ class SceneSpec:
     pick_bin_inner: tuple[float, float] = (0.40, 0.30)
     pick_bin_wall_height: Range = (0.12, 0.15)
     pick_bin_yaw: float = 0.0
+    pick_floor_thickness: Range | None = None  # the pick bin's floor (0: none, its objects lie on the table)
     wall_thickness: float = 0.01
-    floor_thickness: float = 0.01
+    floor_thickness: float = 0.01  # both bins' floor (the pick bin's unless pick_floor_thickness says)
     # place bin and place pose
     place_bin_x: Range = (0.0, 0.2)
     place_bin_y: Range = (0.5, 0.6)
@@ -107,7 +108,9 @@ class SceneSpec:
     grasp_depth: Range = (0.01, 0.02)  # TCP below the object's top face
     grasp_offset: float = 0.3  # max offset along the long side, as a fraction of its free half length
     max_grasp_width: float = 0.08  # jaws must close on a side no wider than this
+    approach_lean: Range = (0.0, 0.0)  # rad, each grasp's approach turned about its grasp axis by this, either way
     gripper_half_width: float = 0.045  # fingertip offset from the TCP along the grasp axis
+    finger_length: float = 0.05  # m from the fingertip up the approach axis to the finger's root
     finger_clearance: float = 0.012  # jaws keep this far from neighbours and walls at the grasp
     second_request: bool = True  # also send the candidates of one object as a second request
     # robot and planner parameters (params.yaml)
@@ -137,6 +140,13 @@ class SceneSpec:
             "grasp_depth",
         ):
             _range(getattr(self, name), name)
+        _range(self.approach_lean, "approach_lean", lo_min=0.0)
+        if self.approach_lean[1] > math.radians(60):
+            raise SceneError("SceneSpec.approach_lean must stay within 60 degrees")
+        if self.pick_floor_thickness is not None:
+            _range(self.pick_floor_thickness, "pick_floor_thickness", lo_min=0.0)
+            if self.pick_floor_thickness[1] >= self.pick_bin_wall_height[0]:
+                raise SceneError("SceneSpec.pick_floor_thickness must stay below the pick bin's walls")
         for name in ("object_short_side", "object_long_side", "object_height", "camera_height"):
             _range(getattr(self, name), name, lo_min=1e-3)
         for name in ("n_objects", "n_candidates"):

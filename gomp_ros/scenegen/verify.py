@@ -139,8 +139,8 @@ def verify_robot(truth: SceneTruth, candidate: int, q: np.ndarray, v: np.ndarray
     cand = truth.candidates[candidate]
     held = truth.objects[cand.object_index]
     solids = [b for b in truth.solids if b is not held]
-    names = [f"pick bin part {k}" for k in range(5)] + [f"place bin part {k}" for k in range(5)] + \
-        [f"object {k}" for k in range(len(truth.objects))]
+    names = [*truth.pick_bin.solid_names("pick bin"), *truth.place_bin.solid_names("place bin"),
+             *(f"object {k}" for k in range(len(truth.objects)))]
     names = [n for b, n in zip(truth.solids, names, strict=True) if b is not held]
     bodies = []  # (name, frame, shape, placement (4, 4) in the frame, corners (V, 3) in the frame)
     for mesh in collision_meshes(str(model.urdf_path), ARM_LINKS):
@@ -181,3 +181,121 @@ def verify_robot(truth: SceneTruth, candidate: int, q: np.ndarray, v: np.ndarray
                     failures.append(f"the {name} hits the {solid_name} at t={s * dt:.3f} s")
                     break
     return RobotTruthReport(not failures, tuple(failures))
+
+
+JAW_SPARE = 0.003  # m the object keeps from each open jaw
+FINGER_KEEP = 0.015  # m the fingertips keep from every other solid
+ARM_KEEP = 0.005  # m the arm's meshes keep from every solid and the table
+BODY_KEEP = 0.010  # m the gripper's body keeps from every solid and the table
+ROTATION_STEP = np.deg2rad(2.5)  # grasp rotations tried
+
+
+@dataclass(frozen=True)
+class TakeableReport:
+    """Whether the robot can take a candidate, by the ground truth: ok, why not (``reason``), and where it
+    can (the grasp rotation, rad, and the configuration (n,) rad)."""
+
+    ok: bool
+    reason: str = ""
+    rotation: float = 0.0
+    q: np.ndarray | None = None
+
+
+def _box_distance(points: np.ndarray, box) -> np.ndarray:
+    """(N,) m from points (N, 3) to a solid ``Box`` (0 inside)."""
+    local = (points - np.asarray(box.centre)) @ box.rotation
+    out = np.maximum(np.abs(local) - np.asarray(box.size) / 2, 0.0)
+    return np.linalg.norm(out, axis=1)
+
+
+def takeable(truth: SceneTruth, candidate: int, model: RobotModel, grasp_limit: float,
+             gripper_half_width: float = 0.045, gripper_boxes: np.ndarray | None = None,
+             step: float = ROTATION_STEP) -> TakeableReport:
+    """Whether the robot can take ``candidate`` at all, by the exact ground truth at the pick: the object fits
+    between the open jaws with JAW_SPARE to spare, both fingertips keep FINGER_KEEP from every other solid,
+    and at some grasp rotation within ``grasp_limit`` (sampled every ``step`` rad, smallest first) and some
+    IK branch within the joint limits every arm link's collision mesh keeps ARM_KEEP and the gripper's body
+    (``gripper_boxes``, TCP frame; default the planner's default) BODY_KEEP from every solid other than the
+    held object and from the table (coal's exact distances). The shoulder link, which turns in place on the
+    base, is not held to the table."""
+    import coal
+
+    from gomp_ros.core.collision import ARM_LINKS, coal_mesh, collision_meshes
+    from gomp_ros.core.geometry import invert_transform
+    from gomp_ros.core.ik import kinematics_for
+
+    cand = truth.candidates[candidate]
+    if cand.width + 2 * JAW_SPARE > 2 * gripper_half_width:
+        return TakeableReport(False, f"the object is {1000 * cand.width:.1f} mm wide, the open jaws "
+                                     f"{2000 * gripper_half_width:.1f} mm")
+    held = truth.objects[cand.object_index]
+    solids = [b for b in truth.solids if b is not held]
+    grasp = cand.matrix()
+    tips = grasp[:3, 3] + np.outer([gripper_half_width, -gripper_half_width], grasp[:3, 0])
+    near = min((float(_box_distance(tips, s).min()) for s in solids), default=np.inf)
+    if near < FINGER_KEEP:
+        return TakeableReport(False, f"a fingertip is {1000 * near:.1f} mm from a solid")
+    if gripper_boxes is None:
+        from gomp_ros.core.params import DEFAULT_GRIPPER_BOXES
+
+        gripper_boxes = np.array(DEFAULT_GRIPPER_BOXES)
+    boxes = np.asarray(gripper_boxes, dtype=float).reshape(-1, 6)
+    meshes = collision_meshes(str(model.urdf_path), ARM_LINKS)
+    bodies = [(m.link, m.link, coal_mesh(m.vertices, m.faces), np.eye(4), m.vertices, ARM_KEEP) for m in meshes]
+    for k, box in enumerate(boxes):
+        t = np.eye(4)
+        t[:3, 3] = box[:3]
+        corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * box[3:] / 2 + box[:3]
+        bodies.append((f"gripper box {k}", "tcp", coal.Box(*box[3:]), t, corners, BODY_KEEP))
+    shapes = [(coal.Box(*s.size), _solid_tf(s), np.asarray(s.centre), 0.5 * float(np.linalg.norm(s.size)))
+              for s in solids]
+    request = coal.DistanceRequest()
+    kin = kinematics_for(model)
+    to_tool0 = invert_transform(model.tcp_offset)
+    n = int(np.floor(grasp_limit / step + 1e-9)) if grasp_limit > 0 else 0
+    angles = sorted((k * step for k in range(-n, n + 1)), key=lambda a: (abs(a), a))
+    worst = ""
+    deepest = -np.inf
+    for a in angles:
+        pose = grasp.copy()
+        pose[:3, :3] = grasp[:3, :3] @ rot_x(a)
+        branches = kin.ik_branches(pose @ to_tool0)
+        for q in branches:
+            q = (q + np.pi) % (2 * np.pi) - np.pi
+            if np.any(q < model.q_min - 1e-9) or np.any(q > model.q_max + 1e-9):
+                continue
+            short, why = _config_margin(model, q, bodies, shapes, request)
+            if short <= 0.0:
+                return TakeableReport(True, "", float(a), q)
+            if -short > deepest:
+                deepest, worst = -short, why
+    return TakeableReport(False, f"at every grasp rotation and IK branch the robot is too near the cell "
+                                 f"(at best {worst})" if worst else "no IK solution within the joint limits")
+
+
+def _config_margin(model: RobotModel, q: np.ndarray, bodies: list, shapes: list, request) -> tuple[float, str]:
+    """How far (m) the robot at configuration q is inside its keep-out distances (<= 0: clear), and words for
+    the worst body."""
+    import coal
+
+    worst, why = -np.inf, ""
+    for name, frame, shape, placement, corners, keep in bodies:
+        at = model.frame_poses(q[None], frame)[0]  # (the corners are in the frame, the shape at its placement)
+        pose = at @ placement
+        if frame != "shoulder_link":
+            low = float((corners @ at[:3, :3].T + at[:3, 3])[:, 2].min())
+            if keep - low > worst:
+                worst, why = keep - low, f"the {name} {1000 * low:.1f} mm above the table"
+        c_local = corners.mean(axis=0)
+        radius = float(np.linalg.norm(corners - c_local, axis=1).max())
+        centre = at[:3, :3] @ c_local + at[:3, 3]
+        tf = coal.Transform3s(pose[:3, :3], pose[:3, 3])
+        for solid, s_tf, s_centre, s_radius in shapes:
+            if np.linalg.norm(centre - s_centre) > radius + s_radius + keep:
+                continue
+            d = coal.distance(shape, tf, solid, s_tf, request, coal.DistanceResult())
+            if keep - d > worst:
+                worst, why = keep - d, f"the {name} {1000 * d:.1f} mm from a solid"
+        if worst > 0.0:
+            return worst, why
+    return worst, why
