@@ -16,7 +16,9 @@ held object's box, each at the controller's interpolation (``check.hermite``, SU
   cubes, the cubes in larger ones: ``Groups``), and a group whose box is above the highest cells under it is
   skipped whole, so a long link far above the map costs a few tests a step.
 
-The held object starts where it lies, in contact with what it stands on: over its own (cleared) cells and
+The held object starts where it lies, in contact with what it stands on: on the table it may go as low as it
+starts (within TABLE_TOUCH: the start is a contact, which round-off puts on either side); over its own
+(cleared) cells and
 cells no higher than where a sample starts (``obstacles.CAP_SLIDE`` of noise) a sample may stay as low as it
 starts; samples of its box that the map already holds at the grasp (the box is a bound of the sensed object)
 are left out.
@@ -54,6 +56,7 @@ GROUP = 0.03  # m, samples are grouped in cubes of this size (in the body's fram
 OUTER = 4  # groups a side of the outer groups
 REACH_BLOCKS = 2  # blocks (obstacles.BLOCK cells each) around a group's centre that hold every cell it can reach
 HELD = "held object"
+TABLE_TOUCH = 0.001  # m the held object, which rests on the table at the pick, may touch it by (round-off)
 _HELD_GROUPS: dict[bytes, Groups] = {}  # a held box's samples
 
 
@@ -218,26 +221,28 @@ def check_robot(traj: Trajectory, geom: RobotGeometry, model: RobotModel, scene:
     # the table: a body's lowest corner, at the samples where its sphere goes lower than the lowest corner found
     # so far (the bodies whose spheres go lowest first: the others then rarely need a corner; the same lowest
     # point and deepest sample as every corner at every sample give)
-    below: dict[int, tuple[float, int]] = {}
+    below: dict[int, tuple[float, int, float]] = {}
     lowest = math.inf
     for k in sorted(range(len(bodies)), key=lambda i: float((centres[i][:, 2] - bodies[i].radius).min())):
         body, world = bodies[k], poses[bodies[k].frame]
-        near = np.flatnonzero(centres[k][:, 2] - body.radius < max(lowest, FLOOR_Z))
+        floor = _table_floor(body, world)
+        near = np.flatnonzero(centres[k][:, 2] - body.radius < max(lowest, floor))
         if len(near) == 0:
             continue
         z = world[near, 2, :3] @ body.hull.T + world[near, 2, 3:4]  # (a matrix product: 3x einsum's speed here)
         low_each = z.min(axis=1)
         s = int(np.argmin(low_each))
         lowest = min(lowest, float(low_each[s]))
-        if low_each[s] < FLOOR_Z:
-            below[k] = float(low_each[s]), int(near[s])
+        if low_each[s] < floor:
+            below[k] = float(low_each[s]), int(near[s]), floor
     failures: list[str] = []
     pairs = samples = 0
     for k, body in enumerate(bodies):
         world = poses[body.frame]
         if k in below:
-            low, s = below[k]
-            failures.append(f"the {body.name} goes {1000 * (FLOOR_Z - low):.1f} mm below the table at "
+            low, s, floor = below[k]
+            failures.append(f"the {body.name} goes {1000 * (floor - low):.1f} mm below "
+                            f"{'the table' if floor == FLOOR_Z else 'where it rests on the table'} at "
                             f"t={times[s]:.3f} s")
         # the static boxes: the samples at which its bounding sphere meets each box (only for the boxes that the
         # box around all its spheres meets), each exactly
@@ -268,6 +273,15 @@ def check_robot(traj: Trajectory, geom: RobotGeometry, model: RobotModel, scene:
             s, depth = found
             failures.append(f"the {body.name} is {1000 * depth:.1f} mm into the height map at t={times[s]:.3f} s")
     return RobotReport(not failures, tuple(failures), lowest, len(bodies), pairs, samples)
+
+
+def _table_floor(body: _Body, world: FloatArray) -> float:
+    """m, how low a body may go: the table, but for the held object, which rests on it at the pick (when it
+    stands on the table) and may stay as low as it starts there, within TABLE_TOUCH."""
+    if body.name != HELD:
+        return FLOOR_Z
+    start = float((world[0, 2, :3] @ body.hull.T + world[0, 2, 3]).min())
+    return min(FLOOR_Z, start) - TABLE_TOUCH
 
 
 def _xyz(p: FloatArray) -> str:
