@@ -3,9 +3,9 @@ configuration puts them into the obstacles (``kernels.arm_rows``).
 
 One row per coarse ball and waypoint (``collision.SphereModel``): a ball clear of the height map and the boxes
 by more than NEAR (its cheap bounds say so) gives its own row; a ball nearer than that gives the row of its
-worst fine sphere, each evaluated exactly against the height map's cells taken as columns (a ball over a
-column's square edge needs sqrt(r^2 - d^2) above it: the lateral gradient comes with it) and against the
-boxes. Every sphere keeps the obstacle model's ``sphere_clearance``; the table (z = 0) is the floor under the map and
+worst fine sphere, each evaluated exactly against the height map's cells taken as columns (over a column it
+must rise; beside one, below its top, move off it: ``kernels._column_depth``) and against the boxes. Every
+sphere keeps the obstacle model's ``sphere_clearance``; the table (z = 0) is the floor under the map and
 everywhere off it.
 """
 
@@ -19,7 +19,7 @@ from scipy.spatial import ConvexHull, QhullError
 from gomp_ros.core.collision import SphereModel
 from gomp_ros.core.heightmap import FLOOR_Z
 from gomp_ros.core.kernels import arm_rows
-from gomp_ros.core.obstacles import MAX_SLOPE, ObstacleModel
+from gomp_ros.core.obstacles import ObstacleModel
 from gomp_ros.core.robot import RobotModel
 
 NEAR = 0.015  # m: a ball farther than this from every obstacle (by its bounds) needs no look at its fine spheres
@@ -103,7 +103,7 @@ class ArmModel:
                  self.hull, float(self.spheres.delta), ground, float(obstacles.origin[0]),
                  float(obstacles.origin[1]), float(obstacles.cell), tops, block, field_own, field_shared,
                  obstacles.sphere_shared is not None, int(obstacles.window[0]), int(obstacles.window[1]), boxes,
-                 float(clearance), FLOOR_Z, NEAR, FLAT, MAX_SLOPE, jacobians, coef, lower, centres, which)
+                 float(clearance), FLOOR_Z, NEAR, FLAT, jacobians, coef, lower, centres, which)
         return ArmRows(coef if jacobians else None, lower, centres, which)
 
     def depth(self, q: np.ndarray, obstacles: ObstacleModel) -> np.ndarray:

@@ -339,15 +339,19 @@ def _field(x: float, y: float, own: np.ndarray, shared: np.ndarray, has_shared: 
 
 
 @numba.njit(inline="always")
-def _columns(x: float, y: float, reach: float, z: np.ndarray, ox: float, oy: float, cell: float, floor_z: float,
-             max_slope: float, g_out: np.ndarray) -> float:
-    """The lowest height for the centre of a ball of radius ``reach`` at (x, y) clear of the height map's
-    cells taken as columns (each cell's square up to its height, the floor under everything): the largest
-    h + sqrt(reach^2 - d^2) over the cells whose square is d < reach away, at least floor_z + reach. Its
-    lateral gradient (that cell's, capped at ``max_slope``) goes to g_out (2,)."""
+def _column_depth(x: float, y: float, pz: float, reach: float, z: np.ndarray, ox: float, oy: float, cell: float,
+                  floor_z: float, c_out: np.ndarray) -> float:
+    """How far (m) a ball of radius ``reach`` centred at (x, y, pz) is inside the height map's cells taken as
+    columns (each cell's square up to its height, the floor under everything; <= 0 clear), and the direction of
+    its row (c_out (3,): the row is c . J dq >= depth). Over a column's square (or the floor) it is how far the
+    ball must rise, c = (0, 0, 1); beside a column, the ball's reach less its distance to the column (to the
+    top edge from above the top, to the side from below it), c the unit vector from the column's nearest point
+    to the centre: a ball beside a wall is told to move off it, not to rise its whole height. (The ball is clear
+    of a column exactly when it would be at h + sqrt(reach^2 - d^2), d its lateral distance.)"""
     ny, nx = z.shape
-    req = floor_z + reach
-    g_out[0] = g_out[1] = 0.0
+    best = floor_z + reach - pz
+    c_out[0] = c_out[1] = 0.0
+    c_out[2] = 1.0
     half = cell / 2
     ix0 = max(int(math.floor((x - reach - ox) / cell + 0.5)), 0)
     ix1 = min(int(math.floor((x + reach - ox) / cell + 0.5)), nx - 1)
@@ -361,23 +365,26 @@ def _columns(x: float, y: float, reach: float, z: np.ndarray, ox: float, oy: flo
             continue
         for ix in range(ix0, ix1 + 1):
             h = z[iy, ix]
-            if h + reach <= req:
+            if h + reach - pz <= best:  # (every value of this column is at most that)
                 continue
             rx = x - (ox + ix * cell)
             dx = max(abs(rx) - half, 0.0)
             d2 = dx * dx + dy * dy
             if d2 >= r2:
                 continue
-            s = math.sqrt(r2 - d2)
-            if h + s > req:
-                req = h + s
-                g_out[0] = -math.copysign(dx, rx) / max(s, 1e-9)
-                g_out[1] = -math.copysign(dy, ry) / max(s, 1e-9)
-    norm = math.sqrt(g_out[0] * g_out[0] + g_out[1] * g_out[1])
-    if norm > max_slope:
-        g_out[0] *= max_slope / norm
-        g_out[1] *= max_slope / norm
-    return req
+            if d2 == 0.0:
+                best = h + reach - pz
+                c_out[0] = c_out[1] = 0.0
+                c_out[2] = 1.0
+                continue
+            e = max(pz - h, 0.0)
+            dist = math.sqrt(d2 + e * e)
+            if reach - dist > best:
+                best = reach - dist
+                c_out[0] = math.copysign(dx, rx) / dist
+                c_out[1] = math.copysign(dy, ry) / dist
+                c_out[2] = e / dist
+    return best
 
 
 @numba.njit(inline="always")
@@ -394,7 +401,7 @@ def arm_rows(q: np.ndarray, col: np.ndarray, parent: np.ndarray, coeffs: np.ndar
              z: np.ndarray, ox: float, oy: float,
              cell: float, tops: np.ndarray, block: int, field_own: np.ndarray, field_shared: np.ndarray,
              has_shared: bool, w0: int, w1: int, boxes: np.ndarray, clearance: float, floor_z: float,
-             near: float, flat: float, max_slope: float, jacobians: bool, coef_out: np.ndarray, lower_out: np.ndarray,
+             near: float, flat: float, jacobians: bool, coef_out: np.ndarray, lower_out: np.ndarray,
              centre_out: np.ndarray, which_out: np.ndarray) -> None:
     """The arm's obstacle rows ``coef . dq >= lower`` at configurations q (M, n), one per coarse ball: writes
     lower_out (M, B) (m the ball's worst sphere is inside the obstacles with the clearance; <= 0 clear),
@@ -413,8 +420,9 @@ def arm_rows(q: np.ndarray, col: np.ndarray, parent: np.ndarray, coeffs: np.ndar
     A ball more than ``near`` clear of both by its bounds gives its own row; otherwise its fine spheres are
     evaluated (a group only when its bound could beat the worst so far, a sphere exactly against the columns
     only when the field says it could; over cells no more than ``flat`` above the floor, the map taken as flat
-    at their highest) and the worst gives the row: a height row's coefficient is J_z - g . J_xy with the
-    columns' lateral gradient g, a box row's n . J with the box's outward normal n."""
+    at their highest) and the worst gives the row: a height row's coefficient is c . J with the direction c of
+    ``_column_depth`` (up over a column, off it beside one), a box row's n . J with the box's outward normal
+    n."""
     n_j, n = coeffs.shape[0], q.shape[1]
     ny, nx = z.shape
     has_boxes = boxes.shape[0] > 0
@@ -422,8 +430,8 @@ def arm_rows(q: np.ndarray, col: np.ndarray, parent: np.ndarray, coeffs: np.ndar
     frames = np.empty((n_j, 4, 4))
     local = np.empty((4, 4))
     axes, origins = np.empty((n_j, 3)), np.empty((n_j, 3))
-    g, nrm = np.empty(2), np.empty(3)
-    best_g, best_n, best_p = np.empty(2), np.empty(3), np.empty(3)
+    g, nrm = np.empty(3), np.empty(3)
+    best_g, best_n, best_p = np.empty(3), np.empty(3), np.empty(3)  # (best_g: a map row's direction, xyz)
     fine_r = delta + clearance
     most = 1
     for b in range(ball_joint.shape[0]):
@@ -461,6 +469,7 @@ def arm_rows(q: np.ndarray, col: np.ndarray, parent: np.ndarray, coeffs: np.ndar
             kind = 1 if v_box > v_map else 0
             best = max(v_map, v_box)
             best_g[0] = best_g[1] = 0.0
+            best_g[2] = 1.0
             best_n[:] = nrm
             which = -1
             if best >= -near:
@@ -483,6 +492,7 @@ def arm_rows(q: np.ndarray, col: np.ndarray, parent: np.ndarray, coeffs: np.ndar
                             best, kind, which = v, 0, fi
                     if kind == 0 and which >= 0:
                         best_g[0] = best_g[1] = 0.0
+                        best_g[2] = 1.0
                         best_p[0], best_p[1] = _apply(f, fine_pt, which, 0), _apply(f, fine_pt, which, 1)
                         best_p[2] = _apply(f, fine_pt, which, 2)
                 # groups by their bound, highest first: once a group's bound is below the worst found, so are the
@@ -516,7 +526,7 @@ def arm_rows(q: np.ndarray, col: np.ndarray, parent: np.ndarray, coeffs: np.ndar
                         # (off the map the field is no bound: the map's edge cells may be within reach)
                         if test_map and _field(px, py, field_own, field_shared, has_shared, w0, w1, ox, oy, cell,
                                                ny, nx, highest + fine_r) - pz > best:
-                            v = _columns(px, py, fine_r, z, ox, oy, cell, floor_z, max_slope, g) - pz
+                            v = _column_depth(px, py, pz, fine_r, z, ox, oy, cell, floor_z, g)
                             if v > best:
                                 best, kind, which = v, 0, fi
                                 best_g[:] = g
@@ -540,7 +550,7 @@ def arm_rows(q: np.ndarray, col: np.ndarray, parent: np.ndarray, coeffs: np.ndar
                 d0, d1, d2 = best_p[0] - origins[kc, 0], best_p[1] - origins[kc, 1], best_p[2] - origins[kc, 2]
                 jx, jy, jz = a1 * d2 - a2 * d1, a2 * d0 - a0 * d2, a0 * d1 - a1 * d0
                 if kind == 0:
-                    coef_out[m, b, j] = jz - best_g[0] * jx - best_g[1] * jy
+                    coef_out[m, b, j] = best_g[0] * jx + best_g[1] * jy + best_g[2] * jz
                 else:
                     coef_out[m, b, j] = best_n[0] * jx + best_n[1] * jy + best_n[2] * jz
 

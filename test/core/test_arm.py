@@ -3,9 +3,9 @@ worked out here.
 
 The scene: a bare table with a tall column under the forearm, a lower block beside the gripper and a static box
 under it, on a 5 mm map. The reference positions of the spheres come from pinocchio (``RobotModel.fk_frame``),
-the reference requirement of a sphere of radius R at (x, y) is the exact one of the map's cells taken as
-columns (the largest h + sqrt(R^2 - d^2) over the cells whose square is d < R away, at least FLOOR_Z + R, also
-off the map), and the reference box distance the exact signed distance.
+the reference depth of a sphere of radius R is the exact one in the map's cells taken as columns (over a cell's
+square how far it must rise, beside one R less its Euclidean distance to it, the floor's at least; also off the
+map), and the reference box distance the exact signed distance.
 
 - (a) ``coef`` is the derivative of ``-lower`` (central differences, where the row's sphere and what binds it
   do not switch);
@@ -23,7 +23,7 @@ import pytest
 from gomp_ros.core.arm import NEAR, ArmModel
 from gomp_ros.core.collision import SphereModel, load_spheres, robot_spheres
 from gomp_ros.core.heightmap import FLOOR_Z
-from gomp_ros.core.obstacles import MAX_SLOPE, ObstacleModel, block_tops, sphere_field
+from gomp_ros.core.obstacles import ObstacleModel, block_tops, sphere_field
 from gomp_ros.core.params import DEFAULT_GRIPPER_BOXES
 from gomp_ros.core.robot import RobotModel
 
@@ -83,17 +83,19 @@ def obstacles(arm: ArmModel, z: np.ndarray | None, boxes: np.ndarray = NO_BOXES,
                          sphere_reach=reach, sphere_own=sphere_field(z, reach, CELL)[None])
 
 
-def column_requirement(xy: np.ndarray, radius: float, z: np.ndarray | None, origin: np.ndarray, cell: float
-                       ) -> np.ndarray:
-    """(N,) m, the lowest centre height of a ball of ``radius`` at xy (N, 2) clear of the cells of z taken as
-    columns, and of the floor under and around them: max(FLOOR_Z + radius, h + sqrt(radius^2 - d^2) over the
-    cells whose square is d < radius away). Every such cell is within ceil(radius / cell) cells of the point's
-    nearest cell (on or off the map), so only those are looked at."""
-    out = np.full(len(xy), FLOOR_Z + radius)
+def column_depth(p: np.ndarray, radius: float, z: np.ndarray | None, origin: np.ndarray, cell: float
+                 ) -> np.ndarray:
+    """(N,) m, how far a ball of ``radius`` centred at p (N, 3) is inside the cells of z taken as columns (each
+    cell's square up to its height) and the floor under and around them: the largest of FLOOR_Z + radius - z,
+    over a cell's square h + radius - z, and beside one radius less the Euclidean distance to it (to its top
+    edge from above the top, to its side below it). Clear (<= 0) exactly where the ball keeps ``radius`` from
+    every column. Every such cell is within ceil(radius / cell) cells of the point's nearest cell (on or off
+    the map), so only those are looked at."""
+    out = FLOOR_Z + radius - p[:, 2]
     if z is None:
         return out
     ny, nx = z.shape
-    f = (xy - origin) / cell
+    f = (p[:, :2] - origin) / cell
     ix, iy = np.rint(f[:, 0]).astype(int), np.rint(f[:, 1]).astype(int)
     k = int(np.ceil(radius / cell)) + 1
     for dy in range(-k, k + 1):
@@ -101,12 +103,13 @@ def column_requirement(xy: np.ndarray, radius: float, z: np.ndarray | None, orig
             jx, jy = ix + dx, iy + dy
             on = (jx >= 0) & (jx < nx) & (jy >= 0) & (jy < ny)
             h = z[np.clip(jy, 0, ny - 1), np.clip(jx, 0, nx - 1)]
-            gx = np.maximum(np.abs(xy[:, 0] - (origin[0] + jx * cell)) - cell / 2, 0.0)
-            gy = np.maximum(np.abs(xy[:, 1] - (origin[1] + jy * cell)) - cell / 2, 0.0)
+            gx = np.maximum(np.abs(p[:, 0] - (origin[0] + jx * cell)) - cell / 2, 0.0)
+            gy = np.maximum(np.abs(p[:, 1] - (origin[1] + jy * cell)) - cell / 2, 0.0)
             d2 = gx * gx + gy * gy
             use = on & (d2 < radius * radius)
-            need = h + np.sqrt(np.maximum(radius * radius - d2, 0.0))
-            out = np.where(use, np.maximum(out, need), out)
+            above = np.maximum(p[:, 2] - h, 0.0)
+            depth = np.where(d2 == 0.0, h + radius - p[:, 2], radius - np.sqrt(d2 + above * above))
+            out = np.where(use, np.maximum(out, depth), out)
     return out
 
 
@@ -137,7 +140,7 @@ def fine_lower(robot: RobotModel, spheres: SphereModel, q: np.ndarray, z: np.nda
     owner = spheres.fine_owner()
     p = world(robot, tuple(spheres.frames[b] for b in owner), spheres.fine, q)
     r = spheres.delta + clearance
-    v = column_requirement(p[:, :2], r, z, origin, CELL) - p[:, 2]
+    v = column_depth(p, r, z, origin, CELL)
     return np.maximum(v, r - box_distance(p, boxes)) if len(boxes) else v
 
 
@@ -235,14 +238,12 @@ def test_a_wall_at_the_map_edge_is_seen_from_beside_the_map(arm: ArmModel, robot
 # --- (a) the Jacobian ----------------------------------------------------------------------------------------------
 
 
-def lateral_slope(xy: np.ndarray, radius: float, z: np.ndarray) -> np.ndarray:
-    """(N,) the norm of the exact column requirement's lateral gradient at xy (N, 2), by central differences."""
+def lateral_slope(p: np.ndarray, radius: float, z: np.ndarray) -> np.ndarray:
+    """(N,) the norm of the exact column depth's lateral gradient at p (N, 3), by central differences."""
     e = 1e-7
-    gx = (column_requirement(xy + [e, 0], radius, z, ORIGIN, CELL)
-          - column_requirement(xy - [e, 0], radius, z, ORIGIN, CELL)) / (2 * e)
-    gy = (column_requirement(xy + [0, e], radius, z, ORIGIN, CELL)
-          - column_requirement(xy - [0, e], radius, z, ORIGIN, CELL)) / (2 * e)
-    return np.hypot(gx, gy)
+    gx = (column_depth(p + [e, 0, 0], radius, z, ORIGIN, CELL) - column_depth(p - [e, 0, 0], radius, z, ORIGIN, CELL))
+    gy = (column_depth(p + [0, e, 0], radius, z, ORIGIN, CELL) - column_depth(p - [0, e, 0], radius, z, ORIGIN, CELL))
+    return np.hypot(gx, gy) / (2 * e)
 
 
 def test_coef_is_the_derivative_of_minus_lower(arm: ArmModel, robot: RobotModel, spheres: SphereModel) -> None:
@@ -257,18 +258,15 @@ def test_coef_is_the_derivative_of_minus_lower(arm: ArmModel, robot: RobotModel,
         assert base.coef is not None and base.coef.shape == (1, arm.n_balls, 6)
         which = base.which[0]
         p = world(robot, tuple(spheres.frames[b] for b in owner), spheres.fine, q)[np.maximum(which, 0)]  # (B, 3)
-        slope = lateral_slope(p[:, :2], r, z)
+        slope = lateral_slope(p, r, z)
         on_box = r - box_distance(p, BOX) >= base.lower[0] - 1e-12
         steps = np.eye(6) * h
         plus, minus = arm.rows(q + steps, obs, False), arm.rows(q - steps, obs, False)  # (6, B) each
         fd = -(plus.lower - minus.lower) / (2 * h)
         kinks = np.abs((plus.lower - base.lower) - (base.lower - minus.lower)) / h > 1e-4
         for b in range(arm.n_balls):
-            # skip a row whose sphere switches, or what binds it (another cell, the floor, another face or box), or
-            # a height row whose slope is capped at MAX_SLOPE (where the exact one is steeper)
+            # skip a row whose sphere switches, or what binds it (another cell, the floor, another face or box)
             keep = (plus.which[:, b] == which[b]) & (minus.which[:, b] == which[b]) & ~kinks[:, b]
-            if which[b] >= 0 and (not on_box[b]) and slope[b] > 0.9 * MAX_SLOPE:
-                continue
             if not keep.any():
                 continue
             if which[b] < 0:
