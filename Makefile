@@ -47,7 +47,7 @@ $(STAMP): $(VENV_INPUTS)
 
 # numba's cache of the planner's kernels, compiled again whenever they change (else the first planning
 # process after a change compiles them inside its first request's time budget)
-$(KERNELS_STAMP): $(STAMP) gomp_ros/core/kernels.py
+$(KERNELS_STAMP): $(STAMP) gomp_ros/core/kernels.py gomp_ros/core/pathtime.py
 	$(VPY) -m gomp_ros.core.precompile
 	@touch $@
 

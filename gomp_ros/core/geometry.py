@@ -120,6 +120,28 @@ def matrix_to_pose(t: ArrayLike) -> FloatArray:
     return np.concatenate([t[:3, 3], matrix_to_quat(t[:3, :3])])
 
 
+POSE_GRID = 2.0**-26  # m and rotation-matrix entries: poses are taken to this grid (``canonical_pose``)
+
+
+def canonical_pose(t: ArrayLike) -> FloatArray:
+    """The rigid transform t (4, 4) taken to a fixed grid: its position and the entries of its first two
+    rotation columns rounded to POSE_GRID (1.5e-8 m), the rotation made orthonormal again (Gram-Schmidt). The
+    same pose computed two ways (in the base frame, or in the camera's and moved into the base frame) differs
+    by round-off, and the planner's search, like any nonconvex one, can turn 1e-16 into another motion; taken
+    to the grid both are the same numbers (but where an entry lies within round-off of a grid boundary: about
+    one pose in 10^8), at most 4e-8 m and 1e-7 rad from the pose given."""
+    m = np.asarray(t, dtype=float)
+    x = np.round(m[:3, 0] / POSE_GRID) * POSE_GRID
+    y = np.round(m[:3, 1] / POSE_GRID) * POSE_GRID
+    x = x / np.linalg.norm(x)
+    y = y - (y @ x) * x
+    y = y / np.linalg.norm(y)
+    out = np.eye(4)
+    out[:3, 0], out[:3, 1], out[:3, 2] = x, y, np.cross(x, y)
+    out[:3, 3] = np.round(m[:3, 3] / POSE_GRID) * POSE_GRID
+    return out
+
+
 def rot_x(angle: float) -> FloatArray:
     """Rotation (3, 3) by ``angle`` rad about x."""
     c, s = math.cos(angle), math.sin(angle)

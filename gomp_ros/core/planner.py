@@ -9,7 +9,7 @@ import functools
 import logging
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property, partial
 
@@ -21,7 +21,7 @@ from gomp_ros.core.baseline import Baseline, baseline_times
 from gomp_ros.core.check import CheckModel, check_trajectory
 from gomp_ros.core.collision import robot_spheres
 from gomp_ros.core.config import PlannerConfig
-from gomp_ros.core.geometry import invert_transform, pose_to_matrix
+from gomp_ros.core.geometry import canonical_pose, invert_transform, pose_to_matrix
 from gomp_ros.core.heightmap import HeightMap
 from gomp_ros.core.ik import ARM_FRAMES, kinematics_for
 from gomp_ros.core.kernels import nearest_equivalents
@@ -54,12 +54,16 @@ log = logging.getLogger(__name__)
 JAW_MARGIN = 0.003  # m, the picked object ends at least this far inside the jaws
 CAP_MARGIN = 0.002  # m, how far below its nominal start height a gripper point in the picked cells may go
 SAFE_MARGIN = 0.03  # m, baseline lift above everything plus the held object
-GRASP_SAMPLES = 5
+GRASP_STEP = math.radians(5.0)  # grasp rotations sampled (at least): a leaning approach's clear window is narrow
 PLACE_SAMPLES = 12
 CHECK_DILATE = 0.0  # m, the check takes the raw max-pooled cells (the planner's envelope is wider)
 RISE_CHECK = 0.1  # m, an end configuration must be able to move this far up in its own branch
 RISE_JUMP = 0.6  # rad, largest joint change allowed for that rise
 VIA_JUMP = 1.0  # rad, largest joint change from an end point to its via that the initial guess goes through
+RETREAT_RADIUS = 0.1  # m around the TCP whose highest cell an initial guess's first via backs out above
+RETREAT_MARGIN = 0.03  # m above that cell
+RETREAT_MIN = 0.03  # m, the shortest back-out along the approach axis
+RETREAT_MAX = 0.2  # m, the longest
 PROJECT_JUMP = 0.2  # rad, largest joint change accepted from projecting an end point onto its set
 MAX_PAIRS = 64  # end point pairs tried, fastest first, for can_rise
 ARM_BATCH = 4  # start configurations whose robot spheres are evaluated at a time (fastest pairs first)
@@ -308,7 +312,7 @@ def choose_endpoints(ctx: PlannerContext, start: PoseSet, goal: PoseSet, obstacl
     Returns (q_start, q_goal, grasp angle, place angle, status, message); q None when none is valid.
     """
     cfg = ctx.cfg
-    starts = _member_branches(ctx, start, GRASP_SAMPLES)
+    starts = _member_branches(ctx, start, 2 * math.ceil(start.limit / GRASP_STEP - 1e-9) + 1)
     if not starts:
         return None, None, 0.0, 0.0, Status.IK_FAILED, \
             "no IK solution for the grasp within joint limits with the arm above the table"
@@ -402,7 +406,9 @@ def choose_endpoints(ctx: PlannerContext, start: PoseSet, goal: PoseSet, obstacl
 
 def pose_sets(cfg: PlannerConfig, grasp: np.ndarray, place: np.ndarray) -> tuple[PoseSet, PoseSet]:
     """A candidate's pick and place pose sets: the grasp (4, 4) turned about its grasp axis, the place (4, 4)
-    about its approach axis, within the configured limits."""
+    about its approach axis, within the configured limits (both taken to ``geometry.canonical_pose``'s grid:
+    the same poses in another frame give the same sets)."""
+    grasp, place = canonical_pose(grasp), canonical_pose(place)
     return (PoseSet(grasp[:3, :3], grasp[:3, 3], 0, cfg.grasp_rotation_limit),
             PoseSet(place[:3, :3], place[:3, 3], 2, cfg.place_rotation_limit))
 
@@ -630,16 +636,53 @@ def _envelope(ctx: PlannerContext, raw: HeightMap) -> Envelope:
     return env
 
 
-def _guess(problem: MotionProblem, q_start: np.ndarray, q_goal: np.ndarray, q_lift: np.ndarray,
-           q_over: np.ndarray) -> list[np.ndarray]:
-    """The vias of a search's first initial guess: none when the straight joint-space path is clear (asked for
-    only when no warm start ends the search first)."""
+def _retreat(ctx: PlannerContext, raw: HeightMap, q_end: np.ndarray) -> np.ndarray | None:
+    """The configuration of q_end's IK branch with the TCP backed out along its approach axis (TCP z) until
+    it is RETREAT_MARGIN above everything within RETREAT_RADIUS of it (at least RETREAT_MIN, at most
+    RETREAT_MAX m): the way the gripper came in, clear of what stands beside the fingers. None when that pose
+    has no IK solution near q_end."""
+    tcp = ctx.model.fk(q_end)
+    axis = tcp[:3, 2]
+    top = float(raw.max_in_disk(tcp[None, :2, 3], RETREAT_RADIUS)[0])
+    rise = max(top + RETREAT_MARGIN - float(tcp[2, 3]), 0.0) / max(-float(axis[2]), 0.5)
+    back = tcp.copy()
+    back[:3, 3] -= min(max(rise, RETREAT_MIN), RETREAT_MAX) * axis
+    near = nearest_branch(ctx, back, q_end)
+    return near[0] if near is not None and near[1] <= VIA_JUMP else None
+
+
+def _guesses(problem: MotionProblem, ctx: PlannerContext, raw: HeightMap, q_start: np.ndarray,
+             q_goal: np.ndarray, q_lift: np.ndarray, q_over: np.ndarray) -> Iterator[list[np.ndarray]]:
+    """The vias of a search's initial guesses, in the order tried, each worked out only when the search asks
+    for it (none at all when a warm start ends the search first): none (the straight joint-space path) when
+    that path is clear; out along the pick's approach axis, up to the safe height, over and down along the
+    place's (``_retreat``, ``_vias``); up and over at the safe height in the end points' own orientations."""
     v_direct = violations(problem, smooth_path([q_start, q_goal], 64, problem.t_step)[0])
-    if max(v_direct.obstacle, v_direct.box, v_direct.arm) <= 0.0:
-        return []
+    given: list[list[np.ndarray]] = []
+
+    def new(path: list[np.ndarray]) -> bool:
+        if any(len(path) == len(p) and all(np.array_equal(a, b) for a, b in zip(path, p, strict=True))
+               for p in given):
+            return False
+        given.append(path)
+        return True
+
+    if max(v_direct.obstacle, v_direct.box, v_direct.arm) <= 0.0 and new([]):
+        yield []
+    out_s, out_g = _retreat(ctx, raw, q_start), _retreat(ctx, raw, q_goal)
+    if out_s is not None or out_g is not None:
+        a = out_s if out_s is not None else q_start
+        b = out_g if out_g is not None else q_goal
+        up_a, up_b, _, _ = _vias(ctx, raw, a, b)
+        ups = [up for up, end in ((up_a, a), (up_b, b)) if np.abs(up - end).max() <= VIA_JUMP]
+        path = [q for q in (out_s, *ups, out_g) if q is not None]
+        if new(path):
+            yield path
     # a via in another IK branch than its end point (the lift left the branch's reach) is no guide: the path
     # through it swings the arm around
-    return [via for via, end in ((q_lift, q_start), (q_over, q_goal)) if np.abs(via - end).max() <= VIA_JUMP]
+    lifted = [via for via, end in ((q_lift, q_start), (q_over, q_goal)) if np.abs(via - end).max() <= VIA_JUMP]
+    if new(lifted):
+        yield lifted
 
 
 def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.ndarray, place: np.ndarray,
@@ -647,7 +690,8 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
                    warm: Sequence[Trajectory] = (), beat_index: int | None = None,
                    keep_history: bool = False, prune: float = math.inf, prune_index: int | None = None
                    ) -> CandidateOutcome:
-    """Plan candidate ``index`` whose TCP pose at the pick is ``grasp`` (4, 4) to ``place`` (4, 4).
+    """Plan candidate ``index`` whose TCP pose at the pick is ``grasp`` (4, 4) to ``place`` (4, 4) (both taken
+    to ``geometry.canonical_pose``'s grid first: the same poses in another frame plan the same).
 
     deadline: time.monotonic() by which to return (the best trajectory found by then is kept).
     beat: the fastest motion (s) another candidate of the request already has; once this one provably
@@ -669,6 +713,8 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     t0 = time.perf_counter()
     cfg, model = ctx.cfg, ctx.model
     bound = beat - TIE if beat_index is not None and beat_index < index else beat  # what the search must beat
+    # (the same grasp given in another frame differs by round-off: taken to a grid, it is the same numbers)
+    grasp, place = canonical_pose(grasp), canonical_pose(place)
 
     def done(status: Status, message: str, **kw) -> CandidateOutcome:
         return CandidateOutcome(index=index, status=status, message=message,
@@ -709,7 +755,8 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
             break
         searched.add(branch_class(q_start, q_goal))
         q_lift, q_over, lift, lower = _vias(ctx, raw, q_start, q_goal)
-        search = minimize_horizon(problem, q_start, q_goal, partial(_guess, problem, q_start, q_goal, q_lift, q_over),
+        search = minimize_horizon(problem, q_start, q_goal,
+                                  partial(_guesses, problem, ctx, raw, q_start, q_goal, q_lift, q_over),
                                   deadline, [(t.q, t.v, t.t_step) for t in warm], bound)
         tried += search.tried
         for k, v in search.stats.items():
@@ -798,6 +845,7 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
                    trajectory=traj)
 
     first = search.best
+    search.stats["search_runs"] = float(len(search.tried))  # (the horizons of the search, before any repair's)
     if not passes(first, robot_check, deadline, beat):
         repair(problem, search, deadline, partial(passes, robot=robot_check, until=deadline, slowest=beat))
     outcome = finish(first, time.perf_counter() - t0)

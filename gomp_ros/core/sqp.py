@@ -10,6 +10,7 @@ obstacle rows are re-linearized each iteration inside a trust region on q.
 from __future__ import annotations
 
 import functools
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -28,6 +29,7 @@ POS_TOL = 5e-4  # m
 ANGLE_TOL = 2e-3  # rad
 OBSTACLE_TOL = 1e-3  # m below the required height (which includes the clearance)
 ROW_MARGIN = 2e-3  # m more than the requirement that a QP's obstacle rows ask for (see ``HorizonQP.qp``)
+MARGIN_LEVER = 0.5  # m, the lever of the slowest joint's acceleration that sets how soon a motion can give it
 TRUST_INIT = 0.4  # rad
 TRUST_MAX = 1.0
 TRUST_ENDS = 0.05  # rad, at q_0 and q_H
@@ -371,6 +373,12 @@ class HorizonQP:
         self.c = np.zeros(self.nx)
         self.screened = np.zeros(len(st.obs_wp), dtype=bool)
         self.is_arm = np.tile(np.arange(problem.n_rows) >= problem.n_points, h + 1)
+        # each waypoint's ROW_MARGIN: near the ends, where the motion starts from rest (and a point may rest on
+        # what it must keep clear of: the held object), no more than the slowest joint's acceleration can give
+        # there in time (on MARGIN_LEVER); a margin it cannot give makes the QP infeasible
+        t_end = np.minimum(np.arange(h + 1), h - np.arange(h + 1)) * float(problem.t_step)
+        t_full = math.sqrt(2.0 * ROW_MARGIN / (float(np.min(problem.a_max)) * MARGIN_LEVER))
+        self.margin = ROW_MARGIN * np.minimum(1.0, (t_end / t_full) ** 2)
         self._pattern_key: bytes | None = None
         self._last_pos: np.ndarray | None = None
         self._ineq: Pattern | None = None
@@ -466,7 +474,7 @@ class HorizonQP:
         # error over the top of a wall or a neighbour (a few mm where the requirement steps up) then leaves
         # the next iterate within the check's tolerance instead of just below it, and a QP is saved (on the
         # scene suite: a fifth fewer SQP iterations, motions no slower)
-        need = lower[rows] + np.where(movable[rows], ROW_MARGIN, 0.0) + np.einsum("mj,mj->m", c, q_k[wp])
+        need = lower[rows] + np.where(movable[rows], self.margin[wp], 0.0) + np.einsum("mj,mj->m", c, q_k[wp])
         # a row that holds wherever this QP's bounds (the trust region, the joint limits) let its waypoint go
         # cannot bind: it is left out of this QP, which has the same solution without it (the next QP looks at
         # it again; on the suite's QPs a quarter of the obstacle rows, 8 % of the solver's time)

@@ -8,14 +8,16 @@ only end above it.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.interpolate import CubicSpline
 
+from gomp_ros.core.pathtime import TimedPath
 from gomp_ros.core.results import Trajectory
 from gomp_ros.core.sqp import MAX_ITERATIONS, MotionProblem, SQPResult, solve_horizon
 
@@ -230,7 +232,7 @@ def adapt(q: np.ndarray, v: np.ndarray, t_step: float, q_start: np.ndarray, q_go
 
 
 def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.ndarray,
-                     vias: list[np.ndarray] | Callable[[], list[np.ndarray]], deadline: float,
+                     vias: list[np.ndarray] | Callable[[], Iterable[list[np.ndarray]]], deadline: float,
                      warm: list[tuple[np.ndarray, np.ndarray, float]] | None = None,
                      beat: float = math.inf) -> SearchResult:
     """Find the shortest feasible horizon from the IK end points, within ``deadline`` (monotonic s).
@@ -240,8 +242,10 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
     bisecting. The result is exact on the controller's grid (``to_controller_grid``); ``repair`` re-solves
     it there (or takes a longer one) when the check finds it too close between waypoints. Every feasible
     trajectory is kept (anytime).
-    vias: joint-space waypoints between q_start and q_goal for the first initial guess (or a function that
-    gives them, called only when the search gets that far).
+    vias: joint-space waypoints between q_start and q_goal for the initial guess, or a function that gives
+    the vias of several initial guesses (an iterable of such lists, taken from only as far as needed), called
+    only when the search gets that far: at each horizon of the bracket each guess not given up is tried in
+    turn until one is feasible (``pathtime.TimedPath``: each timed to the limits).
     warm: (q, v, t_step) of solved candidates of the same scene: the one whose end points are nearest (after
     whole-turn shifts; the first of equals), if within ADAPT_REACH, is bent to these and tried first one step
     above the bound of the end points, then at the bound. When that does not end at the bound, the search
@@ -332,8 +336,8 @@ def _warm_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_
 
 
 def _cold_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_goal: np.ndarray,
-                 vias: list[np.ndarray] | Callable[[], list[np.ndarray]], h_lb: int, h_max: int, lo: int,
-                 beat: float, strict: bool = False) -> tuple[SQPResult, int] | None:
+                 vias: list[np.ndarray] | Callable[[], Iterable[list[np.ndarray]]], h_lb: int, h_max: int,
+                 lo: int, beat: float, strict: bool = False) -> tuple[SQPResult, int] | None:
     """The search from a smooth path between the end points: bracket, the own end points' bound, bisection
     (see ``minimize_horizon``); the bisection stops once no horizon left can be shorter than ``beat``, and with
     ``strict`` so do the tries at the own bound. Returns the best and the largest horizon found infeasible,
@@ -346,27 +350,50 @@ def _cold_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_
         """No horizon above lo (the search's answer is always one) can be shorter than ``beat``."""
         return (lo + 1) * dt > beat + 1e-9
 
-    # bracket: from a little above the bound, growing until feasible
+    # bracket: from a little above the bound, growing until feasible; at each horizon every initial path that
+    # is not given up, in order, until one gets out
     h = min(h_max, math.ceil(FIRST * h_lb) + 1)
-    path = [q_start, *(vias() if callable(vias) else vias), q_goal]
-    blocked = 0
+    source = iter(vias() if callable(vias) else [vias])
+    paths: list[TimedPath | None] = []  # (taken from ``source`` only when the ones before have not got out)
+    blocked: list[int] = []
+    r = None
     while True:
-        q0, v0 = smooth_path(path, h, dt)
-        r = search.run(coarse, h, q0, v0)
-        if r.feasible:
-            break
-        if out.timed_out or h >= h_max:
-            return None
-        if r.status == "infeasible" and r.iterations <= 1:
-            # (a first QP infeasible at the guess itself says little of the horizon: the guess put the arm
-            # too deep into something for one step to bring it out; the horizon is not ruled out. A longer
-            # horizon follows the same path, as deep: after BLOCKED_GUESSES of them the path is given up)
-            blocked += 1
-            if blocked >= BLOCKED_GUESSES:
-                out.stats["blocked_guess"] = 1.0
+        stuck = False
+        for k in itertools.count():
+            if k == len(paths):
+                nxt = next(source, None)
+                if nxt is None:
+                    break
+                paths.append(TimedPath([q_start, *nxt, q_goal], coarse.v_max, coarse.a_max))
+                blocked.append(0)
+            path = paths[k]
+            if path is None:
+                continue
+            q0, v0 = path.at(h, dt)
+            r = search.run(coarse, h, q0, v0)
+            if r.feasible:
+                out.stats["guess"] = float(k)
+                break
+            if out.timed_out:
                 return None
-        else:
-            blocked = 0
+            if r.status == "infeasible" and r.iterations <= 1:
+                # (a first QP infeasible at the guess itself says little of the horizon: the guess put the arm
+                # too deep into something for one step to bring it out; the horizon is not ruled out. A longer
+                # horizon follows the same path, as deep: after BLOCKED_GUESSES of them the path is given up)
+                blocked[k] += 1
+                if blocked[k] >= BLOCKED_GUESSES:
+                    paths[k] = None
+            else:
+                blocked[k] = 0
+                stuck = True
+        if r is not None and r.feasible:
+            break
+        if all(p is None for p in paths):
+            out.stats["blocked_guess"] = 1.0
+            return None
+        if h >= h_max:
+            return None
+        if stuck:
             lo = max(lo, h)
         h = min(h_max, math.ceil(h * GROW))
     # the optimum sits just above the bang-bang bound of its own end points (the rotations move them):

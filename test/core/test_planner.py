@@ -724,6 +724,9 @@ def test_a_motion_as_fast_as_a_lower_candidates_is_not_searched_for() -> None:
         lower = plan_candidate(ctx, raw, i, grasps[i], place, time.monotonic() + BUDGET, alone.duration,
                                robot_check=False, beat_index=i - 1)
         assert lower.ok and lower.duration >= alone.duration - 1e-9
-        assert len(lower.horizons) <= len(alone.horizons)
-        checked += len(lower.horizons) < len(alone.horizons) or lower.duration > alone.duration + 1e-9
+        # (the search's horizons: a motion it stopped at may then fail the check and be repaired, which the
+        # search alone did not need)
+        runs, alone_runs = lower.stats["search_runs"], alone.stats["search_runs"]
+        assert runs <= alone_runs
+        checked += runs < alone_runs or lower.duration > alone.duration + 1e-9
     assert checked >= 1  # it did stop short somewhere
