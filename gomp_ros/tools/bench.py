@@ -15,6 +15,10 @@ median and p90; its image mapped already, as the node maps the latest image whil
 request), how many are planned alone (``alone ok``), the fastest motion any candidate reaches alone
 (``alone best``) and
 how much slower the whole request's chosen motion is (``gap``; the ALL row: the largest).
+
+Then the cells by class (``bench_cells``), the development split and, apart, the held-out split: how many
+of the grasps the robot can take (by the exact ground truth) are planned alone and in their scene's request,
+invalid trajectories, the one-grasp request's time, and whether the camera frame and the base frame agree.
 """
 
 from __future__ import annotations
@@ -39,6 +43,8 @@ from gomp_ros.parallel.pool import PlannerPool
 from gomp_ros.parallel.request import PlanRequest, plan
 from gomp_ros.scenegen import generate, params_dict, render_scene_depth, scene_suite
 from gomp_ros.scenegen.verify import verify
+from gomp_ros.tools.bench_cells import COLUMNS as CELL_COLUMNS
+from gomp_ros.tools.bench_cells import run_split
 
 COLUMNS = ("scene", "cands", "ok", "pruned", "settled", "t/cand med", "t/cand p90", "scene t", "motion mean", "chosen",
            "x UR default", "x limits", "x own ends", "/ bound", "truth ok", "1-cand med", "1-cand p90",
@@ -124,11 +130,11 @@ def figures(times: list[float], ok: list) -> dict[str, str]:
     }
 
 
-def table(rows: list[dict]) -> str:
-    widths = [max(len(c), *(len(str(r[c])) for r in rows)) for c in COLUMNS]
-    line = "| " + " | ".join(c.ljust(w) for c, w in zip(COLUMNS, widths, strict=True)) + " |"
+def table(rows: list[dict], columns: tuple[str, ...] = COLUMNS) -> str:
+    widths = [max(len(c), *(len(str(r[c])) for r in rows)) for c in columns]
+    line = "| " + " | ".join(c.ljust(w) for c, w in zip(columns, widths, strict=True)) + " |"
     sep = "|" + "|".join("-" * (w + 2) for w in widths) + "|"
-    body = ["| " + " | ".join(str(r[c]).ljust(w) for c, w in zip(COLUMNS, widths, strict=True)) + " |"
+    body = ["| " + " | ".join(str(r[c]).ljust(w) for c, w in zip(columns, widths, strict=True)) + " |"
             for r in rows]
     return "\n".join([line, sep, *body])
 
@@ -144,7 +150,27 @@ def main(argv: list[str] | None = None) -> int:
                     help="requests per scene on the same pool; 'scene t' is their median wall time")
     ap.add_argument("--no-single", action="store_true",
                     help="skip the one-candidate requests (the 1-cand, alone best and gap columns)")
+    ap.add_argument("--split", choices=("all", "suite", "dev", "heldout"), default="all",
+                    help="the suite's table, the cells by class of the development or the held-out split, or all")
+    ap.add_argument("--cell-seeds", type=int, default=2, help="scenes per class of the dev and held-out splits")
     args = ap.parse_args(argv)
+    print(f"gomp_ros benchmark, {datetime.date.today()}, {platform.machine()} {platform.processor() or ''}, "
+          f"python {platform.python_version()}")
+    if args.split in ("all", "suite"):
+        suite_table(args)
+    for split in ("dev", "heldout"):
+        if args.split in ("all", split):
+            rows, refused = run_split(split, args.cell_seeds, args.workers, args.only)
+            what = "seeds and classes nothing else uses" if split == "heldout" else "the seeds tests and tuning use"
+            print(f"\ncells by class, {split} split ({what}):")
+            print(table(rows, CELL_COLUMNS))
+            for line in refused:
+                print(f"  {line}")
+    return 0
+
+
+def suite_table(args: argparse.Namespace) -> None:
+    """The scene suite's table (``scene_suite``)."""
     rows = []
     for spec in scene_suite():
         if args.only and args.only not in spec.name:
@@ -164,10 +190,7 @@ def main(argv: list[str] | None = None) -> int:
              **latency_figures([t for r in rows for t in r["_latencies"]]), "alone best": "",
              "alone ok": f"{sum(r['_alone_ok'] for r in rows)}/{n_alone}" if n_alone else "-",
              "gap": f"max {1000 * max(gaps):+.0f} ms" if gaps else "-"}
-    print(f"gomp_ros benchmark, {datetime.date.today()}, {platform.machine()} {platform.processor() or ''}, "
-          f"python {platform.python_version()}")
     print(table([*rows, total]))
-    return 0
 
 
 if __name__ == "__main__":
