@@ -6,7 +6,9 @@
 #   make lint   ruff only
 #   make demo   the planner on the bundled sample scene
 #   make bench  the benchmark table
-#   make soak   the node under a 30 Hz camera and back-to-back picks for SOAK_S s (default 600), a table
+#   make soak   the node on its defaults under a 30 Hz camera and back-to-back picks for SOAK_S s (default 600),
+#               once with a reliable and once with a best-effort camera, a table each (SOAK_ARGS: more options,
+#               e.g. --camera reliable, --size 1280x720; python -m gomp_ros.tools.soak --help)
 #   make constraints  re-pin requirements/constraints.txt from the current .venv
 #   make clean  colcon/pip build outputs and caches; make distclean also removes .venv
 
@@ -74,8 +76,9 @@ bench: venv
 	$(ROS_ENV) $(VPY) -m gomp_ros.tools.bench
 
 SOAK_S ?= 600
+SOAK_ARGS ?=
 soak: venv
-	$(ROS_ENV) $(VPY) -m gomp_ros.tools.soak --seconds $(SOAK_S)
+	$(ROS_ENV) $(VPY) -m gomp_ros.tools.soak --seconds $(SOAK_S) $(SOAK_ARGS)
 
 constraints:
 	@test -x $(VPY) || { echo "no $(VENV): run make venv first"; exit 1; }

@@ -1,15 +1,20 @@
-"""``make soak``: the node under a streaming camera and back-to-back picks, then a table.
+"""``make soak``: the node on its defaults under a streaming camera and back-to-back picks, then a table.
 
-Starts ``gomp_planner`` on a recorded cell (``test/data/<cell>``: its ``params.yaml`` and its bag's depth
-image, camera info and first grasp candidates), streams the depth image and camera info at ``--rate`` Hz
-from a camera process of its own (``--scale 2``: the recorded image upsampled to twice its size, 640x480
-from the cells' 320x240, with the camera matrix to match), and from this process, the orchestrator, calls
+Starts ``gomp_planner`` on a recorded cell (``test/data/<cell>``: its ``params.yaml`` and nothing else -- no
+QoS override, no environment variable), streams the cell's depth image and camera info at ``--rate`` Hz
+from a camera process of its own with Fast DDS's default transports, as a camera driver does
+(``--size 640x480``: the recorded 320x240 image upsampled, pixels repeated, and padded with invalid pixels to
+the size asked for, with the camera matrix to match), and from this process, the orchestrator, calls
 ``~/plan_pick`` with the cell's candidates the moment the previous answer arrives, for ``--seconds``.
+``--camera`` picks the camera's QoS: ``reliable`` (as ``realsense2_camera`` publishes by default),
+``best-effort`` (sensor data), or ``both`` (the default): one run each, a node of its own each.
 
-It prints one table: requests, failures by status (a stale or missing depth image counted apart),
-latency p50/p95/p99/max against the time budget, the memory (PSS) of the node and all its processes after
-the warm-up and at the end, and, from ``/diagnostics``, the longest gap between two depth frames the node
-received and the oldest depth image a request was planned against. ``--json`` writes every figure too.
+Per run it prints one table: requests, failures by status (a request refused for a missing or stale image
+counted apart, by the cause its message names), latency p50/p95/p99/max against the time budget, the memory
+(PSS) of the node and all its processes after the warm-up and at the end, and, from ``/diagnostics``, the
+frames the node received of those the camera sent while the requests ran, the longest gap between two
+depth frames it received and the oldest depth image a request was planned against; then the targets missed.
+``--json`` writes every figure too.
 """
 
 from __future__ import annotations
@@ -40,7 +45,14 @@ TOPIC_INFO = "/camera/depth/camera_info"
 TOPIC_GRASPS = "/grasp_candidates"
 SERVICE = "/gomp_planner/plan_pick"
 STALE = re.compile(r"depth image is [\d.]+ s old|no depth image received|no camera_info received")
+# the causes a refusal names (gomp_ros.ros.health.TopicStats.problem)
+CAUSES = (("no publisher", "no publisher"), ("incompatible QoS", "incompatible QoS"),
+          ("lost in transport", "lost in transport"), ("none reported lost", "nothing arrived"))
 LATE_TARGET = 0.1  # s past the budget that counts as late in the table's verdict
+RECEIVED_TARGET = 0.95  # the least share of the frames sent that the node must receive
+GAP_TARGET = 0.2  # s, the longest gap between two frames the node receives
+MEMORY_TARGET = 30.0  # MB of growth after the warm-up
+CAMERAS = {"reliable": (True,), "best-effort": (False,), "both": (True, False)}
 
 
 # --- the recorded cell --------------------------------------------------------------------------------------
@@ -54,9 +66,9 @@ class Cell:
     budget: float  # s, planner.time_budget of the cell
 
 
-def load_cell(path: Path, scale: int) -> Cell:
+def load_cell(path: Path, scale: int = 1, size: tuple[int, int] | None = None) -> Cell:
     """The cell's params file, its first depth image, camera info and grasp candidates (upsampled ``scale``
-    times in each direction)."""
+    times in each direction, or to fit ``size`` (width, height): see :func:`fit`)."""
     import yaml
     from geometry_msgs.msg import PoseArray
     from rclpy.serialization import deserialize_message
@@ -73,7 +85,9 @@ def load_cell(path: Path, scale: int) -> Cell:
         raise SystemExit(f"soak: {path / 'bag'} lacks {', '.join(sorted(missing))}")
     depth = deserialize_message(raw[TOPIC_DEPTH], Image)
     info = deserialize_message(raw[TOPIC_INFO], CameraInfo)
-    if scale > 1:
+    if size is not None:
+        depth, info = fit(depth, info, *size)
+    elif scale > 1:
         depth, info = upsample(depth, info, scale)
     params = load_params_file(path / "params.yaml")
     yaml.safe_load((path / "params.yaml").read_text())  # readable as plain YAML too (the node reads it)
@@ -81,11 +95,17 @@ def load_cell(path: Path, scale: int) -> Cell:
                 float(params["planner.time_budget"]))
 
 
-def upsample(depth: Any, info: Any, s: int) -> tuple[Any, Any]:
-    """The same view at ``s`` times the resolution: every pixel repeated s x s, K scaled about pixel centres."""
+def _pixels(depth: Any) -> np.ndarray:
+    """The image's pixels (h, w), in its own encoding's dtype (32FC1 or 16UC1) and byte order."""
     dt = np.dtype("f4" if depth.encoding == "32FC1" else "u2").newbyteorder(">" if depth.is_bigendian else "<")
     rows = np.frombuffer(bytes(depth.data), np.uint8).reshape(depth.height, depth.step)
-    img = np.ascontiguousarray(rows[:, : depth.width * dt.itemsize]).view(dt).reshape(depth.height, depth.width)
+    return np.ascontiguousarray(rows[:, : depth.width * dt.itemsize]).view(dt).reshape(depth.height, depth.width)
+
+
+def upsample(depth: Any, info: Any, s: int) -> tuple[Any, Any]:
+    """The same view at ``s`` times the resolution: every pixel repeated s x s, K scaled about pixel centres."""
+    img = _pixels(depth)
+    dt = img.dtype
     big = np.repeat(np.repeat(img, s, axis=0), s, axis=1)
     depth.height, depth.width = big.shape
     depth.step = big.shape[1] * dt.itemsize
@@ -102,10 +122,35 @@ def upsample(depth: Any, info: Any, s: int) -> tuple[Any, Any]:
     return depth, info
 
 
+def fit(depth: Any, info: Any, width: int, height: int) -> tuple[Any, Any]:
+    """The same view in a ``width`` x ``height`` image: upsampled by the largest whole factor that fits, then
+    padded on every side with invalid pixels (NaN, or 0 for 16UC1), the principal point moved to match."""
+    s = min(width // depth.width, height // depth.height)
+    if s < 1:
+        raise SystemExit(f"soak: {width}x{height} is smaller than the recorded {depth.width}x{depth.height}")
+    if s > 1:
+        depth, info = upsample(depth, info, s)
+    img = _pixels(depth)
+    dt = img.dtype
+    left, top = (width - depth.width) // 2, (height - depth.height) // 2
+    big = np.full((height, width), np.nan if dt.kind == "f" else 0, dtype=dt)
+    big[top:top + depth.height, left:left + depth.width] = img
+    depth.height, depth.width, depth.step = height, width, width * dt.itemsize
+    depth.data = big.tobytes()
+    k = np.array(info.k, dtype=float).reshape(3, 3)
+    k[0, 2] += left
+    k[1, 2] += top
+    p = np.array(info.p, dtype=float).reshape(3, 4)
+    p[:2, :3] = k[:2, :3]
+    info.k, info.p = k.ravel().tolist(), p.ravel().tolist()
+    info.height, info.width = height, width
+    return depth, info
+
+
 # --- the camera process ---------------------------------------------------------------------------------------
 def camera_main(depth_raw: bytes, info_raw: bytes, rate: float, reliable: bool, stop: Any, sent: Any) -> None:
-    """Publish the image and its camera info at ``rate`` Hz, stamped now, until ``stop`` is set; the number
-    of frames sent goes to ``sent``."""
+    """Publish the image and its camera info at ``rate`` Hz, stamped now, until ``stop`` is set, as a camera
+    driver does (its process's default Fast DDS configuration); ``sent`` counts the frames sent so far."""
     import rclpy
     from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
     from rclpy.serialization import deserialize_message
@@ -127,8 +172,8 @@ def camera_main(depth_raw: bytes, info_raw: bytes, rate: float, reliable: bool, 
         pub_info.publish(info)
         pub_depth.publish(depth)
         n += 1
+        sent.value = n
         time.sleep(max(0.0, t0 + n * period - time.monotonic()))
-    sent.value = n
     node.destroy_node()
     rclpy.try_shutdown()
 
@@ -176,9 +221,13 @@ class Answer:
 
 @dataclass
 class Soak:
+    camera: str = "reliable"  # its QoS: reliable or best effort
+    size: str = ""  # the image, e.g. "640x480 32FC1"
     answers: list[Answer] = field(default_factory=list)
     memory: list[tuple[float, float, int]] = field(default_factory=list)  # (t s, MB, processes)
     diagnostics: list[dict[str, dict[str, str]]] = field(default_factory=list)  # per array: name -> values
+    sent_at: list[int] = field(default_factory=list)  # frames the camera had sent when each array came
+    window: tuple[int, int] = (0, -1)  # the arrays from the first request's to the last's
     frames_sent: int = 0
     seconds: float = 0.0
 
@@ -189,14 +238,14 @@ def classify(result: Any) -> str:
     if result.success:
         return "ok"
     if STALE.search(result.message):
-        return "stale input"
+        return "stale input: " + next((name for key, name in CAUSES if key in result.message), "no cause named")
     names = {v: k[len("STATUS_"):].lower() for k, v in vars(CandidateResult).items()
              if k.startswith("STATUS_") and isinstance(v, int)}
     counts = Counter(names.get(int(c.status), str(c.status)) for c in result.candidates)
     return counts.most_common(1)[0][0] if counts else "no candidates"
 
 
-def run(args: argparse.Namespace) -> Soak:
+def run(args: argparse.Namespace, reliable: bool) -> Soak:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.serialization import serialize_message
@@ -204,33 +253,33 @@ def run(args: argparse.Namespace) -> Soak:
 
     from gomp_interfaces.srv import PlanPick
 
-    cell = load_cell(args.cell, args.scale)
+    cell = load_cell(args.cell, size=args.size)
     budget = args.budget if args.budget > 0 else cell.budget
-    out = Soak()
-    log_path = args.out / "node.log"
+    kind = "reliable" if reliable else "best-effort"
+    out = Soak(camera=kind, size=f"{cell.depth.width}x{cell.depth.height} {cell.depth.encoding}")
     args.out.mkdir(parents=True, exist_ok=True)
+    log_path = args.out / f"node-{kind}.log"
     exe = args.node_exe or Path(sys.executable).parent / "gomp_planner"
+    # the node as a user starts it: a params file, no QoS override, no Fast DDS variable of ours
     env = dict(os.environ, PYTHONUNBUFFERED="1", RCUTILS_COLORIZED_OUTPUT="0")
-    qos = [] if args.best_effort else [a for t in (TOPIC_DEPTH, TOPIC_INFO)
-                                       for a in ("-p", f"qos_overrides.{t}.subscription.reliability:=reliable")]
     with open(log_path, "wb") as log:
-        node = subprocess.Popen([str(exe), "--ros-args", "--params-file", str(cell.params), *qos, *args.node_args],
+        node = subprocess.Popen([str(exe), "--ros-args", "--params-file", str(cell.params), *args.node_args],
                                 stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env)
     ctx = mp.get_context("spawn")
     stop, sent = ctx.Event(), ctx.Value("l", 0)
     camera = ctx.Process(target=camera_main, args=(serialize_message(cell.depth), serialize_message(cell.info),
-                                                   args.rate, not args.best_effort, stop, sent), daemon=True)
+                                                   args.rate, reliable, stop, sent), daemon=True)
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     client = rclpy.create_node("gomp_soak")
     executor = SingleThreadedExecutor()
     executor.add_node(client)
     threading.Thread(target=executor.spin, daemon=True).start()
-    _listen_diagnostics(client, out)
+    _listen_diagnostics(client, out, sent)
     cli = client.create_client(PlanPick, SERVICE)
     try:
-        print(f"soak: {cell.dir.name}, {cell.depth.width}x{cell.depth.height} {cell.depth.encoding} at "
-              f"{args.rate:g} Hz, {len(cell.grasps.poses)} candidates per request, budget {budget:g} s, "
-              f"{args.seconds:g} s (warm-up {args.warmup:g} s); node log {log_path}", flush=True)
+        print(f"soak: {cell.dir.name}, {kind} camera, {out.size} at {args.rate:g} Hz, "
+              f"{len(cell.grasps.poses)} candidates per request, budget {budget:g} s, {args.seconds:g} s "
+              f"(warm-up {args.warmup:g} s); node log {log_path}", flush=True)
         end = time.monotonic() + 180
         while not cli.wait_for_service(timeout_sec=0.5):
             if node.poll() is not None or time.monotonic() > end:
@@ -254,15 +303,16 @@ def run(args: argparse.Namespace) -> Soak:
     return out
 
 
-def _listen_diagnostics(client: Any, out: Soak) -> None:
+def _listen_diagnostics(client: Any, out: Soak, sent: Any) -> None:
     try:
         from diagnostic_msgs.msg import DiagnosticArray
     except ImportError:  # an environment without the diagnostics messages: the table says n/a
         return
 
     def on_array(msg: Any) -> None:
-        out.diagnostics.append({s.name: {kv.key: kv.value for kv in s.values} | {"_level": str(ord(s.level))}
-                                for s in msg.status})
+        out.sent_at.append(int(sent.value))  # (the camera's count as the node's figures arrive)
+        out.diagnostics.append({s.name: {kv.key: kv.value for kv in s.values}
+                                | {"_level": str(ord(s.level)), "_message": s.message} for s in msg.status})
 
     client.create_subscription(DiagnosticArray, "/diagnostics", on_array, 10)
 
@@ -287,6 +337,7 @@ def _orchestrate(cli: Any, srv: Any, cell: Cell, budget: float, args: argparse.N
     t0 = time.monotonic()
     warm_done = False
     next_mem = 0.0
+    first = len(out.diagnostics)  # (the frames are counted from the first array after the requests start)
     while (now := time.monotonic() - t0) < args.seconds:
         if not warm_done and now >= args.warmup:
             out.memory.append((now, *memory_mb(node_pid)))
@@ -313,26 +364,48 @@ def _orchestrate(cli: Any, srv: Any, cell: Cell, budget: float, args: argparse.N
             print(f"{now:7.1f} s  {latency:6.3f} s  {classify(result):12s} {result.message[:100]}", flush=True)
     out.seconds = time.monotonic() - t0
     out.memory.append((out.seconds, *memory_mb(node_pid)))
+    last = len(out.diagnostics)
     time.sleep(1.5)  # one more /diagnostics array covering the end
+    out.window = (first, max(first, last))
 
 
 # --- the table -------------------------------------------------------------------------------------------------------
+def _depth(array: dict[str, dict[str, str]]) -> dict[str, str]:
+    return next((v for k, v in array.items() if k.endswith(TOPIC_DEPTH)), {})
+
+
+def frames_in_window(s: Soak) -> tuple[int, int] | None:
+    """(frames the camera sent, frames the node received) between the first /diagnostics array after the
+    requests started and the first after they ended; None without two such arrays."""
+    a, b = s.window
+    if b >= len(s.diagnostics) or b <= a or "messages" not in _depth(s.diagnostics[a]) \
+            or "messages" not in _depth(s.diagnostics[b]):
+        return None
+    got = int(_depth(s.diagnostics[b])["messages"]) - int(_depth(s.diagnostics[a])["messages"])
+    return s.sent_at[b] - s.sent_at[a], got
+
+
 def figures(s: Soak, warmup: float) -> dict[str, Any]:
     lat = [a.latency for a in s.answers]
     budget = s.answers[0].budget if s.answers else float("nan")
     kinds = Counter(a.kind for a in s.answers if a.kind != "ok")
     over = [a.latency - a.budget for a in s.answers]
     last = s.diagnostics[-1] if s.diagnostics else {}
-    depth = next((v for k, v in last.items() if k.endswith(TOPIC_DEPTH)), {})
+    depth = _depth(last)
     req = next((v for k, v in last.items() if k.endswith("requests")), {})
     mem_warm = s.memory[0][1] if s.memory else float("nan")
     mem_end = s.memory[-1][1] if s.memory else float("nan")
+    window = frames_in_window(s)
+    refused = {k.removeprefix("stale input: "): v for k, v in kinds.items() if k.startswith("stale input")}
     return {
+        "camera": s.camera, "image": s.size,
         "seconds": round(s.seconds, 1),
         "requests": len(s.answers),
         "succeeded": sum(a.success for a in s.answers),
         "failures": dict(kinds),
-        "stale_input": kinds.get("stale input", 0),
+        "stale_input": sum(refused.values()),
+        "stale_input_by_cause": refused,
+        "stale_input_without_cause": refused.get("no cause named", 0),
         "budget_s": budget,
         "latency_p50_s": percentile(lat, 50), "latency_p95_s": percentile(lat, 95),
         "latency_p99_s": percentile(lat, 99), "latency_max_s": max(lat, default=float("nan")),
@@ -343,8 +416,14 @@ def figures(s: Soak, warmup: float) -> dict[str, Any]:
         "memory_trace_mb": [(round(t), round(m, 1)) for t, m, _ in s.memory],
         "frames_sent": s.frames_sent,
         "frames_received": depth.get("messages", "n/a"),
+        "frames_sent_while_planning": window[0] if window else "n/a",
+        "frames_received_while_planning": window[1] if window else "n/a",
+        "frames_received_share": window[1] / window[0] if window and window[0] > 0 else float("nan"),
+        "frames_lost_in_transport": depth.get("lost in transport", "n/a"),
         "longest_frame_gap_s": depth.get("longest gap since start (s)", "n/a"),
         "oldest_depth_at_request_s": req.get("oldest depth image planned against since start (s)", "n/a"),
+        "subscription_qos": depth.get("subscription QoS", "n/a"),
+        "publishers_qos": depth.get("publishers' QoS", "n/a"),
         "warmup_s": warmup,
     }
 
@@ -352,15 +431,19 @@ def figures(s: Soak, warmup: float) -> dict[str, Any]:
 def table(f: dict[str, Any]) -> str:
     b = f["budget_s"]
     fail = ", ".join(f"{k} {v}" for k, v in sorted(f["failures"].items())) or "none"
+    causes = ", ".join(f"{k} {v}" for k, v in sorted(f["stale_input_by_cause"].items()))
 
     def sec(x: float) -> str:
         return f"{x:.3f} s ({x - b:+.3f})"
 
+    share = f["frames_received_share"]
     rows = [
+        ("camera", f"{f['camera']}, {f['image']}"),
+        ("the node's subscription", str(f["subscription_qos"])),
         ("duration", f"{f['seconds']:.0f} s"),
         ("requests", f"{f['requests']} ({f['succeeded']} succeeded)"),
         ("failures by status", fail),
-        ("refused for stale input", str(f["stale_input"])),
+        ("refused for a missing or stale image", str(f["stale_input"]) + (f" ({causes})" if causes else "")),
         ("time budget", f"{b:g} s"),
         ("latency p50 (vs budget)", sec(f["latency_p50_s"])),
         ("latency p95", sec(f["latency_p95_s"])),
@@ -371,14 +454,17 @@ def table(f: dict[str, Any]) -> str:
         (f"memory after warm-up ({f['warmup_s']:g} s)", f"{f['memory_after_warmup_mb']:.1f} MB"),
         (f"memory at the end ({f['memory_processes']} processes, PSS)", f"{f['memory_end_mb']:.1f} MB"),
         ("memory growth after warm-up", f"{f['memory_growth_mb']:+.1f} MB"),
-        ("depth frames sent / received by the node", f"{f['frames_sent']} / {f['frames_received']}"),
+        ("depth frames sent / received while planning",
+         f"{f['frames_sent_while_planning']} / {f['frames_received_while_planning']}"
+         + (f" ({100 * share:.1f} %)" if share == share else "")),
+        ("depth frames sent / received since the start", f"{f['frames_sent']} / {f['frames_received']}"),
+        ("lost in transport (the middleware's count)", str(f["frames_lost_in_transport"])),
         ("longest gap between frames the node saw", _s(f["longest_frame_gap_s"])),
         ("oldest depth image a request was planned against", _s(f["oldest_depth_at_request_s"])),
     ]
     w = max(len(k) for k, _ in rows)
     v = max(len(x) for _, x in rows)
-    lines = [f"| {'':{w}} | {'':{v}} |".replace(" ", " "), f"|{'-' * (w + 2)}|{'-' * (v + 2)}|"]
-    lines[0] = f"| {'figure':{w}} | {'value':{v}} |"
+    lines = [f"| {'figure':{w}} | {'value':{v}} |", f"|{'-' * (w + 2)}|{'-' * (v + 2)}|"]
     lines += [f"| {k:{w}} | {x:{v}} |" for k, x in rows]
     return "\n".join(lines)
 
@@ -393,30 +479,51 @@ def _s(x: Any) -> str:
 def verdict(f: dict[str, Any]) -> list[str]:
     """The targets missed (empty: all met)."""
     missed = []
+    cam = f"{f['camera']} camera: "
     if f["stale_input"]:
-        missed.append(f"{f['stale_input']} requests refused for stale input")
+        missed.append(f"{cam}{f['stale_input']} requests refused for a missing or stale image")
+    if f["stale_input_without_cause"]:
+        missed.append(f"{cam}{f['stale_input_without_cause']} refusals name no cause")
     if f["later_than_budget_100ms"]:
-        missed.append(f"{f['later_than_budget_100ms']} answers later than budget + {LATE_TARGET:g} s")
-    if f["memory_growth_mb"] >= 30.0:
-        missed.append(f"memory grew {f['memory_growth_mb']:.1f} MB after the warm-up")
+        missed.append(f"{cam}{f['later_than_budget_100ms']} answers later than budget + {LATE_TARGET:g} s")
+    if f["memory_growth_mb"] >= MEMORY_TARGET:
+        missed.append(f"{cam}memory grew {f['memory_growth_mb']:.1f} MB after the warm-up")
+    share = f["frames_received_share"]
+    if not share >= RECEIVED_TARGET:
+        missed.append(f"{cam}{100 * share:.1f} % of the frames received (target {100 * RECEIVED_TARGET:.0f} %)")
+    try:
+        gap = float(f["longest_frame_gap_s"])
+    except (TypeError, ValueError):
+        gap = float("nan")
+    if not gap <= GAP_TARGET:
+        missed.append(f"{cam}longest gap between frames {gap:.3f} s (target {GAP_TARGET:g} s)")
     return missed
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(x) for x in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not WIDTHxHEIGHT: {text!r}") from None
+    return w, h
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m gomp_ros.tools.soak", description=__doc__.splitlines()[0])
     ap.add_argument("--cell", type=Path, default=DEFAULT_CELL, help="a recorded cell: bag/ and params.yaml")
     ap.add_argument("--seconds", type=float, default=float(os.environ.get("SOAK_S", 600)),
-                    help="how long to send requests (default $SOAK_S or 600)")
+                    help="how long to send requests, per camera (default $SOAK_S or 600)")
     ap.add_argument("--warmup", type=float, default=None, help="s before the first memory figure "
                     "(default a tenth of --seconds, at most 60)")
     ap.add_argument("--rate", type=float, default=30.0, help="camera frames per second (default 30)")
-    ap.add_argument("--scale", type=int, default=2, help="upsample the recorded image (default 2: 640x480)")
+    ap.add_argument("--size", type=_size, default=(640, 480), metavar="WxH",
+                    help="the camera's image: the recorded one upsampled and padded to fit (default 640x480)")
     ap.add_argument("--budget", type=float, default=0.0, help="s per request (default the cell's time_budget)")
-    ap.add_argument("--best-effort", action="store_true",
-                    help="the camera publishes best effort and the node keeps its default QoS (default: the "
-                    "camera publishes reliable, as realsense2_camera does, and the node is told so by qos_overrides)")
-    ap.add_argument("--out", type=Path, default=REPO / "out" / "soak", help="node log and figures (default out/soak)")
-    ap.add_argument("--json", type=Path, default=None, help="write the figures as JSON here")
+    ap.add_argument("--camera", choices=sorted(CAMERAS), default="both",
+                    help="the camera's QoS: reliable (as realsense2_camera publishes by default), best-effort "
+                    "(sensor data), or both, one run each (default); the node keeps its defaults either way")
+    ap.add_argument("--out", type=Path, default=REPO / "out" / "soak", help="node logs and figures (default out/soak)")
+    ap.add_argument("--json", type=Path, default=None, help="write the figures as JSON here (a list, one per run)")
     ap.add_argument("--verbose", action="store_true", help="one line per request")
     ap.add_argument("--node-exe", type=Path, default=None, help="the node's executable (default the venv's "
                     "gomp_planner)")
@@ -425,12 +532,14 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.warmup is None:
         args.warmup = min(60.0, args.seconds / 10)
-    s = run(args)
-    f = figures(s, args.warmup)
-    print(table(f))
+    runs, missed = [], []
+    for reliable in CAMERAS[args.camera]:
+        f = figures(run(args, reliable), args.warmup)
+        print(table(f), flush=True)
+        runs.append(f)
+        missed += verdict(f)
     if args.json:
-        args.json.write_text(json.dumps(f, indent=1, default=str))
-    missed = verdict(f)
+        args.json.write_text(json.dumps(runs, indent=1, default=str))
     print("targets met" if not missed else "targets missed: " + "; ".join(missed))
     return 0 if not missed else 1
 
