@@ -185,6 +185,30 @@ def test_the_held_object_on_a_static_box_fails_naming_it(traj: Trajectory, geom:
     assert check_robot(traj, geom, robot, Scene(flat_map(), box)).ok
 
 
+def test_the_held_object_may_rest_on_the_table_where_it_starts_not_go_lower(geom: RobotGeometry,
+                                                                           robot: RobotModel) -> None:
+    """An object lying on the table, its box's bottom at the table at the pick (within round-off of it, on
+    either side): standing there, or lifting it, passes; lowering it 2 mm from there fails, naming it."""
+    t0 = robot.fk(Q_START)
+    assert t0[2, 2] < -0.99  # the TCP points down
+    size = np.array([0.04, 0.03, 0.05])
+    for off in (-1e-9, 0.0, 1e-9):
+        # the box's centre in the TCP frame, so that its bottom is at the table (z = 0, plus off) at Q_START
+        centre = np.linalg.solve(t0[:3, :3], np.array([t0[0, 3], t0[1, 3], off + size[2] / 2]) - t0[:3, 3])
+        held = HeldObject(centre=centre, rotation=t0[:3, :3].T, size=size)
+        assert check_robot(standing(Q_START), geom, robot, Scene(flat_map(), NO_BOXES, held)).ok
+    # down by 2 mm: the TCP's z row of the Jacobian, least-squares
+    _, jac = robot.tcp_pose_and_jacobian(Q_START)
+    q_low = Q_START + np.linalg.lstsq(jac, np.array([0.0, 0.0, -0.002, 0.0, 0.0, 0.0]), rcond=None)[0]
+    assert robot.fk(q_low)[2, 3] == pytest.approx(t0[2, 3] - 0.002, abs=2e-4)
+    lowered = make_consistent(*quintic_motion(Q_START, q_low, 20, DT), DT)
+    report = check_robot(lowered, geom, robot, Scene(flat_map(), NO_BOXES, held))
+    assert failures_with(report, HELD, "below where it rests on the table"), report.failures
+    q_high = Q_START + np.linalg.lstsq(jac, np.array([0.0, 0.0, 0.05, 0.0, 0.0, 0.0]), rcond=None)[0]
+    lifted = make_consistent(*quintic_motion(Q_START, q_high, 20, DT), DT)
+    assert check_robot(lifted, geom, robot, Scene(flat_map(), NO_BOXES, held)).ok
+
+
 # --- the height map ---------------------------------------------------------------------------------------------------
 
 

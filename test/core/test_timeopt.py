@@ -559,6 +559,34 @@ def test_a_guess_whose_path_is_blocked_at_every_horizon_is_given_up(ctx: Planner
     assert max(h for h, _ in out.tried) * DT < 0.5 * MAX_DURATION
 
 
+def test_when_a_guess_is_blocked_the_next_one_is_tried_at_the_same_horizon(ctx: PlannerContext) -> None:
+    """Several initial guesses: the first through a via past a joint limit (its first QP is infeasible at the
+    guess), the second the straight path. The search does not give up with the first: at the first horizon it
+    tries the second, which gets out; a third is never worked out."""
+    blocked = Q_START.copy()
+    blocked[0] = ctx.model.q_max[0] + 1.0
+
+    def guesses():
+        yield [blocked]
+        yield []
+        raise AssertionError("a guess worked out though one before it got out")
+
+    out = minimize_horizon(free_problem(ctx, DT), Q_START, Q_GOAL, guesses, time.monotonic() + 30.0)
+    assert out.best is not None and out.stats["guess"] == 1.0
+    (h0, first), (h1, second) = out.tried[:2]
+    assert h0 == h1 and not first and second
+    alone = minimize_horizon(free_problem(ctx, DT), Q_START, Q_GOAL, [], time.monotonic() + 30.0)
+    assert out.best.horizon == alone.best.horizon  # the same search as with the straight path alone
+
+
+def test_a_search_is_infeasible_only_when_no_guess_gets_out(ctx: PlannerContext) -> None:
+    """Every guess blocked (a floor far above the robot): each is given up after BLOCKED_GUESSES horizons."""
+    out = minimize_horizon(free_problem(ctx, DT, floor=2.0), Q_START, Q_GOAL, lambda: iter([[], [Q_START]]),
+                           time.monotonic() + 30.0)
+    assert out.best is None and out.stats["blocked_guess"] == 1.0
+    assert len(out.tried) == 2 * BLOCKED_GUESSES
+
+
 def test_the_same_search_gives_the_same_answer(ctx: PlannerContext, search) -> None:
     """No choice of the search depends on a clock: with a warm start (a neighbour's motion, bent) and a bound
     to beat, twice the same horizons tried and the same motion."""

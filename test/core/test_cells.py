@@ -1,0 +1,99 @@
+"""The cells users have (``scenegen.suite.class_suite``, development split only: its seeds are the ones tests
+and tuning use; the held-out split is ``make bench``'s alone): the grasps the robot can take, by the exact
+ground truth, are planned, and the motions are valid by it with the whole robot; the same grasps given in the
+camera's optical frame plan exactly as in the base frame."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from gomp_ros.core.config import PlannerConfig
+from gomp_ros.core.geometry import pose_to_matrix
+from gomp_ros.core.heightmap import HeightMap, build_height_map
+from gomp_ros.core.params import flatten
+from gomp_ros.core.planner import PlannerContext, plan_candidate
+from gomp_ros.core.results import CandidateOutcome, Status
+from gomp_ros.scenegen import BASE_FRAME, OPTICAL_FRAME, SceneTruth, generate, params_dict, render_scene_depth
+from gomp_ros.scenegen.suite import class_suite
+from gomp_ros.scenegen.verify import takeable, verify
+from gomp_ros.tools.bench_cells import grasps_received
+
+BUDGET = 20.0  # s: generous (a slower CI machine), the plans do not depend on it
+TAKE = 4  # takeable grasps planned per cell
+DEV = {s.name: s for s in class_suite("dev")}
+
+
+def cell(name: str, offset: int = 0) -> tuple[SceneTruth, PlannerConfig, PlannerContext, HeightMap]:
+    spec = DEV[name]
+    truth = generate(spec, spec.seed + offset)
+    cfg = PlannerConfig.from_params(flatten(params_dict(spec, truth)["gomp_planner"]["ros__parameters"]))
+    raw = build_height_map(render_scene_depth(truth, spec), np.array(truth.intrinsics.k).reshape(3, 3),
+                           truth.camera_matrix())
+    return truth, cfg, PlannerContext.create(cfg), raw
+
+
+def valid(truth: SceneTruth, cfg: PlannerConfig, ctx: PlannerContext, c: CandidateOutcome) -> list[str]:
+    t = c.trajectory
+    assert t is not None
+    return list(verify(truth, c.index, t.q, t.v, cfg.t_step, ctx.model, cfg.v_max, cfg.a_max,
+                       cfg.grasp_rotation_limit, cfg.place_rotation_limit, cfg.gripper_half_width,
+                       cfg.finger_length, cfg.gripper_boxes).failures)
+
+
+def takeable_grasps(truth: SceneTruth, cfg: PlannerConfig, ctx: PlannerContext, n: int) -> list[int]:
+    out = []
+    for i in range(len(truth.candidates)):
+        if takeable(truth, i, ctx.model, cfg.grasp_rotation_limit, cfg.gripper_half_width, cfg.gripper_boxes).ok:
+            out.append(i)
+            if len(out) == n:
+                break
+    return out
+
+
+@pytest.mark.parametrize("name", sorted(DEV))
+def test_the_grasps_the_robot_can_take_are_planned_and_valid(name: str) -> None:
+    truth, cfg, ctx, raw = cell(name)
+    spec = DEV[name]
+    grasps = grasps_received(truth, spec.grasp_frame)
+    place = pose_to_matrix(cfg.place_pose)
+    take = takeable_grasps(truth, cfg, ctx, TAKE)
+    assert len(take) == TAKE  # (the cell has that many)
+    for i in take:
+        c = plan_candidate(ctx, raw, i, grasps[i], place, time.monotonic() + BUDGET)
+        assert c.status == Status.SUCCESS, f"#{i}: {c.status.name} {c.message}"
+        assert not valid(truth, cfg, ctx, c), f"#{i}: {valid(truth, cfg, ctx, c)}"
+        assert c.duration <= 1.25 * c.lower_bound, f"#{i}: {c.duration:.3f} s, bound {c.lower_bound:.3f} s"
+
+
+def test_an_object_lying_on_the_table_is_picked_from_where_it_rests() -> None:
+    """The bin has no floor: the objects lie on the table, and planner.object_extent is more than they are
+    tall. The held object starts on the table: its first motion passes the check (no repair, no 'below the
+    table'), as valid by the ground truth."""
+    truth, cfg, ctx, raw = cell("table_objects")
+    assert truth.pick_bin.floor_thickness == 0.0
+    assert all(o.bottom == 0.0 and o.size[2] < cfg.object_extent for o in truth.objects)
+    place = pose_to_matrix(cfg.place_pose)
+    for i in takeable_grasps(truth, cfg, ctx, 3):
+        c = plan_candidate(ctx, raw, i, truth.candidate_matrices()[i], place, time.monotonic() + BUDGET)
+        assert c.status == Status.SUCCESS, c.message
+        assert "table" not in c.message and "failed the check" not in c.message, c.message
+        assert not valid(truth, cfg, ctx, c)
+
+
+@pytest.mark.parametrize("name", ["tilted_camera", "leaning_grasps"])
+def test_the_same_grasps_plan_the_same_in_either_frame(name: str) -> None:
+    """The cell's grasps as the node gets them from a PoseArray in the base frame and in the camera's optical
+    frame (then moved by camera.pose_in_base: other round-off): the same outcome, the same motion."""
+    truth, cfg, ctx, raw = cell(name)
+    place = pose_to_matrix(cfg.place_pose)
+    base, optical = grasps_received(truth, BASE_FRAME), grasps_received(truth, OPTICAL_FRAME)
+    assert max(np.abs(a - b).max() for a, b in zip(base, optical, strict=True)) > 0.0  # (they differ)
+    for i in range(min(8, len(base))):
+        a = plan_candidate(ctx, raw, i, base[i], place, time.monotonic() + BUDGET)
+        b = plan_candidate(ctx, raw, i, optical[i], place, time.monotonic() + BUDGET)
+        assert a.status == b.status and a.horizons == b.horizons, (i, a.message, b.message)
+        if a.ok:
+            assert np.array_equal(a.trajectory.q, b.trajectory.q)
