@@ -74,3 +74,12 @@ gomp_planner:
       # Static axis-aligned boxes in base_link, 6 numbers each: centre x y z, size x y z.
       # Here the place bin: its floor and four walls. `boxes: []` (or leaving the key out) means none.
       boxes: [0.1, 0.55, 0.005, 0.3, 0.25, 0.01, -0.055, 0.55, 0.0660666, 0.01, 0.27, 0.132133, 0.255, 0.55, 0.0660666, 0.01, 0.27, 0.132133, 0.1, 0.42, 0.0660666, 0.3, 0.01, 0.132133, 0.1, 0.68, 0.0660666, 0.3, 0.01, 0.132133]
+
+    # Input QoS: the depth image and camera info subscriptions take the reliability and durability their
+    # publishers offer (as `ros2 bag record` does; best effort when they differ), so a reliable camera
+    # (realsense2_camera's default) and a best-effort one are both heard without a setting. To fix a policy
+    # instead, the standard overrides, by resolved (remapped) topic name (README "Large images and QoS"):
+    # qos_overrides:
+    #   /camera/depth/image_rect_raw:
+    #     subscription:
+    #       reliability: reliable   # or best_effort; also durability, history, depth (1: the newest only)

@@ -1,9 +1,11 @@
 """``make demo``: the node with the default configuration on the bundled sample scene.
 
 Starts ``gomp_planner`` (``config/gomp_planner.yaml``, with the sample cell's ``planner.object_extent``: its
-objects hang up to 10.5 cm below a grasp, more than the default 6 cm), plays ``test/data/sample/bag`` into
-its topics, prints the candidates of the first request as a table and the chosen grasp, writes plots to
-``out/demo/`` and stops the node with SIGINT.
+objects hang up to 10.5 cm below a grasp, more than the default 6 cm), waits for its ``~/plan_pick`` service,
+sends it each request recorded in ``test/data/sample/bag`` with the depth image and camera info recorded
+before it in the request itself (so nothing depends on the middleware delivering one sample on time, or on
+how long the node takes to start on a busy machine), prints the candidates of the first request as a table
+and the chosen grasp, writes plots to ``out/demo/`` and stops the node with SIGINT.
 """
 
 from __future__ import annotations
@@ -24,6 +26,8 @@ REPO = Path(__file__).resolve().parents[2]
 SAMPLE = REPO / "test" / "data" / "sample" / "bag"
 CONFIG = REPO / "config" / "gomp_planner.yaml"
 SAMPLE_PARAMS = REPO / "test" / "data" / "sample" / "params.yaml"
+START_TIMEOUT = 300.0  # s for the node's service to appear (its workers load their model; a busy machine)
+CALL_TIMEOUT = 120.0  # s for an answer, far beyond the budget: an answer always comes
 STATUS = {0: "success", 1: "IK failed", 2: "start in collision", 3: "infeasible", 4: "timed out", 5: "pruned",
           6: "invalid input", 7: "check failed", 8: "place IK failed", 9: "worker failed"}
 
@@ -96,6 +100,37 @@ def _sample_extent() -> float:
     return float(load_params_file(SAMPLE_PARAMS)["planner.object_extent"])
 
 
+def requests_of(bag: Path) -> list:
+    """A ``PlanPick`` request per ``/grasp_candidates`` message of ``bag``, in order, each with the depth image
+    and camera info recorded before it (what the node, fed the bag on its topics, would plan against)."""
+    from gomp_interfaces.srv import PlanPick
+    from gomp_ros.bags.bagio import read_bag
+
+    latest: dict[str, object] = {}
+    out = []
+    for m in read_bag(bag, topics=["/camera/depth/image_rect_raw", "/camera/depth/camera_info",
+                                   "/grasp_candidates"]):
+        if m.topic != "/grasp_candidates":
+            latest[m.topic] = m.msg
+            continue
+        if len(latest) < 2:
+            raise SystemExit(f"{bag}: a request before its depth image and camera info")
+        out.append(PlanPick.Request(grasps=m.msg, depth=latest["/camera/depth/image_rect_raw"],
+                                    camera_info=latest["/camera/depth/camera_info"], execute=False))
+    return out
+
+
+def _call(client, cli, req, timeout: float):
+    """The service's answer to ``req`` (None if none came within ``timeout`` s)."""
+    done = threading.Event()
+    future = cli.call_async(req)
+    future.add_done_callback(lambda _f: done.set())
+    if not done.wait(timeout):
+        cli.remove_pending_request(future)
+        return None
+    return future.result().result
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="gomp_demo", description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=REPO / "out" / "demo")
@@ -106,11 +141,11 @@ def main(argv: list[str] | None = None) -> int:
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
 
-    from gomp_interfaces.msg import PlanResult
-    from gomp_ros.bags.player import BagPlayer
+    from gomp_interfaces.srv import PlanPick
 
     exe = Path(sys.executable).parent / "gomp_planner"
     extent = _sample_extent()
+    requests = requests_of(SAMPLE)
     print(f"starting {exe.name} with {CONFIG.relative_to(REPO)} and the sample cell's planner.object_extent "
           f"{extent:.3f} m ...", flush=True)
     node_proc = subprocess.Popen([str(exe), "--ros-args", "--params-file", str(CONFIG),
@@ -120,31 +155,28 @@ def main(argv: list[str] | None = None) -> int:
     threading.Thread(target=lambda: log.extend(node_proc.stdout), daemon=True).start()
     rclpy.init()
     client = Node("gomp_demo")
-    results: list = []
-    client.create_subscription(PlanResult, "/gomp_planner/result", results.append, 10)
+    cli = client.create_client(PlanPick, "/gomp_planner/plan_pick")
     executor = SingleThreadedExecutor()
     executor.add_node(client)
     spinner = threading.Thread(target=executor.spin, daemon=True)
     spinner.start()
     code = 0
     try:
-        player = BagPlayer(client, SAMPLE)
-        n_req = sum(m.topic == "/grasp_candidates" for m in player.messages)
-        if not player.wait_for_subscribers(["/camera/depth/image_rect_raw", "/grasp_candidates"], timeout=60):
-            print("the node did not come up; its log:\n" + "".join(log), file=sys.stderr)
-            return 1
-        while client.count_publishers("/gomp_planner/result") == 0:
-            time.sleep(0.05)
-        time.sleep(0.5)
-        print(f"replaying {SAMPLE.relative_to(REPO)}: {len(player.messages)} messages, {n_req} requests")
-        player.play(on_message=lambda i, m: print(f"  [{i + 1:2d}/{len(player.messages)}] {m.topic}", flush=True)
-                    if m.topic != "/joint_states" else None)
-        end = time.monotonic() + 60
-        while len(results) < n_req and time.monotonic() < end:
-            time.sleep(0.05)
-        if not results:
-            print("no result from the node; its log:\n" + "".join(log), file=sys.stderr)
-            return 1
+        end = time.monotonic() + START_TIMEOUT
+        while not cli.wait_for_service(timeout_sec=0.5):
+            if node_proc.poll() is not None or time.monotonic() > end:
+                print("the node did not come up; its log:\n" + "".join(log), file=sys.stderr)
+                return 1
+        print(f"sending {SAMPLE.relative_to(REPO)}'s {len(requests)} requests to /gomp_planner/plan_pick, each with "
+              "the depth image and camera info recorded before it", flush=True)
+        results = []
+        for i, req in enumerate(requests):
+            result = _call(client, cli, req, CALL_TIMEOUT)
+            if result is None:
+                print(f"no answer to request {i} within {CALL_TIMEOUT:g} s; the node's log:\n" + "".join(log),
+                      file=sys.stderr)
+                return 1
+            results.append(result)
         for i, r in enumerate(results):
             print(f"\nrequest {i}: {len(r.candidates)} candidates, {r.planning_time:.3f} s planning: {r.message}")
         first = results[0]
