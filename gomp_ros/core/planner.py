@@ -22,7 +22,7 @@ from gomp_ros.core.check import CheckModel, check_trajectory
 from gomp_ros.core.collision import robot_spheres
 from gomp_ros.core.config import PlannerConfig
 from gomp_ros.core.geometry import canonical_pose, invert_transform, pose_to_matrix
-from gomp_ros.core.heightmap import HeightMap
+from gomp_ros.core.heightmap import FLOOR_Z, HeightMap
 from gomp_ros.core.ik import ARM_FRAMES, kinematics_for
 from gomp_ros.core.kernels import nearest_equivalents
 from gomp_ros.core.obstacles import (
@@ -54,7 +54,9 @@ log = logging.getLogger(__name__)
 JAW_MARGIN = 0.003  # m, the picked object ends at least this far inside the jaws
 CAP_MARGIN = 0.002  # m, how far below its nominal start height a gripper point in the picked cells may go
 SAFE_MARGIN = 0.03  # m, baseline lift above everything plus the held object
-GRASP_STEP = math.radians(5.0)  # grasp rotations sampled (at least): a leaning approach's clear window is narrow
+# grasp rotations sampled, at least this often: first coarsely, then (when no start is clear or can lift) finely:
+# a leaning approach's clear window can be narrower than the coarse step
+GRASP_STEPS = (math.radians(15.0), math.radians(5.0))
 PLACE_SAMPLES = 12
 CHECK_DILATE = 0.0  # m, the check takes the raw max-pooled cells (the planner's envelope is wider)
 RISE_CHECK = 0.1  # m, an end configuration must be able to move this far up in its own branch
@@ -302,7 +304,23 @@ def choose_endpoints(ctx: PlannerContext, start: PoseSet, goal: PoseSet, obstacl
                      extent: float, footprint: tuple[tuple[float, float], ...] = (),
                      exclude: frozenset[tuple[bool, ...]] = frozenset()
                      ) -> tuple[np.ndarray | None, np.ndarray | None, float, float, Status, str]:
-    """Pick IK end points: over sampled members of both sets and every IK branch (within limits, arm above
+    """``_choose_endpoints`` with the grasp set sampled every GRASP_STEPS[0], and when no start is clear or
+    none can lift (START_IN_COLLISION, IK_FAILED), every GRASP_STEPS[1]: most grasps have a clear start at
+    the coarse samples, and the fine ones (three times the IK, spheres and pairs) only cost the few whose
+    clear window is narrow."""
+    for k, step in enumerate(GRASP_STEPS):
+        samples = 2 * math.ceil(start.limit / step - 1e-9) + 1
+        out = _choose_endpoints(ctx, start, goal, obstacles, extent, footprint, exclude, samples)
+        if out[4] not in (Status.START_IN_COLLISION, Status.IK_FAILED) or k == len(GRASP_STEPS) - 1:
+            return out
+    raise AssertionError("unreachable")
+
+
+def _choose_endpoints(ctx: PlannerContext, start: PoseSet, goal: PoseSet, obstacles: ObstacleModel,
+                      extent: float, footprint: tuple[tuple[float, float], ...], exclude: frozenset[tuple[bool, ...]],
+                      samples: int) -> tuple[np.ndarray | None, np.ndarray | None, float, float, Status, str]:
+    """Pick IK end points: over ``samples`` members of the grasp set, sampled members of the place set and
+    every IK branch (within limits, arm above
     the table) whose gripper points and robot spheres are clear of the obstacles (the held object's points
     too at the place), the pair with the smallest bang-bang time (a small penalty on rotating away from the
     nominal grasp breaks ties) whose two configurations can also rise in their own branch (``can_rise``: not
@@ -312,7 +330,7 @@ def choose_endpoints(ctx: PlannerContext, start: PoseSet, goal: PoseSet, obstacl
     Returns (q_start, q_goal, grasp angle, place angle, status, message); q None when none is valid.
     """
     cfg = ctx.cfg
-    starts = _member_branches(ctx, start, 2 * math.ceil(start.limit / GRASP_STEP - 1e-9) + 1)
+    starts = _member_branches(ctx, start, samples)
     if not starts:
         return None, None, 0.0, 0.0, Status.IK_FAILED, \
             "no IK solution for the grasp within joint limits with the arm above the table"
@@ -636,14 +654,19 @@ def _envelope(ctx: PlannerContext, raw: HeightMap) -> Envelope:
     return env
 
 
-def _retreat(ctx: PlannerContext, raw: HeightMap, q_end: np.ndarray) -> np.ndarray | None:
-    """The configuration of q_end's IK branch with the TCP backed out along its approach axis (TCP z) until
-    it is RETREAT_MARGIN above everything within RETREAT_RADIUS of it (at least RETREAT_MIN, at most
-    RETREAT_MAX m): the way the gripper came in, clear of what stands beside the fingers. None when that pose
-    has no IK solution near q_end."""
+def _retreat(ctx: PlannerContext, raw: HeightMap, q_end: np.ndarray, holding: bool) -> np.ndarray | None:
+    """The configuration of q_end's IK branch with the TCP backed out until it is RETREAT_MARGIN above
+    everything within RETREAT_RADIUS of it (a square of cells; at least RETREAT_MIN, at most RETREAT_MAX m):
+    straight up when ``holding`` an object where it lay (the pick: the object leaves what it rests on, its
+    neighbours beside it, upwards, whatever the gripper's tilt), else back along the approach axis (TCP z:
+    the place, the way the object is lowered onto it). None when that pose has no IK solution near q_end."""
     tcp = ctx.model.fk(q_end)
-    axis = tcp[:3, 2]
-    top = float(raw.max_in_disk(tcp[None, :2, 3], RETREAT_RADIUS)[0])
+    axis = np.array([0.0, 0.0, -1.0]) if holding else tcp[:3, 2]
+    # (the square around the disk: a bound, and a slice's maximum costs microseconds)
+    lo = np.floor((tcp[:2, 3] - RETREAT_RADIUS - raw.origin) / raw.cell).astype(int)
+    hi = np.ceil((tcp[:2, 3] + RETREAT_RADIUS - raw.origin) / raw.cell).astype(int) + 1
+    near = raw.z[max(lo[1], 0): max(hi[1], 0), max(lo[0], 0): max(hi[0], 0)]
+    top = max(float(near.max()) if near.size else FLOOR_Z, FLOOR_Z)
     rise = max(top + RETREAT_MARGIN - float(tcp[2, 3]), 0.0) / max(-float(axis[2]), 0.5)
     back = tcp.copy()
     back[:3, 3] -= min(max(rise, RETREAT_MIN), RETREAT_MAX) * axis
@@ -655,8 +678,8 @@ def _guesses(problem: MotionProblem, ctx: PlannerContext, raw: HeightMap, q_star
              q_goal: np.ndarray, q_lift: np.ndarray, q_over: np.ndarray) -> Iterator[list[np.ndarray]]:
     """The vias of a search's initial guesses, in the order tried, each worked out only when the search asks
     for it (none at all when a warm start ends the search first): none (the straight joint-space path) when
-    that path is clear; out along the pick's approach axis, up to the safe height, over and down along the
-    place's (``_retreat``, ``_vias``); up and over at the safe height in the end points' own orientations."""
+    that path is clear; up out of the pick, up to the safe height, over and down along the place's approach
+    axis (``_retreat``, ``_vias``); up and over at the safe height in the end points' own orientations."""
     v_direct = violations(problem, smooth_path([q_start, q_goal], 64, problem.t_step)[0])
     given: list[list[np.ndarray]] = []
 
@@ -669,7 +692,7 @@ def _guesses(problem: MotionProblem, ctx: PlannerContext, raw: HeightMap, q_star
 
     if max(v_direct.obstacle, v_direct.box, v_direct.arm) <= 0.0 and new([]):
         yield []
-    out_s, out_g = _retreat(ctx, raw, q_start), _retreat(ctx, raw, q_goal)
+    out_s, out_g = _retreat(ctx, raw, q_start, holding=True), _retreat(ctx, raw, q_goal, holding=False)
     if out_s is not None or out_g is not None:
         a = out_s if out_s is not None else q_start
         b = out_g if out_g is not None else q_goal

@@ -23,17 +23,24 @@ from gomp_ros.core.sqp import MAX_ITERATIONS, MotionProblem, SQPResult, solve_ho
 
 MAX_DURATION = 6.0  # s, longest motion searched
 GROW = 1.3  # bracket growth when the first horizon is infeasible
-FIRST = 1.3  # first horizon, times the bang-bang bound
+FIRST = 1.1  # first horizon, times the bang-bang bound (then GROW times longer until one is feasible)
 GALLOP = 1.04  # after the own-bound horizon fails, the next one tried, times that bound
 BLOCKED_GUESSES = 3  # brackets in a row whose first QP is infeasible at the guess: the guess's path is given up
 LOWEST = 0.95  # horizon assumed infeasible, times the bound
-COARSE = 3  # search grid, times the controller's period
-MAX_COARSE_STEP = 0.025  # s
+STEP_TRAVEL = 0.08  # rad: the most the fastest joint moves in a step of the search grid (``search_factor``)
 REPAIR_GROWTHS = 2  # horizons, each GALLOP times longer than the last, that a repair may add
 REPAIR_TRIES = 3  # longer horizons a repair tries
 WARM_ITERATIONS = 4  # SQP iterations a warm start gets at its first horizon (a near one converges in 1-3)
 BOUND_TRY = 2.0  # times the warm run's SQP iterations that the try at the bound of its end points may take
 ADAPT_REACH = 0.5  # rad, how far another candidate's end points may be for its trajectory to warm-start
+
+
+def search_factor(t_step: float, v_max: np.ndarray) -> int:
+    """The search grid, in controller periods of ``t_step`` s: as many as keep the fastest joint (v_max, rad/s)
+    within STEP_TRAVEL a step: 3 (24 ms) at the UR5's 125 Hz and pi rad/s, 9 (72 ms) at UR's default movej
+    speed. A slower robot takes as many of the search's steps for a motion as a fast one (its QPs as small)
+    and moves as far in each of them (as close to the obstacles between two waypoints)."""
+    return max(1, int(STEP_TRAVEL / (float(np.max(v_max)) * t_step) + 1e-9))
 
 
 def bang_bang_times(q0: np.ndarray, q1: np.ndarray, v_max: np.ndarray, a_max: np.ndarray) -> np.ndarray:
@@ -237,8 +244,8 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
                      beat: float = math.inf) -> SearchResult:
     """Find the shortest feasible horizon from the IK end points, within ``deadline`` (monotonic s).
 
-    The search runs on a grid COARSE times the controller's period (a QP COARSE times smaller), bracketing from
-    the bang-bang bound of the end points, trying the bound of the first solution's own end points, and
+    The search runs on a grid ``search_factor`` times the controller's period (a QP as many times smaller),
+    bracketing from the bang-bang bound of the end points, trying the bound of the first solution's own end points, and
     bisecting. The result is exact on the controller's grid (``to_controller_grid``); ``repair`` re-solves
     it there (or takes a longer one) when the check finds it too close between waypoints. Every feasible
     trajectory is kept (anytime).
@@ -259,7 +266,7 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
     not by a clock), so the same inputs give the same answer, but for ``deadline``.
     """
     fine_dt = problem.t_step
-    factor = COARSE if COARSE * fine_dt <= MAX_COARSE_STEP else 1
+    factor = search_factor(fine_dt, problem.v_max)
     coarse = dataclasses.replace(problem, t_step=fine_dt * factor)
     dt = coarse.t_step
     search = _Search(deadline, fine_dt)

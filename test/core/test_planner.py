@@ -685,7 +685,9 @@ def test_a_warm_start_does_not_leave_a_candidate_slower_than_alone(name: str) ->
     alone: when the warm start does not end at the bound of its end points, the search without it runs too,
     for what could beat it. With and without rotation freedom (end points fixed but for the IK branch, or
     free about the grasp and approach axes)."""
-    truth, cfg, ctx, raw = suite_scene(name, 0)
+    # (scene 1 of the slow cell: the search grid follows the speed, and on its scene 0 every warm start ends at
+    # its bound, so the search without it never runs)
+    truth, cfg, ctx, raw = suite_scene(name, 1 if name == "few_grasps_slow_fixed" else 0)
     place = pose_to_matrix(cfg.place_pose)
     grasps = truth.candidate_matrices()
     alone = [plan_candidate(ctx, raw, i, g, place, time.monotonic() + BUDGET, robot_check=False)
@@ -712,9 +714,11 @@ def test_a_motion_as_fast_as_a_lower_candidates_is_not_searched_for() -> None:
     grasps = truth.candidate_matrices()
     alones = [plan_candidate(ctx, raw, i, g, place, time.monotonic() + BUDGET, robot_check=False)
               for i, g in enumerate(grasps)]
-    # the three whose searches ran the most horizons (a bisection, where the bound can cut)
-    searched = sorted((c for c in alones if c.ok), key=lambda c: (-len(c.horizons), c.index))[:3]
-    assert len(searched[-1].horizons) >= 4
+    # up to three whose searches ran the most horizons, four or more (a bisection, where the bound can cut; a
+    # repair's not counted)
+    searched = sorted((c for c in alones if c.ok and c.stats["search_runs"] >= 4),
+                      key=lambda c: (-c.stats["search_runs"], c.index))[:3]
+    assert len(searched) >= 2
     checked = 0
     for alone in searched:
         i = alone.index

@@ -35,11 +35,10 @@ from gomp_ros.core.sqp import (
 )
 from gomp_ros.core.timeopt import (
     BLOCKED_GUESSES,
-    COARSE,
     GALLOP,
-    MAX_COARSE_STEP,
     MAX_DURATION,
     REPAIR_TRIES,
+    STEP_TRAVEL,
     SearchResult,
     _Search,
     bang_bang_time,
@@ -47,6 +46,7 @@ from gomp_ros.core.timeopt import (
     minimize_horizon,
     repair,
     retime,
+    search_factor,
     smooth_path,
     upsample,
 )
@@ -56,7 +56,7 @@ Q_GOAL = np.array([1.2, -1.4, 1.2, -1.37, -1.57, 0.3])
 Q_VIA = np.array([0.6, -1.6, 1.0, -1.0, -1.57, 0.1])
 DT = 0.008
 SQP_DT = 0.016  # the grid of the fixed-horizon SQP runs
-FACTOR = COARSE if COARSE * DT <= MAX_COARSE_STEP else 1  # the search's grid, in controller periods
+FACTOR = search_factor(DT, np.full(6, np.pi))  # the search's grid, in controller periods
 PARAMS = {"camera.pose_in_base": [0.5, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0],
           "place.pose": [0.1, 0.55, 0.35, 1.0, 0.0, 0.0, 0.0]}
 
@@ -474,10 +474,20 @@ def test_minimize_horizon_past_its_deadline(ctx: PlannerContext) -> None:
     assert out.tried and not any(ok for _, ok in out.tried)
 
 
+def test_the_search_grid_keeps_the_fastest_joints_step() -> None:
+    assert search_factor(0.008, np.full(6, np.pi)) == 3  # 24 ms at the UR5's period and speed
+    assert search_factor(0.008, np.full(6, 1.05)) == 9  # 72 ms at UR's default speed
+    assert search_factor(0.002, np.full(6, np.pi)) == 12  # 24 ms at 500 Hz
+    for dt, v in ((0.008, np.pi), (0.008, 1.05), (0.002, 2.0), (0.03, np.pi)):
+        k = search_factor(dt, np.full(6, v))
+        assert k == 1 or k * dt * v <= STEP_TRAVEL + 1e-12  # (a period longer than the step: the period)
+        assert (k + 1) * dt * v > STEP_TRAVEL
+
+
 def test_minimize_horizon_with_a_coarse_controller(ctx: PlannerContext) -> None:
-    # a controller period so long that a multiple of it would pass MAX_COARSE_STEP: the search runs on it
-    dt = 2 * MAX_COARSE_STEP / COARSE
-    assert COARSE * dt > MAX_COARSE_STEP
+    # a controller period so long that a multiple of it would pass STEP_TRAVEL: the search runs on it
+    dt = 0.8 * STEP_TRAVEL / float(np.max(ctx.cfg.v_max))
+    assert search_factor(dt, ctx.cfg.v_max) == 1
     problem = dataclasses.replace(free_problem(ctx, DT), t_step=dt)
     out = minimize_horizon(problem, Q_START, Q_GOAL, [], time.monotonic() + 30.0)
     assert out.best is not None and out.best.t_step == pytest.approx(dt)
