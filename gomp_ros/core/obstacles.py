@@ -379,7 +379,8 @@ def _window(mask: np.ndarray, grow: int) -> tuple[slice, slice] | None:
 def build_obstacles(base: HeightMap, region: np.ndarray, grasp: np.ndarray, caps: np.ndarray,
                     boxes: np.ndarray, clearance: float, pick_radius: float,
                     envelope: Envelope | None = None, sphere_reach: float = 0.0,
-                    robot_clearance: float | None = None, slides: np.ndarray | None = None) -> ObstacleModel:
+                    robot_clearance: float | None = None, slides: np.ndarray | None = None,
+                    starts: np.ndarray | None = None) -> ObstacleModel:
     """The obstacle model for a candidate whose TCP pose at the pick is ``grasp`` (4, 4).
 
     base, region: the map without the picked object and its cells (``without_picked``).
@@ -390,14 +391,16 @@ def build_obstacles(base: HeightMap, region: np.ndarray, grasp: np.ndarray, caps
     window around the grasp zone and the picked object is computed here, the rest is taken from it (the
     result is the same as without it). sphere_reach: m, the robot's fine spheres' radius with their
     clearance ``robot_clearance`` (0: no sphere field; the envelope's must be for the same reach). slides:
-    (P,) bool, the points of the held object (they may slide on what it stands on).
+    (P,) bool, the points of the held object (they may slide on what it stands on); starts: (P, 2) m, the
+    points' xy at the grasp: a held point's own cell there stays free (it starts there).
     """
     zone = _disk(base, grasp[:2, 3], pick_radius)
     caps = np.asarray(caps, float)
     boxes = np.asarray(boxes, float).reshape(-1, 6)
     lowest = float(base.z[region].min()) if region.any() else float(base.z.min())  # the picked object's floor
     if envelope is None:
-        maps, guides, dists, tops = _envelope_maps(base, region, zone, caps, clearance, lowest, slides)
+        maps, guides, dists, tops = _envelope_maps(base, region, zone, caps, clearance, lowest, slides,
+                                                   starts=_start_cells(base, starts))
         field = sphere_field(base.z, sphere_reach, base.cell)[None] if sphere_reach > 0 else None
         return ObstacleModel(origin=base.origin, cell=base.cell, req=maps, guide=guides, boxes=boxes,
                              clearance=clearance, ground=base.z, tops=block_tops(base.z), cliff_dist=dists,
@@ -414,8 +417,9 @@ def build_obstacles(base: HeightMap, region: np.ndarray, grasp: np.ndarray, caps
         # the window, computed on a crop that reaches the filters' support further (exact inside it)
         crop = _grow(inner, max(_support(base.cell), _field_support(sphere_reach, base.cell)), base.shape)
         inside = tuple(slice(i.start - c.start, i.stop - c.start) for i, c in zip(inner, crop, strict=True))
-        *levels, lv = _envelope_maps(base.crop(crop), region[crop], zone[crop], caps, clearance, lowest, slides,
-                                     per_point=False)
+        cropped = base.crop(crop)
+        *levels, lv = _envelope_maps(cropped, region[crop], zone[crop], caps, clearance, lowest, slides,
+                                     per_point=False, starts=_start_cells(cropped, starts))
         # each level's window once (C-ordered, as the lookups take it); each point takes its level's
         maps, guides, dists, cliffs = (np.ascontiguousarray(a[(slice(None), *inside)]) for a in levels)
         if sphere_reach > 0:
@@ -428,8 +432,17 @@ def build_obstacles(base: HeightMap, region: np.ndarray, grasp: np.ndarray, caps
                          sphere_reach=sphere_reach, sphere_own=field, sphere_shared=envelope.sphere, levels=lv)
 
 
+def _start_cells(hmap: HeightMap, starts: np.ndarray | None) -> tuple[np.ndarray, np.ndarray] | None:
+    """The (row, column) of each point's cell (P,) each, -1 off the map; None without ``starts``."""
+    if starts is None:
+        return None
+    iy, ix, inside = hmap.index(np.asarray(starts, dtype=float).reshape(-1, 2))
+    return np.where(inside, iy, -1), np.where(inside, ix, -1)
+
+
 def _envelope_maps(base: HeightMap, region: np.ndarray, zone: np.ndarray, caps: np.ndarray, clearance: float,
-                   lowest: float, slides: np.ndarray | None = None, per_point: bool = True) -> tuple[np.ndarray, ...]:
+                   lowest: float, slides: np.ndarray | None = None, per_point: bool = True,
+                   starts: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, ...]:
     """Per collision point, the required-height map, its guide and its cliffs (distance, height) over ``base``
     (see ObstacleModel); lowest: m, the floor the picked object stands on; slides: (P,) bool, the held
     object's points. per_point False: the four per level of points that share them (L, ny, nx) and each
@@ -451,6 +464,10 @@ def _envelope_maps(base: HeightMap, region: np.ndarray, zone: np.ndarray, caps: 
             # below the floor it stands on (the held object's bottom): the edge of its free cells is a cliff,
             # which it must not cut between waypoints: they shrink by a cell
             free = ndimage.binary_erosion(free, iterations=1)
+        if slide and starts is not None:
+            # (but a held point's own cell at the grasp: it starts there, resting where it lies)
+            mine = (point_level.ravel() == k) & (starts[0] >= 0)
+            free[starts[0][mine], starts[1][mine]] = True
         lowered = free & (env > cap)
         maps[k] = np.where(lowered, cap, env)
         # over the lowered cells: how far the nearest cell is where the requirement steps up, and how high

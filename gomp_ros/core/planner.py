@@ -27,6 +27,7 @@ from gomp_ros.core.ik import ARM_FRAMES, kinematics_for
 from gomp_ros.core.kernels import nearest_equivalents
 from gomp_ros.core.obstacles import (
     CAP_SLIDE,
+    DILATE_FAR,
     DILATE_NEAR,
     Envelope,
     ObstacleModel,
@@ -104,7 +105,7 @@ class PlannerContext:
                 ("tcp", (w, 0.0, -length)), ("tcp", (-w, 0.0, -length)), ("tool0", (0.0, 0.0, 0.0)))
 
     def points_holding(self, tcp_at_pick: np.ndarray, extent: float | None = None,
-                       footprint: tuple[tuple[float, float], ...] = ()
+                       footprint: tuple[tuple[float, ...], ...] = ()
                        ) -> tuple[tuple[str, tuple[float, float, float]], ...]:
         """Gripper points plus the held object's bottom, ``extent`` (default ``object_extent``) m below
         the TCP at ``tcp_at_pick`` (4, 4), and its corners (``sqp.object_points``)."""
@@ -301,7 +302,7 @@ def branch_class(q_start: np.ndarray, q_goal: np.ndarray) -> tuple[bool, ...]:
 
 
 def choose_endpoints(ctx: PlannerContext, start: PoseSet, goal: PoseSet, obstacles: ObstacleModel,
-                     extent: float, footprint: tuple[tuple[float, float], ...] = (),
+                     extent: float, footprint: tuple[tuple[float, ...], ...] = (),
                      exclude: frozenset[tuple[bool, ...]] = frozenset()
                      ) -> tuple[np.ndarray | None, np.ndarray | None, float, float, Status, str]:
     """``_choose_endpoints`` with the grasp set sampled every GRASP_STEPS[0], and when no start is clear or
@@ -525,9 +526,13 @@ def _face_box(raw: HeightMap, region: np.ndarray, grasp: np.ndarray, jaw: float)
 
 
 def object_footprint(raw: HeightMap, region: np.ndarray, grasp: np.ndarray, jaw: float, extent: float = 0.0
-                     ) -> tuple[tuple[float, float], ...]:
+                     ) -> tuple[tuple[float, ...], ...]:
     """The picked object's bottom outline as (x, y) m offsets in the base frame from the TCP of the grasp
-    (4, 4), in each of the eight directions of the grasp axis and its normal (horizontal) and their diagonals:
+    (4, 4), and, when something is held (``extent`` > 0), the outline's four corners at the box's top too, as
+    (x, y, z) with z the top's height over the TCP (a tall object tilting as the gripper turns swings its top
+    corners wider than its bottom's), and points along the bottom outline's sides no farther apart than twice
+    DILATE_FAR (most objects need none): in each of the eight directions of the grasp axis and its normal
+    (horizontal) and their diagonals:
     the corner or side's middle of the box that ``held_object`` (and so the check) takes for it (the extent
     of its top face's cells along the axis, no farther than ``jaw`` m across the jaws, and along the normal);
     where that point is over a neighbour at the pick (a cell off the object within DILATE_NEAR higher than
@@ -548,7 +553,9 @@ def object_footprint(raw: HeightMap, region: np.ndarray, grasp: np.ndarray, jaw:
         near = others[max(iy - reach, 0): iy + reach + 1, max(ix - reach, 0): ix + reach + 1]
         return near.size > 0 and float(near.max()) > bottom + CAP_SLIDE
 
-    out: list[tuple[float, float]] = []
+    out: list[tuple[float, ...]] = []
+    tops: list[tuple[float, ...]] = []
+    rise = float(raw.z[box[5]].max()) - float(grasp[2, 3])  # the box's top (its face's highest cell) over the TCP
     for su, sw in ((1, 1), (1, 0), (1, -1), (0, -1), (-1, -1), (-1, 0), (-1, 1), (0, 1)):
         uk = us[1] if su > 0 else us[0] if su < 0 else (us[0] + us[1]) / 2
         wk = ws[1] if sw > 0 else ws[0] if sw < 0 else (ws[0] + ws[1]) / 2
@@ -559,7 +566,18 @@ def object_footprint(raw: HeightMap, region: np.ndarray, grasp: np.ndarray, jaw:
             corner = (uk * a[0] - wk * a[1], uk * a[1] + wk * a[0])
         if corner not in out:
             out.append(corner)
-    return tuple(out)
+            if su and sw and extent > 0:
+                tops.append((*corner, rise))
+    if extent <= 0 or len(out) < 2:
+        return (*out, *tops)
+    # along the outline's sides, as many more as keep every point of them within DILATE_FAR of one (the map's
+    # envelope, dilated by that away from the grasp, then holds the whole bottom edge clear, not only its points)
+    ring = np.array(out + out[:1])
+    sides: list[tuple[float, ...]] = []
+    for p0, p1 in zip(ring[:-1], ring[1:], strict=True):
+        n = int(np.ceil(np.linalg.norm(p1 - p0) / (2 * DILATE_FAR) - 1e-9))
+        sides += [tuple(float(v) for v in p0 + (p1 - p0) * k / n) for k in range(1, n)]
+    return (*out, *sides, *tops)
 
 
 def _top_face(raw: HeightMap, region: np.ndarray) -> np.ndarray:
@@ -754,11 +772,13 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     footprint = object_footprint(raw, region, grasp, cfg.gripper_half_width - JAW_MARGIN, extent)
     slides = np.arange(len(ctx.points_holding(grasp, extent, footprint))) >= len(ctx.gripper_points)  # held
     # the held object rests on what is under it: its points may not go below where they start
-    caps = nominal_points(ctx, grasp, extent, footprint)[:, 2] - np.where(slides, 0.0, CAP_MARGIN)
+    nominal = nominal_points(ctx, grasp, extent, footprint)
+    caps = nominal[:, 2] - np.where(slides, 0.0, CAP_MARGIN)
     obstacles = build_obstacles(base_map, region, grasp, caps, cfg.boxes, cfg.clearance,
                                 pick_radius=cfg.gripper_half_width + 0.03, envelope=_envelope(ctx, raw),
                                 sphere_reach=ctx.arm.fine_reach(cfg.robot_clearance),
-                                robot_clearance=cfg.robot_clearance, slides=slides)
+                                robot_clearance=cfg.robot_clearance, slides=slides,
+                                starts=nominal[:, :2])
     q_min, q_max = ctx.q_limits
     problem = MotionProblem(model, obstacles, ctx.gripper_points, start, goal, cfg.v_max, cfg.a_max, cfg.t_step,
                             q_min, q_max, cfg.qp_solver, extent, partial(project_ends, ctx), ctx.arm,

@@ -60,7 +60,8 @@ class MotionProblem:
     object_extent: m; the held object's bottom hangs this far straight down from the TCP at the pick and is
     rigid in the gripper from then on, so its offset follows the start configuration (``points_for``).
     object_footprint: (x, y) m offsets in the base frame from the TCP at the pick of the held object's bottom
-    corners, collision points like its centre.
+    corners (or (x, y, z), z the point's own height over the TCP: its top's corners), collision points like its
+    centre.
     arm: the robot's spheres (the arm's links and the gripper's body), kept clear of the obstacles with their
     clearance (``arm.ArmModel``: one row per coarse ball and waypoint).
     swept: each waypoint also keeps the required height halfway to its neighbours (a point crossing the
@@ -82,7 +83,7 @@ class MotionProblem:
     project: Callable[[np.ndarray, tuple[PoseSet, ...]], list[np.ndarray | None]] | None = None
     arm: ArmModel | None = None
     swept: bool = False
-    object_footprint: tuple[tuple[float, float], ...] = ()
+    object_footprint: tuple[tuple[float, ...], ...] = ()
 
     @property
     def n(self) -> int:
@@ -109,16 +110,16 @@ class MotionProblem:
 
 
 def object_points(gripper: tuple, extent: float, tcp_at_pick: np.ndarray,
-                  footprint: tuple[tuple[float, float], ...] = ()) -> tuple:
-    """Gripper points plus the held object's bottom: its centre ``extent`` m straight down from the TCP at
-    the pick (4, 4), then its corners there (footprint: (x, y) m offsets in the base frame from the TCP), all
-    fixed to the TCP from then on."""
+                  footprint: tuple[tuple[float, ...], ...] = ()) -> tuple:
+    """Gripper points plus the held object's: its bottom's centre ``extent`` m straight down from the TCP at
+    the pick (4, 4), then its outline (footprint: (x, y) m offsets in the base frame from the TCP, at the
+    bottom, or (x, y, z) with their own height z over the TCP), all fixed to the TCP from then on."""
     if extent <= 0:
         return tuple(gripper)
     to_tcp = tcp_at_pick[:3, :3].T
     out = []
-    for dx, dy in ((0.0, 0.0), *footprint):
-        d = to_tcp @ np.array([dx, dy, -extent])
+    for p in ((0.0, 0.0), *footprint):
+        d = to_tcp @ np.array([p[0], p[1], p[2] if len(p) > 2 else -extent])
         out.append(("tcp", (float(d[0]), float(d[1]), float(d[2]))))
     return (*gripper, *out)
 

@@ -284,7 +284,10 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
         # the search without the warm start, for what could beat its motion (it ends no lower than lo + 1)
         cap = (best_w.horizon - 1) * dt + 1e-9
         limit = min(beat, cap)
-        if best_w.horizon <= h_lb or out.timed_out or (lo + 1) * dt > limit + 1e-9:
+        # (at the bound it started from, and at its own end points' bound: the search without it would end
+        # there too)
+        own = math.ceil(bang_bang_time(best_w.q[0], best_w.q[-1], problem.v_max, problem.a_max) / dt - 1e-9)
+        if best_w.horizon <= min(h_lb, own) or out.timed_out or (lo + 1) * dt > limit + 1e-9:
             out.best = best_w
             out.stats["coarse_lo"] = float(lo_w)
             if cut or (best_w.horizon > h_lb and beat < cap and not out.timed_out):
@@ -337,9 +340,16 @@ def _warm_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_
     if (lo + 1) * dt > beat + 1e-9:  # (lo < h_lb: then the bound cannot tie it either)
         return r, max(lo, h - 2), True, r
     r2 = search.retimed(coarse, r, h_lb, max_iterations=max(2, math.ceil(BOUND_TRY * r.iterations)))
-    if r2.feasible:
-        return r2, max(lo, h_lb - 2), False, r
-    return r, h_lb, False, r
+    if not r2.feasible:
+        return r, h_lb, False, r
+    # at the bound of the end points it started from; its own end points (the rotations moved them) may have a
+    # lower one, as the search without it would find: tried there too, when that could tie ``beat``
+    own = math.ceil(bang_bang_time(r2.q[0], r2.q[-1], coarse.v_max, coarse.a_max) / dt - 1e-9)
+    if lo < own < h_lb and own * dt <= beat + 1e-9 and not search.out.timed_out:
+        r3 = search.retimed(coarse, r2, own, max_iterations=max(2, math.ceil(BOUND_TRY * r.iterations)))
+        if r3.feasible:
+            return r3, max(lo, own - 1), False, r
+    return r2, max(lo, h_lb - 2), False, r
 
 
 def _cold_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_goal: np.ndarray,

@@ -633,13 +633,14 @@ def test_the_held_objects_outline_is_the_box_the_check_takes() -> None:
     """The planner's outline of the held object is the box ``held_object`` gives the check (its corners and
     sides' middles), not the turned object's own farthest cells, which lie inside it: a corner the planner
     does not have would be found in a wall by the check."""
-    from gomp_ros.core.obstacles import picked_region
+    from gomp_ros.core.obstacles import DILATE_FAR, picked_region
     from gomp_ros.core.planner import held_object, object_footprint
 
     raw, grasp, jaw = _turned_object(neighbour=False)
     region = picked_region(raw, grasp, jaw)
     extent = 0.045
-    outline = np.array(object_footprint(raw, region, grasp, jaw, extent))
+    points = object_footprint(raw, region, grasp, jaw, extent)
+    outline = np.array([p for p in points if len(p) == 2])  # the bottom's (then its top's corners, with a height)
     held = held_object(raw, region, grasp, jaw, extent, grasp)
     centre = (grasp[:3, :3] @ held.centre)[:2]
     axes = (grasp[:3, :3] @ held.rotation)[:2, :2]
@@ -653,6 +654,18 @@ def test_the_held_objects_outline_is_the_box_the_check_takes() -> None:
     assert np.all(np.isclose(np.abs(local), held.size[:2] / 2).any(axis=1))
     # the turned object's own corners are well inside its box's
     assert held.size[0] * held.size[1] > 1.3 * 0.06 * 0.04
+    # the box's top corners, at its top's height over the TCP
+    tops = np.array([p for p in points if len(p) == 3])
+    assert len(tops) == 4
+    for corner in corners:
+        assert np.min(np.linalg.norm(tops[:, :2] - corner, axis=1)) < 1e-9, corner
+    top = grasp[2, 3] + (grasp[:3, :3] @ (held.centre - np.array([0.0, 0.0, held.size[2] / 2])))[2]
+    assert np.allclose(tops[:, 2], top - grasp[2, 3])
+    # every point of the box's bottom edges within the far envelope's dilation of an outline point
+    edges = [c0 + (c1 - c0) * t for c0, c1 in ((corners[0], corners[1]), (corners[1], corners[3]),
+                                               (corners[3], corners[2]), (corners[2], corners[0]))
+             for t in np.linspace(0.0, 1.0, 41)]
+    assert max(np.min(np.linalg.norm(outline - e, axis=1)) for e in edges) <= DILATE_FAR + 1e-9
 
 
 def test_a_box_corner_over_a_neighbour_takes_the_objects_own_cell() -> None:
@@ -665,9 +678,12 @@ def test_a_box_corner_over_a_neighbour_takes_the_objects_own_cell() -> None:
     clear, grasp, jaw = _turned_object(neighbour=False)
     crowded, _, _ = _turned_object(neighbour=True)
     extent = 0.045
-    free = np.array(object_footprint(clear, picked_region(clear, grasp, jaw), grasp, jaw, extent))
+    def eight(points: tuple) -> np.ndarray:  # (the eight directions' bottom points come first)
+        return np.array([p for p in points if len(p) == 2][:8])
+
+    free = eight(object_footprint(clear, picked_region(clear, grasp, jaw), grasp, jaw, extent))
     region = picked_region(crowded, grasp, jaw)
-    near = np.array(object_footprint(crowded, region, grasp, jaw, extent))
+    near = eight(object_footprint(crowded, region, grasp, jaw, extent))
     assert len(free) == len(near) == 8
     moved = np.linalg.norm(free - near, axis=1) > 1e-9
     assert moved.sum() >= 1
