@@ -346,15 +346,22 @@ def _choose_endpoints(ctx: PlannerContext, start: PoseSet, goal: PoseSet, obstac
     # the robot's spheres at a start are looked at only when a pair with it comes up, fastest first (most
     # candidates take one of their first few): a batch of the next fastest starts at a time
     gripper_clear = depth <= 0.0
-    arm_depth: dict[int, float] = {}
+    qs = q_starts[gripper_clear]
+    arm_depth: dict[int, float] = {}  # by index into qs: how far the robot's worst sphere is in at that start
 
     def blocked_starts() -> tuple[Status, str] | None:
-        """START_IN_COLLISION when the robot is in the cell at every start the gripper clears."""
-        arm = ctx.arm.rows(q_starts, obstacles, jacobians=False).lower  # (S, B)
-        if ((arm.max(axis=1) <= 0.0) & gripper_clear).any():
+        """START_IN_COLLISION when the robot is in the cell at every start the gripper clears (the starts not
+        looked at yet in one batch; the message from the least deep one's spheres)."""
+        missing = [k for k in range(len(qs)) if k not in arm_depth]
+        if missing:
+            worst = ctx.arm.rows(qs[missing], obstacles, jacobians=False).lower.max(axis=1)
+            arm_depth.update(zip(missing, worst.tolist(), strict=True))
+        best = min(range(len(qs)), key=lambda k: arm_depth[k])
+        if arm_depth[best] <= 0.0:
             return None
+        arm = ctx.arm.rows(qs[best][None], obstacles, jacobians=False).lower
         return Status.START_IN_COLLISION, \
-            f"every grasp rotation and IK branch puts the robot into the cell: {_deepest(ctx, arm, gripper_clear)}"
+            f"every grasp rotation and IK branch puts the robot into the cell: {_deepest(ctx, arm, np.ones(1, bool))}"
 
     goals = _goal_branches(ctx, goal)
     if not goals:
@@ -373,7 +380,6 @@ def _choose_endpoints(ctx: PlannerContext, start: PoseSet, goal: PoseSet, obstac
         return None, None, 0.0, 0.0, *failed
     goals = [g for g, c in zip(goals, clear, strict=True) if c]
     starts = [s for s, c in zip(starts, gripper_clear, strict=True) if c]
-    qs = q_starts[gripper_clear]
     q_min, q_max = ctx.q_limits
     qg = np.empty((len(qs), len(goals), qs.shape[1]))
     nearest_equivalents(np.array([g[1] for g in goals]), np.ascontiguousarray(qs), q_min, q_max, qg)
@@ -399,20 +405,24 @@ def _choose_endpoints(ctx: PlannerContext, start: PoseSet, goal: PoseSet, obstac
     rows = order // t.shape[1]
     by_start = rows[np.sort(np.unique(rows, return_index=True)[1])].tolist()  # starts by their fastest pair
 
-    def arm_clear(i: int) -> bool:
+    n_goals = t.shape[1]
+    tried = pos = 0
+    while pos < len(order) and tried < MAX_PAIRS:
+        i, j = divmod(int(order[pos]), n_goals)
+        if not np.isfinite(t[i, j]):
+            break
         if i not in arm_depth:
+            # the robot's spheres at the next ARM_BATCH starts by their fastest pair (start i among them); every
+            # pair left of a start they put into the cell goes
             batch = [k for k in by_start if k not in arm_depth][:ARM_BATCH]
             worst = ctx.arm.rows(qs[batch], obstacles, jacobians=False).lower.max(axis=1)
             arm_depth.update(zip(batch, worst.tolist(), strict=True))
-        return arm_depth[i] <= 0.0
-
-    tried = 0
-    for flat in order:
-        i, j = np.unravel_index(flat, t.shape)
-        if not np.isfinite(t[i, j]) or tried >= MAX_PAIRS:
-            break
-        if not arm_clear(int(i)):
+            blocked = [k for k, w in zip(batch, worst.tolist(), strict=True) if w > 0.0]
+            if blocked:
+                rest = order[pos:]
+                order = np.concatenate([order[:pos], rest[~np.isin(rest // n_goals, blocked)]])
             continue
+        pos += 1
         tried += 1
         if branch_class(qs[i], qg[i, j]) in exclude:
             continue
