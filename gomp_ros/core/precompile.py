@@ -52,6 +52,9 @@ def compile_kernels() -> float:
     plan_candidate(ctx, table, 0, grasp, place, time.monotonic() + 600.0)
     check_holding(ctx, table)
     motion_bound(ctx, *pose_sets(cfg, grasp, place))
+    # and with a static box (its array comes read-only from the configuration: other compiled signatures)
+    boxed = PlannerConfig.from_params(validate({**_CELL, "obstacles.boxes": [1.5, 1.5, 0.1, 0.1, 0.1, 0.1]}))
+    plan_candidate(PlannerContext.create(boxed), table, 0, grasp, place, time.monotonic() + 600.0)
     return time.perf_counter() - t0
 
 
