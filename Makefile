@@ -49,7 +49,7 @@ $(STAMP): $(VENV_INPUTS)
 
 # numba's cache of the planner's kernels, compiled again whenever they change (else the first planning
 # process after a change compiles them inside its first request's time budget)
-$(KERNELS_STAMP): $(STAMP) gomp_ros/core/kernels.py gomp_ros/core/pathtime.py
+$(KERNELS_STAMP): $(STAMP) gomp_ros/core/kernels.py gomp_ros/core/pathtime.py gomp_ros/core/precompile.py
 	$(VPY) -m gomp_ros.core.precompile
 	@touch $@
 
