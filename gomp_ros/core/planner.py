@@ -53,6 +53,8 @@ from gomp_ros.core.timeopt import (
 log = logging.getLogger(__name__)
 
 JAW_MARGIN = 0.003  # m, the picked object ends at least this far inside the jaws
+TALL_HELD = 0.03  # m: a held object taller than this has its box's top corners as collision points too (tilted
+# 20 degrees, its top swings 1 cm more than its bottom: the envelope's dilation beside the grasp)
 CAP_MARGIN = 0.002  # m, how far below its nominal start height a gripper point in the picked cells may go
 SAFE_MARGIN = 0.03  # m, baseline lift above everything plus the held object
 # grasp rotations sampled, at least this often: first coarsely, then (when no start is clear or can lift) finely:
@@ -538,7 +540,7 @@ def _face_box(raw: HeightMap, region: np.ndarray, grasp: np.ndarray, jaw: float)
 def object_footprint(raw: HeightMap, region: np.ndarray, grasp: np.ndarray, jaw: float, extent: float = 0.0
                      ) -> tuple[tuple[float, ...], ...]:
     """The picked object's bottom outline as (x, y) m offsets in the base frame from the TCP of the grasp
-    (4, 4), and, when something is held (``extent`` > 0), the outline's four corners at the box's top too, as
+    (4, 4), and, when something taller than TALL_HELD is held, the outline's four corners at the box's top too, as
     (x, y, z) with z the top's height over the TCP (a tall object tilting as the gripper turns swings its top
     corners wider than its bottom's), and points along the bottom outline's sides no farther apart than twice
     DILATE_FAR (most objects need none): in each of the eight directions of the grasp axis and its normal
@@ -576,7 +578,7 @@ def object_footprint(raw: HeightMap, region: np.ndarray, grasp: np.ndarray, jaw:
             corner = (uk * a[0] - wk * a[1], uk * a[1] + wk * a[0])
         if corner not in out:
             out.append(corner)
-            if su and sw and extent > 0:
+            if su and sw and extent > 0 and rise + extent > TALL_HELD:
                 tops.append((*corner, rise))
     if extent <= 0 or len(out) < 2:
         return (*out, *tops)
