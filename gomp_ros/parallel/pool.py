@@ -53,6 +53,9 @@ NONE_YET = (math.inf, -1)  # (s, candidate) of the fastest motion of a request b
 QUEUE = 2  # candidates a worker holds while more are pending than workers: the one it plans, the next
 SPIN = 0.005  # s a worker polls for its next task before it blocks
 CHECK_RESERVE = 0.1  # s of a request's budget kept for the robot check of its answer (a quarter at most)
+# the workers' niceness above their parent's: when the cores are busy, the node's own threads (taking each
+# camera frame the moment it arrives) and the camera driver's run first; alone, a worker runs as fast as before
+WORKER_NICE = 5
 
 
 @dataclass(frozen=True)
@@ -83,6 +86,8 @@ def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
 
     # Ctrl-C in a terminal reaches the whole process group: the parent decides when workers stop
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    with contextlib.suppress(OSError):
+        os.nice(WORKER_NICE)
     logging.basicConfig(level=logging.WARNING)
     ctx = PlannerContext.create(cfg)
     warm_up(ctx)

@@ -26,7 +26,7 @@ from gomp_ros.core.heightmap import HeightMap, build_height_map
 from gomp_ros.core.params import flatten
 from gomp_ros.core.planner import PlannerContext, check_pending, pending_checks, plan_candidate
 from gomp_ros.core.results import LATE_CHECK, CandidateOutcome, CheckReport, InvalidInput, Status, Trajectory
-from gomp_ros.parallel.pool import GRACE, PlannerPool, _settle_unchecked
+from gomp_ros.parallel.pool import GRACE, WORKER_NICE, PlannerPool, _settle_unchecked
 from gomp_ros.parallel.request import PlanRequest, choose
 from gomp_ros.parallel.request import plan as plan_request
 from gomp_ros.parallel.waves import warm_starts
@@ -134,6 +134,9 @@ def test_pool_starts_its_workers(pool: PlannerPool) -> None:
     assert len(pids) == 2 and len(set(pids)) == 2
     assert os.getpid() not in pids
     assert all(alive(p) for p in pids)
+    # below the parent (the node's threads, the camera driver) when the cores are busy
+    assert all(os.getpriority(os.PRIO_PROCESS, p) == min(19, os.getpriority(os.PRIO_PROCESS, 0) + WORKER_NICE)
+               for p in pids)
 
 
 def test_same_results_as_in_process(pool: PlannerPool, scene: Scene, in_process: list[CandidateOutcome]) -> None:
