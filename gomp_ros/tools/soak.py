@@ -11,9 +11,10 @@ the size asked for, with the camera matrix to match), and from this process, the
 
 Per run it prints one table: requests, failures by status (a request refused for a missing or stale image
 counted apart, by the cause its message names), latency p50/p95/p99/max against the time budget, the memory
-(PSS) of the node and all its processes after the warm-up and at the end, and, from ``/diagnostics``, the
-frames the node received of those the camera sent while the requests ran, the longest gap between two
-depth frames it received and the oldest depth image a request was planned against; then the targets missed.
+of the node and all its processes (PSS, and private: what tells a leak) after the warm-up and at the end,
+and, from ``/diagnostics``, the frames the node received of those the camera sent while the requests ran,
+the longest gap between two depth frames it received and the oldest depth image a request was planned
+against; then the targets missed.
 ``--json`` writes every figure too.
 """
 
@@ -193,19 +194,31 @@ def process_tree(pid: int) -> list[int]:
     return out
 
 
-def memory_mb(pid: int) -> tuple[float, int]:
-    """(PSS of ``pid`` and its descendants summed, MB; how many processes)."""
-    total, n = 0, 0
+def memory_by_process(pid: int) -> dict[int, tuple[float, float]]:
+    """(PSS, private) of ``pid`` and of each of its descendants, MB (from /proc). PSS shares each page among
+    every process that maps it, also processes outside this tree (another Python with the same libraries
+    starting or exiting moves it by tens of MB in every process at once); private memory (USS: the pages only
+    this process maps) moves only with what the process itself allocates: it is what tells a leak."""
+    out = {}
     for p in process_tree(pid):
         try:
             text = Path(f"/proc/{p}/smaps_rollup").read_text()
         except OSError:
             continue
-        m = re.search(r"^Pss:\s+(\d+) kB", text, re.M)
-        if m:
-            total += int(m.group(1))
-            n += 1
-    return total / 1024.0, n
+        kb = {k: int(v) for k, v in re.findall(r"^(Pss|Private_Clean|Private_Dirty):\s+(\d+) kB", text, re.M)}
+        if "Pss" in kb:
+            out[p] = (kb["Pss"] / 1024.0, (kb.get("Private_Clean", 0) + kb.get("Private_Dirty", 0)) / 1024.0)
+    return out
+
+
+def memory_mb(pid: int, detail: list | None = None, t: float = 0.0) -> tuple[float, int, float]:
+    """(PSS of ``pid`` and its descendants summed, MB; how many processes; their private memory summed, MB);
+    each process's to ``detail``."""
+    each = memory_by_process(pid)
+    if detail is not None:
+        detail.append((round(t), {("node" if p == pid else str(p)): (round(a, 1), round(b, 1))
+                                  for p, (a, b) in each.items()}))
+    return sum(a for a, _ in each.values()), len(each), sum(b for _, b in each.values())
 
 
 # --- the orchestrator ----------------------------------------------------------------------------------------------
@@ -224,7 +237,9 @@ class Soak:
     camera: str = "reliable"  # its QoS: reliable or best effort
     size: str = ""  # the image, e.g. "640x480 32FC1"
     answers: list[Answer] = field(default_factory=list)
-    memory: list[tuple[float, float, int]] = field(default_factory=list)  # (t s, MB, processes)
+    memory: list[tuple[float, float, int, float]] = field(default_factory=list)  # (t s, PSS MB, processes, private MB)
+    memory_detail: list[tuple[float, dict[str, tuple[float, float]]]] = field(default_factory=list)  # (t, {p: PSS,
+    # private})
     diagnostics: list[dict[str, dict[str, str]]] = field(default_factory=list)  # per array: name -> values
     sent_at: list[int] = field(default_factory=list)  # frames the camera had sent when each array came
     window: tuple[int, int] = (0, -1)  # the arrays from the first request's to the last's
@@ -269,11 +284,15 @@ def run(args: argparse.Namespace, reliable: bool) -> Soak:
     stop, sent = ctx.Event(), ctx.Value("l", 0)
     camera = ctx.Process(target=camera_main, args=(serialize_message(cell.depth), serialize_message(cell.info),
                                                    args.rate, reliable, stop, sent), daemon=True)
-    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-    client = rclpy.create_node("gomp_soak")
-    executor = SingleThreadedExecutor()
+    # a context of its own per run (``--camera both`` runs twice in this process), spun by a thread that is
+    # joined before the context goes
+    context = rclpy.Context()
+    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
+    client = rclpy.create_node("gomp_soak", context=context)
+    executor = SingleThreadedExecutor(context=context)
     executor.add_node(client)
-    threading.Thread(target=executor.spin, daemon=True).start()
+    spinner = threading.Thread(target=_spin, args=(executor,), daemon=True)
+    spinner.start()
     _listen_diagnostics(client, out, sent)
     cli = client.create_client(PlanPick, SERVICE)
     try:
@@ -298,9 +317,17 @@ def run(args: argparse.Namespace, reliable: bool) -> Soak:
         except subprocess.TimeoutExpired:
             node.kill()
         executor.shutdown(timeout_sec=2.0)
+        spinner.join(5.0)
         client.destroy_node()
-        rclpy.try_shutdown()
+        rclpy.try_shutdown(context=context)
     return out
+
+
+def _spin(executor: Any) -> None:
+    try:
+        executor.spin()
+    except Exception:  # (shut down while spinning)
+        pass
 
 
 def _listen_diagnostics(client: Any, out: Soak, sent: Any) -> None:
@@ -340,10 +367,10 @@ def _orchestrate(cli: Any, srv: Any, cell: Cell, budget: float, args: argparse.N
     first = len(out.diagnostics)  # (the frames are counted from the first array after the requests start)
     while (now := time.monotonic() - t0) < args.seconds:
         if not warm_done and now >= args.warmup:
-            out.memory.append((now, *memory_mb(node_pid)))
+            out.memory.append((now, *memory_mb(node_pid, out.memory_detail, now)))
             warm_done, next_mem = True, now + 10.0
         elif warm_done and now >= next_mem:
-            out.memory.append((now, *memory_mb(node_pid)))
+            out.memory.append((now, *memory_mb(node_pid, out.memory_detail, now)))
             next_mem = now + 10.0
         req = srv.Request()
         req.grasps = cell.grasps
@@ -363,7 +390,7 @@ def _orchestrate(cli: Any, srv: Any, cell: Cell, budget: float, args: argparse.N
         if args.verbose:
             print(f"{now:7.1f} s  {latency:6.3f} s  {classify(result):12s} {result.message[:100]}", flush=True)
     out.seconds = time.monotonic() - t0
-    out.memory.append((out.seconds, *memory_mb(node_pid)))
+    out.memory.append((out.seconds, *memory_mb(node_pid, out.memory_detail, out.seconds)))
     last = len(out.diagnostics)
     time.sleep(1.5)  # one more /diagnostics array covering the end
     out.window = (first, max(first, last))
@@ -395,6 +422,8 @@ def figures(s: Soak, warmup: float) -> dict[str, Any]:
     req = next((v for k, v in last.items() if k.endswith("requests")), {})
     mem_warm = s.memory[0][1] if s.memory else float("nan")
     mem_end = s.memory[-1][1] if s.memory else float("nan")
+    own_warm = s.memory[0][3] if s.memory else float("nan")
+    own_end = s.memory[-1][3] if s.memory else float("nan")
     window = frames_in_window(s)
     refused = {k.removeprefix("stale input: "): v for k, v in kinds.items() if k.startswith("stale input")}
     return {
@@ -412,8 +441,10 @@ def figures(s: Soak, warmup: float) -> dict[str, Any]:
         "later_than_budget_50ms": sum(o > 0.05 for o in over),
         "later_than_budget_100ms": sum(o > LATE_TARGET for o in over),
         "memory_after_warmup_mb": mem_warm, "memory_end_mb": mem_end, "memory_growth_mb": mem_end - mem_warm,
+        "private_after_warmup_mb": own_warm, "private_end_mb": own_end, "private_growth_mb": own_end - own_warm,
         "memory_processes": s.memory[-1][2] if s.memory else 0,
-        "memory_trace_mb": [(round(t), round(m, 1)) for t, m, _ in s.memory],
+        "memory_trace_mb": [(round(t), round(m, 1), round(u, 1)) for t, m, _, u in s.memory],
+        "memory_by_process_mb": s.memory_detail,
         "frames_sent": s.frames_sent,
         "frames_received": depth.get("messages", "n/a"),
         "frames_sent_while_planning": window[0] if window else "n/a",
@@ -451,9 +482,12 @@ def table(f: dict[str, Any]) -> str:
         ("latency max", sec(f["latency_max_s"])),
         ("answers later than budget + 0.05 s", str(f["later_than_budget_50ms"])),
         ("answers later than budget + 0.1 s", str(f["later_than_budget_100ms"])),
-        (f"memory after warm-up ({f['warmup_s']:g} s)", f"{f['memory_after_warmup_mb']:.1f} MB"),
-        (f"memory at the end ({f['memory_processes']} processes, PSS)", f"{f['memory_end_mb']:.1f} MB"),
-        ("memory growth after warm-up", f"{f['memory_growth_mb']:+.1f} MB"),
+        (f"memory after warm-up ({f['warmup_s']:g} s; PSS, private)",
+         f"{f['memory_after_warmup_mb']:.1f} MB, {f['private_after_warmup_mb']:.1f} MB"),
+        (f"memory at the end ({f['memory_processes']} processes)",
+         f"{f['memory_end_mb']:.1f} MB, {f['private_end_mb']:.1f} MB"),
+        ("memory growth after warm-up (PSS, private)",
+         f"{f['memory_growth_mb']:+.1f} MB, {f['private_growth_mb']:+.1f} MB"),
         ("depth frames sent / received while planning",
          f"{f['frames_sent_while_planning']} / {f['frames_received_while_planning']}"
          + (f" ({100 * share:.1f} %)" if share == share else "")),
@@ -486,8 +520,8 @@ def verdict(f: dict[str, Any]) -> list[str]:
         missed.append(f"{cam}{f['stale_input_without_cause']} refusals name no cause")
     if f["later_than_budget_100ms"]:
         missed.append(f"{cam}{f['later_than_budget_100ms']} answers later than budget + {LATE_TARGET:g} s")
-    if f["memory_growth_mb"] >= MEMORY_TARGET:
-        missed.append(f"{cam}memory grew {f['memory_growth_mb']:.1f} MB after the warm-up")
+    if not f["private_growth_mb"] < MEMORY_TARGET:  # (PSS moves with processes outside the node's: see memory_mb)
+        missed.append(f"{cam}private memory grew {f['private_growth_mb']:.1f} MB after the warm-up")
     share = f["frames_received_share"]
     if not share >= RECEIVED_TARGET:
         missed.append(f"{cam}{100 * share:.1f} % of the frames received (target {100 * RECEIVED_TARGET:.0f} %)")

@@ -71,4 +71,5 @@ def test_a_short_soak_drives_the_node_on_its_defaults_with_each_camera(tmp_path:
         assert f["requests"] > 0 and f["frames_sent"] > 0 and f["image"] == "640x480 32FC1"
         assert int(f["frames_received_while_planning"]) > 0, f  # from the node's /diagnostics
         assert f["memory_processes"] >= 3 and f["memory_end_mb"] > 100, f  # the node and its workers
+        assert 50 < f["private_end_mb"] < f["memory_end_mb"], f  # (private: a part of each process's PSS)
         assert "stopping" in (tmp_path / f"node-{f['camera']}.log").read_text()  # stopped cleanly
