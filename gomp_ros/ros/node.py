@@ -47,7 +47,8 @@ from visualization_msgs.msg import MarkerArray
 from gomp_interfaces.msg import PlanResult
 from gomp_interfaces.srv import PlanPick
 from gomp_ros.core.config import PlannerConfig
-from gomp_ros.core.heightmap import MapCache
+from gomp_ros.core.geometry import pose_to_matrix
+from gomp_ros.core.heightmap import MapCache, build_height_map
 from gomp_ros.core.params import NODE_NAME, ParameterError, validate
 from gomp_ros.core.results import CandidateOutcome, InvalidInput, PlanOutcome, Status
 from gomp_ros.core.robot import RobotModel
@@ -168,6 +169,7 @@ class GompPlanner(Node):
         self.pool = PlannerPool(self.cfg)
         self.model = RobotModel(joint_names=self.cfg.joint_names, tcp_offset=self.cfg.tcp_offset)
         self.model.point_positions(np.zeros((2, len(self.cfg.joint_names))), [("tcp", (0.0, 0.0, 0.0))])  # warm
+        _warm_height_map(self.cfg)
         self._cfg_lock = threading.Lock()
         self.started = time.monotonic()
         self.depth, self.info, self.joints = _Latest(), _Latest(), _Latest()
@@ -445,6 +447,17 @@ class GompPlanner(Node):
         self._planner.join(10.0)
         self._markers.close()
         self.pool.close()
+
+
+def _warm_height_map(cfg: PlannerConfig) -> None:
+    """Load the height map's compiled kernels now, before the node takes any input: the first map of a process
+    loads them from numba's cache (0.4-0.5 s, the GIL held; the next 320x240 map 16 ms), and on the first image
+    (the idle node maps it at once) the executor would wait as long, the frames behind it overwritten."""
+    k = np.array([[8.0, 0.0, 3.5], [0.0, 8.0, 3.5], [0.0, 0.0, 1.0]])
+    try:
+        build_height_map(np.full((8, 8), 0.5, np.float32), k, pose_to_matrix(cfg.camera_pose))
+    except Exception:  # (a warm-up: a scene it cannot map costs nothing but the first image's wait)
+        pass
 
 
 def _failure(outcome: PlanOutcome) -> str:
