@@ -7,9 +7,9 @@ best effort when they differ) and is made again when a publisher with another Qo
 user fixed a policy with the standard ``qos_overrides.<topic>.subscription.<policy>`` parameters (declared
 for history, depth, reliability and durability), which it then keeps. Before any publisher is seen it is
 best effort and volatile, which every publisher can serve. A new subscription is made before the old one
-is destroyed (the old goes once the new has matched every publisher, or after ``RETIRE_AFTER``), so that
-no frame is lost to the change; a message of an older subscription is dropped once a newer one has
-delivered.
+is destroyed (the old goes once the new one has delivered, or after ``RETIRE_AFTER``, its messages not taken
+yet taken first), so that no frame is lost to the change; a message of an older subscription is dropped
+once a newer one has delivered.
 
 Runs on the executor's thread: :meth:`MatchedInput.refresh` from a timer.
 """
@@ -101,7 +101,7 @@ class MatchedInput:
         want = self.requested(offers)
         if offers and (want.reliability, want.durability) != self.current:
             self._remake(want)
-        self._retire(len(offers))
+        self._retire()
         self._note_graph(offers)
 
     def _note_graph(self, offers: list[Offer]) -> None:
@@ -123,14 +123,20 @@ class MatchedInput:
         self._node.get_logger().info(f"{self.topic}: subscription {old[0]}, {old[1]} -> {want.reliability}, "
                                      f"{want.durability} ({want.source})")
 
-    def _retire(self, publishers: int) -> None:
+    def _retire(self) -> None:
+        """Destroy the older subscriptions once the newest has delivered (then the publishers send to it), or
+        RETIRE_AFTER s after it was made (a topic that publishes rarely: an image recorded once); each old
+        one's messages not taken yet are taken first. (Its publisher count says the reader has matched them, not
+        that they have matched it: a message sent meanwhile reaches only the old one.)"""
         if len(self._subs) < 2:
             return
-        _, newest, since = self._subs[-1]
-        if newest.get_publisher_count() >= publishers or time.monotonic() - since > RETIRE_AFTER:
-            for _, sub, _ in self._subs[:-1]:
-                self._node.destroy_subscription(sub)
-            self._subs = self._subs[-1:]
+        g, _, since = self._subs[-1]
+        if self._newest_heard < g and time.monotonic() - since <= RETIRE_AFTER:
+            return
+        for _, sub, _ in self._subs[:-1]:
+            _drain(sub)
+            self._node.destroy_subscription(sub)
+        self._subs = self._subs[-1:]
 
     # --- messages and events ------------------------------------------------------------------------------
     def _deliverer(self, generation: int) -> Callable[[bytes], None]:
@@ -154,3 +160,14 @@ class MatchedInput:
                     f"qos_overrides) refuses ({policy}); see /diagnostics", throttle_duration_sec=WARN_PERIOD)
 
         return SubscriptionEventCallbacks(message_lost=lost, incompatible_qos=refused)
+
+
+def _drain(sub: Subscription) -> None:
+    """Hand the messages ``sub`` holds and the executor has not taken yet to its callback, as the executor
+    would (rclpy's own ``take_message``), so that destroying it loses none."""
+    try:
+        with sub.handle:
+            while (taken := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
+                sub.callback(taken[0])
+    except Exception:  # (destroyed meanwhile, or a middleware error: what is left is lost, as without this)
+        pass
