@@ -370,6 +370,7 @@ def _cold_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_
     # bracket: from a little above the bound, growing until feasible; at each horizon every initial path that
     # is not given up, in order, until one gets out
     h = min(h_max, math.ceil(FIRST * h_lb) + 1)
+    proven = lo  # what only the assumption rules out; ``lo`` adds what the initial paths could not reach
     source = iter(vias() if callable(vias) else [vias])
     paths: list[TimedPath | None] = []  # (taken from ``source`` only when the ones before have not got out)
     blocked: list[int] = []
@@ -418,6 +419,13 @@ def _cold_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_
     # of reach, unless ``strict``: cheap, they usually end the search near the optimum; the bisection is what
     # ``beat`` cuts)
     own = math.ceil(bang_bang_time(r.q[0], r.q[-1], coarse.v_max, coarse.a_max) / dt)
+    if proven + 1 < own <= lo and not (strict and settled(own - 1)) and not out.timed_out:
+        # an initial path that did not converge at a shorter horizon says little of that horizon: a feasible
+        # motion retimed to it often does (the bracket failed from its paths at 1.1x, got out at 1.43x, and
+        # the motion retimed to its own bound was feasible in one iteration). One try, capped
+        r2 = search.retimed(coarse, r, own, max_iterations=max(3, math.ceil(BOUND_TRY * r.iterations)))
+        if r2.feasible:
+            r, h, lo = r2, own, own - 1
     if strict and settled(max(lo, own - 1) if lo + 1 < own < h else lo):
         return r, max(lo, own - 1) if lo + 1 < own < h else lo
     if lo + 1 < own < h:

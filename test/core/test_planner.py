@@ -750,3 +750,15 @@ def test_a_motion_as_fast_as_a_lower_candidates_is_not_searched_for() -> None:
         assert runs <= alone_runs
         checked += runs < alone_runs or lower.duration > alone.duration + 1e-9
     assert checked >= 1  # it did stop short somewhere
+
+
+def test_a_bracket_that_fails_from_its_paths_still_tries_the_bound() -> None:
+    """The turned bin of the suite: for some grasps both initial paths fail to converge at the bracket's first
+    horizon (1.1x the bound) and the next (1.43x) gets out; the motion retimed to its own end points' bound is
+    feasible there. A search that took the first horizon as ruled out ended 1.37x its bound (1.464 s)."""
+    truth, cfg, ctx, raw = suite_scene("mirrored_turned_bin", 0)
+    place = pose_to_matrix(cfg.place_pose)
+    for i, g in enumerate(truth.candidate_matrices()):
+        out = plan_candidate(ctx, raw, i, g, place, time.monotonic() + 30.0)
+        assert out.status == Status.SUCCESS, (i, out.message)
+        assert out.duration <= 1.06 * out.lower_bound, (i, out.duration, out.lower_bound)
