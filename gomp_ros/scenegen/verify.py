@@ -10,6 +10,7 @@ their pose sets.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -118,6 +119,38 @@ class RobotTruthReport:
     failures: tuple[str, ...] = ()
 
 
+_CUBE = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=float)
+
+
+def box_corners(size, centre=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """(8, 3) the corners of an axis-aligned box of ``size`` (3,) m about ``centre`` (3,), in its own frame."""
+    return _CUBE * np.asarray(size, dtype=float) / 2 + np.asarray(centre, dtype=float)
+
+
+def robot_bodies(model: RobotModel, gripper_boxes: np.ndarray) -> tuple[tuple, tuple]:
+    """The robot's bodies for the exact checks, the arm's links and the gripper's boxes (TCP frame) apart, each
+    as (name, frame, coal shape, placement (4, 4) in the frame, corners (V, 3) in the frame): built once per
+    robot and gripper (coal's meshes take a while to build; the checks only read them)."""
+    boxes = np.asarray(gripper_boxes, dtype=float).reshape(-1, 6)
+    return _robot_bodies(str(model.urdf_path), boxes.tobytes())
+
+
+@functools.lru_cache(maxsize=4)
+def _robot_bodies(urdf_path: str, boxes: bytes) -> tuple[tuple, tuple]:
+    import coal
+
+    from gomp_ros.core.collision import ARM_LINKS, coal_mesh, collision_meshes
+
+    arm = tuple((m.link, m.link, coal_mesh(m.vertices, m.faces), np.eye(4), m.vertices)
+                for m in collision_meshes(urdf_path, ARM_LINKS))
+    gripper = []
+    for k, box in enumerate(np.frombuffer(boxes, dtype=float).reshape(-1, 6)):
+        t = np.eye(4)
+        t[:3, 3] = box[:3]
+        gripper.append((f"gripper box {k}", "tcp", coal.Box(*box[3:]), t, box_corners(box[3:], box[:3])))
+    return arm, tuple(gripper)
+
+
 def _solid_tf(box):  # -> coal.Transform3s
     import coal
 
@@ -132,8 +165,6 @@ def verify_robot(truth: SceneTruth, candidate: int, q: np.ndarray, v: np.ndarray
     by more than CONTACT_TOL, the table, the bins or the other objects (coal, exact)."""
     import coal
 
-    from gomp_ros.core.collision import ARM_LINKS, coal_mesh, collision_meshes
-
     pos, _, _ = _hermite(q, v, t_step, np.arange(samples + 1) / samples)
     qs = pos.reshape(-1, q.shape[1])
     cand = truth.candidates[candidate]
@@ -142,19 +173,11 @@ def verify_robot(truth: SceneTruth, candidate: int, q: np.ndarray, v: np.ndarray
     names = [*truth.pick_bin.solid_names("pick bin"), *truth.place_bin.solid_names("place bin"),
              *(f"object {k}" for k in range(len(truth.objects)))]
     names = [n for b, n in zip(truth.solids, names, strict=True) if b is not held]
-    bodies = []  # (name, frame, shape, placement (4, 4) in the frame, corners (V, 3) in the frame)
-    for mesh in collision_meshes(str(model.urdf_path), ARM_LINKS):
-        bodies.append((mesh.link, mesh.link, coal_mesh(mesh.vertices, mesh.faces), np.eye(4), mesh.vertices))
-    for k, box in enumerate(np.asarray(gripper_boxes, dtype=float).reshape(-1, 6)):
-        t = np.eye(4)
-        t[:3, 3] = box[:3]
-        half = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * box[3:] / 2 + box[:3]
-        bodies.append((f"gripper box {k}", "tcp", coal.Box(*box[3:]), t, half))
+    arm, gripper = robot_bodies(model, gripper_boxes)
     held_in_tcp = np.linalg.inv(model.fk(q[0])) @ np.block([[held.rotation, np.array(held.centre)[:, None]],
                                                           [np.zeros((1, 3)), np.ones((1, 1))]])
-    half = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * np.array(held.size) / 2
-    bodies.append(("held object", "tcp", coal.Box(*held.size), held_in_tcp,
-                   half @ held_in_tcp[:3, :3].T + held_in_tcp[:3, 3]))
+    bodies = [*arm, *gripper, ("held object", "tcp", coal.Box(*held.size), held_in_tcp,
+                               box_corners(held.size) @ held_in_tcp[:3, :3].T + held_in_tcp[:3, 3])]
     shapes = [(coal.Box(*s.size), _solid_tf(s), np.asarray(s.centre), 0.5 * float(np.linalg.norm(s.size)))
               for s in solids]
     touching = coal.CollisionRequest()  # boxes: a contact within CONTACT_TOL is no collision
@@ -220,7 +243,6 @@ def takeable(truth: SceneTruth, candidate: int, model: RobotModel, grasp_limit: 
     base, is not held to the table."""
     import coal
 
-    from gomp_ros.core.collision import ARM_LINKS, coal_mesh, collision_meshes
     from gomp_ros.core.geometry import invert_transform
     from gomp_ros.core.ik import kinematics_for
 
@@ -239,14 +261,8 @@ def takeable(truth: SceneTruth, candidate: int, model: RobotModel, grasp_limit: 
         from gomp_ros.core.params import DEFAULT_GRIPPER_BOXES
 
         gripper_boxes = np.array(DEFAULT_GRIPPER_BOXES)
-    boxes = np.asarray(gripper_boxes, dtype=float).reshape(-1, 6)
-    meshes = collision_meshes(str(model.urdf_path), ARM_LINKS)
-    bodies = [(m.link, m.link, coal_mesh(m.vertices, m.faces), np.eye(4), m.vertices, ARM_KEEP) for m in meshes]
-    for k, box in enumerate(boxes):
-        t = np.eye(4)
-        t[:3, 3] = box[:3]
-        corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * box[3:] / 2 + box[:3]
-        bodies.append((f"gripper box {k}", "tcp", coal.Box(*box[3:]), t, corners, BODY_KEEP))
+    arm, gripper = robot_bodies(model, gripper_boxes)
+    bodies = [*((*b, ARM_KEEP) for b in arm), *((*b, BODY_KEEP) for b in gripper)]
     shapes = [(coal.Box(*s.size), _solid_tf(s), np.asarray(s.centre), 0.5 * float(np.linalg.norm(s.size)))
               for s in solids]
     request = coal.DistanceRequest()
