@@ -20,6 +20,15 @@ from gomp_ros.core.sqp import LIMIT_MARGIN
 PATH_SAMPLES = 200  # points of a path at which its timing is worked out
 
 
+def path_knots(vias: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """The vias (k, n) without repeats (a via within 1e-6 rad, max-norm, of the one before it is dropped) and
+    each segment's chord (k - 1,), max-norm: the knots of a path's spline by chord length."""
+    pts = np.asarray(vias, float)
+    seg = np.max(np.abs(np.diff(pts, axis=0)), axis=1) if len(pts) > 1 else np.zeros(0)
+    keep = np.concatenate([[True], seg > 1e-6])
+    return pts[keep], seg[keep[1:]]
+
+
 class TimedPath:
     """A rest-to-rest guess along joint-space vias (n,) each: the path of ``timeopt.smooth_path`` (a clamped
     spline by chord length, max-norm; the straight segment for two points) followed at the fastest path speed
@@ -28,10 +37,7 @@ class TimedPath:
     it is asked for (``at``)."""
 
     def __init__(self, vias: list[np.ndarray], v_max: np.ndarray, a_max: np.ndarray) -> None:
-        pts = np.asarray(vias, float)
-        seg = np.max(np.abs(np.diff(pts, axis=0)), axis=1) if len(pts) > 1 else np.zeros(0)
-        keep = np.concatenate([[True], seg > 1e-6])
-        self.pts, self.seg = pts[keep], seg[keep[1:]]
+        self.pts, self.seg = path_knots(vias)
         self.total = float(self.seg.sum())
         self.v_max = np.asarray(v_max, float) * LIMIT_MARGIN
         self.a_max = np.asarray(a_max, float) * LIMIT_MARGIN

@@ -311,16 +311,16 @@ def choose_endpoints(ctx: PlannerContext, start: PoseSet, goal: PoseSet, obstacl
     none can lift (START_IN_COLLISION, IK_FAILED), every GRASP_STEPS[1]: most grasps have a clear start at
     the coarse samples, and the fine ones (three times the IK, spheres and pairs) only cost the few whose
     clear window is narrow."""
-    for k, step in enumerate(GRASP_STEPS):
+    for step in GRASP_STEPS:
         samples = 2 * math.ceil(start.limit / step - 1e-9) + 1
         out = _choose_endpoints(ctx, start, goal, obstacles, extent, footprint, exclude, samples)
-        if out[4] not in (Status.START_IN_COLLISION, Status.IK_FAILED) or k == len(GRASP_STEPS) - 1:
-            return out
-    raise AssertionError("unreachable")
+        if out[4] not in (Status.START_IN_COLLISION, Status.IK_FAILED):
+            break
+    return out
 
 
 def _choose_endpoints(ctx: PlannerContext, start: PoseSet, goal: PoseSet, obstacles: ObstacleModel,
-                      extent: float, footprint: tuple[tuple[float, float], ...], exclude: frozenset[tuple[bool, ...]],
+                      extent: float, footprint: tuple[tuple[float, ...], ...], exclude: frozenset[tuple[bool, ...]],
                       samples: int) -> tuple[np.ndarray | None, np.ndarray | None, float, float, Status, str]:
     """Pick IK end points: over ``samples`` members of the grasp set, sampled members of the place set and
     every IK branch (within limits, arm above
@@ -700,8 +700,8 @@ def _retreat(ctx: PlannerContext, raw: HeightMap, q_end: np.ndarray, holding: bo
     rise = max(top + RETREAT_MARGIN - float(tcp[2, 3]), 0.0) / max(-float(axis[2]), 0.5)
     back = tcp.copy()
     back[:3, 3] -= min(max(rise, RETREAT_MIN), RETREAT_MAX) * axis
-    near = nearest_branch(ctx, back, q_end)
-    return near[0] if near is not None and near[1] <= VIA_JUMP else None
+    found = nearest_branch(ctx, back, q_end)
+    return found[0] if found is not None and found[1] <= VIA_JUMP else None
 
 
 def _guesses(problem: MotionProblem, ctx: PlannerContext, raw: HeightMap, q_start: np.ndarray,

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from gomp_ros.core.pathtime import TimedPath
+from gomp_ros.core.pathtime import TimedPath, path_knots
 from gomp_ros.core.results import Trajectory
 from gomp_ros.core.sqp import MAX_ITERATIONS, MotionProblem, SQPResult, solve_horizon
 
@@ -64,10 +64,7 @@ def smooth_path(vias: list[np.ndarray], horizon: int, t_step: float) -> tuple[np
     A C2 cubic spline through the vias, parametrized by chord length (max-norm) with zero end
     derivatives, followed with a quintic time scaling. Returns q (H+1, n), v (H+1, n).
     """
-    pts = np.asarray(vias, float)
-    seg = np.max(np.abs(np.diff(pts, axis=0)), axis=1)
-    keep = np.concatenate([[True], seg > 1e-6])
-    pts, seg = pts[keep], seg[keep[1:]]
+    pts, seg = path_knots(vias)
     if len(pts) < 2:
         q = np.repeat(pts[:1], horizon + 1, axis=0)
         return q, np.zeros_like(q)
