@@ -446,16 +446,14 @@ def _cold_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_
 
 
 def repair(problem: MotionProblem, out: SearchResult, deadline: float,
-           accept: Callable[[SQPResult], bool], resolved: bool = False) -> SQPResult | None:
+           accept: Callable[[SQPResult], bool]) -> SQPResult | None:
     """A trajectory ``accept`` (the independent check) takes, for when the best of ``out`` fails it:
     feasible at its waypoints, a point dipped into an obstacle between them (the cliff at the edge of its
     free cells, crossed in one step). Tried in order: the best re-solved on the controller's grid with the
     swept heights (``MotionProblem.swept``); then the REPAIR_TRIES shortest longer horizons among the
     search's feasible ones and REPAIR_GROWTHS horizons each GALLOP times longer than the last, on the
-    search's grid, each as it is, then re-solved. ``resolved``: the best re-solved was tried already and
-    failed (a repair of the same motion before, for another check): not again. Returns the first accepted (it
-    becomes ``out.best``), or None; every run is recorded in ``out`` (``tried``, ``stats``, the feasible ones in
-    ``history``)."""
+    search's grid, each as it is, then re-solved. Returns the first accepted (it becomes ``out.best``), or
+    None; every run is recorded in ``out`` (``tried``, ``stats``, the feasible ones in ``history``)."""
     fine = dataclasses.replace(problem, swept=True)
     search = _Search(deadline, problem.t_step, out)
     found = out.history.copy()  # the search's own, before the repair's runs add to it
@@ -475,7 +473,7 @@ def repair(problem: MotionProblem, out: SearchResult, deadline: float,
         r = search.run(fine, src.horizon * factor, q0, v0)
         return r if r.feasible else None
 
-    r = None if resolved else resolve(best)
+    r = resolve(best)
     if r is not None and take(r):
         return r
     # longer: the search's own feasible trajectories and horizons GALLOP times longer on its grid (their
