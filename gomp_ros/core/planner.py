@@ -913,12 +913,7 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
         t1 = time.perf_counter()
         before = search.best
         if not passes(before, True, until, math.inf):
-            # from the search's own motion, as a check made while planning repairs: when ``before`` is already
-            # a repair (re-solved on the controller's grid), its longer options would be on that grid alone,
-            # two horizons 4 and 8 % longer, not the search's own longer motions
-            search.best = first
-            if repair(problem, search, until, partial(passes, robot=True, until=until, slowest=math.inf)) is None:
-                search.best = before
+            repair(problem, search, until, partial(passes, robot=True, until=until, slowest=math.inf))
         # (the message tells of the last repair: the check's, or the one made while planning)
         done = finish(before if search.best is not before else first, outcome.planning_time)
         done.stats["robot_check_time"] = time.perf_counter() - t1

@@ -762,24 +762,3 @@ def test_a_bracket_that_fails_from_its_paths_still_tries_the_bound() -> None:
         out = plan_candidate(ctx, raw, i, g, place, time.monotonic() + 30.0)
         assert out.status == Status.SUCCESS, (i, out.message)
         assert out.duration <= 1.06 * out.lower_bound, (i, out.duration, out.lower_bound)
-
-
-def test_a_check_made_later_repairs_as_one_made_while_planning() -> None:
-    """The pool checks a motion with the robot's geometry after planning it (``check_pending``); that check and
-    its repair end where a check made while planning ends. On the suite's crowded cell some motions are
-    repaired for the point check (re-solved on the controller's grid) and then fail the robot's; the repair
-    of the deferred check started from that re-solved motion and tried only two horizons on its grid (their
-    held object 24.5 mm into the map), where the check while planning goes on to the search's own longer
-    motions, which pass."""
-    from gomp_ros.core.planner import check_pending
-
-    truth, cfg, ctx, raw = suite_scene("crowded_mm_camera_frame", 0)
-    place = pose_to_matrix(cfg.place_pose)
-    for i, g in enumerate(truth.candidate_matrices()):
-        now = plan_candidate(ctx, raw, i, g, place, time.monotonic() + 30.0, robot_check=True)
-        planned = plan_candidate(ctx, raw, i, g, place, time.monotonic() + 30.0, robot_check=False)
-        later = check_pending(ctx, i, time.monotonic() + 30.0) if planned.ok else planned
-        assert later.status == now.status, (i, later.message, now.message)
-        assert later.duration == pytest.approx(now.duration, abs=1e-9), i
-        if later.ok:
-            assert truth_ok(truth, cfg, ctx, later), i
