@@ -58,6 +58,10 @@ gomp_planner:
       start_tolerance: 0.01
       # QP backend: "piqp" (interior point, ~5x faster on these QPs) or "osqp" (ADMM).
       qp_solver: piqp
+      # The approach (a PlanPick request with approach: true): the pre-grasp this far back along the
+      # grasp's approach axis, m, then a straight descent to the grasp at a TCP speed of at most approach_speed, m/s.
+      approach_distance: 0.10
+      approach_speed: 0.25
 
     camera:
       # Depth optical frame in base_link: 0.8 m above the table over the bin, looking straight down

@@ -43,6 +43,8 @@ class PlannerConfig:
     boxes: np.ndarray  # (K, 6) centre xyz, size xyz
     gripper_boxes: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))  # (G, 6) in the TCP frame
     robot_clearance: float = 0.005  # m, kept by the arm's links and the gripper's body
+    approach_distance: float = 0.10  # m, the pre-grasp back along the approach axis
+    approach_speed: float = 0.25  # m/s, the descent's TCP speed at most
     extra: Mapping[str, Any] = field(default_factory=dict)
 
     @classmethod
@@ -84,6 +86,8 @@ class PlannerConfig:
             boxes=boxes,
             gripper_boxes=gripper,
             robot_clearance=p["planner.robot_clearance"],
+            approach_distance=p["planner.approach_distance"],
+            approach_speed=p["planner.approach_speed"],
             extra=dict(p),
         )
 

@@ -273,6 +273,7 @@ class PlannerPool:
         self._started: list[_Worker] = []
         self._started_lock = threading.Lock()
         self._dead: list[_Worker] = []  # replaced, not reaped yet
+        self._owed = 0  # replacements of workers lost during the current request, started once it has ended
         self._closed = False
         if wait_ready:
             self._wait_ready(timeout=120.0)
@@ -313,6 +314,7 @@ class PlannerPool:
         """Between requests: take in the replacements started, note those that have become ready, and replace
         (in the background) a worker that died. Cheap (no waiting); the node calls it while idle, so that a
         worker lost between requests is back by the next one."""
+        self._start_owed()
         self._adopt()
         for w in list(self._workers):
             if w.ready:
@@ -445,7 +447,16 @@ class PlannerPool:
                     out[t.index] = CandidateOutcome(index=t.index, status=Status.TIMED_OUT, message=why)
             w.checks = []  # (an answer to a check still running is for a request that has ended: dropped)
         _settle_unchecked(out)
+        self._start_owed()
         return [out[i] for i in range(len(grasps))]
+
+    def _start_owed(self) -> None:
+        """Start the replacements of the workers lost during the request that has just ended (a worker
+        loading its model takes a core for seconds: during the request it would slow the workers left more
+        than it could help them, as it is ready only after the budget)."""
+        owed, self._owed = self._owed, 0
+        for _ in range(owed):
+            self._start_replacement()
 
     def _to_check(self, out: dict[int, CandidateOutcome], owner: dict[int, _Worker],
                   take: Callable[[CandidateOutcome], None], busy: set[int] | None = None) -> int | None:
@@ -513,7 +524,8 @@ class PlannerPool:
 
     def _replace(self, w: _Worker, req: int, out: dict[int, CandidateOutcome], pending: list[int]) -> None:
         """A dead worker: report the candidate it was planning, give back the ones queued behind it, and
-        start a new worker in its place on a thread of its own (it takes tasks once it says it is ready)."""
+        start a new worker in its place on a thread of its own (it takes tasks once it says it is ready): at
+        once between requests (``req`` -1), after the request otherwise (``_start_owed``)."""
         if w not in self._workers:
             return
         self._workers.remove(w)
@@ -531,7 +543,10 @@ class PlannerPool:
         w.conn.close()
         self._dead.append(w)
         self.restarts += 1
-        self._start_replacement()
+        if req < 0:
+            self._start_replacement()
+        else:
+            self._owed += 1
 
     def _start_replacement(self) -> None:
         cfg, version = self.cfg, self._cfg_version

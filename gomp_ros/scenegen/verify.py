@@ -51,6 +51,20 @@ def _hermite(q: np.ndarray, v: np.ndarray, dt: float, s: np.ndarray) -> tuple[np
     return pos, vel, acc
 
 
+def _limits(q: np.ndarray, v: np.ndarray, t_step: float, v_max: np.ndarray, a_max: np.ndarray,
+            failures: list[str]) -> tuple[np.ndarray, float, float]:
+    """The controller's interpolation of q, v (H+1, n): positions (H, SAMPLES + 1, n) and the largest velocity
+    and acceleration against their limits; a failure for each over its tolerance."""
+    pos, vel, acc = _hermite(q, v, t_step, np.arange(SAMPLES + 1) / SAMPLES)
+    vr = float(np.max(np.abs(vel) / v_max))
+    ar = float(np.max(np.abs(acc) / a_max))
+    if vr > VEL_TOL:
+        failures.append(f"velocity {vr:.3f}x the limit")
+    if ar > ACC_TOL:
+        failures.append(f"acceleration {ar:.3f}x the limit")
+    return pos, vr, ar
+
+
 def _set_error(tcp: np.ndarray, target: np.ndarray, axis: int, limit: float) -> tuple[float, float]:
     """Distance of a TCP pose to {target rotated about its own axis by |a| <= limit}: (m, rad)."""
     rot = (rot_x, None, rot_z)[axis]
@@ -71,13 +85,7 @@ def verify(truth: SceneTruth, candidate: int, q: np.ndarray, v: np.ndarray, t_st
     robot (``verify_robot``: every link's collision mesh, the gripper's boxes, default the planner's
     ``robot.gripper_boxes`` default, and the true held object against the true solids)."""
     failures: list[str] = []
-    pos, vel, acc = _hermite(q, v, t_step, np.arange(SAMPLES + 1) / SAMPLES)
-    vr = float(np.max(np.abs(vel) / v_max))
-    ar = float(np.max(np.abs(acc) / a_max))
-    if vr > VEL_TOL:
-        failures.append(f"velocity {vr:.3f}x the limit")
-    if ar > ACC_TOL:
-        failures.append(f"acceleration {ar:.3f}x the limit")
+    pos, vr, ar = _limits(q, v, t_step, v_max, a_max, failures)
     if np.any(v[-1] != 0.0):
         failures.append("final velocity not zero")
     qs = pos.reshape(-1, q.shape[1])
@@ -108,6 +116,69 @@ def verify(truth: SceneTruth, candidate: int, q: np.ndarray, v: np.ndarray, t_st
         gripper_boxes = np.array(DEFAULT_GRIPPER_BOXES)
     failures += verify_robot(truth, candidate, q, v, t_step, model, gripper_boxes).failures
     return TruthReport(not failures, tuple(failures), vr, ar, clearance, se, ge)
+
+
+LINE_TOL = 0.002  # m, the descent's TCP from the approach line
+SPEED_TOL = 1.02  # the descent's TCP speed against planner.approach_speed
+
+
+def verify_approach(truth: SceneTruth, candidate: int, q: np.ndarray, v: np.ndarray, t_step: float,
+                    descent_start: float, q_grasp: np.ndarray, q_start: np.ndarray, model: RobotModel,
+                    v_max: np.ndarray, a_max: np.ndarray, approach_speed: float, grasp_limit: float,
+                    gripper_half_width: float = 0.045,
+                    finger_length: float = 0.05, gripper_boxes: np.ndarray | None = None) -> TruthReport:
+    """Check the approach q, v (H+1, n) planned for ``candidate`` against the truth: limits as interpolated,
+    starting exactly at ``q_start`` and ending exactly at ``q_grasp`` (the transport's first point) at rest,
+    the TCP at the end on the candidate's grasp axis within POS_TOL; from ``descent_start`` s on, the TCP
+    within LINE_TOL of the grasp's approach line and no faster than ``approach_speed``; the fingers' points
+    over the true heights (the candidate's object counts until the descent, where the open jaws go down
+    around it); the whole robot, nothing held, against every true solid (``verify_robot``)."""
+    failures: list[str] = []
+    pos, vr, ar = _limits(q, v, t_step, v_max, a_max, failures)
+    if np.any(v[0] != 0.0) or np.any(v[-1] != 0.0):
+        failures.append("not at rest at both ends")
+    if not np.array_equal(q[-1], q_grasp):
+        failures.append("it does not end exactly at the transport's first point")
+    if not np.array_equal(q[0], q_start):
+        failures.append("it does not start exactly at the start state")
+    cand = truth.candidates[candidate]
+    grasp = cand.matrix()
+    end = model.fk(q[-1])
+    ge = _set_error(end, grasp, 0, grasp_limit)
+    if ge[0] > POS_TOL or ge[1] > ANGLE_TOL:
+        failures.append(f"end {ge[0] * 1000:.2f} mm / {np.rad2deg(ge[1]):.2f} deg from the grasp set")
+    qs = pos.reshape(-1, q.shape[1])
+    dt = t_step / SAMPLES
+    times = (np.arange(q.shape[0] - 1)[:, None] + np.arange(SAMPLES + 1)[None] / SAMPLES).reshape(-1) * t_step
+    w, fl = gripper_half_width, finger_length
+    points = [("tcp", (0.0, 0.0, 0.0)), ("tcp", (w, 0.0, 0.0)), ("tcp", (-w, 0.0, 0.0)), ("tcp", (w, 0.0, -fl)),
+              ("tcp", (-w, 0.0, -fl)), ("tool0", (0.0, 0.0, 0.0))]
+    p = model.point_positions(qs, points)
+    down = times >= descent_start - 1e-9
+    ground = np.where(down[:, None], truth.true_height_excluding(p[..., 0], p[..., 1], cand.object_index),
+                      truth.true_height(p[..., 0], p[..., 1]))
+    gap = p[..., 2] - ground
+    clearance = float(gap.min())
+    if clearance < -CLEAR_TOL:
+        k = np.unravel_index(np.argmin(gap), gap.shape)
+        failures.append(f"{points[k[1]]} {-clearance * 1000:.1f} mm into the true geometry at t={times[k[0]]:.3f} s")
+    tcp = p[down, 0]
+    axis = end[:3, 2]
+    off = tcp - end[:3, 3]
+    line = float(np.linalg.norm(off - np.outer(off @ axis, axis), axis=1).max()) if len(tcp) else 0.0
+    if line > LINE_TOL:
+        failures.append(f"the descent leaves the approach line by {line * 1000:.1f} mm")
+    jac_speed = np.linalg.norm(np.diff(tcp, axis=0), axis=1) / dt if len(tcp) > 1 else np.zeros(1)
+    speed = float(jac_speed.max())
+    if speed > SPEED_TOL * approach_speed:
+        failures.append(f"the descent's TCP moves at {speed:.3f} m/s (approach speed {approach_speed} m/s)")
+    if gripper_boxes is None:
+        from gomp_ros.core.params import DEFAULT_GRIPPER_BOXES
+
+        gripper_boxes = np.array(DEFAULT_GRIPPER_BOXES)
+    failures += verify_robot(truth, candidate, q, v, t_step, model, gripper_boxes, holding=False).failures
+    return TruthReport(not failures, tuple(failures), vr, ar, clearance, (0.0, 0.0), ge,
+                       extra={"line": line, "descent_speed": speed})
 
 
 CONTACT_TOL = 0.001  # m of penetration taken as touching (the held object rests on the bin floor at the grasp)
@@ -158,26 +229,30 @@ def _solid_tf(box):  # -> coal.Transform3s
 
 
 def verify_robot(truth: SceneTruth, candidate: int, q: np.ndarray, v: np.ndarray, t_step: float,
-                 model: RobotModel, gripper_boxes: np.ndarray, samples: int = SAMPLES) -> RobotTruthReport:
+                 model: RobotModel, gripper_boxes: np.ndarray, samples: int = SAMPLES,
+                 holding: bool = True) -> RobotTruthReport:
     """The whole robot against the true solids at the controller's interpolation of waypoints q, v (H+1, n):
     every arm link's collision mesh (shoulder to wrist 3, from the URDF) must not touch, the gripper's boxes
     (TCP frame) and the true held object (the candidate's box, fixed to the TCP from the start) must not meet
-    by more than CONTACT_TOL, the table, the bins or the other objects (coal, exact)."""
+    by more than CONTACT_TOL, the table, the bins or the other objects (coal, exact). Without ``holding`` (the
+    approach) nothing is held and the candidate's object is one of the solids."""
     import coal
 
     pos, _, _ = _hermite(q, v, t_step, np.arange(samples + 1) / samples)
     qs = pos.reshape(-1, q.shape[1])
     cand = truth.candidates[candidate]
     held = truth.objects[cand.object_index]
-    solids = [b for b in truth.solids if b is not held]
+    solids = [b for b in truth.solids if b is not held or not holding]
     names = [*truth.pick_bin.solid_names("pick bin"), *truth.place_bin.solid_names("place bin"),
              *(f"object {k}" for k in range(len(truth.objects)))]
-    names = [n for b, n in zip(truth.solids, names, strict=True) if b is not held]
+    names = [n for b, n in zip(truth.solids, names, strict=True) if b is not held or not holding]
     arm, gripper = robot_bodies(model, gripper_boxes)
-    held_in_tcp = np.linalg.inv(model.fk(q[0])) @ np.block([[held.rotation, np.array(held.centre)[:, None]],
-                                                          [np.zeros((1, 3)), np.ones((1, 1))]])
-    bodies = [*arm, *gripper, ("held object", "tcp", coal.Box(*held.size), held_in_tcp,
-                               box_corners(held.size) @ held_in_tcp[:3, :3].T + held_in_tcp[:3, 3])]
+    bodies = [*arm, *gripper]
+    if holding:
+        held_in_tcp = np.linalg.inv(model.fk(q[0])) @ np.block([[held.rotation, np.array(held.centre)[:, None]],
+                                                              [np.zeros((1, 3)), np.ones((1, 1))]])
+        bodies.append(("held object", "tcp", coal.Box(*held.size), held_in_tcp,
+                       box_corners(held.size) @ held_in_tcp[:3, :3].T + held_in_tcp[:3, 3]))
     shapes = [(coal.Box(*s.size), _solid_tf(s), np.asarray(s.centre), 0.5 * float(np.linalg.norm(s.size)))
               for s in solids]
     touching = coal.CollisionRequest()  # boxes: a contact within CONTACT_TOL is no collision

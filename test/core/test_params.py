@@ -51,6 +51,8 @@ CONTRACT = {
     "planner.max_depth_age": "double",
     "planner.start_tolerance": "double",
     "planner.qp_solver": "string",
+    "planner.approach_distance": "double",
+    "planner.approach_speed": "double",
     "camera.pose_in_base": "double[]",
     "camera.frame_id": "string",
     "place.pose": "double[]",

@@ -1,0 +1,249 @@
+"""The approach: from where the robot stands down to the grasp, before the transport (the pick's first motion).
+
+Two parts, one trajectory on the controller's grid: a GOMP motion from the start state to the pre-grasp
+configuration (the grasp backed off along its approach axis, TCP z, by ``approach_distance``; the same IK
+branch as the grasp), ending at rest; then a straight descent along the approach axis to the grasp, its TCP
+speed at most ``approach_speed``, ending at rest exactly at the configuration the transport starts from.
+Nothing is held: the whole robot (arm spheres, gripper, open fingers) clears the cell as it was seen, the
+object to be picked included, but for the descent's last part, where the open jaws close in around it (that
+part is checked against the map without the object, as the transport's start is).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass
+from functools import partial
+
+import numpy as np
+
+from gomp_ros.core.check import CheckModel, check_trajectory
+from gomp_ros.core.heightmap import HeightMap
+from gomp_ros.core.obstacles import build_obstacles, without_picked
+from gomp_ros.core.planner import (
+    CAP_MARGIN,
+    CHECK_DILATE,
+    JAW_MARGIN,
+    PlannerContext,
+    _envelope,
+    _guesses,
+    _vias,
+    nearest_branch,
+    nominal_points,
+    project_ends,
+)
+from gomp_ros.core.posesets import PoseSet
+from gomp_ros.core.results import CheckReport, Status, Trajectory
+from gomp_ros.core.robotcheck import Scene, check_robot
+from gomp_ros.core.sqp import MotionProblem, SQPResult
+from gomp_ros.core.timeopt import bang_bang_time, minimize_horizon, repair, to_controller_grid
+
+DESCENT_ACCEL = 2.0  # m/s^2, the TCP's acceleration along the approach axis at the descent's ends
+DESCENT_SLOWER = 0.5  # each retry of a descent that exceeds a joint limit: speed and acceleration times this
+DESCENT_TRIES = 4
+DESCENT_JUMP = 0.05  # rad, the most a joint may change between two samples of the descent (else a singularity)
+SAMPLE_SPACING = 0.002  # m, the descent's IK samples along its line (then interpolated to the controller's grid)
+LIMIT_MARGIN = 0.99  # the descent's speed and acceleration stay within this share of the joint limits
+
+
+@dataclass(frozen=True)
+class ApproachOutcome:
+    """The approach of one candidate: ``trajectory`` (start -> pre-grasp -> grasp, at rest at both ends and at the
+    pre-grasp, ``descent_start`` s into it), or the status and reason why there is none."""
+
+    status: Status
+    message: str = ""
+    trajectory: Trajectory | None = None
+    descent_start: float = 0.0  # s
+    lower_bound: float = 0.0  # s, the bang-bang bound of the motion to the pre-grasp
+    planning_time: float = 0.0  # s
+    check: CheckReport | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.status == Status.SUCCESS and self.trajectory is not None
+
+    @property
+    def duration(self) -> float:
+        return self.trajectory.duration if self.trajectory is not None else 0.0
+
+
+def pre_grasp(grasp: np.ndarray, distance: float) -> np.ndarray:
+    """(4, 4) the TCP pose ``distance`` m back along the approach axis (TCP z) of ``grasp`` (4, 4)."""
+    out = grasp.copy()
+    out[:3, 3] -= distance * grasp[:3, 2]
+    return out
+
+
+def _profile(distance: float, speed: float, accel: float, t_step: float) -> tuple[np.ndarray, np.ndarray]:
+    """Arc lengths (H+1,) m and speeds (H+1,) m/s at the controller's steps of a rest-to-rest trapezoidal profile
+    over ``distance`` m, speed at most ``speed``, acceleration at most ``accel``, its acceleration constant over
+    whole steps (trapezoidal data: the controller's cubic interpolation reproduces it exactly)."""
+    n_a = max(1, math.ceil(speed / accel / t_step - 1e-9))  # steps to reach the top speed
+    n_c = max(0, math.ceil((distance - speed * n_a * t_step) / (speed * t_step) - 1e-9))
+    if n_c == 0:  # a triangle (or nearly): the top speed is not reached within the acceleration
+        n_a = max(1, math.ceil(math.sqrt(distance / accel) / t_step - 1e-9))
+    top = distance / ((n_a + n_c) * t_step)  # <= speed, and the acceleration top / (n_a t_step) <= accel
+    k = np.arange(2 * n_a + n_c + 1)
+    sdot = top * np.minimum(np.minimum(k, 2 * n_a + n_c - k) / n_a, 1.0)
+    s = np.concatenate([[0.0], np.cumsum(0.5 * (sdot[1:] + sdot[:-1]) * t_step)])
+    s[-1] = distance
+    return s, sdot
+
+
+def descent(ctx: PlannerContext, q_grasp: np.ndarray, distance: float, speed: float
+            ) -> tuple[Trajectory | None, str]:
+    """The straight descent to the grasp configuration ``q_grasp`` (n,) from ``distance`` m back along its
+    approach axis, TCP speed at most ``speed`` m/s, rest to rest, ending exactly at ``q_grasp``; with the reason
+    when there is none (the line leaves the IK branch, or the arm passes a singularity on it)."""
+    cfg, model = ctx.cfg, ctx.model
+    grasp = model.fk(q_grasp)
+    axis = grasp[:3, 2]
+    # IK along the line, from the grasp back up (the branch of the grasp, each sample nearest the one below it)
+    n_s = max(2, math.ceil(distance / SAMPLE_SPACING))
+    s_line = np.linspace(0.0, distance, n_s + 1)  # arc length from the pre-grasp (0) to the grasp (distance)
+    qs = np.empty((n_s + 1, len(q_grasp)))
+    qs[-1] = q_grasp
+    pose = grasp.copy()
+    for k in range(n_s - 1, -1, -1):
+        back = distance - s_line[k]
+        pose[:3, 3] = grasp[:3, 3] - back * axis
+        near = nearest_branch(ctx, pose, qs[k + 1])
+        if near is None or near[1] > DESCENT_JUMP:
+            return None, (f"the descent has no IK solution in the grasp's branch {back * 1000:.0f} mm above the grasp"
+                          if near is None else f"the descent passes a singularity {back * 1000:.0f} mm above the grasp")
+        qs[k] = near[0]
+    qs_up = qs
+    dq_ds = np.gradient(qs_up, s_line, axis=0)
+    d2q_ds2 = np.gradient(dq_ds, s_line, axis=0)
+    # the joints' own limits along the line: |dq/ds| s' <= v_max, |dq/ds| s'' + |d2q/ds2| s'^2 <= a_max
+    slope, bend = np.abs(dq_ds).max(axis=0), np.abs(d2q_ds2).max(axis=0)
+    top = min(speed, float(np.min(LIMIT_MARGIN * cfg.v_max / np.maximum(slope, 1e-9))))
+    acc = DESCENT_ACCEL
+    for _ in range(DESCENT_TRIES):
+        if np.all(slope * acc + bend * top**2 <= LIMIT_MARGIN * cfg.a_max):
+            break
+        top, acc = top * DESCENT_SLOWER, acc * DESCENT_SLOWER
+    s, sdot = _profile(distance, top, acc, cfg.t_step)
+    q = np.column_stack([np.interp(s, s_line, qs_up[:, j]) for j in range(qs_up.shape[1])])
+    # exact IK at the controller's steps (the interpolated samples are a few micrometres off the line)
+    for k in range(1, len(s) - 1):
+        pose[:3, 3] = grasp[:3, 3] - (distance - s[k]) * axis
+        near = nearest_branch(ctx, pose, q[k])
+        if near is None or near[1] > DESCENT_JUMP:
+            return None, f"the descent passes a singularity {(distance - s[k]) * 1000:.0f} mm above the grasp"
+        q[k] = near[0]
+    q[-1] = q_grasp
+    v = np.column_stack([np.interp(s, s_line, dq_ds[:, j]) for j in range(qs_up.shape[1])]) * sdot[:, None]
+    v[0] = v[-1] = 0.0
+    return Trajectory(q=q, v=v, t_step=cfg.t_step), ""
+
+
+def _fixed(t: np.ndarray) -> PoseSet:
+    """The pose set of the one TCP pose t (4, 4)."""
+    return PoseSet(t[:3, :3].copy(), t[:3, 3].copy(), 0, 0.0)
+
+
+def _joined(a: Trajectory, b: Trajectory) -> Trajectory:
+    """a then b (b starts where a ends, both at rest there)."""
+    return Trajectory(np.vstack([a.q, b.q[1:]]), np.vstack([a.v, b.v[1:]]), a.t_step)
+
+
+def plan_approach(ctx: PlannerContext, raw: HeightMap, q_start: np.ndarray, q_grasp: np.ndarray,
+                  deadline: float) -> ApproachOutcome:
+    """The approach from the robot's state ``q_start`` (n,) to the grasp configuration ``q_grasp`` (n,) (the
+    transport's first point) over the raw map ``raw``, by ``deadline`` (monotonic s), checked: limits as the
+    controller interpolates them, the gripper's points against the map, the robot's own geometry (nothing
+    held) against the map and the boxes."""
+    t0 = time.perf_counter()
+    cfg, model = ctx.cfg, ctx.model
+    distance, speed = cfg.approach_distance, LIMIT_MARGIN * cfg.approach_speed
+
+    def done(status: Status, message: str, **kw) -> ApproachOutcome:
+        return ApproachOutcome(status=status, message=message, planning_time=time.perf_counter() - t0, **kw)
+
+    q_start, q_grasp = np.asarray(q_start, float), np.asarray(q_grasp, float)
+    q_min, q_max = ctx.q_limits
+    if q_start.shape != q_grasp.shape or not np.all(np.isfinite(q_start)):
+        return done(Status.INVALID_INPUT, "the start state is not a finite configuration of the arm's joints")
+    if np.any(q_start < q_min - 1e-9) or np.any(q_start > q_max + 1e-9):
+        return done(Status.INVALID_INPUT, "the start state is outside the joint limits")
+    down, why = descent(ctx, q_grasp, distance, speed)
+    if down is None:
+        return done(Status.IK_FAILED, why)
+    q_pre = down.q[0]
+    grasp = model.fk(q_grasp)
+    pre = model.fk(q_pre)
+    start_set, pre_set = _fixed(model.fk(q_start)), _fixed(pre)
+    # the motion to the pre-grasp: the cell as seen (the object not picked yet), its points free to stay where
+    # they start and where they end (caps at the pre-grasp, the zone around it)
+    nominal = nominal_points(ctx, pre, 0.0)
+    obstacles = build_obstacles(raw, np.zeros(raw.shape, dtype=bool), pre, nominal[:, 2] - CAP_MARGIN, cfg.boxes,
+                                cfg.clearance, pick_radius=cfg.gripper_half_width + 0.03,
+                                envelope=_envelope(ctx, raw), sphere_reach=ctx.arm.fine_reach(cfg.robot_clearance),
+                                robot_clearance=cfg.robot_clearance)
+    problem = MotionProblem(model, obstacles, ctx.gripper_points, start_set, pre_set, cfg.v_max, cfg.a_max,
+                            cfg.t_step, q_min, q_max, cfg.qp_solver, 0.0, partial(project_ends, ctx), ctx.arm)
+    bound = bang_bang_time(q_start, q_pre, cfg.v_max, cfg.a_max)
+    q_lift, q_over, _, _ = _vias(ctx, raw, q_start, q_pre)
+    if bound < cfg.t_step:  # already at the pre-grasp
+        return _finish(ctx, raw, grasp, None, down, t0, 0.0, deadline)
+    search = minimize_horizon(problem, q_start, q_pre,
+                              partial(_guesses, problem, ctx, raw, q_start, q_pre, q_lift, q_over), deadline)
+    if search.best is None:
+        status = Status.TIMED_OUT if search.timed_out else Status.INFEASIBLE
+        why = "the time budget ran out before a feasible approach" if search.timed_out else \
+            f"no feasible motion to the pre-grasp up to {max(h for h, _ in search.tried) * cfg.t_step:.2f} s"
+        return done(status, why, lower_bound=bound)
+    cm = CheckModel(model, raw.dilated(CHECK_DILATE), np.zeros(raw.shape, dtype=bool), nominal[:, 2] - 0.001,
+                    cfg.boxes, ctx.gripper_points, start_set, pre_set, q_min, q_max, cfg.v_max, cfg.a_max)
+    scene = Scene(raw, cfg.boxes, None, None)
+    reports: dict[int, tuple[Trajectory, CheckReport]] = {}
+
+    def passes(r: SQPResult) -> bool:
+        t = to_controller_grid(r, cfg.t_step)
+        # (its first point is the start state's IK round trip, within micro-radians: the state itself)
+        q = t.q.copy()
+        q[0] = q_start
+        t = Trajectory(q, t.v, t.t_step)
+        report = check_trajectory(t, cm)
+        if report.ok:
+            found = check_robot(t, ctx.geometry, model, scene)
+            report = dataclasses.replace(report, ok=found.ok, failures=report.failures + found.failures,
+                                         robot_checked=True)
+        reports[id(r)] = t, report
+        return report.ok
+
+    if not passes(search.best) and repair(problem, search, deadline, passes) is None:
+        _, report = reports[id(search.best)]
+        return done(Status.CHECK_FAILED, f"the motion to the pre-grasp failed the check: {report.message}",
+                    lower_bound=bound, check=report)
+    motion, _ = reports[id(search.best)]
+    return _finish(ctx, raw, grasp, motion, down, t0, bound, deadline)
+
+
+def _finish(ctx: PlannerContext, raw: HeightMap, grasp: np.ndarray, motion: Trajectory | None, down: Trajectory,
+            t0: float, bound: float, deadline: float) -> ApproachOutcome:
+    """The motion to the pre-grasp then the descent, the descent checked against the map without the picked
+    object (its open jaws go down around it) and the whole approach checked for the limits."""
+    cfg, model = ctx.cfg, ctx.model
+    base_map, region, _ = without_picked(raw, grasp, cfg.gripper_half_width - JAW_MARGIN)
+    nominal = nominal_points(ctx, grasp, 0.0)
+    q_min, q_max = ctx.q_limits
+    cm = CheckModel(model, base_map.dilated(CHECK_DILATE), region, nominal[:, 2] - CAP_MARGIN - 0.001, cfg.boxes,
+                    ctx.gripper_points, _fixed(model.fk(down.q[0])), _fixed(grasp), q_min, q_max,
+                    cfg.v_max, cfg.a_max)
+    report = check_trajectory(down, cm)
+    if report.ok:
+        found = check_robot(down, ctx.geometry, model, Scene(base_map, cfg.boxes, None, region))
+        report = dataclasses.replace(report, ok=found.ok, failures=report.failures + found.failures,
+                                     robot_checked=True)
+    elapsed = time.perf_counter() - t0
+    if not report.ok:
+        return ApproachOutcome(Status.CHECK_FAILED, f"the descent failed the check: {report.message}",
+                               lower_bound=bound, planning_time=elapsed, check=report)
+    whole = down if motion is None else _joined(motion, down)
+    return ApproachOutcome(Status.SUCCESS, "", whole, motion.duration if motion is not None else 0.0, bound,
+                           elapsed, report)

@@ -1,0 +1,129 @@
+"""The approach (gomp_ros.core.approach): from a start state down to the grasp the transport starts from.
+
+A generated scene (3 objects, 4 candidates, its own seed), each candidate's transport planned first; every
+approach is checked against the scene's ground truth (``scenegen.verify.verify_approach``: the whole robot's
+meshes, nothing held, the descent's line and speed), not against the planner's own model.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+from helpers import with_boxes
+
+from gomp_ros.core.approach import descent, plan_approach, pre_grasp
+from gomp_ros.core.config import PlannerConfig
+from gomp_ros.core.geometry import pose_to_matrix
+from gomp_ros.core.heightmap import build_height_map
+from gomp_ros.core.params import flatten
+from gomp_ros.core.planner import PlannerContext, plan_candidate
+from gomp_ros.core.results import Status
+from gomp_ros.scenegen import SceneSpec, generate, params_dict, render_scene_depth
+from gomp_ros.scenegen.verify import verify_approach
+
+SEED = 3
+BUDGET = 30.0  # s: generous, so that the outcomes do not depend on the machine's speed
+# above the bin and beside it (the shoulder turned away), elbow up, wrist down
+STARTS = {"above": np.array([0.0, -1.57, 1.57, -1.57, -1.57, 0.0]),
+          "beside": np.array([1.0, -1.2, 1.3, -1.67, -1.57, 0.3])}
+
+
+@pytest.fixture(scope="module")
+def cell():
+    spec = SceneSpec(n_candidates=(4, 4), n_objects=(3, 3))
+    truth = generate(spec, SEED)
+    cfg = PlannerConfig.from_params(flatten(params_dict(spec, truth)["gomp_planner"]["ros__parameters"]))
+    raw = build_height_map(render_scene_depth(truth, spec), np.array(truth.intrinsics.k).reshape(3, 3),
+                           truth.camera_matrix())
+    ctx = PlannerContext.create(cfg)
+    place = pose_to_matrix(cfg.place_pose)
+    transports = [plan_candidate(ctx, raw, i, g, place, time.monotonic() + BUDGET)
+                  for i, g in enumerate(truth.candidate_matrices())]
+    return truth, cfg, ctx, raw, transports
+
+
+def _verify(cell, index, out, q_start):
+    truth, cfg, ctx, _, transports = cell
+    t = out.trajectory
+    return verify_approach(truth, index, t.q, t.v, t.t_step, out.descent_start, transports[index].trajectory.q[0],
+                           q_start, ctx.model, cfg.v_max, cfg.a_max, cfg.approach_speed, cfg.grasp_rotation_limit,
+                           cfg.gripper_half_width, cfg.finger_length, cfg.gripper_boxes)
+
+
+@pytest.mark.parametrize("start", sorted(STARTS))
+def test_every_planned_transport_gets_an_approach_valid_by_the_ground_truth(cell, start) -> None:
+    truth, cfg, ctx, raw, transports = cell
+    planned = [i for i, o in enumerate(transports) if o.ok]
+    assert len(planned) >= 3, [o.message for o in transports]
+    for i in planned:
+        q_grasp = transports[i].trajectory.q[0]
+        out = plan_approach(ctx, raw, STARTS[start], q_grasp, time.monotonic() + BUDGET)
+        assert out.ok, (i, out.status, out.message)
+        report = _verify(cell, i, out, STARTS[start])
+        assert report.ok, (i, report.failures)
+        # the descent: the pre-grasp approach_distance back along the grasp's approach axis, at rest there
+        k = round(out.descent_start / cfg.t_step)
+        grasp = ctx.model.fk(q_grasp)
+        pre = ctx.model.fk(out.trajectory.q[k])
+        np.testing.assert_allclose(pre[:3, 3], pre_grasp(grasp, cfg.approach_distance)[:3, 3], atol=1e-6)
+        assert not np.any(out.trajectory.v[k])
+        # the motion to the pre-grasp is near its own bang-bang bound (GOMP's, not a cautious one)
+        assert out.lower_bound <= out.descent_start <= 1.25 * out.lower_bound + 0.1, (i, out.descent_start)
+
+
+def test_descent_follows_the_approach_line_at_the_approach_speed(cell) -> None:
+    _, cfg, ctx, _, transports = cell
+    o = next(o for o in transports if o.ok)
+    q_grasp = o.trajectory.q[0]
+    for speed in (0.25, 0.1):
+        down, why = descent(ctx, q_grasp, 0.1, speed)
+        assert down is not None, why
+        assert np.array_equal(down.q[-1], q_grasp) and not down.v[0].any() and not down.v[-1].any()
+        tcp = np.array([ctx.model.fk(q)[:3, 3] for q in down.q])
+        end = ctx.model.fk(q_grasp)
+        off = tcp - end[:3, 3]
+        along = off @ end[:3, 2]
+        assert np.abs(off - np.outer(along, end[:3, 2])).max() < 1e-6  # on the line at every step
+        assert np.all(np.diff(along) >= -1e-9) and along[0] == pytest.approx(-0.1, abs=1e-6)
+        speeds = np.abs(np.diff(along)) / cfg.t_step
+        assert speeds.max() <= speed + 1e-9
+        # no slower than needed: the top speed is reached (the joints allow it here) and held
+        assert speeds.max() >= 0.9 * speed
+        assert down.duration <= 0.1 / speed + 0.5
+
+
+def test_a_start_state_that_is_not_a_configuration_is_refused_with_a_reason(cell) -> None:
+    _, _, ctx, raw, transports = cell
+    q_grasp = next(o for o in transports if o.ok).trajectory.q[0]
+    bad = STARTS["above"].copy()
+    bad[2] = np.nan
+    out = plan_approach(ctx, raw, bad, q_grasp, time.monotonic() + BUDGET)
+    assert out.status == Status.INVALID_INPUT and "finite" in out.message and out.trajectory is None
+    far = STARTS["above"].copy()
+    far[0] = 9.0  # beyond the joint limits
+    out = plan_approach(ctx, raw, far, q_grasp, time.monotonic() + BUDGET)
+    assert out.status == Status.INVALID_INPUT and "limits" in out.message
+
+
+def test_a_start_at_the_pre_grasp_is_only_the_descent(cell) -> None:
+    _, cfg, ctx, raw, transports = cell
+    q_grasp = next(o for o in transports if o.ok).trajectory.q[0]
+    down, _ = descent(ctx, q_grasp, cfg.approach_distance, cfg.approach_speed * 0.99)
+    out = plan_approach(ctx, raw, down.q[0], q_grasp, time.monotonic() + BUDGET)
+    assert out.ok and out.descent_start == 0.0
+    assert out.duration == pytest.approx(down.duration)
+
+
+def test_a_box_on_the_approach_line_is_refused_not_returned(cell) -> None:
+    # a static box halfway down the approach line: the descent runs through it, whatever the motion before it
+    _, cfg, ctx, raw, transports = cell
+    o = next(o for o in transports if o.ok)
+    grasp = ctx.model.fk(o.trajectory.q[0])
+    centre = pre_grasp(grasp, 0.5 * cfg.approach_distance)[:3, 3]
+    boxed = with_boxes(cfg, np.array([[*centre, 0.02, 0.02, 0.02]]))
+    out = plan_approach(PlannerContext.create(boxed), raw, STARTS["above"], o.trajectory.q[0],
+                        time.monotonic() + BUDGET)
+    assert out.status == Status.CHECK_FAILED and out.trajectory is None
+    assert "descent" in out.message, out.message
