@@ -19,6 +19,7 @@
   <depend>trajectory_msgs</depend>
   <depend>visualization_msgs</depend>
   <depend>diagnostic_msgs</depend>
+  <depend>std_srvs</depend>
   <depend>gomp_interfaces</depend>
 
   <!-- Python libraries. -->

@@ -32,6 +32,7 @@ setup(
         "console_scripts": [
             "gomp_planner = gomp_ros.ros.node:main",
             "gomp_replay = gomp_ros.tools.replay:main",
+            "gomp_sim = gomp_ros.ros.sim:main",
         ],
     },
 )

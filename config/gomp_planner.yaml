@@ -62,6 +62,8 @@ gomp_planner:
       # grasp's approach axis, m, then a straight descent to the grasp at a TCP speed of at most approach_speed, m/s.
       approach_distance: 0.10
       approach_speed: 0.25
+      # A request for the approach without a start state starts from the latest /joint_states, if no older, s.
+      max_joint_state_age: 0.5
 
     camera:
       # Depth optical frame in base_link: 0.8 m above the table over the bin, looking straight down

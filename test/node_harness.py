@@ -29,6 +29,23 @@ from rclpy.signals import SignalHandlerOptions
 NODE = "gomp_planner"
 
 
+def written_cell(root: Path, spec: Any, seed: int) -> dict[str, Any]:
+    """A generated cell (``scenegen``: ``spec``, ``seed``) written to ``root`` (its bag and params.yaml): the
+    directory, the ground truth, the bag's first raw message of each topic and the node's parameter tree."""
+    import yaml
+
+    from gomp_ros.bags.bagio import read_bag
+    from gomp_ros.scenegen import generate, write_scene
+
+    truth = generate(spec, seed)
+    write_scene(truth, spec, root)
+    raw: dict[str, bytes] = {}
+    for m in read_bag(root / "bag"):
+        raw.setdefault(m.topic, bytes(m.raw))
+    params = yaml.safe_load((root / "params.yaml").read_text())["gomp_planner"]["ros__parameters"]
+    return {"dir": root, "truth": truth, "raw": raw, "params": params}
+
+
 def planner_exe() -> str:
     """The ``gomp_planner`` console script of the interpreter running the tests (the repo venv)."""
     return console_script("gomp_planner")

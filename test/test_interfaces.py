@@ -36,6 +36,8 @@ PLAN_RESULT_FIELDS = {
     "executed": "boolean",
     "trajectory": "trajectory_msgs/JointTrajectory",
     "candidates": "sequence<gomp_interfaces/CandidateResult>",
+    "approach": "trajectory_msgs/JointTrajectory",
+    "approach_duration": "double",
 }
 CANDIDATE_RESULT_FIELDS = {
     "index": "int32",
@@ -44,6 +46,7 @@ CANDIDATE_RESULT_FIELDS = {
     "planning_time": "double",
     "grasp_rotation": "double",
     "message": "string",
+    "approach_duration": "double",
 }
 PLAN_PICK_REQUEST_FIELDS = {
     "grasps": "geometry_msgs/PoseArray",
@@ -52,6 +55,8 @@ PLAN_PICK_REQUEST_FIELDS = {
     "place": "geometry_msgs/PoseStamped",
     "execute": "boolean",
     "time_budget": "double",
+    "start": "sensor_msgs/JointState",
+    "approach": "boolean",
 }
 PLAN_PICK_RESPONSE_FIELDS = {"result": "gomp_interfaces/PlanResult"}
 

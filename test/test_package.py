@@ -143,7 +143,8 @@ def test_setup_py_matches_package_xml_and_installs_ament_files(setup_kwargs):
         s.split("=")[0].strip(): s.split("=")[1].strip()
         for s in setup_kwargs["entry_points"]["console_scripts"]
     }
-    assert scripts == {"gomp_planner": "gomp_ros.ros.node:main", "gomp_replay": "gomp_ros.tools.replay:main"}
+    assert scripts == {"gomp_planner": "gomp_ros.ros.node:main", "gomp_replay": "gomp_ros.tools.replay:main",
+                       "gomp_sim": "gomp_ros.ros.sim:main"}
 
 
 def test_setup_cfg_puts_executables_where_ros2_run_looks():
@@ -158,7 +159,8 @@ def test_console_scripts_are_installed_in_the_environment():
         for ep in importlib.metadata.entry_points(group="console_scripts")
         if ep.dist is not None and ep.dist.metadata["Name"] == "gomp_ros"
     }
-    assert scripts == {"gomp_planner": "gomp_ros.ros.node:main", "gomp_replay": "gomp_ros.tools.replay:main"}
+    assert scripts == {"gomp_planner": "gomp_ros.ros.node:main", "gomp_replay": "gomp_ros.tools.replay:main",
+                       "gomp_sim": "gomp_ros.ros.sim:main"}
     for name in scripts:
         assert (Path(os.path.dirname(sys.executable)) / name).is_file(), f"{name} not in the venv's bin/"
 

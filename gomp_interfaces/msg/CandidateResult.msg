@@ -24,3 +24,4 @@ string message                    # why, in words, when status is not success; a
                                   # or its shortest motion failed the check and a repaired one is returned
                                   # ("the ... s motion failed the check (...); this longer one passes", or
                                   # "...; re-solved at every controller step, the same duration passes")
+float64 approach_duration         # s, its approach (start state -> pre-grasp -> grasp) when asked for (0 otherwise)

@@ -11,3 +11,7 @@ float64 planning_time             # s, wall time spent on this request
 bool executed                     # the trajectory was published to the driver topic
 trajectory_msgs/JointTrajectory trajectory
 CandidateResult[] candidates      # one per candidate, in request order
+trajectory_msgs/JointTrajectory approach  # the chosen candidate's approach when asked for (empty otherwise):
+                                          # from the start state to the pre-grasp, then straight down to the
+                                          # grasp, ending at the trajectory's first point
+float64 approach_duration         # s, its execution time (0 when none)

@@ -45,6 +45,7 @@ class PlannerConfig:
     robot_clearance: float = 0.005  # m, kept by the arm's links and the gripper's body
     approach_distance: float = 0.10  # m, the pre-grasp back along the approach axis
     approach_speed: float = 0.25  # m/s, the descent's TCP speed at most
+    max_joint_state_age: float = 0.5  # s, the oldest /joint_states an approach starts from
     extra: Mapping[str, Any] = field(default_factory=dict)
 
     @classmethod
@@ -88,6 +89,7 @@ class PlannerConfig:
             robot_clearance=p["planner.robot_clearance"],
             approach_distance=p["planner.approach_distance"],
             approach_speed=p["planner.approach_speed"],
+            max_joint_state_age=p["planner.max_joint_state_age"],
             extra=dict(p),
         )
 

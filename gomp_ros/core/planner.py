@@ -305,7 +305,7 @@ def branch_class(q_start: np.ndarray, q_goal: np.ndarray) -> tuple[bool, ...]:
 
 def choose_endpoints(ctx: PlannerContext, start: PoseSet, goal: PoseSet, obstacles: ObstacleModel,
                      extent: float, footprint: tuple[tuple[float, ...], ...] = (),
-                     exclude: frozenset[tuple[bool, ...]] = frozenset()
+                     exclude: frozenset[tuple[bool, ...]] = frozenset(), approach_from: np.ndarray | None = None
                      ) -> tuple[np.ndarray | None, np.ndarray | None, float, float, Status, str]:
     """``_choose_endpoints`` with the grasp set sampled every GRASP_STEPS[0], and when no start is clear or
     none can lift (START_IN_COLLISION, IK_FAILED), every GRASP_STEPS[1]: most grasps have a clear start at
@@ -313,7 +313,7 @@ def choose_endpoints(ctx: PlannerContext, start: PoseSet, goal: PoseSet, obstacl
     clear window is narrow."""
     for step in GRASP_STEPS:
         samples = 2 * math.ceil(start.limit / step - 1e-9) + 1
-        out = _choose_endpoints(ctx, start, goal, obstacles, extent, footprint, exclude, samples)
+        out = _choose_endpoints(ctx, start, goal, obstacles, extent, footprint, exclude, samples, approach_from)
         if out[4] not in (Status.START_IN_COLLISION, Status.IK_FAILED):
             break
     return out
@@ -321,7 +321,8 @@ def choose_endpoints(ctx: PlannerContext, start: PoseSet, goal: PoseSet, obstacl
 
 def _choose_endpoints(ctx: PlannerContext, start: PoseSet, goal: PoseSet, obstacles: ObstacleModel,
                       extent: float, footprint: tuple[tuple[float, ...], ...], exclude: frozenset[tuple[bool, ...]],
-                      samples: int) -> tuple[np.ndarray | None, np.ndarray | None, float, float, Status, str]:
+                      samples: int, approach_from: np.ndarray | None = None
+                      ) -> tuple[np.ndarray | None, np.ndarray | None, float, float, Status, str]:
     """Pick IK end points: over ``samples`` members of the grasp set, sampled members of the place set and
     every IK branch (within limits, arm above
     the table) whose gripper points and robot spheres are clear of the obstacles (the held object's points
@@ -329,6 +330,9 @@ def _choose_endpoints(ctx: PlannerContext, start: PoseSet, goal: PoseSet, obstac
     nominal grasp breaks ties) whose two configurations can also rise in their own branch (``can_rise``: not
     at the edge of the workspace). At the place the spheres are checked against the raw map (``_goal_arm``).
     exclude: the ``branch_class`` of pairs already searched without a feasible horizon, not taken again.
+    approach_from: the state (n,) an approach to the grasp starts from (the whole pick): each pair's time is
+    the approach's too, the bang-bang time from there to the start configuration (its nearest whole turns),
+    so that the grasp rotation and branch are the ones of the least total.
 
     Returns (q_start, q_goal, grasp angle, place angle, status, message); q None when none is valid.
     """
@@ -387,6 +391,10 @@ def _choose_endpoints(ctx: PlannerContext, start: PoseSet, goal: PoseSet, obstac
     nearest_equivalents(np.array([g[1] for g in goals]), np.ascontiguousarray(qs), q_min, q_max, qg)
     t = bang_bang_times(qs[:, None, :], np.where(np.isnan(qg), np.inf, qg), cfg.v_max, cfg.a_max)
     t += ROTATION_PENALTY * np.abs(np.array([s[0] for s in starts]))[:, None]
+    if approach_from is not None:
+        near = np.empty((1, len(qs), qs.shape[1]))
+        nearest_equivalents(np.ascontiguousarray(qs), np.asarray(approach_from, float)[None], q_min, q_max, near)
+        t += bang_bang_times(np.asarray(approach_from, float)[None], near[0], cfg.v_max, cfg.a_max)[:, None]
     rises: dict[tuple[str, int], bool] = {}
     # the place configurations are the same for every candidate: their answers are kept per worker
     goal_rises = ctx.cache.setdefault("goal_rises", {})
@@ -741,8 +749,8 @@ def _guesses(problem: MotionProblem, ctx: PlannerContext, raw: HeightMap, q_star
 def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.ndarray, place: np.ndarray,
                    deadline: float, beat: float = math.inf, robot_check: bool = True,
                    warm: Sequence[Trajectory] = (), beat_index: int | None = None,
-                   keep_history: bool = False, prune: float = math.inf, prune_index: int | None = None
-                   ) -> CandidateOutcome:
+                   keep_history: bool = False, prune: float = math.inf, prune_index: int | None = None,
+                   approach_from: np.ndarray | None = None) -> CandidateOutcome:
     """Plan candidate ``index`` whose TCP pose at the pick is ``grasp`` (4, 4) to ``place`` (4, 4) (both taken
     to ``geometry.canonical_pose``'s grid first: the same poses in another frame plan the same).
 
@@ -762,6 +770,8 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     prune, prune_index: a motion (s) another candidate has and that candidate: when no motion of this one
     could beat it (``motion_bound`` over both pose sets), it is not planned (PRUNED). Unlike ``beat`` this
     decides what the outcome is, so a pool passes only what does not depend on the order candidates finish.
+    approach_from: the state (n,) the candidate's approach will start from (``core.approach``): its end points
+    are chosen for the least approach and transport together (``choose_endpoints``).
     """
     t0 = time.perf_counter()
     cfg, model = ctx.cfg, ctx.model
@@ -803,7 +813,7 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     stats: dict[str, float] = {}
     while True:
         q_start, q_goal, th, ph, status, msg = choose_endpoints(ctx, start, goal, obstacles, extent, footprint,
-                                                                frozenset(searched))
+                                                                frozenset(searched), approach_from)
         if q_start is None or q_goal is None:
             if not searched:
                 return done(status, msg)

@@ -112,10 +112,25 @@ class CandidateOutcome:
     stats: dict[str, float] = field(default_factory=dict)
     # the search's motion before anything depended on the other candidates (``waves.warm_starts``)
     warm_source: Trajectory | None = None
+    # the approach when the request asks for it (``core.approach``): from the start state to the pre-grasp, the
+    # descent from ``approach_descent`` s on, ending at the trajectory's first point
+    approach: Trajectory | None = None
+    approach_descent: float = 0.0  # s
+    approach_lower_bound: float = 0.0  # s, the bang-bang bound of its motion to the pre-grasp
+    approach_planning_time: float = 0.0  # s (part of planning_time)
 
     @property
     def duration(self) -> float:
         return self.trajectory.duration if self.trajectory is not None else 0.0
+
+    @property
+    def approach_duration(self) -> float:
+        return self.approach.duration if self.approach is not None else 0.0
+
+    @property
+    def total(self) -> float:
+        """s, the approach (when there is one) and the transport: what the request's answer minimizes."""
+        return self.approach_duration + self.duration
 
     @property
     def ok(self) -> bool:
@@ -127,9 +142,9 @@ class CandidateOutcome:
         return self.check is not None and self.check.robot_checked
 
     def answer_order(self) -> tuple[float, bool, int]:
-        """Sort key of the successes as a request's answer: the fastest, of equal durations one checked with
-        the robot's geometry, then the lower index."""
-        return self.duration, not self.robot_checked, self.index
+        """Sort key of the successes as a request's answer: the fastest (approach and transport), of equal
+        durations one checked with the robot's geometry, then the lower index."""
+        return self.total, not self.robot_checked, self.index
 
 
 @dataclass(frozen=True)

@@ -36,6 +36,7 @@ from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from multiprocessing.connection import Connection, wait
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -43,6 +44,10 @@ from gomp_ros.core.config import PlannerConfig
 from gomp_ros.core.heightmap import HeightMap
 from gomp_ros.core.results import LATE_CHECK, CandidateOutcome, Status, Trajectory
 from gomp_ros.parallel.waves import wave_start
+
+if TYPE_CHECKING:
+    from gomp_ros.core.approach import ApproachOutcome
+    from gomp_ros.core.planner import PlannerContext
 
 log = logging.getLogger(__name__)
 
@@ -78,6 +83,51 @@ class Task:
     # the fastest motion (s, candidate) of the waves before this candidate's (what does not depend on the order
     # candidates finish): when no motion of this one could beat it, it is not planned (PRUNED)
     prune: tuple[float, int] = NONE_YET
+    # the state (n,) rad the approach starts from, when the request asks for one: the candidate's approach is
+    # planned after its transport, and what is chosen is the fastest of the two together (``CandidateOutcome.total``)
+    start: np.ndarray | None = None
+
+
+def with_approach(ctx: PlannerContext, hmap: HeightMap, out: CandidateOutcome, start: np.ndarray, deadline: float,
+                  kept: dict[int, ApproachOutcome]) -> CandidateOutcome:
+    """``out`` (a transport) with its approach from ``start`` (n,) planned (``core.approach``; the one in ``kept``
+    by candidate when it ends where this transport starts, as after a check that did not change its motion's
+    start): a failed approach fails the candidate, with its status and reason."""
+    from gomp_ros.core.approach import plan_approach
+
+    if not out.ok or out.trajectory is None:
+        return out
+    out = _nearest_turns(ctx, out, start)
+    q_grasp = out.trajectory.q[0]
+    a = kept.get(out.index)
+    if a is None or not np.array_equal(a.trajectory.q[-1], q_grasp):
+        a = kept[out.index] = plan_approach(ctx, hmap, start, q_grasp, deadline)
+    elapsed = out.planning_time + a.planning_time
+    if not a.ok:
+        kept.pop(out.index, None)
+        return dataclasses.replace(out, status=a.status, message=f"its approach: {a.message}", trajectory=None,
+                                   planning_time=elapsed, approach_planning_time=a.planning_time)
+    return dataclasses.replace(out, approach=a.trajectory, approach_descent=a.descent_start,
+                               approach_lower_bound=a.lower_bound, approach_planning_time=a.planning_time,
+                               planning_time=elapsed)
+
+
+def _nearest_turns(ctx: PlannerContext, out: CandidateOutcome, start: np.ndarray) -> CandidateOutcome:
+    """``out`` with its transport shifted by whole turns, joint by joint, so that it starts as near ``start`` as
+    the joint limits allow (the same motion: an approach from there need not turn a joint all the way round)."""
+    q_min, q_max = ctx.q_limits
+    traj = out.trajectory
+    turns = np.round((start - traj.q[0]) / (2 * np.pi))
+    for j in np.nonzero(turns)[0]:
+        while turns[j] != 0:
+            shifted = traj.q[:, j] + 2 * np.pi * turns[j]
+            if shifted.min() >= q_min[j] and shifted.max() <= q_max[j]:
+                break
+            turns[j] -= np.sign(turns[j])
+    if not turns.any():
+        return out
+    q = traj.q + 2 * np.pi * turns
+    return dataclasses.replace(out, trajectory=Trajectory(q, traj.v, traj.t_step))
 
 
 def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
@@ -96,6 +146,8 @@ def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
     fastest: dict[int, tuple[float, int]] = {}  # per request, the fastest motion known to this worker (s, index)
     library: dict[int, Trajectory] = {}  # the request's motions sent as warm starts, by candidate index
     inbox: deque = deque()  # messages read, not handled yet
+    starts: dict[int, np.ndarray] = {}  # per request that asks for approaches, their start state
+    approaches: dict[int, ApproachOutcome] = {}  # the current request's approaches, by candidate (``with_approach``)
 
     def note_beat(request: int, best: tuple[float, int]) -> None:
         if request in fastest:
@@ -130,6 +182,7 @@ def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
                 hmap = next(iter(maps.values()))
             maps = {request: hmap}
             fastest = {request: NONE_YET}
+            starts, approaches = {}, {}
             library = {}  # another scene: its trajectories are no warm start here
             ctx.cache.pop("pending_checks", None)  # the last request's plans waiting for their check
             if new_cfg is not None:
@@ -146,6 +199,8 @@ def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
             try:
                 out = check_pending(ctx, index, until) if request in maps else CandidateOutcome(
                     index=index, status=Status.WORKER_FAILED, message="its request is no longer held")
+                if request in starts:
+                    out = with_approach(ctx, maps[request], out, starts[request], until, approaches)
             except Exception as exc:
                 log.error("check of candidate %d failed: %s", index, traceback.format_exc())
                 out = CandidateOutcome(index=index, status=Status.WORKER_FAILED,
@@ -162,12 +217,18 @@ def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
         deadline = min(task.deadline, time.monotonic() + task.share)
         try:
             beat, beat_index = min(task.beat, fastest.get(task.request, NONE_YET))
+            if task.start is not None:  # (a transport's bound is no bound of the total)
+                beat, beat_index = NONE_YET
+                starts[task.request] = task.start
             warm = [library[i] for i in sorted(library) if i < task.warm_below]
             out = plan_candidate(ctx, maps[task.request], task.index, task.grasp, task.place, deadline, beat,
                                  robot_check=False, warm=warm, beat_index=beat_index, prune=task.prune[0],
-                                 prune_index=task.prune[1] if task.prune[1] >= 0 else None)
+                                 prune_index=task.prune[1] if task.prune[1] >= 0 else None, approach_from=task.start)
             if out.ok and task.check_until is not None:
                 out = check_pending(ctx, task.index, task.check_until)
+            if task.start is not None:
+                out = with_approach(ctx, maps[task.request], out, task.start,
+                                    task.check_until if task.check_until is not None else deadline, approaches)
             if out.ok:
                 fastest[task.request] = min((out.duration, out.index), fastest.get(task.request, NONE_YET))
         except Exception as exc:  # a bug must cost one candidate, not the request
@@ -189,11 +250,11 @@ def _settle_unchecked(out: dict[int, CandidateOutcome]) -> None:
     faster than the fastest checked one (it would have been the answer), and says it was not checked when
     not (``request.choose`` takes a checked one of equal duration first)."""
     checked = [c for c in out.values() if c.ok and c.robot_checked]
-    fastest = min((c.duration for c in checked), default=math.inf)
+    fastest = min((c.total for c in checked), default=math.inf)
     for i, c in list(out.items()):
         if not c.ok or c.robot_checked:
             continue
-        if c.duration < fastest - 1e-9:
+        if c.total < fastest - 1e-9:
             out[i] = dataclasses.replace(c, status=Status.TIMED_OUT, trajectory=None,
                                          message=f"{LATE_CHECK} of its {c.duration:.3f} s motion")
         else:
@@ -332,7 +393,7 @@ class PlannerPool:
     def plan(self, hmap: HeightMap, grasps: Sequence[np.ndarray | None], place: np.ndarray, deadline: float,
              on_result: Callable[[CandidateOutcome], None] | None = None,
              skip: dict[int, CandidateOutcome] | None = None,
-             cfg: PlannerConfig | None = None) -> list[CandidateOutcome]:
+             cfg: PlannerConfig | None = None, start: np.ndarray | None = None) -> list[CandidateOutcome]:
         """Plan every candidate; returns one outcome per grasp in order, by ``deadline`` (+ a grace).
 
         grasps[i] None means the candidate was already decided (its outcome is in ``skip``). ``cfg``: a
@@ -344,6 +405,9 @@ class PlannerPool:
         faster than the fastest checked one that could not be checked by the deadline is TIMED_OUT; the
         slower ones stay successes, not checked with the robot's meshes (they cannot be the answer).
         ``on_result`` sees every outcome as it comes, a checked one again.
+
+        ``start`` (n,) rad: plan each candidate's approach from there too (``with_approach``) and choose by the
+        two motions together; branch and bound, whose bounds are the transport's, is off then.
         """
         if cfg is not None and cfg is not self.cfg:
             self.cfg = cfg
@@ -382,9 +446,10 @@ class PlannerPool:
             if not (pending or unchecked is not None or any(w.held or w.checks for w in self._workers)):
                 break
             # branch and bound: every task carries the fastest motion planned so far (see plan_candidate)
-            beat = min(((c.duration, c.index) for c in out.values() if c.ok), default=NONE_YET)
+            beat = min(((c.duration, c.index) for c in out.values() if c.ok), default=NONE_YET) \
+                if start is None else NONE_YET
             self._assign(req, hmap, pending, grasps, place, plan_deadline, beat, out, planned, again, failures,
-                         deadline if alone else None)
+                         deadline if alone else None, start)
             if unchecked is not None and not pending and unchecked not in owner[unchecked].checks:
                 if owner[unchecked].send(("check", (req, unchecked, deadline))):
                     owner[unchecked].checks.append(unchecked)
@@ -408,7 +473,7 @@ class PlannerPool:
                     w.checks = [i for i in w.checks if i != outcome.index]
                     before = out.get(outcome.index)
                     if r == req and before is not None and (
-                            not outcome.ok or outcome.duration > before.duration + 1e-9):
+                            not outcome.ok or outcome.total > before.total + 1e-9):
                         failures += 1
                         stopped = [i for i, c in out.items() if _bounded(c) and i not in again
                                    and round_of.get(i, 0) < failures and i != outcome.index]
@@ -426,7 +491,7 @@ class PlannerPool:
                     if r == req and outcome.ok and outcome.trajectory is not None:
                         if outcome.warm_source is not None:  # (see waves.warm_starts)
                             planned[outcome.index] = outcome.warm_source
-                        if (outcome.duration, outcome.index) < planned_best:
+                        if start is None and (outcome.duration, outcome.index) < planned_best:
                             planned_best = (outcome.duration, outcome.index)
                             for other in self._workers:  # for the tasks they hold (branch and bound)
                                 if other is not w and other.held:
@@ -477,8 +542,8 @@ class PlannerPool:
 
     def _assign(self, req: int, hmap: HeightMap, pending: list[int], grasps: Sequence[np.ndarray | None],
                 place: np.ndarray, deadline: float, beat: tuple[float, int], out: dict[int, CandidateOutcome],
-                planned: dict[int, Trajectory], again: set[int], failures: int, check_until: float | None = None
-                ) -> None:
+                planned: dict[int, Trajectory], again: set[int], failures: int, check_until: float | None = None,
+                start: np.ndarray | None = None) -> None:
         # first every free worker one candidate, then (while more are left than workers) one queued each;
         # none after the deadline, none before the waves before its own are decided, none to a worker that
         # has not loaded its model yet (a replacement starting)
@@ -494,12 +559,13 @@ class PlannerPool:
                     return
                 if len(w.held) < depth and w.proc.is_alive():
                     self._send_task(w, req, hmap, pending, grasps, place, deadline, beat, below, planned, again,
-                                    failures, out, check_until)
+                                    failures, out, check_until, start)
 
     def _send_task(self, w: _Worker, req: int, hmap: HeightMap, pending: list[int],
                    grasps: Sequence[np.ndarray | None], place: np.ndarray, deadline: float, beat: tuple[float, int],
                    below: int, planned: dict[int, Trajectory], again: set[int], failures: int,
-                   out: dict[int, CandidateOutcome], check_until: float | None = None) -> None:
+                   out: dict[int, CandidateOutcome], check_until: float | None = None,
+                   start: np.ndarray | None = None) -> None:
         """Send worker ``w`` the next pending candidate (the request's map first, once -- just a mark when it
         is the map the worker has already -- and the motions of the candidates below ``below`` it lacks)."""
         if w.map_request != req:
@@ -515,9 +581,10 @@ class PlannerPool:
         # a fair share of what is left, so one slow candidate cannot starve the others; each stops at its
         # share (counted from when its worker starts it) with the best trajectory it has
         share = (deadline - time.monotonic()) * max(1, len(self._ready())) / max(1, len(pending))
-        prune = min(((c.duration, c.index) for c in out.values() if c.ok and c.index < below), default=NONE_YET)
+        prune = min(((c.duration, c.index) for c in out.values() if c.ok and c.index < below), default=NONE_YET) \
+            if start is None else NONE_YET
         task = Task(req, pending[-1], grasps[pending[-1]], place, deadline, max(share, MIN_SHARE), beat, below,
-                    again=pending[-1] in again, round=failures, check_until=check_until, prune=prune)
+                    again=pending[-1] in again, round=failures, check_until=check_until, prune=prune, start=start)
         if w.send(("task", task)):
             pending.pop()
             w.held.append(task)

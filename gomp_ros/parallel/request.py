@@ -20,13 +20,15 @@ from gomp_ros.parallel.pool import PlannerPool
 class PlanRequest:
     """depth (h, w) m with NaN invalid; k (3, 3); camera (4, 4) optical frame in base_link;
     grasps: per candidate a TCP pose (4, 4) in base_link or the error that made it invalid;
-    place (4, 4) TCP pose at placement in base_link."""
+    place (4, 4) TCP pose at placement in base_link; start (n,) rad: the state an approach starts from, when
+    the request asks for the approaches too (``core.approach``)."""
 
     depth: np.ndarray
     k: np.ndarray
     camera: np.ndarray
     grasps: list[np.ndarray | InvalidInput]
     place: np.ndarray
+    start: np.ndarray | None = None
 
 
 def choose(candidates: list[CandidateOutcome]) -> int:
@@ -68,11 +70,12 @@ def plan(pool: PlannerPool, req: PlanRequest, cfg: PlannerConfig, budget: float 
     skip = {i: CandidateOutcome(index=i, status=Status.INVALID_INPUT, message=str(g))
             for i, g in enumerate(req.grasps) if isinstance(g, InvalidInput)}
     grasps = [None if isinstance(g, InvalidInput) else g for g in req.grasps]
-    cands = pool.plan(hmap, grasps, req.place, deadline, skip=skip, cfg=cfg)
+    cands = pool.plan(hmap, grasps, req.place, deadline, skip=skip, cfg=cfg, start=req.start)
     chosen = choose(cands)
     elapsed = time.perf_counter() - t0
     if chosen < 0:
         return PlanOutcome(False, summarize(cands), -1, tuple(cands), elapsed)
     c = cands[chosen]
-    msg = f"candidate {chosen}: {c.duration:.3f} s motion"
+    msg = f"candidate {chosen}: {c.duration:.3f} s motion" if c.approach is None else \
+        f"candidate {chosen}: {c.approach_duration:.3f} s approach, {c.duration:.3f} s motion"
     return PlanOutcome(True, msg, chosen, tuple(cands), elapsed)

@@ -251,7 +251,8 @@ def candidate_msg(c: CandidateOutcome, types: MsgTypes) -> Any:
     return types("gomp_interfaces/msg/CandidateResult")(
         index=int(c.index), status=int(c.status), duration=float(c.duration), planning_time=float(c.planning_time),
         grasp_rotation=float(c.grasp_rotation), place_rotation=float(c.place_rotation),
-        baseline_duration=float(c.baseline_duration), lower_bound=float(c.lower_bound), message=c.message)
+        baseline_duration=float(c.baseline_duration), lower_bound=float(c.lower_bound), message=c.message,
+        approach_duration=float(c.approach_duration))
 
 
 def plan_result_msg(outcome: PlanOutcome, cfg: PlannerConfig, stamp_ns: int, types: MsgTypes,
@@ -270,6 +271,8 @@ def plan_result_msg(outcome: PlanOutcome, cfg: PlannerConfig, stamp_ns: int, typ
         executed=bool(executed),
         trajectory=trajectory_msg(best.trajectory if best else None, cfg.prefixed_joint_names, types),
         candidates=[candidate_msg(c, types) for c in outcome.candidates],
+        approach=trajectory_msg(best.approach if best else None, cfg.prefixed_joint_names, types),
+        approach_duration=float(best.approach_duration) if best else 0.0,
     )
 
 

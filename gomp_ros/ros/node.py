@@ -5,9 +5,12 @@ against the latest depth image). The depth image and camera info subscriptions t
 publishers offer (``inputs.py``) unless the standard ``qos_overrides.<topic>.subscription.*`` parameters
 fix it, and the process's DDS participant is reached over UDP with large buffers (``transport.py``), so
 that large images arrive whole; a request that finds no usable image says why.
-Service ~/plan_pick for an orchestrator. Outputs: the chosen trajectory on the UR driver's topic (only when
-the robot is at its start), ~/result always, ~/markers for RViz, /diagnostics at 1 Hz. Every subscription
-takes raw bytes and deserializes them itself, so garbage on a topic is a warning, not a crash.
+Service ~/plan_pick for an orchestrator (with ``approach``: the whole pick, the approach from the start state
+down to the grasp planned with the transport; executed, the approach is published and the transport kept
+for ``~/execute_transport``, called once the gripper has closed). Outputs: the chosen trajectory on the UR
+driver's topic (only when the robot is at its start), ~/result always, ~/markers for RViz, /diagnostics at
+1 Hz. Every subscription takes raw bytes and deserializes them itself, so garbage on a topic is a warning,
+not a crash.
 
 Threads: one executor thread does only quick work (takes the inputs the moment they arrive, notes each
 request with the inputs it will use, answers, parameters, diagnostics); one planning thread plans the
@@ -17,6 +20,7 @@ the markers. A service call is a coroutine that waits for its plan without holdi
 
 from __future__ import annotations
 
+import dataclasses
 import queue
 import signal
 import sys
@@ -41,6 +45,7 @@ from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 from sensor_msgs.msg import CameraInfo, Image, JointState
+from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
@@ -50,7 +55,7 @@ from gomp_ros.core.config import PlannerConfig
 from gomp_ros.core.geometry import pose_to_matrix
 from gomp_ros.core.heightmap import MapCache, build_height_map
 from gomp_ros.core.params import NODE_NAME, ParameterError, validate
-from gomp_ros.core.results import CandidateOutcome, InvalidInput, PlanOutcome, Status
+from gomp_ros.core.results import CandidateOutcome, InvalidInput, PlanOutcome, Status, Trajectory
 from gomp_ros.core.robot import RobotModel
 from gomp_ros.parallel.pool import GRACE, PlannerPool
 from gomp_ros.parallel.request import failed, plan
@@ -118,6 +123,7 @@ class _Job:
     depth_age: float | None  # s from the depth image's arrival to the request's; None: its own image
     error: str | None  # why it cannot be planned, decided at arrival (no or stale inputs)
     answer: Callable[[PlanResult], Any] | None  # the service call waiting for it
+    start: np.ndarray | None = None  # rad, where the approach starts (a request for the whole pick)
 
 
 class _MarkerView:
@@ -202,6 +208,10 @@ class GompPlanner(Node):
         self.marker_pub = self.create_publisher(MarkerArray, "~/markers", 10)
         self.diag_pub = self.create_publisher(ros_type("diagnostic_msgs/msg/DiagnosticArray"), TOPIC_DIAGNOSTICS, 10)
         self.create_service(PlanPick, "~/plan_pick", self._on_plan_pick, callback_group=group)
+        self.create_service(Trigger, "~/execute_transport", self._on_execute_transport, callback_group=group)
+        # the transport of the last approach executed, published by ~/execute_transport (once)
+        self._kept: tuple[Trajectory, list[str]] | None = None
+        self._kept_lock = threading.Lock()
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics, callback_group=group)
         self.create_timer(GRAPH_PERIOD, self._refresh_inputs, callback_group=group)
         self._jobs: queue.Queue[_Job | None] = queue.Queue()
@@ -282,10 +292,29 @@ class GompPlanner(Node):
         place = request.place if request.place.header.frame_id else None
         answered = Future(executor=self.executor)
         answered.add_done_callback(lambda _f: None)  # its completion from the planning thread wakes the executor
-        self._jobs.put(self._job(request.grasps, depth, info, place, budget, request.execute, arrival,
-                                 answered.set_result))
+        job = self._job(request.grasps, depth, info, place, budget, request.execute, arrival, answered.set_result)
+        if request.approach:
+            start, why = self._start_state(request.start, cfg, arrival)
+            job.start = start
+            job.error = job.error or why
+        self._jobs.put(job)
         response.result = await answered
         return response
+
+    def _start_state(self, given: JointState, cfg: PlannerConfig, now: float) -> tuple[np.ndarray | None, str | None]:
+        """The configuration an approach starts from: the request's ``start`` (by joint name), or with no names
+        the latest /joint_states if it is no older than ``planner.max_joint_state_age``; else why not."""
+        where = "the request's start"
+        if not given.name:
+            given, when = self.joints.get()
+            where = TOPIC_JOINTS
+            if given is None:
+                return None, f"no start state: the request gives none and nothing was received on {TOPIC_JOINTS}"
+            if now - when > cfg.max_joint_state_age:
+                return None, (f"no start state: the request gives none and the latest {TOPIC_JOINTS} is "
+                              f"{now - when:.2f} s old (planner.max_joint_state_age {cfg.max_joint_state_age:g} s)")
+        q, why = _joint_positions(given, cfg.prefixed_joint_names)
+        return (q, None) if q is not None else (None, f"{where}: {why}")
 
     def _job(self, grasps: Any, depth: Any, info: Any, place: Any, budget: float, execute: bool, arrival: float,
              answer: Callable[[PlanResult], Any] | None) -> _Job:
@@ -379,7 +408,11 @@ class GompPlanner(Node):
         else:
             outcome, grasps = self._plan(job, cfg, n, t0)
         executed, note = False, None
-        if outcome.success and job.execute:
+        if outcome.success and job.execute and outcome.best.approach is not None:
+            executed, why = self._execute_approach(outcome, cfg)
+            note = f"{outcome.message}; approach executed, the transport kept for ~/execute_transport" \
+                if executed else f"{outcome.message}; not executed: {why}"
+        elif outcome.success and job.execute:
             executed, why = self._execute(outcome, cfg)
             note = f"{outcome.message}; executed" if executed else f"{outcome.message}; not executed: {why}"
         elif outcome.success:
@@ -399,6 +432,8 @@ class GompPlanner(Node):
     def _plan(self, job: _Job, cfg: PlannerConfig, n: int, t0: float) -> tuple[PlanOutcome, list | None]:
         try:
             req = plan_request(job.depth, job.info, job.grasps, cfg, job.place)
+            if job.start is not None:
+                req = dataclasses.replace(req, start=job.start)
         except InvalidInput as exc:
             return failed(str(exc), n, t0), None
         except Exception as exc:  # anything else a malformed request trips over: still an answer
@@ -442,6 +477,53 @@ class GompPlanner(Node):
         self.traj_pub.publish(trajectory_msg(traj, names, ros_type))
         return True, ""
 
+    def _robot_at(self, q0: np.ndarray, cfg: PlannerConfig, what: str) -> str | None:
+        """Why the robot, by the latest /joint_states, is not within ``planner.start_tolerance`` of ``q0``
+        (None when it is)."""
+        joints, _ = self.joints.get()
+        if joints is None:
+            return f"nothing received on {TOPIC_JOINTS}: the robot's state is unknown"
+        q, why = _joint_positions(joints, cfg.prefixed_joint_names)
+        if q is None:
+            return f"{TOPIC_JOINTS}: {why}"
+        dist = float(np.max(np.abs(q - q0)))
+        if dist > cfg.start_tolerance:
+            return f"the robot is {dist:.3f} rad from {what} (planner.start_tolerance {cfg.start_tolerance} rad)"
+        return None
+
+    def _execute_approach(self, outcome: PlanOutcome, cfg: PlannerConfig) -> tuple[bool, str]:
+        """Publish the chosen approach when the robot is at its first point, and keep the transport for
+        ``~/execute_transport``."""
+        best = outcome.best
+        why = self._robot_at(best.approach.q[0], cfg, "the approach's start")
+        if why is not None:
+            return False, why
+        names = cfg.prefixed_joint_names
+        with self._kept_lock:
+            self._kept = (best.trajectory, names)
+        self.traj_pub.publish(trajectory_msg(best.approach, names, ros_type))
+        return True, ""
+
+    def _on_execute_transport(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        """Publish the transport kept from the last approach executed, once, when the robot is at its start."""
+        with self._kept_lock:
+            kept = self._kept
+            if kept is None:
+                response.success = False
+                response.message = "no transport kept: no approach was executed since the last transport"
+                return response
+            traj, names = kept
+            why = self._robot_at(traj.q[0], self._config(), "the transport's start")
+            if why is not None:
+                response.success = False
+                response.message = f"not executed: {why}"
+                return response
+            self._kept = None
+        self.traj_pub.publish(trajectory_msg(traj, names, ros_type))
+        response.success = True
+        response.message = f"transport executed: {traj.duration:.3f} s motion"
+        return response
+
     def close(self) -> None:
         self._jobs.put(None)
         self._planner.join(10.0)
@@ -458,6 +540,21 @@ def _warm_height_map(cfg: PlannerConfig) -> None:
         build_height_map(np.full((8, 8), 0.5, np.float32), k, pose_to_matrix(cfg.camera_pose))
     except Exception:  # (a warm-up: a scene it cannot map costs nothing but the first image's wait)
         pass
+
+
+def _joint_positions(state: Any, names: list[str]) -> tuple[np.ndarray | None, str]:
+    """The positions (n,) of joints ``names`` in a JointState, or why there are none (a joint missing, the
+    positions fewer than the names, a value not finite)."""
+    if len(state.position) < len(state.name):
+        return None, f"{len(state.name)} joint names but {len(state.position)} positions"
+    pos = dict(zip(state.name, state.position, strict=False))
+    missing = [j for j in names if j not in pos]
+    if missing:
+        return None, f"no position for {', '.join(missing)}"
+    q = np.array([pos[j] for j in names], dtype=float)
+    if not np.all(np.isfinite(q)):
+        return None, "a joint position is not finite"
+    return q, ""
 
 
 def _failure(outcome: PlanOutcome) -> str:

@@ -5,7 +5,11 @@ objects hang up to 10.5 cm below a grasp, more than the default 6 cm), waits for
 sends it each request recorded in ``test/data/sample/bag`` with the depth image and camera info recorded
 before it in the request itself (so nothing depends on the middleware delivering one sample on time, or on
 how long the node takes to start on a busy machine), prints the candidates of the first request as a table
-and the chosen grasp, writes plots to ``out/demo/`` and stops the node with SIGINT.
+and the chosen grasp; then the whole pick of the first request against ``gomp_sim`` (a stand-in for the UR
+driver's trajectory controller, started first, the robot standing above its base): the approach planned with
+the transport and executed, the gripper closing, ``~/execute_transport``, the transport executed, the gripper
+opening, with the timeline and the executed joint states against the planned ones. Writes plots to
+``out/demo/`` and stops both processes with SIGINT.
 """
 
 from __future__ import annotations
@@ -121,14 +125,14 @@ def requests_of(bag: Path) -> list:
 
 
 def _call(client, cli, req, timeout: float):
-    """The service's answer to ``req`` (None if none came within ``timeout`` s)."""
+    """The service's response to ``req`` (None if none came within ``timeout`` s)."""
     done = threading.Event()
     future = cli.call_async(req)
     future.add_done_callback(lambda _f: done.set())
     if not done.wait(timeout):
         cli.remove_pending_request(future)
         return None
-    return future.result().result
+    return future.result()
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -140,10 +144,17 @@ def main(argv: list[str] | None = None) -> int:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
+    from std_srvs.srv import Trigger
 
     from gomp_interfaces.srv import PlanPick
+    from gomp_ros.core.params import load_params_file
+    from gomp_ros.tools.pick import JointLog, plot_pick, timeline, whole_pick
 
     exe = Path(sys.executable).parent / "gomp_planner"
+    sim_proc = subprocess.Popen([str(Path(sys.executable).parent / "gomp_sim")], stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, text=True)
+    sim_log: list[str] = []
+    threading.Thread(target=lambda: sim_log.extend(sim_proc.stdout), daemon=True).start()
     extent = _sample_extent()
     requests = requests_of(SAMPLE)
     print(f"starting {exe.name} with {CONFIG.relative_to(REPO)} and the sample cell's planner.object_extent "
@@ -156,6 +167,9 @@ def main(argv: list[str] | None = None) -> int:
     rclpy.init()
     client = Node("gomp_demo")
     cli = client.create_client(PlanPick, "/gomp_planner/plan_pick")
+    transport_cli = client.create_client(Trigger, "/gomp_planner/execute_transport")
+    names = list(load_params_file(CONFIG)["robot.joint_names"])
+    joints = JointLog(client, names)
     executor = SingleThreadedExecutor()
     executor.add_node(client)
     spinner = threading.Thread(target=executor.spin, daemon=True)
@@ -171,7 +185,8 @@ def main(argv: list[str] | None = None) -> int:
               "the depth image and camera info recorded before it", flush=True)
         results = []
         for i, req in enumerate(requests):
-            result = _call(client, cli, req, CALL_TIMEOUT)
+            response = _call(client, cli, req, CALL_TIMEOUT)
+            result = response.result if response is not None else None
             if result is None:
                 print(f"no answer to request {i} within {CALL_TIMEOUT:g} s; the node's log:\n" + "".join(log),
                       file=sys.stderr)
@@ -191,10 +206,25 @@ def main(argv: list[str] | None = None) -> int:
         else:
             code = 1
         paths = _plots(first, args.out, extent)
+        while joints.latest() is None and time.monotonic() < end:
+            time.sleep(0.05)
+        print(f"\nthe whole pick of request 0 against gomp_sim, from the robot's state on /joint_states "
+              f"{np.round(joints.latest()[1], 3).tolist() if joints.latest() else '(none)'}:", flush=True)
+        pick = whole_pick(client, cli, transport_cli, joints, requests[0], names, _call, CALL_TIMEOUT)
+        print(f"  {pick.message}")
+        if pick.ok:
+            print(timeline(pick))
+            print(f"  executed joint states against the planned ones, at every sample: approach within "
+                  f"{pick.errors[0]:.1e} rad, transport within {pick.errors[1]:.1e} rad")
+            paths.append(plot_pick(pick, names, args.out / "whole_pick.png"))
+        if not pick.ok or max(pick.errors) > 0.01:
+            print("the whole pick failed; gomp_sim's log:\n" + "".join(sim_log[-20:]), file=sys.stderr)
+            code = 1
         print("\nplots:")
         for path in paths:
             print(f"  {path}")
     finally:
+        sim_proc.send_signal(signal.SIGINT)
         node_proc.send_signal(signal.SIGINT)
         try:
             node_proc.wait(timeout=20)
@@ -204,7 +234,12 @@ def main(argv: list[str] | None = None) -> int:
         spinner.join(timeout=2.0)
         client.destroy_node()
         rclpy.try_shutdown()
-        print(f"node stopped (exit status {node_proc.returncode})")
+        try:
+            sim_proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            sim_proc.kill()
+        print(f"node stopped (exit status {node_proc.returncode}), gomp_sim stopped (exit status "
+              f"{sim_proc.returncode})")
     return code
 
 

@@ -148,6 +148,7 @@ def _plan_result(store: Any) -> Any:
             baseline_duration=1.875,
             lower_bound=0.5,
             message="",
+            approach_duration=0.784,
         ),
         cand(
             index=1,
@@ -159,6 +160,7 @@ def _plan_result(store: Any) -> Any:
             baseline_duration=0.0,
             lower_bound=0.0,
             message="no IK solution at the place pose",
+            approach_duration=0.0,
         ),
     ]
     return t["gomp_interfaces/msg/PlanResult"](
@@ -175,6 +177,8 @@ def _plan_result(store: Any) -> Any:
         executed=False,
         trajectory=trajectory,
         candidates=candidates,
+        approach=trajectory,
+        approach_duration=0.016,
     )
 
 

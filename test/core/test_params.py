@@ -53,6 +53,7 @@ CONTRACT = {
     "planner.qp_solver": "string",
     "planner.approach_distance": "double",
     "planner.approach_speed": "double",
+    "planner.max_joint_state_age": "double",
     "camera.pose_in_base": "double[]",
     "camera.frame_id": "string",
     "place.pose": "double[]",

@@ -19,18 +19,16 @@ from typing import Any
 
 import numpy as np
 import pytest
-import yaml
 from geometry_msgs.msg import PoseArray
-from node_harness import Client, NodeProcess
+from node_harness import Client, NodeProcess, written_cell
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import CameraInfo, Image
 from test_node_diagnostics import Diagnostics, plan_service
 
 from gomp_interfaces.msg import CandidateResult
 from gomp_interfaces.srv import PlanPick
-from gomp_ros.bags.bagio import read_bag
 from gomp_ros.core.robot import RobotModel
-from gomp_ros.scenegen import SceneSpec, generate, write_scene
+from gomp_ros.scenegen import SceneSpec
 from gomp_ros.scenegen.verify import verify
 
 SPEC = SceneSpec(n_candidates=(28, 28), n_objects=(6, 6), image_size=(640, 480), focal_length=(600.0, 600.0))
@@ -45,14 +43,7 @@ S = CandidateResult
 
 @pytest.fixture(scope="module")
 def cell(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    root = tmp_path_factory.mktemp("workers")
-    truth = generate(SPEC, SEED)
-    write_scene(truth, SPEC, root)
-    raw: dict[str, bytes] = {}
-    for m in read_bag(root / "bag"):
-        raw.setdefault(m.topic, bytes(m.raw))
-    params = yaml.safe_load((root / "params.yaml").read_text())["gomp_planner"]["ros__parameters"]
-    return {"dir": root, "truth": truth, "raw": raw, "params": params}
+    return written_cell(tmp_path_factory.mktemp("workers"), SPEC, SEED)
 
 
 @pytest.fixture(scope="module")
