@@ -15,8 +15,8 @@ from __future__ import annotations
 
 import sys
 import threading
-import time
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -30,7 +30,7 @@ VELOCITY_EPS = float(np.finfo(float).eps)  # the controller's test of a final ve
 
 @dataclass(frozen=True)
 class Running:
-    """A trajectory being executed: times (K,) s from ``start`` (monotonic s), positions, velocities,
+    """A trajectory being executed: times (K,) s from ``start`` (s, the node's clock), positions, velocities,
     accelerations (K, n) (velocities and accelerations: None when the message has none)."""
 
     start: float
@@ -75,8 +75,8 @@ def sample(run: Running, t: float) -> tuple[np.ndarray, np.ndarray]:
 
 def accept(msg, names: list[str], q_now: np.ndarray, v_now: np.ndarray, tolerance: float, now: float
            ) -> tuple[Running | None, str]:
-    """The trajectory of a JointTrajectory message, in the order of ``names``, starting ``now`` (monotonic s),
-    or why the controller rejects it."""
+    """The trajectory of a JointTrajectory message, in the order of ``names``, starting ``now`` (s), or why the
+    controller rejects it."""
     if sorted(msg.joint_names) != sorted(names):
         return None, f"its joints {list(msg.joint_names)} are not the controller's {names}"
     if not msg.points:
@@ -147,8 +147,14 @@ def main(argv: list[str] | None = None) -> int:
             self.get_logger().info(f"ready: {TOPIC_TRAJECTORY} -> {TOPIC_JOINTS} at {self.rate:g} Hz, "
                                    f"state tolerance {self.tolerance:g} rad, at {np.round(q0, 3).tolist()}")
 
+        def now(self) -> tuple[float, Any]:
+            """The node's clock now: s, and as a message (the joint states are stamped with the instant they
+            are sampled at)."""
+            t = self.get_clock().now()
+            return t.nanoseconds * 1e-9, t.to_msg()
+
         def on_trajectory(self, msg: JointTrajectory) -> None:
-            now = time.monotonic()
+            now, _ = self.now()
             with self.lock:
                 run, why = accept(msg, self.names, self.q, self.v, self.tolerance, now)
                 if run is None:
@@ -158,7 +164,7 @@ def main(argv: list[str] | None = None) -> int:
             self.get_logger().info(f"executing a trajectory of {len(msg.points)} points, {run.times[-1]:.3f} s")
 
         def tick(self) -> None:
-            now = time.monotonic()
+            now, stamp = self.now()
             with self.lock:
                 if self.running is not None:
                     self.q, self.v = sample(self.running, now - self.running.start)
@@ -167,7 +173,7 @@ def main(argv: list[str] | None = None) -> int:
                         self.running = None
                 q, v = self.q.copy(), self.v.copy()
             msg = JointState(name=self.names, position=q.tolist(), velocity=v.tolist())
-            msg.header.stamp = self.get_clock().now().to_msg()
+            msg.header.stamp = stamp
             self.pub.publish(msg)
 
     rclpy.init(args=sys.argv if argv is None else argv, signal_handler_options=SignalHandlerOptions.NO)
