@@ -19,6 +19,8 @@ how much slower the whole request's chosen motion is (``gap``; the ALL row: the 
 Then the cells by class (``bench_cells``), the development split and, apart, the held-out split: how many
 of the grasps the robot can take (by the exact ground truth) are planned alone and in their scene's request,
 invalid trajectories, the one-grasp request's time, and whether the camera frame and the base frame agree.
+Then the whole pick on the same splits (``bench_pick``): approach + transport from start states above and
+beside the bin, against planning the two apart and the paper's baseline cycle at UR default speed.
 """
 
 from __future__ import annotations
@@ -45,6 +47,8 @@ from gomp_ros.scenegen import generate, params_dict, render_scene_depth, scene_s
 from gomp_ros.scenegen.verify import verify
 from gomp_ros.tools.bench_cells import COLUMNS as CELL_COLUMNS
 from gomp_ros.tools.bench_cells import run_split
+from gomp_ros.tools.bench_pick import COLUMNS as PICK_COLUMNS
+from gomp_ros.tools.bench_pick import run_split as run_pick_split
 
 COLUMNS = ("scene", "cands", "ok", "pruned", "settled", "t/cand med", "t/cand p90", "scene t", "motion mean", "chosen",
            "x UR default", "x limits", "x own ends", "/ bound", "truth ok", "1-cand med", "1-cand p90",
@@ -150,8 +154,10 @@ def main(argv: list[str] | None = None) -> int:
                     help="requests per scene on the same pool; 'scene t' is their median wall time")
     ap.add_argument("--no-single", action="store_true",
                     help="skip the one-candidate requests (the 1-cand, alone best and gap columns)")
-    ap.add_argument("--split", choices=("all", "suite", "dev", "heldout"), default="all",
-                    help="the suite's table, the cells by class of the development or the held-out split, or all")
+    ap.add_argument("--split", choices=("all", "suite", "dev", "heldout", "pick"), default="all",
+                    help="the suite's table, the cells by class of the development or the held-out split, the "
+                         "whole pick on both splits, or all")
+    ap.add_argument("--pick-seeds", type=int, default=1, help="scenes per class for the whole pick's table")
     ap.add_argument("--cell-seeds", type=int, default=2, help="scenes per class of the dev and held-out splits")
     args = ap.parse_args(argv)
     print(f"gomp_ros benchmark, {datetime.date.today()}, {platform.machine()} {platform.processor() or ''}, "
@@ -166,6 +172,16 @@ def main(argv: list[str] | None = None) -> int:
             print(table(rows, CELL_COLUMNS))
             for line in refused:
                 print(f"  {line}")
+    if args.split in ("all", "pick"):
+        rows, notes = [], []
+        for split in ("dev", "heldout"):
+            r, n = run_pick_split(split, args.pick_seeds, args.workers, args.only)
+            rows += r
+            notes += [f"{split}: {x}" for x in n]
+        print("\nthe whole pick (approach + transport motion time, s), both splits, from two start states:")
+        print(table(rows, PICK_COLUMNS))
+        for line in notes:
+            print(f"  {line}")
     return 0
 
 
