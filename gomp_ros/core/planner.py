@@ -473,16 +473,21 @@ def motion_bound(ctx: PlannerContext, start: PoseSet, goal: PoseSet, within: flo
 
 
 def _pruned(ctx: PlannerContext, start: PoseSet, goal: PoseSet, index: int, prune: float,
-            prune_index: int) -> tuple[str, float] | None:
+            prune_index: int, approach: float = 0.0) -> tuple[str, float] | None:
     """Why candidate ``index`` cannot be the answer when candidate ``prune_index`` has a ``prune`` s motion
     (of equal motions the lower index wins; durations are whole controller steps), and its bound; None when
-    it could be."""
+    it could be. ``approach``: s the candidate's approach takes at least (the whole pick: ``prune`` is the other's
+    total less this)."""
     dt = ctx.cfg.t_step
     limit = prune - TIE if prune_index < index else prune
     within = math.floor(limit / dt + 1e-9) * dt  # the longest motion that could still be the answer
     bound = motion_bound(ctx, start, goal, within)
     if bound is None or bound <= within + 1e-9:
         return None
+    if approach > 0:
+        return (f"cannot be faster than the {prune + approach:.3f} s of candidate {prune_index}'s approach and "
+                f"transport: every transport from its pick poses to the place poses takes {bound:.3f} s or more "
+                f"(the bang-bang bound over both pose sets) and its descent {approach:.3f} s"), bound
     return (f"cannot be faster than the {prune:.3f} s motion of candidate {prune_index}: every motion from its "
             f"pick poses to the place poses takes {bound:.3f} s or more (the bang-bang bound over both pose "
             "sets)"), bound
@@ -771,7 +776,9 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     could beat it (``motion_bound`` over both pose sets), it is not planned (PRUNED). Unlike ``beat`` this
     decides what the outcome is, so a pool passes only what does not depend on the order candidates finish.
     approach_from: the state (n,) the candidate's approach will start from (``core.approach``): its end points
-    are chosen for the least approach and transport together (``choose_endpoints``).
+    are chosen for the least approach and transport together (``choose_endpoints``), and ``beat`` is then a
+    total of approach and transport: the transport must beat it less the approach's bound
+    (``approach_bound``) from its start configuration.
     """
     t0 = time.perf_counter()
     cfg, model = ctx.cfg, ctx.model
@@ -785,7 +792,9 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
 
     start, goal = pose_sets(cfg, grasp, place)
     if prune_index is not None and math.isfinite(prune):
-        pruned = _pruned(ctx, start, goal, index, prune, prune_index)
+        # (with an approach, ``prune`` is a total: its descent alone takes the approach distance at its speed)
+        least = 0.0 if approach_from is None else cfg.approach_distance / cfg.approach_speed
+        pruned = _pruned(ctx, start, goal, index, prune - least, prune_index, least)
         if pruned is not None:
             return done(Status.PRUNED, pruned[0], stats={"set_bound": pruned[1]})
     base_map, region, floor = without_picked(raw, grasp, cfg.gripper_half_width - JAW_MARGIN)
@@ -820,9 +829,10 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
             break
         searched.add(branch_class(q_start, q_goal))
         q_lift, q_over, lift, lower = _vias(ctx, raw, q_start, q_goal)
+        own = bound if approach_from is None else bound - approach_bound(ctx, approach_from, q_start)
         search = minimize_horizon(problem, q_start, q_goal,
                                   partial(_guesses, problem, ctx, raw, q_start, q_goal, q_lift, q_over),
-                                  deadline, [(t.q, t.v, t.t_step) for t in warm], bound)
+                                  deadline, [(t.q, t.v, t.t_step) for t in warm], own)
         tried += search.tried
         for k, v in search.stats.items():
             stats[k] = stats.get(k, 0.0) + v if k in ADDED_STATS else v
@@ -931,6 +941,21 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
 
     pending_checks(ctx)[index] = check_later
     return outcome
+
+
+def approach_bound(ctx: PlannerContext, start: np.ndarray, q_grasp: np.ndarray) -> float:
+    """s no approach from ``start`` (n,) to the grasp configuration ``q_grasp`` (n,) (its nearest whole turns) can
+    beat: the bang-bang time between the two (the motion to the pre-grasp and the descent together cannot be
+    faster: each joint's rest-to-rest time is subadditive in its distance), and the descent's length at the
+    approach speed."""
+    q_min, q_max = ctx.q_limits
+    near = np.empty((1, 1, len(q_grasp)))
+    nearest_equivalents(np.asarray(q_grasp, float)[None], np.asarray(start, float)[None], q_min, q_max, near)
+    if np.isnan(near).any():
+        return 0.0
+    cfg = ctx.cfg
+    return max(bang_bang_time(np.asarray(start, float), near[0, 0], cfg.v_max, cfg.a_max),
+               cfg.approach_distance / cfg.approach_speed)
 
 
 def pending_checks(ctx: PlannerContext) -> dict[int, Callable[[float], CandidateOutcome]]:

@@ -89,16 +89,26 @@ class Task:
 
 
 def with_approach(ctx: PlannerContext, hmap: HeightMap, out: CandidateOutcome, start: np.ndarray, deadline: float,
-                  kept: dict[int, ApproachOutcome]) -> CandidateOutcome:
+                  kept: dict[int, ApproachOutcome], beat: tuple[float, int] = NONE_YET) -> CandidateOutcome:
     """``out`` (a transport) with its approach from ``start`` (n,) planned (``core.approach``; the one in ``kept``
     by candidate when it ends where this transport starts, as after a check that did not change its motion's
-    start): a failed approach fails the candidate, with its status and reason."""
+    start): a failed approach fails the candidate, with its status and reason. ``beat``: the fastest total of
+    the request known (s, candidate): when this transport and the approach's bound (``approach_bound``) cannot
+    beat it, the approach is not planned (PRUNED: branch and bound; planned again when that total fails)."""
     from gomp_ros.core.approach import plan_approach
+    from gomp_ros.core.planner import TIE, approach_bound
 
     if not out.ok or out.trajectory is None:
         return out
     out = _nearest_turns(ctx, out, start)
     q_grasp = out.trajectory.q[0]
+    if beat[1] >= 0 and beat[1] != out.index and out.index not in kept:
+        least = out.duration + approach_bound(ctx, start, q_grasp)
+        if least >= beat[0] - (TIE if beat[1] < out.index else -TIE):
+            return dataclasses.replace(
+                out, status=Status.PRUNED, trajectory=None,
+                message=f"its {out.duration:.3f} s transport and an approach of at least "
+                        f"{least - out.duration:.3f} s cannot beat the {beat[0]:.3f} s of candidate {beat[1]}")
     a = kept.get(out.index)
     if a is None or not np.array_equal(a.trajectory.q[-1], q_grasp):
         a = kept[out.index] = plan_approach(ctx, hmap, start, q_grasp, deadline)
@@ -217,8 +227,7 @@ def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
         deadline = min(task.deadline, time.monotonic() + task.share)
         try:
             beat, beat_index = min(task.beat, fastest.get(task.request, NONE_YET))
-            if task.start is not None:  # (a transport's bound is no bound of the total)
-                beat, beat_index = NONE_YET
+            if task.start is not None:  # (the beats are totals of approach and transport then)
                 starts[task.request] = task.start
             warm = [library[i] for i in sorted(library) if i < task.warm_below]
             out = plan_candidate(ctx, maps[task.request], task.index, task.grasp, task.place, deadline, beat,
@@ -228,9 +237,10 @@ def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
                 out = check_pending(ctx, task.index, task.check_until)
             if task.start is not None:
                 out = with_approach(ctx, maps[task.request], out, task.start,
-                                    task.check_until if task.check_until is not None else deadline, approaches)
+                                    task.check_until if task.check_until is not None else deadline, approaches,
+                                    min(task.beat, fastest.get(task.request, NONE_YET)))
             if out.ok:
-                fastest[task.request] = min((out.duration, out.index), fastest.get(task.request, NONE_YET))
+                fastest[task.request] = min((out.total, out.index), fastest.get(task.request, NONE_YET))
         except Exception as exc:  # a bug must cost one candidate, not the request
             log.error("candidate %d failed: %s", task.index, traceback.format_exc())
             out = CandidateOutcome(index=task.index, status=Status.WORKER_FAILED,
@@ -446,8 +456,7 @@ class PlannerPool:
             if not (pending or unchecked is not None or any(w.held or w.checks for w in self._workers)):
                 break
             # branch and bound: every task carries the fastest motion planned so far (see plan_candidate)
-            beat = min(((c.duration, c.index) for c in out.values() if c.ok), default=NONE_YET) \
-                if start is None else NONE_YET
+            beat = min(((c.total, c.index) for c in out.values() if c.ok), default=NONE_YET)
             self._assign(req, hmap, pending, grasps, place, plan_deadline, beat, out, planned, again, failures,
                          deadline if alone else None, start)
             if unchecked is not None and not pending and unchecked not in owner[unchecked].checks:
@@ -491,8 +500,8 @@ class PlannerPool:
                     if r == req and outcome.ok and outcome.trajectory is not None:
                         if outcome.warm_source is not None:  # (see waves.warm_starts)
                             planned[outcome.index] = outcome.warm_source
-                        if start is None and (outcome.duration, outcome.index) < planned_best:
-                            planned_best = (outcome.duration, outcome.index)
+                        if (outcome.total, outcome.index) < planned_best:
+                            planned_best = (outcome.total, outcome.index)
                             for other in self._workers:  # for the tasks they hold (branch and bound)
                                 if other is not w and other.held:
                                     other.send(("beat", (req, planned_best)))
@@ -581,8 +590,7 @@ class PlannerPool:
         # a fair share of what is left, so one slow candidate cannot starve the others; each stops at its
         # share (counted from when its worker starts it) with the best trajectory it has
         share = (deadline - time.monotonic()) * max(1, len(self._ready())) / max(1, len(pending))
-        prune = min(((c.duration, c.index) for c in out.values() if c.ok and c.index < below), default=NONE_YET) \
-            if start is None else NONE_YET
+        prune = min(((c.total, c.index) for c in out.values() if c.ok and c.index < below), default=NONE_YET)
         task = Task(req, pending[-1], grasps[pending[-1]], place, deadline, max(share, MIN_SHARE), beat, below,
                     again=pending[-1] in again, round=failures, check_until=check_until, prune=prune, start=start)
         if w.send(("task", task)):
