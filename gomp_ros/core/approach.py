@@ -19,8 +19,9 @@ from functools import partial
 
 import numpy as np
 
-from gomp_ros.core.check import CheckModel, check_trajectory
+from gomp_ros.core.check import CheckModel, check_trajectory, hermite
 from gomp_ros.core.heightmap import HeightMap
+from gomp_ros.core.ik import kinematics_for
 from gomp_ros.core.obstacles import build_obstacles, without_picked
 from gomp_ros.core.planner import (
     CAP_MARGIN,
@@ -30,7 +31,6 @@ from gomp_ros.core.planner import (
     _envelope,
     _guesses,
     _vias,
-    nearest_branch,
     nominal_points,
     project_ends,
 )
@@ -41,8 +41,9 @@ from gomp_ros.core.sqp import MotionProblem, SQPResult
 from gomp_ros.core.timeopt import bang_bang_time, minimize_horizon, repair, to_controller_grid
 
 DESCENT_ACCEL = 2.0  # m/s^2, the TCP's acceleration along the approach axis at the descent's ends
-DESCENT_SLOWER = 0.5  # each retry of a descent that exceeds a joint limit: speed and acceleration times this
-DESCENT_TRIES = 4
+DESCENT_TRIES = 6  # profiles tried, each scaled to what the last asked of the joints
+DESCENT_SLACK = 0.98  # and a little more (the steps' rounding moves the peaks)
+RATIO_SAMPLES = np.linspace(0.0, 1.0, 9)  # fractions of each controller step where the limits are looked at
 DESCENT_JUMP = 0.05  # rad, the most a joint may change between two samples of the descent (else a singularity)
 SAMPLE_SPACING = 0.002  # m, the descent's IK samples along its line (then interpolated to the controller's grid)
 LIMIT_MARGIN = 0.99  # the descent's speed and acceleration stay within this share of the joint limits
@@ -104,39 +105,71 @@ def descent(ctx: PlannerContext, q_grasp: np.ndarray, distance: float, speed: fl
     # IK along the line, from the grasp back up (the branch of the grasp, each sample nearest the one below it)
     n_s = max(2, math.ceil(distance / SAMPLE_SPACING))
     s_line = np.linspace(0.0, distance, n_s + 1)  # arc length from the pre-grasp (0) to the grasp (distance)
-    qs = np.empty((n_s + 1, len(q_grasp)))
-    qs[-1] = q_grasp
-    pose = grasp.copy()
-    for k in range(n_s - 1, -1, -1):
-        back = distance - s_line[k]
-        pose[:3, 3] = grasp[:3, 3] - back * axis
-        near = nearest_branch(ctx, pose, qs[k + 1])
-        if near is None or near[1] > DESCENT_JUMP:
-            return None, (f"the descent has no IK solution in the grasp's branch {back * 1000:.0f} mm above the grasp"
-                          if near is None else f"the descent passes a singularity {back * 1000:.0f} mm above the grasp")
-        qs[k] = near[0]
+    qs, why = _along(ctx, grasp, axis, distance - s_line, q_grasp)
+    if qs is None:
+        return None, why
     qs_up = qs
     dq_ds = np.gradient(qs_up, s_line, axis=0)
-    d2q_ds2 = np.gradient(dq_ds, s_line, axis=0)
-    # the joints' own limits along the line: |dq/ds| s' <= v_max, |dq/ds| s'' + |d2q/ds2| s'^2 <= a_max
-    slope, bend = np.abs(dq_ds).max(axis=0), np.abs(d2q_ds2).max(axis=0)
-    top = min(speed, float(np.min(LIMIT_MARGIN * cfg.v_max / np.maximum(slope, 1e-9))))
+    # the joints' own limits along the line: |dq/ds| s' <= v_max first; then the profile built, its speed and
+    # acceleration scaled down by what the controller's interpolation of it asks of the joints (a uniform time
+    # scaling by f scales the joints' accelerations by f^2), until it is within the limits
+    top = min(speed, float(np.min(LIMIT_MARGIN * cfg.v_max / np.maximum(np.abs(dq_ds).max(axis=0), 1e-9))))
     acc = DESCENT_ACCEL
     for _ in range(DESCENT_TRIES):
-        if np.all(slope * acc + bend * top**2 <= LIMIT_MARGIN * cfg.a_max):
+        traj, why = _timed(ctx, grasp, distance, s_line, qs_up, dq_ds, top, acc)
+        if traj is None:
+            return None, why
+        _, vel, a = hermite(traj, RATIO_SAMPLES)
+        rv = float(np.max(np.abs(vel) / cfg.v_max))
+        ra = float(np.max(np.abs(a) / cfg.a_max))
+        if rv <= LIMIT_MARGIN and ra <= LIMIT_MARGIN:
             break
-        top, acc = top * DESCENT_SLOWER, acc * DESCENT_SLOWER
+        f = min(1.0, LIMIT_MARGIN / rv, math.sqrt(LIMIT_MARGIN / ra)) * DESCENT_SLACK
+        top, acc = top * f, acc * f * f
+    return traj, ""
+
+
+def _along(ctx: PlannerContext, grasp: np.ndarray, axis: np.ndarray, back: np.ndarray, q_grasp: np.ndarray
+           ) -> tuple[np.ndarray | None, str]:
+    """The configurations (K, n) with the TCP ``back`` (K,) m (decreasing to 0) back from ``grasp`` (4, 4) along
+    ``axis``, in the grasp's branch: from the grasp up, each the IK solution (and 2pi-equivalent within the
+    limits) nearest the one below it, the last exactly ``q_grasp``; None and why when a step has none within
+    DESCENT_JUMP (the line leaves the branch's reach, or passes a singularity). The poses' IK in one call."""
+    poses = np.repeat(grasp[None], len(back), axis=0)
+    poses[:, :3, 3] -= back[:, None] * axis
+    branches, ok = kinematics_for(ctx.model).ik_branches_many(poses @ ctx.tcp_to_tool0)
+    q_min, q_max = ctx.q_limits
+    out = np.empty((len(back), len(q_grasp)))
+    out[-1] = q_grasp
+    for k in range(len(back) - 2, -1, -1):
+        cand = branches[k, ok[k]]
+        if len(cand):
+            d = np.mod(cand - out[k + 1] + np.pi, 2 * np.pi) - np.pi
+            near = out[k + 1] + d
+            inside = np.all((near >= q_min - 1e-9) & (near <= q_max + 1e-9), axis=1)
+            jumps = np.where(inside, np.abs(d).max(axis=1), np.inf)
+            best = int(np.argmin(jumps))
+        if not len(cand) or jumps[best] > DESCENT_JUMP:
+            why = "has no IK solution in the grasp's branch" if not len(cand) or not np.isfinite(jumps[best]) \
+                else "passes a singularity"
+            return None, f"the descent {why} {back[k] * 1000:.0f} mm above the grasp"
+        out[k] = np.clip(near[best], q_min, q_max)
+    return out, ""
+
+
+def _timed(ctx: PlannerContext, grasp: np.ndarray, distance: float, s_line: np.ndarray, qs: np.ndarray,
+           dq_ds: np.ndarray, top: float, acc: float) -> tuple[Trajectory | None, str]:
+    """The descent along the samples ``qs`` (K, n) at arc lengths ``s_line`` (K,) of the line ending at ``grasp``
+    (4, 4), with the trapezoidal speed profile ``top`` m/s, ``acc`` m/s^2 (``_profile``): exact IK at each
+    controller step, velocities from the line's tangent ``dq_ds`` (K, n)."""
+    cfg = ctx.cfg
+    axis = grasp[:3, 2]
     s, sdot = _profile(distance, top, acc, cfg.t_step)
-    q = np.column_stack([np.interp(s, s_line, qs_up[:, j]) for j in range(qs_up.shape[1])])
-    # exact IK at the controller's steps (the interpolated samples are a few micrometres off the line)
-    for k in range(1, len(s) - 1):
-        pose[:3, 3] = grasp[:3, 3] - (distance - s[k]) * axis
-        near = nearest_branch(ctx, pose, q[k])
-        if near is None or near[1] > DESCENT_JUMP:
-            return None, f"the descent passes a singularity {(distance - s[k]) * 1000:.0f} mm above the grasp"
-        q[k] = near[0]
-    q[-1] = q_grasp
-    v = np.column_stack([np.interp(s, s_line, dq_ds[:, j]) for j in range(qs_up.shape[1])]) * sdot[:, None]
+    # exact IK at the controller's steps (interpolated samples would be a few micrometres off the line)
+    q, why = _along(ctx, grasp, axis, distance - s, qs[-1])
+    if q is None:
+        return None, why
+    v = np.column_stack([np.interp(s, s_line, dq_ds[:, j]) for j in range(qs.shape[1])]) * sdot[:, None]
     v[0] = v[-1] = 0.0
     return Trajectory(q=q, v=v, t_step=cfg.t_step), ""
 

@@ -236,8 +236,9 @@ def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
             if out.ok and task.check_until is not None:
                 out = check_pending(ctx, task.index, task.check_until)
             if task.start is not None:
+                # (the approach is planned by the request's deadline: the candidate's share went to its transport)
                 out = with_approach(ctx, maps[task.request], out, task.start,
-                                    task.check_until if task.check_until is not None else deadline, approaches,
+                                    task.check_until if task.check_until is not None else task.deadline, approaches,
                                     min(task.beat, fastest.get(task.request, NONE_YET)))
             if out.ok:
                 fastest[task.request] = min((out.total, out.index), fastest.get(task.request, NONE_YET))
