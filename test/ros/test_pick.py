@@ -237,3 +237,21 @@ def test_the_whole_pick_runs_against_the_controller(rig, cell) -> None:
     resp, _ = client.call(rig["plan"], _request(cell, True, True, BESIDE, names), CALL_TIMEOUT)
     assert resp.result.success and not resp.result.executed
     assert "from the approach's start" in resp.result.message, resp.result.message
+
+
+def test_without_a_start_state_an_old_joint_state_is_refused_with_a_reason(rig, cell) -> None:
+    from rclpy.parameter import Parameter
+
+    client = rig["client"]
+    # gomp_sim publishes every 8 ms: no joint state is as young as a nanosecond when a request arrives
+    assert all(r.successful for r in client.set_parameters([Parameter("planner.max_joint_state_age",
+                                                                      Parameter.Type.DOUBLE, 1e-9)]))
+    try:
+        resp, _ = client.call(rig["plan"], _request(cell, approach=True, execute=False), CALL_TIMEOUT)
+        r = resp.result
+        assert not r.success and not r.approach.points
+        assert "/joint_states is" in r.message and "planner.max_joint_state_age" in r.message, r.message
+    finally:
+        client.set_parameters([Parameter("planner.max_joint_state_age", Parameter.Type.DOUBLE, 0.5)])
+    resp, _ = client.call(rig["plan"], _request(cell, approach=True, execute=False), CALL_TIMEOUT)
+    assert resp.result.success, resp.result.message
