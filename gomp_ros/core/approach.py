@@ -22,6 +22,7 @@ import numpy as np
 from gomp_ros.core.check import CheckModel, check_trajectory, hermite
 from gomp_ros.core.heightmap import HeightMap
 from gomp_ros.core.ik import kinematics_for
+from gomp_ros.core.kernels import nearest_equivalents
 from gomp_ros.core.obstacles import build_obstacles, without_picked
 from gomp_ros.core.planner import (
     CAP_MARGIN,
@@ -174,6 +175,42 @@ def _timed(ctx: PlannerContext, grasp: np.ndarray, distance: float, s_line: np.n
     return Trajectory(q=q, v=v, t_step=cfg.t_step), ""
 
 
+DESCENTS_KEPT = 256  # a worker's descents by grasp configuration (``descent_of``), dropped all at once beyond
+
+
+def descent_of(ctx: PlannerContext, q_grasp: np.ndarray) -> tuple[Trajectory | None, str]:
+    """``descent`` to ``q_grasp`` (n,) with the configured approach distance and speed, kept per worker: branch
+    and bound's ``approach_bound`` and the approach itself ask for the same one."""
+    cfg = ctx.cfg
+    kept = ctx.cache.setdefault("descents", {})
+    key = (np.asarray(q_grasp, float).tobytes(), cfg.approach_distance, cfg.approach_speed, cfg.t_step,
+           cfg.v_max.tobytes(), cfg.a_max.tobytes())
+    if key not in kept:
+        if len(kept) >= DESCENTS_KEPT:
+            kept.clear()
+        kept[key] = descent(ctx, np.asarray(q_grasp, float), cfg.approach_distance,
+                            LIMIT_MARGIN * cfg.approach_speed)
+    return kept[key]
+
+
+def approach_bound(ctx: PlannerContext, start: np.ndarray, q_grasp: np.ndarray) -> float:
+    """s no approach from ``start`` (n,) to the grasp configuration ``q_grasp`` (n,) can beat: its descent
+    (``descent_of``: the descent is fixed by the grasp configuration) and the bang-bang time from ``start`` to the
+    descent's first configuration (its nearest whole turns); without a descent, the bang-bang time to the grasp
+    itself (each joint's rest-to-rest time is subadditive in its distance) or the approach distance at the
+    approach speed, whichever is longer."""
+    cfg = ctx.cfg
+    down, _ = descent_of(ctx, q_grasp)
+    target, extra = (down.q[0], down.duration) if down is not None else (np.asarray(q_grasp, float), 0.0)
+    q_min, q_max = ctx.q_limits
+    near = np.empty((1, 1, len(target)))
+    nearest_equivalents(np.asarray(target, float)[None], np.asarray(start, float)[None], q_min, q_max, near)
+    least = cfg.approach_distance / cfg.approach_speed
+    if np.isnan(near).any():
+        return least
+    return max(bang_bang_time(np.asarray(start, float), near[0, 0], cfg.v_max, cfg.a_max) + extra, least)
+
+
 def _fixed(t: np.ndarray) -> PoseSet:
     """The pose set of the one TCP pose t (4, 4)."""
     return PoseSet(t[:3, :3].copy(), t[:3, 3].copy(), 0, 0.0)
@@ -192,7 +229,6 @@ def plan_approach(ctx: PlannerContext, raw: HeightMap, q_start: np.ndarray, q_gr
     held) against the map and the boxes."""
     t0 = time.perf_counter()
     cfg, model = ctx.cfg, ctx.model
-    distance, speed = cfg.approach_distance, LIMIT_MARGIN * cfg.approach_speed
 
     def done(status: Status, message: str, **kw) -> ApproachOutcome:
         return ApproachOutcome(status=status, message=message, planning_time=time.perf_counter() - t0, **kw)
@@ -203,7 +239,7 @@ def plan_approach(ctx: PlannerContext, raw: HeightMap, q_start: np.ndarray, q_gr
         return done(Status.INVALID_INPUT, "the start state is not a finite configuration of the arm's joints")
     if np.any(q_start < q_min - 1e-9) or np.any(q_start > q_max + 1e-9):
         return done(Status.INVALID_INPUT, "the start state is outside the joint limits")
-    down, why = descent(ctx, q_grasp, distance, speed)
+    down, why = descent_of(ctx, q_grasp)
     if down is None:
         return done(Status.IK_FAILED, why)
     q_pre = down.q[0]

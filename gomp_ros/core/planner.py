@@ -829,7 +829,12 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
             break
         searched.add(branch_class(q_start, q_goal))
         q_lift, q_over, lift, lower = _vias(ctx, raw, q_start, q_goal)
-        own = bound if approach_from is None else bound - approach_bound(ctx, approach_from, q_start)
+        if approach_from is not None:
+            from gomp_ros.core.approach import approach_bound  # (it builds on this module)
+
+            own = bound - approach_bound(ctx, approach_from, q_start)
+        else:
+            own = bound
         search = minimize_horizon(problem, q_start, q_goal,
                                   partial(_guesses, problem, ctx, raw, q_start, q_goal, q_lift, q_over),
                                   deadline, [(t.q, t.v, t.t_step) for t in warm], own)
@@ -941,26 +946,6 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
 
     pending_checks(ctx)[index] = check_later
     return outcome
-
-
-def approach_bound(ctx: PlannerContext, start: np.ndarray, q_grasp: np.ndarray) -> float:
-    """s no approach from ``start`` (n,) to the grasp configuration ``q_grasp`` (n,) can beat: the bang-bang
-    time from there to the pre-grasp configuration (the grasp backed off along its approach axis, in its branch;
-    its nearest whole turns) plus the descent's length at the approach speed; where the pre-grasp has no IK
-    solution, the bang-bang time to the grasp itself (the motion and the descent together cannot be faster:
-    each joint's rest-to-rest time is subadditive in its distance)."""
-    cfg = ctx.cfg
-    t = ctx.model.fk(q_grasp)
-    t[:3, 3] -= cfg.approach_distance * t[:3, 2]
-    pre = nearest_branch(ctx, t, q_grasp)
-    descent = cfg.approach_distance / cfg.approach_speed
-    target, extra = (pre[0], descent) if pre is not None else (np.asarray(q_grasp, float), 0.0)
-    q_min, q_max = ctx.q_limits
-    near = np.empty((1, 1, len(target)))
-    nearest_equivalents(np.asarray(target, float)[None], np.asarray(start, float)[None], q_min, q_max, near)
-    if np.isnan(near).any():
-        return descent
-    return max(bang_bang_time(np.asarray(start, float), near[0, 0], cfg.v_max, cfg.a_max) + extra, descent)
 
 
 def pending_checks(ctx: PlannerContext) -> dict[int, Callable[[float], CandidateOutcome]]:

@@ -95,8 +95,8 @@ def with_approach(ctx: PlannerContext, hmap: HeightMap, out: CandidateOutcome, s
     start): a failed approach fails the candidate, with its status and reason. ``beat``: the fastest total of
     the request known (s, candidate): when this transport and the approach's bound (``approach_bound``) cannot
     beat it, the approach is not planned (PRUNED: branch and bound; planned again when that total fails)."""
-    from gomp_ros.core.approach import plan_approach
-    from gomp_ros.core.planner import TIE, approach_bound
+    from gomp_ros.core.approach import approach_bound, plan_approach
+    from gomp_ros.core.planner import TIE
 
     if not out.ok or out.trajectory is None:
         return out

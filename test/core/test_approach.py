@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from helpers import with_boxes
 
-from gomp_ros.core.approach import descent, plan_approach, pre_grasp
+from gomp_ros.core.approach import approach_bound, descent, plan_approach, pre_grasp
 from gomp_ros.core.config import PlannerConfig
 from gomp_ros.core.geometry import pose_to_matrix
 from gomp_ros.core.heightmap import build_height_map
@@ -71,6 +71,8 @@ def test_every_planned_transport_gets_an_approach_valid_by_the_ground_truth(cell
         assert not np.any(out.trajectory.v[k])
         # the motion to the pre-grasp is near its own bang-bang bound (GOMP's, not a cautious one)
         assert out.lower_bound <= out.descent_start <= 1.25 * out.lower_bound + 0.1, (i, out.descent_start)
+        # branch and bound's bound of the approach is one: never above the approach planned
+        assert approach_bound(ctx, STARTS[start], q_grasp) <= out.duration + 1e-9
 
 
 def test_descent_follows_the_approach_line_at_the_approach_speed(cell) -> None:
