@@ -314,7 +314,14 @@ class GompPlanner(Node):
                 return None, (f"no start state: the request gives none and the latest {TOPIC_JOINTS} is "
                               f"{now - when:.2f} s old (planner.max_joint_state_age {cfg.max_joint_state_age:g} s)")
         q, why = _joint_positions(given, cfg.prefixed_joint_names)
-        return (q, None) if q is not None else (None, f"{where}: {why}")
+        if q is None:
+            return None, f"{where}: {why}"
+        model = self.model
+        outside = [f"{name} {v:.3f} rad (limits {lo:.3f} to {hi:.3f})" for name, v, lo, hi
+                   in zip(cfg.prefixed_joint_names, q, model.q_min, model.q_max, strict=True) if not lo <= v <= hi]
+        if outside:
+            return None, f"{where}: outside the joint limits: {', '.join(outside)}"
+        return q, None
 
     def _job(self, grasps: Any, depth: Any, info: Any, place: Any, budget: float, execute: bool, arrival: float,
              answer: Callable[[PlanResult], Any] | None) -> _Job:
@@ -414,6 +421,9 @@ class GompPlanner(Node):
                 if executed else f"{outcome.message}; not executed: {why}"
         elif outcome.success and job.execute:
             executed, why = self._execute(outcome, cfg)
+            if executed:  # (a transport kept from an earlier approach starts where the robot no longer goes)
+                with self._kept_lock:
+                    self._kept = None
             note = f"{outcome.message}; executed" if executed else f"{outcome.message}; not executed: {why}"
         elif outcome.success:
             note = f"{outcome.message}; not executed (execute is false)"

@@ -189,11 +189,14 @@ def test_an_approach_from_a_given_start_is_valid_and_chosen_by_the_total(rig, ce
 @pytest.mark.parametrize(("start", "why"), [
     ("missing", "no position for wrist_3_joint"),
     ("nan", "not finite"),
+    ("outside", "outside the joint limits: shoulder_pan_joint 7.000 rad"),
 ])
 def test_a_bad_start_state_is_refused_with_a_reason(rig, cell, start, why) -> None:
     names = rig["names"]
     if start == "missing":
         req = _request(cell, True, False, BESIDE[:5], names[:5])
+    elif start == "outside":
+        req = _request(cell, True, False, [7.0, *BESIDE[1:]], names)
     else:
         req = _request(cell, True, False, [*BESIDE[:5], float("nan")], names)
     resp, _ = rig["client"].call(rig["plan"], req, CALL_TIMEOUT)
