@@ -211,6 +211,38 @@ def approach_bound(ctx: PlannerContext, start: np.ndarray, q_grasp: np.ndarray) 
     return max(bang_bang_time(np.asarray(start, float), near[0, 0], cfg.v_max, cfg.a_max) + extra, least)
 
 
+def descent_least(ctx: PlannerContext) -> float:
+    """s no descent takes less than (``descent``: its profile's top speed is at most the approach speed's
+    LIMIT_MARGIN and its acceleration at most DESCENT_ACCEL, both only ever scaled down)."""
+    cfg = ctx.cfg
+    d = cfg.approach_distance
+    top = min(LIMIT_MARGIN * cfg.approach_speed, math.sqrt(d * DESCENT_ACCEL))
+    return d / top + top / DESCENT_ACCEL
+
+
+def approach_set_bound(ctx: PlannerContext, grasps: PoseSet, start: np.ndarray, within: float = -math.inf
+                       ) -> float:
+    """s no approach from ``start`` (n,) to any grasp of the pick set ``grasps`` can beat, or some time no
+    greater than ``within`` once that is found: the least bang-bang time from ``start`` to the set's pre-grasp
+    configurations (``setbound``'s boxes over the set's members backed off along their approach axes, every
+    branch) plus ``descent_least``; the descent alone where the pre-grasps give no bound."""
+    from gomp_ros.core.setbound import SLACK, SetBoxes, least_time, member_poses, set_angles, set_boxes
+
+    cfg = ctx.cfg
+    down = descent_least(ctx)
+    angles, closed = set_angles(grasps)
+    back = np.eye(4)
+    back[2, 3] = -cfg.approach_distance
+    boxes = set_boxes(kinematics_for(ctx.model).ik_branches_many,
+                      member_poses(grasps, angles) @ back @ ctx.tcp_to_tool0, closed)
+    if boxes is None:
+        return down
+    c = np.asarray(start, float)[None]
+    h = np.full_like(c, SLACK)
+    here = SetBoxes(c, h, c, h, np.arange(2))
+    return least_time(here, boxes, cfg.v_max, cfg.a_max, within - down) + down
+
+
 def _fixed(t: np.ndarray) -> PoseSet:
     """The pose set of the one TCP pose t (4, 4)."""
     return PoseSet(t[:3, :3].copy(), t[:3, 3].copy(), 0, 0.0)

@@ -487,7 +487,7 @@ def _pruned(ctx: PlannerContext, start: PoseSet, goal: PoseSet, index: int, prun
     if approach > 0:
         return (f"cannot be faster than the {prune + approach:.3f} s of candidate {prune_index}'s approach and "
                 f"transport: every transport from its pick poses to the place poses takes {bound:.3f} s or more "
-                f"(the bang-bang bound over both pose sets) and its descent {approach:.3f} s"), bound
+                f"(the bang-bang bound over both pose sets) and every approach {approach:.3f} s or more"), bound
     return (f"cannot be faster than the {prune:.3f} s motion of candidate {prune_index}: every motion from its "
             f"pick poses to the place poses takes {bound:.3f} s or more (the bang-bang bound over both pose "
             "sets)"), bound
@@ -792,9 +792,14 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
 
     start, goal = pose_sets(cfg, grasp, place)
     if prune_index is not None and math.isfinite(prune):
-        # (with an approach, ``prune`` is a total: its descent alone takes the approach distance at its speed)
-        least = 0.0 if approach_from is None else cfg.approach_distance / cfg.approach_speed
-        pruned = _pruned(ctx, start, goal, index, prune - least, prune_index, least)
+        least = 0.0
+        if approach_from is not None:  # (``prune`` is a total then: the approach's bound over the set comes off)
+            from gomp_ros.core.approach import approach_set_bound  # (it builds on this module)
+
+            least = approach_set_bound(ctx, start, approach_from)
+        pruned = _pruned(ctx, start, goal, index, prune - least, prune_index, least) if least < prune else \
+            (f"cannot be faster than the {prune:.3f} s of candidate {prune_index}'s approach and transport: "
+             f"every approach to its pick poses takes {least:.3f} s or more", least)
         if pruned is not None:
             return done(Status.PRUNED, pruned[0], stats={"set_bound": pruned[1]})
     base_map, region, floor = without_picked(raw, grasp, cfg.gripper_half_width - JAW_MARGIN)

@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 from helpers import with_boxes
 
-from gomp_ros.core.approach import approach_bound, descent, plan_approach, pre_grasp
+from gomp_ros.core.approach import approach_bound, approach_set_bound, descent, plan_approach, pre_grasp
 from gomp_ros.core.config import PlannerConfig
-from gomp_ros.core.geometry import pose_to_matrix
+from gomp_ros.core.geometry import canonical_pose, pose_to_matrix
 from gomp_ros.core.heightmap import build_height_map
 from gomp_ros.core.params import flatten
-from gomp_ros.core.planner import PlannerContext, plan_candidate
+from gomp_ros.core.planner import PlannerContext, plan_candidate, pose_sets
 from gomp_ros.core.results import Status
 from gomp_ros.scenegen import SceneSpec, generate, params_dict, render_scene_depth
 from gomp_ros.scenegen.verify import verify_approach
@@ -71,8 +71,11 @@ def test_every_planned_transport_gets_an_approach_valid_by_the_ground_truth(cell
         assert not np.any(out.trajectory.v[k])
         # the motion to the pre-grasp is near its own bang-bang bound (GOMP's, not a cautious one)
         assert out.lower_bound <= out.descent_start <= 1.25 * out.lower_bound + 0.1, (i, out.descent_start)
-        # branch and bound's bound of the approach is one: never above the approach planned
+        # branch and bound's bounds of the approach are bounds: never above the approach planned, the one over
+        # the whole pick set no higher than the one for its grasp configuration
         assert approach_bound(ctx, STARTS[start], q_grasp) <= out.duration + 1e-9
+        grasp_set, _ = pose_sets(cfg, canonical_pose(truth.candidate_matrices()[i]), pose_to_matrix(cfg.place_pose))
+        assert approach_set_bound(ctx, grasp_set, STARTS[start]) <= approach_bound(ctx, STARTS[start], q_grasp) + 1e-9
 
 
 def test_descent_follows_the_approach_line_at_the_approach_speed(cell) -> None:
