@@ -1,5 +1,5 @@
 """RViz markers of a plan: every candidate coloured by status, the chosen grasp, the TCP path, the robot's
-spheres at the chosen pick and place."""
+spheres at the chosen pick and place; with an approach, its TCP path and the robot at its start."""
 
 from __future__ import annotations
 
@@ -26,6 +26,7 @@ COLOURS = {
 }
 FAILED = (0.9, 0.15, 0.1)
 CHOSEN = (0.1, 0.4, 1.0)
+APPROACH = (0.0, 0.75, 0.85)  # the approach's TCP path
 
 
 def _pose(t: np.ndarray) -> Pose:
@@ -59,11 +60,22 @@ def sphere_markers(spheres: SphereModel, model: RobotModel, q: np.ndarray, heade
     return out
 
 
+def _path(model: RobotModel, q: np.ndarray, header: Header, ns: str, rgb: tuple[float, float, float]) -> Marker:
+    """The TCP's path through configurations q (K, n) as a LINE_STRIP."""
+    path = model.point_positions(q, [("tcp", (0.0, 0.0, 0.0))])[:, 0]
+    line = Marker(header=header, ns=ns, id=0, type=Marker.LINE_STRIP, action=Marker.ADD, lifetime=Duration(sec=0))
+    line.points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in path]
+    line.scale = Vector3(x=0.004, y=0.0, z=0.0)
+    line.color = _colour(rgb, 0.9)
+    return line
+
+
 def plan_markers(outcome: PlanOutcome, cfg: PlannerConfig, model: RobotModel,
                  grasps: list[np.ndarray | None] | None = None) -> MarkerArray:
     """Markers in the base frame: arrows along each candidate's approach axis (at its planned start when it
     has one), a bigger arrow at the chosen grasp, the chosen trajectory's TCP path as a line strip, and the
-    robot's spheres at the chosen pick and place (``robot_pick``, ``robot_place``)."""
+    robot's spheres at the chosen pick and place (``robot_pick``, ``robot_place``); with an approach, its TCP
+    path (``approach_path``) and the robot's spheres at its start (``robot_start``)."""
     header = Header(frame_id=cfg.base_frame)
     markers = [Marker(header=header, action=Marker.DELETEALL)]
     life = Duration(sec=0)
@@ -86,14 +98,11 @@ def plan_markers(outcome: PlanOutcome, cfg: PlannerConfig, model: RobotModel,
         g.scale = Vector3(x=0.1, y=0.015, z=0.015)
         g.color = _colour(CHOSEN)
         markers.append(g)
-        path = model.point_positions(best.trajectory.q, [("tcp", (0.0, 0.0, 0.0))])[:, 0]
-        line = Marker(header=header, ns="tcp_path", id=0, type=Marker.LINE_STRIP, action=Marker.ADD,
-                      lifetime=life)
-        line.points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in path]
-        line.scale = Vector3(x=0.004, y=0.0, z=0.0)
-        line.color = _colour(CHOSEN, 0.9)
-        markers.append(line)
+        markers.append(_path(model, best.trajectory.q, header, "tcp_path", CHOSEN))
         spheres = _spheres(np.ascontiguousarray(cfg.gripper_boxes, dtype=float).tobytes())
         markers += sphere_markers(spheres, model, best.trajectory.q[0], header, "robot_pick")
         markers += sphere_markers(spheres, model, best.trajectory.q[-1], header, "robot_place")
+        if best.approach is not None:
+            markers.append(_path(model, best.approach.q, header, "approach_path", APPROACH))
+            markers += sphere_markers(spheres, model, best.approach.q[0], header, "robot_start")
     return MarkerArray(markers=markers)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from visualization_msgs.msg import Marker
@@ -69,3 +71,18 @@ def test_no_robot_spheres_without_a_chosen_trajectory(cfg: PlannerConfig, model:
     failed = PlanOutcome(False, "none", -1, (CandidateOutcome(index=0, status=Status.INFEASIBLE),), 0.1)
     markers = plan_markers(failed, cfg, model).markers
     assert not [m for m in markers if m.ns.startswith("robot_")]
+
+
+def test_an_approach_shows_its_tcp_path_and_the_robot_at_its_start(cfg: PlannerConfig, model: RobotModel) -> None:
+    plain = plan_markers(outcome(model), cfg, model).markers
+    assert not by_ns(plain, "approach_path") and not by_ns(plain, "robot_start")
+    q_start = np.array([0.0, -1.57, 1.57, -1.57, -1.57, 0.0])
+    q = np.linspace(q_start, Q_PICK, 7)
+    base = outcome(model)
+    best = dataclasses.replace(base.best, approach=Trajectory(q=q, v=np.zeros_like(q), t_step=0.008))
+    markers = plan_markers(dataclasses.replace(base, candidates=(best,)), cfg, model).markers
+    (line,) = by_ns(markers, "approach_path")
+    assert line.type == Marker.LINE_STRIP and len(line.points) == len(q)
+    end = model.fk(Q_PICK)[:3, 3]
+    assert (line.points[-1].x, line.points[-1].y, line.points[-1].z) == pytest.approx(tuple(end), abs=1e-9)
+    assert len(by_ns(markers, "robot_start")) == len(by_ns(markers, "robot_pick")) > 0
