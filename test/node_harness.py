@@ -61,9 +61,11 @@ def node_env() -> dict[str, str]:
 
 
 class NodeProcess:
-    """``gomp_planner --ros-args --params-file F`` as a subprocess; stdout and stderr go to ``log_path``."""
+    """``gomp_planner --ros-args --params-file F`` as a subprocess (or ``command``, another node's); stdout and
+    stderr go to ``log_path``."""
 
-    def __init__(self, params_file: Path, log_path: Path, extra_args: Sequence[str] = ()) -> None:
+    def __init__(self, params_file: Path | None, log_path: Path, extra_args: Sequence[str] = (),
+                 command: Sequence[str] | None = None) -> None:
         self.log_path = log_path
         self._log = open(log_path, "wb")  # noqa: SIM115 - closed in stop()
         # SIGINT must reach the node even if this test runs with SIGINT ignored (a background job): an
@@ -71,6 +73,7 @@ class NodeProcess:
         if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
             signal.signal(signal.SIGINT, signal.default_int_handler)
         self.proc = subprocess.Popen(
+            list(command) if command is not None else
             [planner_exe(), "--ros-args", "--params-file", str(params_file), *extra_args],
             stdout=self._log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=node_env(),
         )

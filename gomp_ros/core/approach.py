@@ -109,15 +109,14 @@ def descent(ctx: PlannerContext, q_grasp: np.ndarray, distance: float, speed: fl
     qs, why = _along(ctx, grasp, axis, distance - s_line, q_grasp)
     if qs is None:
         return None, why
-    qs_up = qs
-    dq_ds = np.gradient(qs_up, s_line, axis=0)
+    dq_ds = np.gradient(qs, s_line, axis=0)
     # the joints' own limits along the line: |dq/ds| s' <= v_max first; then the profile built, its speed and
     # acceleration scaled down by what the controller's interpolation of it asks of the joints (a uniform time
     # scaling by f scales the joints' accelerations by f^2), until it is within the limits
     top = min(speed, float(np.min(LIMIT_MARGIN * cfg.v_max / np.maximum(np.abs(dq_ds).max(axis=0), 1e-9))))
     acc = DESCENT_ACCEL
     for _ in range(DESCENT_TRIES):
-        traj, why = _timed(ctx, grasp, distance, s_line, qs_up, dq_ds, top, acc)
+        traj, why = _timed(ctx, grasp, distance, s_line, qs, dq_ds, top, acc)
         if traj is None:
             return None, why
         _, vel, a = hermite(traj, RATIO_SAMPLES)
@@ -288,9 +287,9 @@ def plan_approach(ctx: PlannerContext, raw: HeightMap, q_start: np.ndarray, q_gr
     problem = MotionProblem(model, obstacles, ctx.gripper_points, start_set, pre_set, cfg.v_max, cfg.a_max,
                             cfg.t_step, q_min, q_max, cfg.qp_solver, 0.0, partial(project_ends, ctx), ctx.arm)
     bound = bang_bang_time(q_start, q_pre, cfg.v_max, cfg.a_max)
-    q_lift, q_over, _, _ = _vias(ctx, raw, q_start, q_pre)
     if bound < cfg.t_step:  # already at the pre-grasp
-        return _finish(ctx, raw, grasp, None, down, t0, 0.0, deadline)
+        return _finish(ctx, raw, grasp, None, down, t0, 0.0)
+    q_lift, q_over, _, _ = _vias(ctx, raw, q_start, q_pre)
     search = minimize_horizon(problem, q_start, q_pre,
                               partial(_guesses, problem, ctx, raw, q_start, q_pre, q_lift, q_over), deadline)
     if search.best is None:
@@ -309,26 +308,32 @@ def plan_approach(ctx: PlannerContext, raw: HeightMap, q_start: np.ndarray, q_gr
         q = t.q.copy()
         q[0] = q_start
         t = Trajectory(q, t.v, t.t_step)
-        report = check_trajectory(t, cm)
-        if report.ok:
-            found = check_robot(t, ctx.geometry, model, scene)
-            report = dataclasses.replace(report, ok=found.ok, failures=report.failures + found.failures,
-                                         robot_checked=True)
-        reports[id(r)] = t, report
-        return report.ok
+        reports[id(r)] = t, _checked(ctx, t, cm, scene)
+        return reports[id(r)][1].ok
 
     if not passes(search.best) and repair(problem, search, deadline, passes) is None:
         _, report = reports[id(search.best)]
         return done(Status.CHECK_FAILED, f"the motion to the pre-grasp failed the check: {report.message}",
                     lower_bound=bound, check=report)
     motion, _ = reports[id(search.best)]
-    return _finish(ctx, raw, grasp, motion, down, t0, bound, deadline)
+    return _finish(ctx, raw, grasp, motion, down, t0, bound)
+
+
+def _checked(ctx: PlannerContext, traj: Trajectory, cm: CheckModel, scene: Scene) -> CheckReport:
+    """``check_trajectory`` of ``traj`` against ``cm``, and when it passes, the robot's own geometry against
+    ``scene`` (``check_robot``) too: one report of both."""
+    report = check_trajectory(traj, cm)
+    if not report.ok:
+        return report
+    found = check_robot(traj, ctx.geometry, ctx.model, scene)
+    return dataclasses.replace(report, ok=found.ok, failures=report.failures + found.failures, robot_checked=True)
 
 
 def _finish(ctx: PlannerContext, raw: HeightMap, grasp: np.ndarray, motion: Trajectory | None, down: Trajectory,
-            t0: float, bound: float, deadline: float) -> ApproachOutcome:
-    """The motion to the pre-grasp then the descent, the descent checked against the map without the picked
-    object (its open jaws go down around it) and the whole approach checked for the limits."""
+            t0: float, bound: float) -> ApproachOutcome:
+    """The motion to the pre-grasp (already checked; None when the start is the pre-grasp) then the descent,
+    the descent checked against the map without the picked object (its open jaws go down around it). Both
+    are at rest where they meet."""
     cfg, model = ctx.cfg, ctx.model
     base_map, region, _ = without_picked(raw, grasp, cfg.gripper_half_width - JAW_MARGIN)
     nominal = nominal_points(ctx, grasp, 0.0)
@@ -336,11 +341,7 @@ def _finish(ctx: PlannerContext, raw: HeightMap, grasp: np.ndarray, motion: Traj
     cm = CheckModel(model, base_map.dilated(CHECK_DILATE), region, nominal[:, 2] - CAP_MARGIN - 0.001, cfg.boxes,
                     ctx.gripper_points, _fixed(model.fk(down.q[0])), _fixed(grasp), q_min, q_max,
                     cfg.v_max, cfg.a_max)
-    report = check_trajectory(down, cm)
-    if report.ok:
-        found = check_robot(down, ctx.geometry, model, Scene(base_map, cfg.boxes, None, region))
-        report = dataclasses.replace(report, ok=found.ok, failures=report.failures + found.failures,
-                                     robot_checked=True)
+    report = _checked(ctx, down, cm, Scene(base_map, cfg.boxes, None, region))
     elapsed = time.perf_counter() - t0
     if not report.ok:
         return ApproachOutcome(Status.CHECK_FAILED, f"the descent failed the check: {report.message}",

@@ -477,15 +477,18 @@ def _pruned(ctx: PlannerContext, start: PoseSet, goal: PoseSet, index: int, prun
     """Why candidate ``index`` cannot be the answer when candidate ``prune_index`` has a ``prune`` s motion
     (of equal motions the lower index wins; durations are whole controller steps), and its bound; None when
     it could be. ``approach``: s the candidate's approach takes at least (the whole pick: ``prune`` is the other's
-    total less this)."""
+    total of approach and transport, and the transport must beat it less this)."""
+    if approach > 0 and approach >= prune:  # (every transport takes some time: the approach alone loses)
+        return (f"cannot be faster than the {prune:.3f} s of candidate {prune_index}'s approach and transport: "
+                f"every approach to its pick poses takes {approach:.3f} s or more"), approach
     dt = ctx.cfg.t_step
-    limit = prune - TIE if prune_index < index else prune
+    limit = prune - approach - TIE if prune_index < index else prune - approach
     within = math.floor(limit / dt + 1e-9) * dt  # the longest motion that could still be the answer
     bound = motion_bound(ctx, start, goal, within)
     if bound is None or bound <= within + 1e-9:
         return None
     if approach > 0:
-        return (f"cannot be faster than the {prune + approach:.3f} s of candidate {prune_index}'s approach and "
+        return (f"cannot be faster than the {prune:.3f} s of candidate {prune_index}'s approach and "
                 f"transport: every transport from its pick poses to the place poses takes {bound:.3f} s or more "
                 f"(the bang-bang bound over both pose sets) and every approach {approach:.3f} s or more"), bound
     return (f"cannot be faster than the {prune:.3f} s motion of candidate {prune_index}: every motion from its "
@@ -797,9 +800,7 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
             from gomp_ros.core.approach import approach_set_bound  # (it builds on this module)
 
             least = approach_set_bound(ctx, start, approach_from)
-        pruned = _pruned(ctx, start, goal, index, prune - least, prune_index, least) if least < prune else \
-            (f"cannot be faster than the {prune:.3f} s of candidate {prune_index}'s approach and transport: "
-             f"every approach to its pick poses takes {least:.3f} s or more", least)
+        pruned = _pruned(ctx, start, goal, index, prune, prune_index, least)
         if pruned is not None:
             return done(Status.PRUNED, pruned[0], stats={"set_bound": pruned[1]})
     base_map, region, floor = without_picked(raw, grasp, cfg.gripper_half_width - JAW_MARGIN)

@@ -418,7 +418,7 @@ class PlannerPool:
         ``on_result`` sees every outcome as it comes, a checked one again.
 
         ``start`` (n,) rad: plan each candidate's approach from there too (``with_approach``) and choose by the
-        two motions together; branch and bound, whose bounds are the transport's, is off then.
+        two motions together; branch and bound's bounds and beats are totals of approach and transport then.
         """
         if cfg is not None and cfg is not self.cfg:
             self.cfg = cfg

@@ -474,17 +474,10 @@ class GompPlanner(Node):
             # nothing to compare with (no driver publishing joint states): the controller decides
             self.traj_pub.publish(trajectory_msg(traj, cfg.prefixed_joint_names, ros_type))
             return True, ""
-        names = cfg.prefixed_joint_names
-        pos = dict(zip(joints.name, joints.position, strict=False))
-        missing = [j for j in names if j not in pos]
-        if missing:
-            return False, f"{TOPIC_JOINTS} lacks joints {', '.join(missing)}"
-        q = np.array([pos[j] for j in names])
-        dist = float(np.max(np.abs(q - traj.q[0])))
-        if not np.isfinite(dist) or dist > cfg.start_tolerance:
-            return False, (f"the robot is {dist:.3f} rad from the trajectory's start "
-                           f"(planner.start_tolerance {cfg.start_tolerance} rad)")
-        self.traj_pub.publish(trajectory_msg(traj, names, ros_type))
+        why = self._robot_at(traj.q[0], cfg, "the trajectory's start")
+        if why is not None:
+            return False, why
+        self.traj_pub.publish(trajectory_msg(traj, cfg.prefixed_joint_names, ros_type))
         return True, ""
 
     def _robot_at(self, q0: np.ndarray, cfg: PlannerConfig, what: str) -> str | None:

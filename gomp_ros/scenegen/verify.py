@@ -65,6 +65,23 @@ def _limits(q: np.ndarray, v: np.ndarray, t_step: float, v_max: np.ndarray, a_ma
     return pos, vr, ar
 
 
+def _finger_points(w: float, finger_length: float) -> list[tuple[str, tuple[float, float, float]]]:
+    """The gripper's points checked against the true heights: TCP, fingertips ``w`` m either side, the fingers'
+    roots ``finger_length`` m above them, the flange."""
+    fl = finger_length
+    return [("tcp", (0.0, 0.0, 0.0)), ("tcp", (w, 0.0, 0.0)), ("tcp", (-w, 0.0, 0.0)), ("tcp", (w, 0.0, -fl)),
+            ("tcp", (-w, 0.0, -fl)), ("tool0", (0.0, 0.0, 0.0))]
+
+
+def _gripper(gripper_boxes: np.ndarray | None) -> np.ndarray:
+    """The gripper's boxes, the planner's ``robot.gripper_boxes`` default when None."""
+    if gripper_boxes is not None:
+        return gripper_boxes
+    from gomp_ros.core.params import DEFAULT_GRIPPER_BOXES
+
+    return np.array(DEFAULT_GRIPPER_BOXES)
+
+
 def _set_error(tcp: np.ndarray, target: np.ndarray, axis: int, limit: float) -> tuple[float, float]:
     """Distance of a TCP pose to {target rotated about its own axis by |a| <= limit}: (m, rad)."""
     rot = (rot_x, None, rot_z)[axis]
@@ -92,9 +109,7 @@ def verify(truth: SceneTruth, candidate: int, q: np.ndarray, v: np.ndarray, t_st
     cand = truth.candidates[candidate]
     tcp0 = model.fk(q[0])
     down = tcp0[:3, :3].T @ np.array([0.0, 0.0, -cand.hang])
-    w, fl = gripper_half_width, finger_length
-    points = [("tcp", (0.0, 0.0, 0.0)), ("tcp", (w, 0.0, 0.0)), ("tcp", (-w, 0.0, 0.0)), ("tcp", (w, 0.0, -fl)),
-              ("tcp", (-w, 0.0, -fl)), ("tool0", (0.0, 0.0, 0.0)), ("tcp", tuple(down))]
+    points = [*_finger_points(gripper_half_width, finger_length), ("tcp", tuple(down))]
     p = model.point_positions(qs, points)
     ground = truth.true_height_excluding(p[..., 0], p[..., 1], cand.object_index)
     gap = p[..., 2] - ground
@@ -110,11 +125,7 @@ def verify(truth: SceneTruth, candidate: int, q: np.ndarray, v: np.ndarray, t_st
         failures.append(f"start {se[0] * 1000:.2f} mm / {np.rad2deg(se[1]):.2f} deg from the grasp set")
     if ge[0] > POS_TOL or ge[1] > ANGLE_TOL:
         failures.append(f"end {ge[0] * 1000:.2f} mm / {np.rad2deg(ge[1]):.2f} deg from the place set")
-    if gripper_boxes is None:
-        from gomp_ros.core.params import DEFAULT_GRIPPER_BOXES
-
-        gripper_boxes = np.array(DEFAULT_GRIPPER_BOXES)
-    failures += verify_robot(truth, candidate, q, v, t_step, model, gripper_boxes).failures
+    failures += verify_robot(truth, candidate, q, v, t_step, model, _gripper(gripper_boxes)).failures
     return TruthReport(not failures, tuple(failures), vr, ar, clearance, se, ge)
 
 
@@ -150,9 +161,7 @@ def verify_approach(truth: SceneTruth, candidate: int, q: np.ndarray, v: np.ndar
     qs = pos.reshape(-1, q.shape[1])
     dt = t_step / SAMPLES
     times = (np.arange(q.shape[0] - 1)[:, None] + np.arange(SAMPLES + 1)[None] / SAMPLES).reshape(-1) * t_step
-    w, fl = gripper_half_width, finger_length
-    points = [("tcp", (0.0, 0.0, 0.0)), ("tcp", (w, 0.0, 0.0)), ("tcp", (-w, 0.0, 0.0)), ("tcp", (w, 0.0, -fl)),
-              ("tcp", (-w, 0.0, -fl)), ("tool0", (0.0, 0.0, 0.0))]
+    points = _finger_points(gripper_half_width, finger_length)
     p = model.point_positions(qs, points)
     down = times >= descent_start - 1e-9
     ground = np.where(down[:, None], truth.true_height_excluding(p[..., 0], p[..., 1], cand.object_index),
@@ -168,15 +177,10 @@ def verify_approach(truth: SceneTruth, candidate: int, q: np.ndarray, v: np.ndar
     line = float(np.linalg.norm(off - np.outer(off @ axis, axis), axis=1).max()) if len(tcp) else 0.0
     if line > LINE_TOL:
         failures.append(f"the descent leaves the approach line by {line * 1000:.1f} mm")
-    jac_speed = np.linalg.norm(np.diff(tcp, axis=0), axis=1) / dt if len(tcp) > 1 else np.zeros(1)
-    speed = float(jac_speed.max())
+    speed = float((np.linalg.norm(np.diff(tcp, axis=0), axis=1) / dt).max()) if len(tcp) > 1 else 0.0
     if speed > SPEED_TOL * approach_speed:
         failures.append(f"the descent's TCP moves at {speed:.3f} m/s (approach speed {approach_speed} m/s)")
-    if gripper_boxes is None:
-        from gomp_ros.core.params import DEFAULT_GRIPPER_BOXES
-
-        gripper_boxes = np.array(DEFAULT_GRIPPER_BOXES)
-    failures += verify_robot(truth, candidate, q, v, t_step, model, gripper_boxes, holding=False).failures
+    failures += verify_robot(truth, candidate, q, v, t_step, model, _gripper(gripper_boxes), holding=False).failures
     return TruthReport(not failures, tuple(failures), vr, ar, clearance, (0.0, 0.0), ge,
                        extra={"line": line, "descent_speed": speed})
 
@@ -332,11 +336,7 @@ def takeable(truth: SceneTruth, candidate: int, model: RobotModel, grasp_limit: 
     near = min((float(_box_distance(tips, s).min()) for s in solids), default=np.inf)
     if near < FINGER_KEEP:
         return TakeableReport(False, f"a fingertip is {1000 * near:.1f} mm from a solid")
-    if gripper_boxes is None:
-        from gomp_ros.core.params import DEFAULT_GRIPPER_BOXES
-
-        gripper_boxes = np.array(DEFAULT_GRIPPER_BOXES)
-    arm, gripper = robot_bodies(model, gripper_boxes)
+    arm, gripper = robot_bodies(model, _gripper(gripper_boxes))
     bodies = [*((*b, ARM_KEEP) for b in arm), *((*b, BODY_KEEP) for b in gripper)]
     shapes = [(coal.Box(*s.size), _solid_tf(s), np.asarray(s.centre), 0.5 * float(np.linalg.norm(s.size)))
               for s in solids]

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from geometry_msgs.msg import PoseArray
 from helpers import console_script
-from node_harness import Client, NodeProcess, node_env, wait_until, written_cell
+from node_harness import Client, NodeProcess, wait_until, written_cell
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_srvs.srv import Trigger
@@ -39,19 +39,10 @@ STARTUP_TIMEOUT = 90.0
 TOPIC_TRAJECTORY = "/scaled_joint_trajectory_controller/joint_trajectory"
 
 
-class SimProcess(NodeProcess):
-    """``gomp_sim`` as a subprocess, its output in ``log_path``."""
-
-    def __init__(self, log_path: Path, initial: list[float]) -> None:
-        import subprocess
-
-        self.log_path = log_path
-        self._log = open(log_path, "wb")  # noqa: SIM115 - closed in kill()
-        self.proc = subprocess.Popen([console_script("gomp_sim"), "--ros-args", "-p",
-                                      f"initial_positions:={initial!r}"],
-                                     stdout=self._log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                     env=node_env())
-        self.pid = self.proc.pid
+def sim_process(log_path: Path, initial: list[float]) -> NodeProcess:
+    """``gomp_sim`` as a subprocess, standing at ``initial``, its output in ``log_path``."""
+    return NodeProcess(None, log_path, command=[console_script("gomp_sim"), "--ros-args", "-p",
+                                                f"initial_positions:={initial!r}"])
 
 
 @pytest.fixture(scope="module")
@@ -61,7 +52,7 @@ def cell(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
 
 @pytest.fixture(scope="module")
 def rig(cell: dict[str, Any]):
-    sim = SimProcess(cell["dir"] / "sim.log", START)
+    sim = sim_process(cell["dir"] / "sim.log", START)
     node = NodeProcess(cell["dir"] / "params.yaml", cell["dir"] / "node.log")
     client = Client("gomp_pick_test")
     try:
