@@ -21,7 +21,6 @@ import numpy as np
 
 from gomp_ros.core.check import CheckModel, check_trajectory, hermite
 from gomp_ros.core.heightmap import HeightMap
-from gomp_ros.core.ik import kinematics_for
 from gomp_ros.core.kernels import nearest_equivalents
 from gomp_ros.core.obstacles import build_obstacles, without_picked
 from gomp_ros.core.planner import (
@@ -137,7 +136,7 @@ def _along(ctx: PlannerContext, grasp: np.ndarray, axis: np.ndarray, back: np.nd
     DESCENT_JUMP (the line leaves the branch's reach, or passes a singularity). The poses' IK in one call."""
     poses = np.repeat(grasp[None], len(back), axis=0)
     poses[:, :3, 3] -= back[:, None] * axis
-    branches, ok = kinematics_for(ctx.model).ik_branches_many(poses @ ctx.tcp_to_tool0)
+    branches, ok = ctx.robot.kinematics.ik_branches_many(poses @ ctx.tcp_to_tool0)
     q_min, q_max = ctx.q_limits
     out = np.empty((len(back), len(q_grasp)))
     out[-1] = q_grasp
@@ -232,7 +231,7 @@ def approach_set_bound(ctx: PlannerContext, grasps: PoseSet, start: np.ndarray, 
     angles, closed = set_angles(grasps)
     back = np.eye(4)
     back[2, 3] = -cfg.approach_distance
-    boxes = set_boxes(kinematics_for(ctx.model).ik_branches_many,
+    boxes = set_boxes(ctx.robot.kinematics.ik_branches_many,
                       member_poses(grasps, angles) @ back @ ctx.tcp_to_tool0, closed)
     if boxes is None:
         return down

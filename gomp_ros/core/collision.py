@@ -11,13 +11,16 @@ from __future__ import annotations
 
 import functools
 import hashlib
-import sysconfig
+import logging
+import os
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from gomp_ros.core.description import DescriptionError, RobotDescription, bundled
 from gomp_ros.core.geometry import FloatArray
 from gomp_ros.core.spherefit import Ball, assign, box_triangles, cover, mesh_triangles, surface_points
 
@@ -34,6 +37,8 @@ GROUP_RADIUS = 0.02  # m, largest group of fine spheres within a ball
 DATA_DIR = Path(__file__).resolve().parent / "data"
 UR5_SPHERES = DATA_DIR / "ur5_spheres.npz"
 FORMAT = "gomp_spheres/1"
+CACHE_ENV = "GOMP_ROS_CACHE_DIR"  # where fitted spheres are kept (default ~/.cache/gomp_ros)
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True, eq=False)
@@ -189,34 +194,34 @@ class LinkMesh:
         return mesh_triangles(self.vertices, self.faces)
 
 
-def package_dirs() -> list[str]:
-    """Where ``package://`` mesh paths resolve: the cmeel prefix's share/ (example-robot-data's meshes)."""
+@functools.lru_cache(maxsize=8)
+def collision_meshes(description: RobotDescription, links: tuple[str, ...] = ARM_LINKS, prefix: str = ""
+                     ) -> tuple[LinkMesh, ...]:
+    """The collision meshes of ``links`` (named ``prefix`` + link in the description) from the description
+    (pinocchio's ``buildGeomFromUrdfString``, coal's loader, ``package://`` through ``description.package_dirs``),
+    each moved into its link's frame; DescriptionError when a link has none, is not a mesh or its file does
+    not load."""
     import pinocchio as pin
 
-    dirs = [Path(sysconfig.get_paths()["purelib"]) / "cmeel.prefix" / "share",
-            Path(pin.__file__).resolve().parents[4] / "share"]
-    return [str(d) for d in dirs if d.is_dir()]
-
-
-@functools.lru_cache(maxsize=4)
-def collision_meshes(urdf_path: str, links: tuple[str, ...] = ARM_LINKS) -> tuple[LinkMesh, ...]:
-    """The collision meshes of ``links`` from the URDF (pinocchio's ``buildGeomFromUrdf``, coal's loader), each
-    moved into its link's frame; ValueError when a link has none or is not a mesh."""
-    import pinocchio as pin
-
-    model = pin.buildModelFromUrdf(urdf_path)
-    geom = pin.buildGeomFromUrdf(model, urdf_path, pin.COLLISION, package_dirs=package_dirs())
+    where = description.origin or "the description"
+    model = pin.buildModelFromXML(description.xml)
+    try:
+        geom = pin.buildGeomFromUrdfString(model, description.xml, pin.COLLISION,
+                                           package_dirs=description.package_dirs())
+    except (RuntimeError, ValueError) as exc:
+        raise DescriptionError(f"the collision meshes of {where} do not load: {exc}") from exc
     out = []
     for link in links:
-        objs = [g for g in geom.geometryObjects if model.frames[g.parentFrame].name == link]
+        objs = [g for g in geom.geometryObjects if model.frames[g.parentFrame].name == prefix + link]
         if not objs:
-            raise ValueError(f"link {link!r} has no collision geometry in {Path(urdf_path).name}")
+            raise DescriptionError(f"link {prefix + link!r} has no collision geometry in {where}")
         verts, faces = [], []
         digest = hashlib.sha256()
         for g in objs:
             mesh = g.geometry
             if not hasattr(mesh, "vertices"):
-                raise ValueError(f"link {link!r}: collision geometry {g.name!r} is not a mesh")
+                raise DescriptionError(f"link {prefix + link!r}: collision geometry {g.name!r} in {where} is not "
+                                       "a mesh")
             v = np.asarray(mesh.vertices(), dtype=float) * np.asarray(g.meshScale, dtype=float)
             # geometry placements are in the parent joint's frame; the link frame's too
             to_link = model.frames[g.parentFrame].placement.inverse() * g.placement
@@ -246,22 +251,38 @@ def coal_mesh(vertices: FloatArray, faces: np.ndarray):  # -> coal.BVHModelOBBRS
     return bvh
 
 
-def fit_arm(urdf_path: str, links: tuple[str, ...] = PLANNED_LINKS, delta: float = DELTA,
-            max_radius: float = ARM_BALL_RADIUS) -> tuple[SphereModel, tuple[LinkMesh, ...]]:
-    """The arm's sphere model fitted to the URDF's collision meshes (slow: seconds per link), and the meshes."""
-    meshes = collision_meshes(urdf_path, links)
+def fit_arm(description: RobotDescription, links: tuple[str, ...] = PLANNED_LINKS, delta: float = DELTA,
+            max_radius: float = ARM_BALL_RADIUS, prefix: str = "") -> tuple[SphereModel, tuple[LinkMesh, ...]]:
+    """The arm's sphere model fitted to the description's collision meshes (slow: seconds per link), and the
+    meshes."""
+    meshes = collision_meshes(description, links, prefix)
     models = [fit_solid(m.link, m.link, m.triangles, max_radius, delta) for m in meshes]
     return functools.reduce(lambda a, b: a + b, models), meshes
 
 
+def geometry_key(meshes: Sequence[LinkMesh], delta: float = DELTA, max_radius: float = ARM_BALL_RADIUS) -> str:
+    """Hex SHA-256 of what a fit depends on: each link's name, mesh (vertices and faces in the link's frame: the
+    mesh files, their scale and placement in the description), and the fitting's sizes and format."""
+    digest = hashlib.sha256(f"{FORMAT} {delta!r} {max_radius!r} {GROUP_RADIUS!r}".encode())
+    for m in meshes:
+        digest.update(m.link.encode())
+        # (rounded to 0.1 µm: loading and placing a mesh may round differently on another CPU)
+        digest.update(np.ascontiguousarray(np.round(m.vertices, 7) + 0.0, dtype=float).tobytes())
+        digest.update(np.ascontiguousarray(m.faces, dtype=np.int64).tobytes())
+    return digest.hexdigest()
+
+
 def save_spheres(path: Path, model: SphereModel, meshes: Sequence[LinkMesh], urdf_name: str) -> None:
-    """Write a sphere model and what it was fitted to (mesh file hashes) as a compressed .npz."""
-    np.savez_compressed(path, format=np.array(FORMAT), urdf=np.array(urdf_name), frames=np.array(model.frames),
+    """Write a sphere model and what it was fitted to (mesh file hashes, ``geometry_key``) as a compressed .npz
+    (written beside and renamed: a reader never sees half a file)."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.npz")
+    np.savez_compressed(tmp, format=np.array(FORMAT), urdf=np.array(urdf_name), frames=np.array(model.frames),
                         labels=np.array(model.labels), centres=model.centres, radii=model.radii,
                         group_start=model.group_start, group_centres=model.group_centres,
                         group_radii=model.group_radii, fine_start=model.fine_start, fine=model.fine,
                         delta=np.array(model.delta), mesh_links=np.array([m.link for m in meshes]),
-                        mesh_sha256=np.array([m.sha256 for m in meshes]))
+                        mesh_sha256=np.array([m.sha256 for m in meshes]), key=np.array(geometry_key(meshes)))
+    os.replace(tmp, path)
 
 
 @functools.lru_cache(maxsize=4)
@@ -286,8 +307,51 @@ def stored_mesh_hashes(path: Path = UR5_SPHERES) -> dict[str, str]:
         return dict(zip((str(x) for x in d["mesh_links"]), (str(x) for x in d["mesh_sha256"]), strict=True))
 
 
-def robot_spheres(gripper_boxes: FloatArray, path: Path = UR5_SPHERES) -> SphereModel:
-    """The planner's model of the whole robot: the stored arm spheres, then the gripper's."""
-    arm = load_spheres(path)
+def stored_key(path: Path) -> str:
+    """The ``geometry_key`` a stored sphere model was fitted for ("" when it has none or cannot be read)."""
+    try:
+        with np.load(path, allow_pickle=False) as d:
+            return str(d["key"]) if "key" in d.files else ""
+    except (OSError, ValueError):
+        return ""
+
+
+def cache_dir() -> Path:
+    """Where fitted sphere models are kept: ``$GOMP_ROS_CACHE_DIR``, else ``$XDG_CACHE_HOME/gomp_ros`` (default
+    ``~/.cache/gomp_ros``), then ``spheres/``."""
+    root = os.environ.get(CACHE_ENV) or Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "gomp_ros"
+    return Path(root) / "spheres"
+
+
+@functools.lru_cache(maxsize=8)
+def arm_spheres(description: RobotDescription, prefix: str = "") -> tuple[SphereModel, str]:
+    """The arm's sphere model for a description, and where it came from: the bundled UR5's stored spheres when
+    its meshes are the bundled ones (a calibrated UR5's are: calibration moves joints, not meshes), else the
+    cache (``cache_dir``, by ``geometry_key``), else fitted now (seconds; then stored in the cache)."""
+    meshes = collision_meshes(description, PLANNED_LINKS, prefix)
+    key = geometry_key(meshes)
+    if stored_key(UR5_SPHERES) == key:
+        return load_spheres(UR5_SPHERES), f"stored {UR5_SPHERES.name}"
+    cached = cache_dir() / f"{key}.npz"
+    if stored_key(cached) == key:
+        return load_spheres(cached), f"cached {cached}"
+    t0 = time.monotonic()
+    model, _ = fit_arm(description, PLANNED_LINKS, prefix=prefix)
+    took = time.monotonic() - t0
+    try:
+        cached.parent.mkdir(parents=True, exist_ok=True)
+        save_spheres(cached, model, meshes, description.origin)
+        where = f"fitted in {took:.1f} s, cached {cached}"
+    except OSError as exc:
+        where = f"fitted in {took:.1f} s, not cached ({exc})"
+    log.warning("robot spheres for %s %s", description.origin or "the description", where)
+    return model, where
+
+
+def robot_spheres(gripper_boxes: FloatArray, description: RobotDescription | None = None,
+                  prefix: str = "") -> SphereModel:
+    """The planner's model of the whole robot: the arm's spheres (``arm_spheres``; default the bundled UR5's),
+    then the gripper's."""
+    arm = arm_spheres(bundled() if description is None else description, prefix)[0]
     grip = gripper_spheres(gripper_boxes, arm.delta)
     return arm if grip is None else arm + grip

@@ -61,6 +61,68 @@ class URParams:
 UR5 = URParams()
 UR3 = URParams(d1=0.1519, a2=-0.24365, a3=-0.21325, d4=0.11235, d5=0.08535, d6=0.0819)
 UR10 = URParams(d1=0.1273, a2=-0.612, a3=-0.5723, d4=0.163941, d5=0.1157, d6=0.0922)
+#: How far (rad) axes that a UR arm has parallel or perpendicular may be from it in a description.
+AXIS_TOLERANCE = 0.05
+#: The largest difference (m, and rotation-matrix entries) between a description's chain and the DH model of
+#: its nominal geometry that the analytic solution's refinement on the exact chain takes up (a calibration
+#: moves joint frames by millimetres and milliradians); beyond it the chain is not a UR arm's.
+CALIBRATION_LIMIT = 0.03
+#: A refined branch reaches its target to this (m and rad) on the exact chain, or it is dropped.
+REFINE_TOLERANCE = 1e-9
+#: How far a seed's cosines may leave [-1, 1] (clamped; c5 is a distance over d6): the chain decides.
+SEED_COS_TOLERANCE = 0.5
+SEED_TOLERANCE = 1.0  # a seed's own forward kinematics need not reach the target: its refinement must
+REFINE_ITERATIONS = 12
+REFINE_DAMPING = 1e-9  # damped least squares: a step stays finite at a singular wrist
+REFINE_MAX_STEP = math.pi  # rad, the most refinement may move a branch (near a singular wrist, q4 and q6 far)
+
+
+def _feet(p: FloatArray, u: FloatArray, r: FloatArray, v: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """The feet of the common perpendicular of the lines p + s u and r + t v (unit u, v, not parallel)."""
+    w = p - r
+    b, d, e = u @ v, u @ w, v @ w
+    den = 1.0 - b * b
+    s, t = (b * e - d) / den, (e - b * d) / den
+    return p + s * u, r + t * v
+
+
+def _angle(u: FloatArray, v: FloatArray) -> float:
+    """rad between two unit directions, as lines (0 for parallel or anti-parallel)."""
+    return math.acos(min(1.0, abs(float(u @ v))))
+
+
+def ur_params_of(model: RobotModel, ur_joint_names: Sequence[str] = UR_JOINTS) -> URParams:
+    """The DH lengths of a UR-like chain from its joint axes at q = 0 (base frame): d1 the second axis' height
+    above the base along the first, a2 and a3 the distances between the three parallel axes, d4 the offset
+    along them from the first common normal to the fourth axis' one with the fifth, d5 and d6 along the
+    fifth and sixth axes, to the tool frame's origin for d6. A calibrated chain gives its nominal geometry to
+    within its offsets. DescriptionError (``description``) saying what is wrong when the axes are not a UR
+    arm's (first ⊥ second ∥ third ∥ fourth ⊥ fifth ⊥ sixth)."""
+    from gomp_ros.core.description import DescriptionError
+
+    order = [model.joint_names.index(name) for name in ur_joint_names]
+    origins, axes = model.joint_lines(np.zeros(model.n_joints))
+    p, z = origins[order], axes[order]
+    rules = ((0, 1, "perpendicular"), (1, 2, "parallel"), (2, 3, "parallel"), (3, 4, "perpendicular"),
+             (4, 5, "perpendicular"))
+    for i, j, want in rules:
+        off = _angle(z[i], z[j]) if want == "parallel" else abs(math.pi / 2 - _angle(z[i], z[j]))
+        if off > AXIS_TOLERANCE:
+            raise DescriptionError(
+                f"not a UR arm's chain: the axes of {ur_joint_names[i]} and {ur_joint_names[j]} are "
+                f"{math.degrees(off):.1f} deg from {want} at q = 0")
+    f12_on1, f12_on2 = _feet(p[0], z[0], p[1], z[1])
+    f45_on4, f45_on5 = _feet(p[3], z[3], p[4], z[4])
+    f56_on5, f56_on6 = _feet(p[4], z[4], p[5], z[5])
+    tool0 = model.tool0(np.zeros(model.n_joints))[:3, 3]
+
+    def across(a: int, b: int) -> float:  # distance between two (nearly) parallel axes
+        w = p[b] - p[a]
+        return float(np.linalg.norm(w - (w @ z[a]) * z[a]))
+
+    return URParams(d1=abs(float(f12_on1 @ z[0])), a2=-across(1, 2), a3=-across(2, 3),
+                    d4=abs(float((f45_on4 - f12_on2) @ z[1])), d5=abs(float((f56_on5 - f45_on5) @ z[4])),
+                    d6=abs(float((tool0 - f56_on6) @ z[5])))
 
 
 def dh_fk_link(params: URParams, i: int, theta: float) -> FloatArray:
@@ -114,7 +176,8 @@ def dh_ik(params: URParams, t06: ArrayLike, q6_ref: float = 0.0) -> FloatArray:
     return q[0, ok[0]]
 
 
-def dh_ik_many(params: URParams, t06: ArrayLike, q6_ref: float = 0.0) -> tuple[FloatArray, np.ndarray]:
+def dh_ik_many(params: URParams, t06: ArrayLike, q6_ref: float = 0.0, seeds: bool = False
+               ) -> tuple[FloatArray, np.ndarray]:
     """``dh_ik`` for M poses t06 (M, 4, 4) at once: q (M, 8, 6) rad and ok (M, 8) bool; pose m's branches
     are q[m, ok[m]], in the order shoulder, then wrist, then elbow choice. Rows not ok mean nothing.
 
@@ -124,7 +187,9 @@ def dh_ik_many(params: URParams, t06: ArrayLike, q6_ref: float = 0.0) -> tuple[F
     (acos alone is ill-conditioned there), where q6 is q6_ref; q2-q4 from the planar 2-link problem in
     frame 1 -> 4. A branch whose cosine leaves [-1, 1] by more than ``COS_TOLERANCE`` is out of reach; the
     second root of an angle that is exactly 0 or pi is the first one again and is dropped; every branch is
-    checked by forward kinematics (``IK_TOLERANCE``).
+    checked by forward kinematics (``IK_TOLERANCE``). seeds: the branches are seeds for a refinement on a
+    chain near this DH model (``SEED_COS_TOLERANCE``, ``CALIBRATION_LIMIT``): a pose just beyond the DH
+    model's reach, which the chain may reach, still gives its (clamped) branches.
     """
     from gomp_ros.core.kernels import ur_ik  # here: importing ik needs no numba until an IK is solved
 
@@ -133,7 +198,7 @@ def dh_ik_many(params: URParams, t06: ArrayLike, q6_ref: float = 0.0) -> tuple[F
     q = np.empty((len(t), 8, 6))
     ok = np.empty((len(t), 8), dtype=bool)
     ur_ik(t, params.d4, params.d6, params.a2, params.a3, fwd, inv, float(q6_ref), WRIST_SINGULAR_EPS,
-          COS_TOLERANCE, IK_TOLERANCE, q, ok)
+          SEED_COS_TOLERANCE if seeds else COS_TOLERANCE, SEED_TOLERANCE if seeds else IK_TOLERANCE, q, ok)
     return q, ok
 
 
@@ -177,29 +242,55 @@ class URKinematics:
     q_min: FloatArray
     q_max: FloatArray
 
+    #: the exact chain, for the refinement when the DH model is not exact (a calibrated arm): its arrays
+    #: (col, parent, coeffs, axis, ``RobotModel.chain_arrays``), tool0's chain joint and placement there;
+    #: None when the DH model is exact
+    chain: tuple | None = None
+
     @classmethod
     def from_model(
-        cls, model: RobotModel, params: URParams = UR5, ur_joint_names: Sequence[str] = UR_JOINTS
+        cls, model: RobotModel, params: URParams | None = None, ur_joint_names: Sequence[str] = UR_JOINTS
     ) -> URKinematics:
         """Match the DH model to ``model.tool0``: try base yaws π, 0, ±π/2 (DH base in base_link), take the
-        flange offset from q = 0 and keep the yaw that reproduces tool0 at random q to 1e-9 m/entry.
+        flange offset from q = 0 and keep the yaw that reproduces tool0 best at random q.
 
-        Raises ValueError when the model's joints are not ``ur_joint_names`` or no yaw fits (wrong params).
+        params: the DH lengths; None: ``ur_params_of`` the model (its nominal geometry). With given params
+        the fit must be exact (1e-9 m/entry). With derived ones a chain within ``CALIBRATION_LIMIT`` of its
+        DH model (a calibrated arm) is solved analytically on the DH model, then refined on the exact chain.
+        Raises ValueError when the model's joints are not ``ur_joint_names`` or no yaw fits.
         """
         if sorted(model.joint_names) != sorted(ur_joint_names):
             names = ", ".join(ur_joint_names)
             raise ValueError(f"model joints {model.joint_names} are not the UR joints ({names})")
+        derived = params is None
+        if params is None:
+            params = ur_params_of(model, ur_joint_names)
         to_model = tuple(list(ur_joint_names).index(name) for name in model.joint_names)
         rng = np.random.default_rng(0)
         q_test = rng.uniform(-math.pi, math.pi, (8, 6))
         expected = np.array([model.tool0(q[list(to_model)]) for q in q_test])
+        best = (np.inf, 0.0, np.eye(4))
         for yaw in (math.pi, 0.0, math.pi / 2, -math.pi / 2):
             base = np.eye(4)
             base[:3, :3] = rot_z(yaw)
             flange = invert_transform(base @ dh_fk(params, np.zeros(6))[0]) @ model.tool0(np.zeros(6))
-            if np.abs(base @ dh_fk(params, q_test) @ flange - expected).max() < 1e-9:
-                return cls(params, yaw, flange, to_model, model.q_min, model.q_max)
-        raise ValueError(f"{model.urdf_path.name} does not match the DH parameters {params}")
+            err = float(np.abs(base @ dh_fk(params, q_test) @ flange - expected).max())
+            best = min(best, (err, yaw, flange), key=lambda b: b[0])
+        err, yaw, flange = best
+        if err < 1e-9:
+            return cls(params, yaw, flange, to_model, model.q_min, model.q_max)
+        if derived and err < CALIBRATION_LIMIT:
+            col, parent, coeffs, axis, _, _ = model.chain_arrays()
+            tool_joint, placement = model.tool_placement()
+            return cls(params, yaw, flange, to_model, model.q_min, model.q_max,
+                       (col, parent, coeffs, axis, tool_joint, placement))
+        where = model.description.origin or "the description"
+        raise ValueError(f"{where} does not match the DH parameters {params} (off by {err:.3g})")
+
+    @property
+    def calibrated(self) -> bool:
+        """The chain differs from its DH model (a calibrated arm): every branch is refined on the chain."""
+        return self.chain is not None
 
     @property
     def wrist_3_column(self) -> int:
@@ -225,9 +316,54 @@ class URKinematics:
         return invert_transform(self._base()), invert_transform(self.flange)
 
     def fk(self, q: ArrayLike) -> FloatArray:
-        """tool0 pose (4, 4) in base_link at q (6,) rad (model order), from the DH model."""
+        """tool0 pose (4, 4) in base_link at q (6,) rad (model order): the DH model's, or the exact chain's
+        when it differs from it."""
+        if self.chain is not None:
+            return self._chain_tool0(np.asarray(q, dtype=float)[None])[0][0]
         q_ur = np.asarray(q, dtype=float)[np.argsort(self.to_model)]
         return self._base() @ dh_fk(self.params, q_ur)[0] @ self.flange
+
+    def _chain_tool0(self, q: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """The exact chain at q (N, 6): tool0 poses (N, 4, 4) and their Jacobians (N, 6, 6) (linear rows
+        first, base-frame axes, model order)."""
+        from gomp_ros.core.kernels import joint_frames
+
+        col, parent, coeffs, axis, tool_joint, placement = self.chain
+        q = np.ascontiguousarray(q, dtype=float)
+        frames = np.empty((len(parent), len(q), 4, 4))
+        joint_frames(q, col, parent, coeffs, frames)
+        tool = frames[tool_joint] @ placement
+        w = np.einsum("knij,kj->nki", frames[:, :, :3, :3], axis)  # (N, J, 3) joint axes
+        lever = tool[:, None, :3, 3] - frames[:, :, :3, 3].transpose(1, 0, 2)
+        jac = np.zeros((len(q), 6, 6))
+        jac[:, :3, col] = np.cross(w, lever).transpose(0, 2, 1)
+        jac[:, 3:, col] = w.transpose(0, 2, 1)
+        return tool, jac
+
+    def _refine(self, q: FloatArray, target: FloatArray) -> tuple[FloatArray, np.ndarray]:
+        """Newton steps on the exact chain from branches q (N, 6) towards tool0 poses target (N, 4, 4): the
+        refined q (N, 6), wrapped to [-π, π), and which reached their target to ``REFINE_TOLERANCE`` without
+        moving more than ``REFINE_MAX_STEP``."""
+        start = q.copy()
+        err = np.zeros((len(q), 6))
+        for _ in range(REFINE_ITERATIONS):
+            tool, jac = self._chain_tool0(q)
+            err[:, :3] = target[:, :3, 3] - tool[:, :3, 3]
+            r = target[:, :3, :3] @ tool[:, :3, :3].transpose(0, 2, 1)
+            err[:, 3:] = 0.5 * np.stack([r[:, 2, 1] - r[:, 1, 2], r[:, 0, 2] - r[:, 2, 0], r[:, 1, 0] - r[:, 0, 1]], 1)
+            if np.abs(err).max(initial=0.0) <= REFINE_TOLERANCE * 1e-2:
+                break
+            jjt = jac @ jac.transpose(0, 2, 1) + REFINE_DAMPING * np.eye(6)
+            q = q + np.einsum("nji,nj->ni", jac, np.linalg.solve(jjt, err[..., None])[..., 0])
+        tool, _ = self._chain_tool0(q)
+        r = target[:, :3, :3] @ tool[:, :3, :3].transpose(0, 2, 1)
+        sine = 0.5 * np.linalg.norm(np.stack([r[:, 2, 1] - r[:, 1, 2], r[:, 0, 2] - r[:, 2, 0],
+                                              r[:, 1, 0] - r[:, 0, 1]], 1), axis=1)
+        angle = np.arctan2(sine, 0.5 * (np.trace(r, axis1=1, axis2=2) - 1.0))  # (acos loses 1e-8 near 0)
+        reached = (np.linalg.norm(target[:, :3, 3] - tool[:, :3, 3], axis=1) <= REFINE_TOLERANCE) & (
+            angle <= REFINE_TOLERANCE)
+        near = np.abs(q - start).max(axis=1, initial=0.0) <= REFINE_MAX_STEP
+        return (q + math.pi) % TWO_PI - math.pi, reached & near & np.isfinite(q).all(axis=1)
 
     def ik_branches(self, t_tool0: ArrayLike, q6_ref: float = 0.0) -> FloatArray:
         """The analytic branches (K, 6) rad, K <= 8, model order, wrapped to [-π, π), limits not applied,
@@ -239,8 +375,17 @@ class URKinematics:
         """``ik_branches`` for M tool0 poses (M, 4, 4) at once: q (M, 8, 6) rad (model order) and ok (M, 8)
         bool, pose m's branches being q[m, ok[m]] (``dh_ik_many``)."""
         inv_base, inv_flange = self._to_dh
-        q, ok = dh_ik_many(self.params, inv_base @ np.asarray(t_tool0, dtype=float) @ inv_flange, q6_ref)
-        return q[..., list(self.to_model)], ok
+        t_tool0 = np.asarray(t_tool0, dtype=float).reshape(-1, 4, 4)
+        q, ok = dh_ik_many(self.params, inv_base @ t_tool0 @ inv_flange, q6_ref, seeds=self.chain is not None)
+        q = q[..., list(self.to_model)]
+        if self.chain is not None and ok.any():
+            m, k = np.nonzero(ok)
+            q[m, k], ok[m, k] = self._refine(q[m, k], t_tool0[m])
+            # two seeds that met at one solution (branches merge at a singular wrist or a straight elbow)
+            d = np.abs((q[:, :, None] - q[:, None, :] + math.pi) % TWO_PI - math.pi).max(axis=-1)  # (M, 8, 8)
+            twin = (d < 1e-6) & ok[:, None, :] & np.tri(8, k=-1, dtype=bool)[None]
+            ok &= ~twin.any(axis=2)
+        return q, ok
 
     def ik_all(self, t_tool0: ArrayLike, q6_ref: float = 0.0) -> FloatArray:
         """All solutions (K, 6) rad (model order) for a tool0 pose (4, 4) in base_link: each analytic branch
@@ -248,18 +393,20 @@ class URKinematics:
         return expand_within_limits(self.ik_branches(t_tool0, q6_ref), self.q_min, self.q_max)[0]
 
 
-_KINEMATICS: weakref.WeakKeyDictionary[RobotModel, dict[URParams, URKinematics]] = weakref.WeakKeyDictionary()
+_KINEMATICS: weakref.WeakKeyDictionary[RobotModel, dict[URParams | None, URKinematics]] = (
+    weakref.WeakKeyDictionary())
 
 
-def kinematics_for(model: RobotModel, params: URParams = UR5) -> URKinematics:
-    """The ``URKinematics`` of a model, built once per (model, params) and cached."""
+def kinematics_for(model: RobotModel, params: URParams | None = None) -> URKinematics:
+    """The ``URKinematics`` of a model, built once per (model, params) and cached; params None: the DH lengths
+    of the model's own geometry (``ur_params_of``), refined on its exact chain when calibrated."""
     per_model = _KINEMATICS.setdefault(model, {})
     if params not in per_model:
         per_model[params] = URKinematics.from_model(model, params)
     return per_model[params]
 
 
-def ik_all(t_tool0: ArrayLike, model: RobotModel, params: URParams = UR5, q6_ref: float = 0.0) -> FloatArray:
+def ik_all(t_tool0: ArrayLike, model: RobotModel, params: URParams | None = None, q6_ref: float = 0.0) -> FloatArray:
     """All IK solutions (K, 6) rad within the model's joint limits for a tool0 pose (4, 4) in base_link."""
     return kinematics_for(model, params).ik_all(t_tool0, q6_ref)
 
@@ -297,7 +444,7 @@ def solve_ik(
     model: RobotModel,
     q_ref: ArrayLike | None = None,
     checker: Callable[[FloatArray], bool] | None = None,
-    params: URParams = UR5,
+    params: URParams | None = None,
     velocity_limits: ArrayLike | None = None,
 ) -> IKResult:
     """Every joint solution for a TCP pose, best first.
@@ -323,7 +470,7 @@ def solve_ik_near(
     model: RobotModel,
     q_seed: ArrayLike,
     checker: Callable[[FloatArray], bool] | None = None,
-    params: URParams = UR5,
+    params: URParams | None = None,
     velocity_limits: ArrayLike | None = None,
 ) -> IKResult:
     """The branch nearest q_seed (6,) rad, each of its angles the 2π equivalent nearest the seed within the

@@ -5,7 +5,6 @@ consistent data, independent check, baselines. Runs in a worker process; imports
 from __future__ import annotations
 
 import dataclasses
-import functools
 import logging
 import math
 import time
@@ -17,13 +16,13 @@ import numpy as np
 from scipy import ndimage
 
 from gomp_ros.core.arm import ArmModel
+from gomp_ros.core.assembly import Robot, robot_for
 from gomp_ros.core.baseline import Baseline, baseline_times
 from gomp_ros.core.check import CheckModel, check_trajectory
-from gomp_ros.core.collision import robot_spheres
 from gomp_ros.core.config import PlannerConfig
 from gomp_ros.core.geometry import canonical_pose, invert_transform, pose_to_matrix
 from gomp_ros.core.heightmap import FLOOR_Z, HeightMap
-from gomp_ros.core.ik import ARM_FRAMES, kinematics_for
+from gomp_ros.core.ik import ARM_FRAMES
 from gomp_ros.core.kernels import nearest_equivalents
 from gomp_ros.core.obstacles import (
     CAP_SLIDE,
@@ -82,22 +81,27 @@ _NO_POINTS = np.zeros((0, 1, 1))  # an obstacle model for the robot's spheres al
 
 @dataclass(frozen=True)
 class PlannerContext:
-    """Per-process state: the configuration, the robot model and the robot's spheres (loaded once per
-    worker)."""
+    """Per-process state: the configuration and the robot it plans for (``assembly.Robot``: the chain, its
+    kinematics, its spheres and meshes, built once per worker and description)."""
 
     cfg: PlannerConfig
-    model: RobotModel
-    arm: ArmModel
+    robot: Robot
     cache: dict = field(default_factory=dict, compare=False)
 
     @classmethod
     def create(cls, cfg: PlannerConfig) -> PlannerContext:
-        """A context for ``cfg``; the robot's spheres, their model and the check's geometry (seconds to make)
-        are shared with earlier contexts of the same robot and gripper (a parameter change costs ~1 ms)."""
-        model = RobotModel(joint_names=cfg.joint_names, tcp_offset=cfg.tcp_offset)
-        arm = _arm_model(tuple(cfg.joint_names), np.asarray(cfg.tcp_offset, dtype=float).tobytes(),
-                         np.asarray(cfg.gripper_boxes, dtype=float).tobytes())
-        return cls(cfg, model, arm)
+        """A context for ``cfg``; the robot (seconds to build the first time) is shared with earlier contexts of
+        the same description, TCP and gripper (a parameter change costs ~1 ms). DescriptionError when ``cfg``
+        has no robot description (yet) or it is refused."""
+        return cls(cfg, robot_for(cfg))
+
+    @property
+    def model(self) -> RobotModel:
+        return self.robot.model
+
+    @property
+    def arm(self) -> ArmModel:
+        return self.robot.arm
 
     @property
     def gripper_points(self) -> tuple[tuple[str, tuple[float, float, float]], ...]:
@@ -114,10 +118,10 @@ class PlannerContext:
         e = self.cfg.object_extent if extent is None else extent
         return object_points(self.gripper_points, e, tcp_at_pick, footprint)
 
-    @cached_property
+    @property
     def geometry(self) -> RobotGeometry:
-        """The robot's own geometry for the exact check (the URDF's meshes, the gripper's boxes)."""
-        return _geometry(str(self.model.urdf_path), np.asarray(self.cfg.gripper_boxes, dtype=float).tobytes())
+        """The robot's own geometry for the exact check (the description's meshes, the gripper's boxes)."""
+        return self.robot.geometry
 
     @cached_property
     def tcp_to_tool0(self) -> np.ndarray:
@@ -127,17 +131,6 @@ class PlannerContext:
     @property
     def q_limits(self) -> tuple[np.ndarray, np.ndarray]:
         return self.model.q_min, self.model.q_max
-
-
-@functools.lru_cache(maxsize=4)
-def _arm_model(joint_names: tuple[str, ...], tcp_offset: bytes, gripper_boxes: bytes) -> ArmModel:
-    model = RobotModel(joint_names=joint_names, tcp_offset=np.frombuffer(tcp_offset))
-    return ArmModel(model, robot_spheres(np.frombuffer(gripper_boxes).reshape(-1, 6)))
-
-
-@functools.lru_cache(maxsize=4)
-def _geometry(urdf_path: str, gripper_boxes: bytes) -> RobotGeometry:
-    return RobotGeometry(urdf_path, np.frombuffer(gripper_boxes).reshape(-1, 6))
 
 
 def _nearest_equivalent(q: np.ndarray, ref: np.ndarray, q_min: np.ndarray, q_max: np.ndarray) -> np.ndarray:
@@ -157,13 +150,13 @@ def _arm_above_table(ctx: PlannerContext, q: np.ndarray) -> np.ndarray:
 
 def _analytic_branches(ctx: PlannerContext, t_tcp: np.ndarray) -> np.ndarray:
     """The analytic IK branches (K, n) for a TCP pose (4, 4), wrapped, limits not applied."""
-    return kinematics_for(ctx.model).ik_branches(t_tcp @ ctx.tcp_to_tool0)
+    return ctx.robot.kinematics.ik_branches(t_tcp @ ctx.tcp_to_tool0)
 
 
 def ik_branches_many(ctx: PlannerContext, t_tcp: np.ndarray) -> list[np.ndarray]:
     """IK solutions of M TCP poses (M, 4, 4), one (K_m, n) array per pose: each analytic branch, every joint
     taken at its 2pi-equivalent nearest 0 within the joint limits, with the arm above the table."""
-    q, ok = kinematics_for(ctx.model).ik_branches_many(t_tcp @ ctx.tcp_to_tool0)
+    q, ok = ctx.robot.kinematics.ik_branches_many(t_tcp @ ctx.tcp_to_tool0)
     owner = np.nonzero(ok)[0]
     q_min, q_max = ctx.q_limits
     q = _nearest_equivalent(q[ok], np.zeros(q.shape[-1]), q_min, q_max)
@@ -247,7 +240,7 @@ def project_ends(ctx: PlannerContext, q: np.ndarray, psets: tuple[PoseSet, ...])
     member of psets[k] nearest its TCP pose (None when that member has no IK solution near it); the K poses'
     IK in one batched call."""
     members = np.array([p.member(p.nearest_angle(ctx.model.fk(qk)[:3, :3])) for qk, p in zip(q, psets, strict=True)])
-    branches, ok = kinematics_for(ctx.model).ik_branches_many(members @ ctx.tcp_to_tool0)
+    branches, ok = ctx.robot.kinematics.ik_branches_many(members @ ctx.tcp_to_tool0)
     out: list[np.ndarray | None] = []
     for k in range(len(q)):
         near = _nearest_of(ctx, branches[k, ok[k]], q[k])
@@ -454,7 +447,7 @@ def pose_sets(cfg: PlannerConfig, grasp: np.ndarray, place: np.ndarray) -> tuple
 
 def _set_boxes(ctx: PlannerContext, pset: PoseSet) -> SetBoxes | None:
     angles, closed = set_angles(pset)
-    return set_boxes(kinematics_for(ctx.model).ik_branches_many, member_poses(pset, angles) @ ctx.tcp_to_tool0,
+    return set_boxes(ctx.robot.kinematics.ik_branches_many, member_poses(pset, angles) @ ctx.tcp_to_tool0,
                      closed)
 
 

@@ -14,7 +14,6 @@ axis (``ee_link`` is the same point with x along it).
 
 from __future__ import annotations
 
-import sysconfig
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,6 +22,7 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
+from gomp_ros.core.description import DescriptionError, RobotDescription, bundled, bundled_urdf_path, from_file
 from gomp_ros.core.geometry import FloatArray, invert_transform, pose_to_matrix, skew
 from gomp_ros.core.params import UR_JOINTS
 
@@ -30,7 +30,6 @@ BASE_FRAME = "base_link"
 TOOL_FRAME = "tool0"
 TCP_FRAME = "tcp"
 IDENTITY_POSE = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
-_UR5_URDF = Path("share/example-robot-data/robots/ur_description/urdf/ur5_robot.urdf")
 _REVOLUTE = {
     "JointModelRX": (1.0, 0.0, 0.0),
     "JointModelRY": (0.0, 1.0, 0.0),
@@ -43,17 +42,7 @@ BodyPoint = tuple[str, ArrayLike]
 
 def default_urdf_path() -> Path:
     """Path of the UR5 URDF shipped by example-robot-data (in pinocchio's cmeel prefix)."""
-    # cmeel wheels install under <site-packages>/cmeel.prefix; pinocchio lives in the same prefix at
-    # <prefix>/lib/pythonX.Y/site-packages/pinocchio/__init__.py
-    candidates = [
-        Path(sysconfig.get_paths()["purelib"]) / "cmeel.prefix" / _UR5_URDF,
-        Path(pin.__file__).resolve().parents[4] / _UR5_URDF,
-    ]
-    for path in candidates:
-        if path.is_file():
-            return path
-    looked = ", ".join(str(c) for c in candidates)
-    raise FileNotFoundError(f"example-robot-data's UR5 URDF not found (looked in {looked})")
+    return bundled_urdf_path()
 
 
 @dataclass(frozen=True)
@@ -98,8 +87,11 @@ _MAX_POINT_SPECS = 64
 class RobotModel:
     """Kinematics of a revolute arm from a URDF, in the base frame and in the given joint order.
 
-    urdf_path: the URDF (default: example-robot-data's UR5). joint_names: the n joints that form q, in q's
-    order; other movable joints of the URDF are locked at their neutral value. tool_frame: the flange frame
+    urdf_path: a URDF file, or description: its text (``description.RobotDescription``); neither:
+    example-robot-data's UR5. joint_names: the n joints that form q, in q's order, without ``prefix`` (the
+    description's names are ``prefix`` + name, as ``robot.tf_prefix`` makes them; every prefixed frame is also
+    reachable by its name without the prefix); other movable joints of the URDF are locked at their neutral
+    value. tool_frame: the flange frame
     (``tool0``). tcp_offset: (7,) TCP pose in the tool frame ``[x, y, z, qx, qy, qz, qw]``; the TCP is added
     as frame ``"tcp"``. base_frame: the frame all results are expressed in. q_min, q_max: (n,) rad position
     limits replacing the URDF's (e.g. tighter ones for the cell).
@@ -114,14 +106,22 @@ class RobotModel:
         base_frame: str = BASE_FRAME,
         q_min: ArrayLike | None = None,
         q_max: ArrayLike | None = None,
+        description: RobotDescription | None = None,
+        prefix: str = "",
     ) -> None:
-        self._urdf_path = Path(urdf_path) if urdf_path is not None else default_urdf_path()
+        if description is None:
+            description = from_file(urdf_path) if urdf_path is not None else bundled()
+        self._description = description
+        self._prefix = prefix
         self._joint_names = tuple(joint_names)
         if len(set(self._joint_names)) != len(self._joint_names):
             raise ValueError(f"duplicate joint names: {self._joint_names}")
-        self._model = _reduced_model(pin.buildModelFromUrdf(str(self._urdf_path)), self._joint_names)
+        named = tuple(prefix + name for name in self._joint_names)
+        self._model = _reduced_model(_parse(description), named)
+        if prefix:
+            _add_aliases(self._model, prefix)
         self._frame_ids: dict[str, int] = {}  # frames are only ever added: an id once found stays valid
-        self._idx = _joint_indices(self._model, self._joint_names)
+        self._idx = _joint_indices(self._model, named)
         self._set_limits(q_min, q_max)
         self._tool_frame = tool_frame
         self._base_frame = base_frame
@@ -153,9 +153,14 @@ class RobotModel:
 
     # --- description -------------------------------------------------------------------------------------
     @property
-    def urdf_path(self) -> Path:
-        """The URDF this model was built from."""
-        return self._urdf_path
+    def description(self) -> RobotDescription:
+        """The description this model was built from."""
+        return self._description
+
+    @property
+    def prefix(self) -> str:
+        """What the description's joint and link names start with (``robot.tf_prefix``)."""
+        return self._prefix
 
     @property
     def n_joints(self) -> int:
@@ -202,7 +207,7 @@ class RobotModel:
         fid = self._frame_ids.get(frame_name)
         if fid is None:
             if not self._model.existFrame(frame_name):
-                raise ValueError(f"no frame {frame_name!r} in {self._urdf_path.name}")
+                raise ValueError(f"no frame {frame_name!r} in {self._description.origin or 'the description'}")
             fid = self._frame_ids[frame_name] = self._model.getFrameId(frame_name)
         return fid
 
@@ -276,6 +281,21 @@ class RobotModel:
         user_to_chain), see ``_Chain``."""
         ch = self._chain
         return ch.col, ch.parent, ch.coeffs, ch.axis, ch.support, ch.user_to_chain
+
+    def joint_lines(self, q: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """Each joint's axis line at q (n,) rad in the base frame, q's order: origins (n, 3) m (the joint frames'
+        origins, points on the lines) and unit directions (n, 3)."""
+        frames = self._joint_transforms(np.asarray(q, dtype=float)[None])[:, 0]  # (J, 4, 4), chain order
+        ch = self._chain
+        k = ch.user_to_chain
+        return frames[k, :3, 3].copy(), np.einsum("kij,kj->ki", frames[k, :3, :3], ch.axis[k])
+
+    def tool_placement(self) -> tuple[int, FloatArray]:
+        """The chain joint the tool frame moves with and its placement (4, 4) in that joint's frame."""
+        frame = self._model.frames[self.frame_id(self._tool_frame)]
+        if frame.parentJoint == 0:
+            raise ValueError(f"tool frame {self._tool_frame!r} does not move with any joint")
+        return frame.parentJoint - 1, frame.placement.homogeneous.copy()
 
     # --- batched (compiled), the planner's hot path --------------------------------------------------------
     def frame_poses(self, q_batch: ArrayLike, frame_name: str) -> FloatArray:
@@ -419,6 +439,25 @@ class RobotModel:
             column[p] = used[k]
             used[k] += 1
         return np.array(joint, dtype=np.int64), column, np.array(rot), np.array(trans), template
+
+
+def _parse(description: RobotDescription) -> pin.Model:
+    """The pinocchio model of a description's URDF; DescriptionError (with pinocchio's reason) when it is not
+    one."""
+    try:
+        return pin.buildModelFromXML(description.xml)
+    except (RuntimeError, ValueError) as exc:
+        raise DescriptionError(f"{description.origin or 'the description'} is not a URDF pinocchio can read: "
+                               f"{exc}") from exc
+
+
+def _add_aliases(model: pin.Model, prefix: str) -> None:
+    """Every frame named ``prefix`` + name also as name (the same frame), unless the model has one already."""
+    # (copied first: adding frames reallocates the model's frame list under its Python references)
+    frames = [(f.name, f.parentJoint, f.parentFrame, pin.SE3(f.placement)) for f in model.frames]
+    for name, joint, parent, placement in frames:
+        if name.startswith(prefix) and not model.existFrame(name[len(prefix):]):
+            model.addFrame(pin.Frame(name[len(prefix):], joint, parent, placement, pin.FrameType.OP_FRAME))
 
 
 def _reduced_model(model: pin.Model, joint_names: Sequence[str]) -> pin.Model:

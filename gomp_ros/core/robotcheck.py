@@ -42,6 +42,7 @@ from gomp_ros.core.collision import (
     collision_meshes,
     gripper_triangles,
 )
+from gomp_ros.core.description import RobotDescription
 from gomp_ros.core.geometry import FloatArray
 from gomp_ros.core.heightmap import FLOOR_Z, HeightMap
 from gomp_ros.core.obstacles import CAP_SLIDE, block_tops
@@ -148,9 +149,10 @@ def _grouped(pts: FloatArray) -> Groups:
 class RobotGeometry:
     """The bodies of the robot (one per worker: the meshes' samples are built when first needed)."""
 
-    def __init__(self, urdf_path: str, gripper_boxes: FloatArray, links: tuple[str, ...] = ARM_LINKS) -> None:
+    def __init__(self, description: RobotDescription, gripper_boxes: FloatArray, links: tuple[str, ...] = ARM_LINKS,
+                 prefix: str = "") -> None:
         self.bodies: list[_Body] = []
-        for mesh in collision_meshes(urdf_path, links):
+        for mesh in collision_meshes(description, links, prefix):
             self.bodies.append(_Body(mesh.link, mesh.link, mesh.vertices, mesh.triangles,
                                      coal_mesh(mesh.vertices, mesh.faces), np.eye(4)))
         boxes = np.asarray(gripper_boxes, dtype=float).reshape(-1, 6)

@@ -207,17 +207,17 @@ def robot_bodies(model: RobotModel, gripper_boxes: np.ndarray) -> tuple[tuple, t
     as (name, frame, coal shape, placement (4, 4) in the frame, corners (V, 3) in the frame): built once per
     robot and gripper (coal's meshes take a while to build; the checks only read them)."""
     boxes = np.asarray(gripper_boxes, dtype=float).reshape(-1, 6)
-    return _robot_bodies(str(model.urdf_path), boxes.tobytes())
+    return _robot_bodies(model.description, model.prefix, boxes.tobytes())
 
 
 @functools.lru_cache(maxsize=4)
-def _robot_bodies(urdf_path: str, boxes: bytes) -> tuple[tuple, tuple]:
+def _robot_bodies(description, prefix: str, boxes: bytes) -> tuple[tuple, tuple]:
     import coal
 
     from gomp_ros.core.collision import ARM_LINKS, coal_mesh, collision_meshes
 
     arm = tuple((m.link, m.link, coal_mesh(m.vertices, m.faces), np.eye(4), m.vertices)
-                for m in collision_meshes(urdf_path, ARM_LINKS))
+                for m in collision_meshes(description, ARM_LINKS, prefix))
     gripper = []
     for k, box in enumerate(np.frombuffer(boxes, dtype=float).reshape(-1, 6)):
         t = np.eye(4)

@@ -36,8 +36,8 @@ from gomp_ros.core.collision import (
     save_spheres,
     stored_mesh_hashes,
 )
+from gomp_ros.core.description import bundled
 from gomp_ros.core.params import DEFAULT_GRIPPER_BOXES
-from gomp_ros.core.robot import default_urdf_path
 from gomp_ros.core.spherefit import box_triangles
 
 NESTED_TOL = 1e-9  # m
@@ -65,7 +65,7 @@ def two_boxes() -> SphereModel:
 
 @pytest.fixture(scope="module")
 def meshes() -> tuple[LinkMesh, ...]:
-    return collision_meshes(str(default_urdf_path()), PLANNED_LINKS)
+    return collision_meshes(bundled(), PLANNED_LINKS)
 
 
 

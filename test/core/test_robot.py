@@ -241,7 +241,7 @@ def test_other_arm_urdf(model: RobotModel) -> None:
     ur10 = RobotModel(Path(default_urdf_path()).with_name("ur10_robot.urdf"))
     assert ur10.n_joints == 6
     assert not np.allclose(ur10.tool0(np.zeros(6)), model.tool0(np.zeros(6)))
-    reference = pin.buildModelFromUrdf(str(ur10.urdf_path))
+    reference = pin.buildModelFromXML(ur10.description.xml)
     data = reference.createData()
     q = Q_BATCH[0]
     pin.framesForwardKinematics(reference, data, q)

@@ -16,11 +16,12 @@ from helpers import quintic_motion
 
 from gomp_ros.core.check import CheckModel, check_trajectory
 from gomp_ros.core.collision import ARM_LINKS, GRIPPER
+from gomp_ros.core.description import bundled
 from gomp_ros.core.heightmap import FLOOR_Z, HeightMap
 from gomp_ros.core.params import DEFAULT_GRIPPER_BOXES
 from gomp_ros.core.posesets import PoseSet
 from gomp_ros.core.results import Trajectory
-from gomp_ros.core.robot import RobotModel, default_urdf_path
+from gomp_ros.core.robot import RobotModel
 from gomp_ros.core.robotcheck import (
     HEIGHT_TOL,
     HELD,
@@ -53,7 +54,7 @@ def robot() -> RobotModel:
 
 @pytest.fixture(scope="module")
 def geom() -> RobotGeometry:
-    return RobotGeometry(str(default_urdf_path()), GRIPPER_BOX)
+    return RobotGeometry(bundled(), GRIPPER_BOX)
 
 
 
