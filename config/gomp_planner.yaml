@@ -17,6 +17,11 @@ gomp_planner:
         - wrist_3_joint
       # Prepended to every joint name (ur_robot_driver's tf_prefix, e.g. "ur_").
       tf_prefix: ""
+      # Where the robot (chain, kinematics, collision meshes) comes from: bundled (example-robot-data's CB3
+      # UR5), topic (/robot_description, as robot_state_publisher and the UR driver's launch publish the
+      # calibrated description) or file (description_file below, a URDF path).
+      description_source: bundled
+      description_file: ""
       # TCP pose in tool0 [x y z qx qy qz qw]: 15 cm out along the flange axis, same orientation.
       tcp_offset: [0.0, 0.0, 0.15, 0.0, 0.0, 0.0, 1.0]
       # Joint velocity limits, rad/s (pi each; the UR5 URDF says 3.15/3.2).

@@ -46,6 +46,21 @@ def written_cell(root: Path, spec: Any, seed: int) -> dict[str, Any]:
     return {"dir": root, "truth": truth, "raw": raw, "params": params}
 
 
+def cell_request(cell: dict[str, Any], budget: float) -> Any:
+    """A ``~/plan_pick`` request of a ``written_cell``'s first grasps, depth image and camera info."""
+    from geometry_msgs.msg import PoseArray
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import CameraInfo, Image
+
+    from gomp_interfaces.srv import PlanPick
+
+    raw = cell["raw"]
+    return PlanPick.Request(grasps=deserialize_message(raw["/grasp_candidates"], PoseArray),
+                            depth=deserialize_message(raw["/camera/depth/image_rect_raw"], Image),
+                            camera_info=deserialize_message(raw["/camera/depth/camera_info"], CameraInfo),
+                            time_budget=budget)
+
+
 def planner_exe() -> str:
     """The ``gomp_planner`` console script of the interpreter running the tests (the repo venv)."""
     return console_script("gomp_planner")

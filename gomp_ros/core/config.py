@@ -9,7 +9,8 @@ from typing import Any
 
 import numpy as np
 
-from gomp_ros.core.params import validate
+from gomp_ros.core.description import DescriptionError, RobotDescription, from_source
+from gomp_ros.core.params import ParameterError, validate
 
 
 @dataclass(frozen=True)
@@ -46,6 +47,9 @@ class PlannerConfig:
     approach_distance: float = 0.10  # m, the pre-grasp back along the approach axis
     approach_speed: float = 0.25  # m/s, the descent's TCP speed at most
     max_joint_state_age: float = 0.5  # s, the oldest /joint_states an approach starts from
+    description_source: str = "bundled"  # robot.description_source
+    #: the robot; None while ``topic`` has not delivered one (the node refuses requests until it has)
+    description: RobotDescription | None = None
     extra: Mapping[str, Any] = field(default_factory=dict)
 
     @classmethod
@@ -62,6 +66,10 @@ class PlannerConfig:
         boxes.setflags(write=False)
         gripper = np.array(p["robot.gripper_boxes"], dtype=float).reshape(-1, 6)
         gripper.setflags(write=False)
+        try:
+            description = from_source(p["robot.description_source"], p["robot.description_file"])
+        except DescriptionError as exc:
+            raise ParameterError(f"robot.description_file: {exc}") from exc
         return cls(
             joint_names=tuple(p["robot.joint_names"]),
             tf_prefix=p["robot.tf_prefix"],
@@ -90,6 +98,8 @@ class PlannerConfig:
             approach_distance=p["planner.approach_distance"],
             approach_speed=p["planner.approach_speed"],
             max_joint_state_age=p["planner.max_joint_state_age"],
+            description_source=p["robot.description_source"],
+            description=description,
             extra=dict(p),
         )
 

@@ -63,6 +63,10 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("robot.joint_names", "string[]", list(UR_JOINTS), "joint order of the published trajectory",
               length=6),
     ParamSpec("robot.tf_prefix", "string", "", "prefix prepended to the joint names"),
+    ParamSpec("robot.description_source", "string", "bundled",
+              "where the robot comes from: bundled (example-robot-data's UR5), topic (/robot_description) or "
+              "file (robot.description_file)", choices=("bundled", "topic", "file")),
+    ParamSpec("robot.description_file", "string", "", "the robot's URDF when robot.description_source is file"),
     ParamSpec("robot.tcp_offset", "double[]", [0.0, 0.0, 0.15, 0.0, 0.0, 0.0, 1.0],
               "TCP pose in tool0 [x y z qx qy qz qw] (m, unit quaternion)", length=7, pose=True),
     ParamSpec("robot.velocity_limits", "double[]", [math.pi] * 6, "joint velocity limits (rad/s)",

@@ -149,6 +149,10 @@ def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
     with contextlib.suppress(OSError):
         os.nice(WORKER_NICE)
     logging.basicConfig(level=logging.WARNING)
+    if cfg.description is None:  # (``topic`` before a description came: warm up with the bundled arm)
+        from gomp_ros.core.description import bundled
+
+        cfg = dataclasses.replace(cfg, description=bundled(), tf_prefix="")
     ctx = PlannerContext.create(cfg)
     warm_up(ctx)
     conn.send(("ready", None, None))
@@ -334,6 +338,10 @@ class PlannerPool:
 
     def __init__(self, cfg: PlannerConfig, size: int | None = None, wait_ready: bool = True) -> None:
         self.cfg = cfg
+        if cfg.description is not None:  # (fitted here once, if new, not by every worker at once)
+            from gomp_ros.core.assembly import prepare
+
+            prepare(cfg.description, tuple(cfg.joint_names), cfg.tf_prefix, cfg.tcp_offset)
         self._ctx = mp.get_context("spawn")
         self._size = size or cfg.n_workers
         self._workers = [_Worker(self._ctx, cfg) for _ in range(self._size)]

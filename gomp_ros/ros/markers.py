@@ -13,6 +13,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from gomp_ros.core.collision import SphereModel, robot_spheres
 from gomp_ros.core.config import PlannerConfig
+from gomp_ros.core.description import RobotDescription
 from gomp_ros.core.geometry import matrix_to_quat
 from gomp_ros.core.results import PlanOutcome, Status
 from gomp_ros.core.robot import RobotModel
@@ -40,8 +41,8 @@ def _colour(rgb: tuple[float, float, float], a: float = 1.0) -> ColorRGBA:
 
 
 @functools.lru_cache(maxsize=4)
-def _spheres(gripper_boxes: bytes) -> SphereModel:
-    return robot_spheres(np.frombuffer(gripper_boxes).reshape(-1, 6))
+def _spheres(gripper_boxes: bytes, description: RobotDescription | None, prefix: str) -> SphereModel:
+    return robot_spheres(np.frombuffer(gripper_boxes).reshape(-1, 6), description, prefix)
 
 
 def sphere_markers(spheres: SphereModel, model: RobotModel, q: np.ndarray, header: Header, ns: str) -> list[Marker]:
@@ -99,7 +100,8 @@ def plan_markers(outcome: PlanOutcome, cfg: PlannerConfig, model: RobotModel,
         g.color = _colour(CHOSEN)
         markers.append(g)
         markers.append(_path(model, best.trajectory.q, header, "tcp_path", CHOSEN))
-        spheres = _spheres(np.ascontiguousarray(cfg.gripper_boxes, dtype=float).tobytes())
+        spheres = _spheres(np.ascontiguousarray(cfg.gripper_boxes, dtype=float).tobytes(), model.description,
+                           model.prefix)
         markers += sphere_markers(spheres, model, best.trajectory.q[0], header, "robot_pick")
         markers += sphere_markers(spheres, model, best.trajectory.q[-1], header, "robot_place")
         if best.approach is not None:

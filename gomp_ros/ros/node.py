@@ -51,7 +51,9 @@ from visualization_msgs.msg import MarkerArray
 
 from gomp_interfaces.msg import PlanResult
 from gomp_interfaces.srv import PlanPick
+from gomp_ros.core.assembly import prepare
 from gomp_ros.core.config import PlannerConfig
+from gomp_ros.core.description import DESCRIPTION_TOPIC, TOPIC, DescriptionError, RobotDescription
 from gomp_ros.core.geometry import pose_to_matrix
 from gomp_ros.core.heightmap import MapCache, build_height_map
 from gomp_ros.core.params import NODE_NAME, ParameterError, validate
@@ -63,6 +65,7 @@ from gomp_ros.ros.convert import diagnostics_msg, plan_request, plan_result_msg,
 from gomp_ros.ros.health import RequestStats, TopicStats, WorkerStats
 from gomp_ros.ros.inputs import MatchedInput
 from gomp_ros.ros.markers import plan_markers
+from gomp_ros.ros.robot_input import DescriptionInput
 from gomp_ros.ros.ros_params import current_values, declare_all, with_changes
 from gomp_ros.ros.rosmsg import ros_type
 from gomp_ros.ros.transport import Participant, configure
@@ -172,9 +175,11 @@ class GompPlanner(Node):
         super().__init__(NODE_NAME, **kwargs)
         declare_all(self)
         self.cfg = PlannerConfig.from_params(current_values(self))
+        # the robot: made ready before the workers start (a new arm's spheres are fitted once, here)
+        self.model = self._robot_model(self.cfg, None)
         self.pool = PlannerPool(self.cfg)
-        self.model = RobotModel(joint_names=self.cfg.joint_names, tcp_offset=self.cfg.tcp_offset)
-        self.model.point_positions(np.zeros((2, len(self.cfg.joint_names))), [("tcp", (0.0, 0.0, 0.0))])  # warm
+        if self.model is not None:
+            self.model.point_positions(np.zeros((2, len(self.cfg.joint_names))), [("tcp", (0.0, 0.0, 0.0))])  # warm
         _warm_height_map(self.cfg)
         self._cfg_lock = threading.Lock()
         self.started = time.monotonic()
@@ -208,6 +213,8 @@ class GompPlanner(Node):
         self.marker_pub = self.create_publisher(MarkerArray, "~/markers", 10)
         self.diag_pub = self.create_publisher(ros_type("diagnostic_msgs/msg/DiagnosticArray"), TOPIC_DIAGNOSTICS, 10)
         self.create_service(PlanPick, "~/plan_pick", self._on_plan_pick, callback_group=group)
+        self.description_input = DescriptionInput(self, group, self._robot_names, self._take_description) \
+            if self.cfg.description_source == TOPIC else None
         self.create_service(Trigger, "~/execute_transport", self._on_execute_transport, callback_group=group)
         # the transport of the last approach executed, published by ~/execute_transport (once)
         self._kept: tuple[Trajectory, list[str]] | None = None
@@ -228,14 +235,46 @@ class GompPlanner(Node):
             self.get_logger().warn(participant.warning)
 
     # --- parameters ---------------------------------------------------------------------------------
+    def _robot_model(self, cfg: PlannerConfig, current: RobotModel | None) -> RobotModel | None:
+        """The model of ``cfg``'s robot (None without a description), its description made ready (``prepare``)
+        and logged when new; ParameterError saying why when it is refused."""
+        if cfg.description is None:
+            return None
+        if current is not None and current.description == cfg.description and current.prefix == cfg.tf_prefix \
+                and current.joint_names == tuple(cfg.joint_names):
+            return RobotModel(joint_names=cfg.joint_names, tcp_offset=cfg.tcp_offset, description=cfg.description,
+                              prefix=cfg.tf_prefix)
+        try:
+            ready = prepare(cfg.description, tuple(cfg.joint_names), cfg.tf_prefix, cfg.tcp_offset)
+        except DescriptionError as exc:
+            raise ParameterError(f"robot.description_source {cfg.description_source}: {exc}") from exc
+        self.get_logger().info(f"robot: {ready.summary}")
+        return ready.model
+
+    def _robot_names(self) -> tuple:
+        cfg = self._config()
+        return tuple(cfg.joint_names), cfg.tf_prefix, cfg.tcp_offset
+
+    def _take_description(self, description: RobotDescription, ready: Any) -> None:
+        """A description from /robot_description, made ready: the next request plans with it."""
+        with self._cfg_lock:
+            self.cfg = dataclasses.replace(self.cfg, description=description)
+            self.model = ready.model
+
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        current = self._config()
         try:
             cfg = PlannerConfig.from_params(validate(with_changes(self, params)))
+            if cfg.description_source != current.description_source:
+                raise ParameterError("robot.description_source: cannot change while the node runs (restart it)")
+            if cfg.description_source == TOPIC:  # (the one received is kept)
+                cfg = dataclasses.replace(cfg, description=current.description)
+            model = self._robot_model(cfg, self.model)
         except ParameterError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         with self._cfg_lock:
             self.cfg = cfg
-            self.model = RobotModel(joint_names=cfg.joint_names, tcp_offset=cfg.tcp_offset)
+            self.model = model
         for topic in (TOPIC_DEPTH, TOPIC_INFO):
             self.input_stats[topic].stale_after = cfg.max_depth_age
         return SetParametersResult(successful=True)
@@ -293,7 +332,7 @@ class GompPlanner(Node):
         answered = Future(executor=self.executor)
         answered.add_done_callback(lambda _f: None)  # its completion from the planning thread wakes the executor
         job = self._job(request.grasps, depth, info, place, budget, request.execute, arrival, answered.set_result)
-        if request.approach:
+        if request.approach and job.error is None:
             start, why = self._start_state(request.start, cfg, arrival)
             job.start = start
             job.error = job.error or why
@@ -328,10 +367,15 @@ class GompPlanner(Node):
         """The request with the newest inputs that arrived before it, or why they cannot be used."""
         cfg = self._config()
         error, age = None, None
+        if cfg.description is None:
+            why = self.description_input.refused if self.description_input is not None else None
+            error = (f"no robot description yet: nothing has arrived on {DESCRIPTION_TOPIC} "
+                     "(robot.description_source topic)") if why is None else \
+                f"no robot description: the one on {DESCRIPTION_TOPIC} was refused: {why}"
         if depth is None:
             depth, when = self.depth.get()
             age = arrival - when
-            if depth is None or age > cfg.max_depth_age:
+            if (depth is None or age > cfg.max_depth_age) and error is None:
                 error = self._why_not(TOPIC_DEPTH, arrival)
         if info is None:
             info, _ = self.info.get()
@@ -528,6 +572,8 @@ class GompPlanner(Node):
         return response
 
     def close(self) -> None:
+        if self.description_input is not None:
+            self.description_input.close()
         self._jobs.put(None)
         self._planner.join(10.0)
         self._markers.close()

@@ -17,7 +17,9 @@ from pathlib import Path
 from typing import Any
 
 from gomp_ros.bags.bagio import BagError, BagWriter, bag_info, make_typestore, read_bag
+from gomp_ros.core.assembly import prepare
 from gomp_ros.core.config import PlannerConfig
+from gomp_ros.core.description import DescriptionError
 from gomp_ros.core.heightmap import MapCache
 from gomp_ros.core.params import ParameterError, load_params_file
 from gomp_ros.core.results import InvalidInput, PlanOutcome
@@ -128,6 +130,15 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if args.out_bag.exists():
         print(f"gomp_replay: {args.out_bag} already exists", file=sys.stderr)
+        return 2
+    if cfg.description is None:
+        print("gomp_replay: robot.description_source is 'topic': a replay takes its robot from "
+              "robot.description_file (source 'file') or the bundled one", file=sys.stderr)
+        return 2
+    try:
+        prepare(cfg.description, tuple(cfg.joint_names), cfg.tf_prefix, cfg.tcp_offset)
+    except DescriptionError as exc:
+        print(f"gomp_replay: the robot description is refused: {exc}", file=sys.stderr)
         return 2
     try:
         replay(args.in_bag, args.out_bag, cfg)

@@ -33,6 +33,8 @@ REQUIRED = {"camera.pose_in_base": CAMERA, "place.pose": PLACE}
 CONTRACT = {
     "robot.joint_names": "string[]",
     "robot.tf_prefix": "string",
+    "robot.description_source": "string",
+    "robot.description_file": "string",
     "robot.tcp_offset": "double[]",
     "robot.velocity_limits": "double[]",
     "robot.acceleration_limits": "double[]",

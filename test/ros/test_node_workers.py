@@ -19,14 +19,10 @@ from typing import Any
 
 import numpy as np
 import pytest
-from geometry_msgs.msg import PoseArray
-from node_harness import Client, NodeProcess, written_cell
-from rclpy.serialization import deserialize_message
-from sensor_msgs.msg import CameraInfo, Image
+from node_harness import Client, NodeProcess, cell_request, written_cell
 from test_node_diagnostics import Diagnostics, plan_service
 
 from gomp_interfaces.msg import CandidateResult
-from gomp_interfaces.srv import PlanPick
 from gomp_ros.core.robot import RobotModel
 from gomp_ros.scenegen import SceneSpec
 from gomp_ros.scenegen.verify import verify
@@ -56,14 +52,6 @@ def live(cell: dict[str, Any]) -> tuple[NodeProcess, Client, Diagnostics, Any]:
     finally:
         client.close()
         node.kill()
-
-
-def request(cell: dict[str, Any]) -> PlanPick.Request:
-    raw = cell["raw"]
-    return PlanPick.Request(grasps=deserialize_message(raw["/grasp_candidates"], PoseArray),
-                            depth=deserialize_message(raw["/camera/depth/image_rect_raw"], Image),
-                            camera_info=deserialize_message(raw["/camera/depth/camera_info"], CameraInfo),
-                            time_budget=BUDGET)
 
 
 def state(pid: int) -> str:
@@ -97,7 +85,8 @@ def check_valid(cell: dict[str, Any], result: Any) -> None:
 def test_without_a_kill_the_cell_plans(live: Any, cell: dict[str, Any]) -> None:
     node, client, diag, cli = live
     worker_pids(diag, ready=True)
-    resp, _ = client.call(cli, request(cell), 60.0)  # (the first request of a node pays for its first solves)
+    # (the first request of a node pays for its first solves)
+    resp, _ = client.call(cli, cell_request(cell, BUDGET), 60.0)
     assert resp.result.success, resp.result.message
     assert len(resp.result.candidates) == 28
 
@@ -121,7 +110,7 @@ def test_a_worker_killed_mid_request_costs_its_candidate_every_time(live: Any, c
 
         killer = threading.Thread(target=kill_when_running)
         killer.start()
-        req = request(cell)
+        req = cell_request(cell, BUDGET)
         t0 = time.monotonic()
         future = cli.call_async(req)
         sent.set()

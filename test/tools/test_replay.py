@@ -429,3 +429,77 @@ def test_each_request_uses_the_depth_image_recorded_before_it(small_scene: Path,
     trajectories = [m.msg for m in got if m.topic == TOPIC_TRAJECTORY]
     assert len(trajectories) == 1
     assert len(trajectories[0].points) == len(results[1].trajectory.points)
+
+
+# ----------------------------------------------------------------------------------------------------
+# The robot from a description file (robot.description_source: file)
+
+
+def _with_description(params: Path, out: Path, source: str, file: str) -> Path:
+    doc = yaml.safe_load(params.read_text())
+    robot = doc["gomp_planner"]["ros__parameters"]["robot"]
+    robot["description_source"], robot["description_file"] = source, file
+    out.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return out
+
+
+def test_a_calibrated_arm_from_its_file_is_planned_with_its_own_chain(small_scene: Path, tmp_path: Path) -> None:
+    """A UR5 calibrated as ur_calibration writes it: every trajectory valid by the ground truth with that
+    arm's meshes and kinematics, its TCP at the grasp within 0.5 mm and 0.1 degrees; the nominal UR5's
+    constants would put it millimetres off."""
+    from gomp_ros.core.description import from_file
+    from gomp_ros.scenegen import load_scene
+    from gomp_ros.scenegen.arms import write_calibrated_ur5
+
+    urdf = write_calibrated_ur5(tmp_path / "calibrated_ur5.urdf", seed=3)
+    params = _with_description(small_scene / "params.yaml", tmp_path / "params.yaml", "file", str(urdf))
+    proc = run_replay(small_scene / "bag", tmp_path / "out", params)
+    assert proc.returncode == 0, _describe(proc)
+    truth = load_scene(small_scene / "scene.json")
+    out = list(read_bag(tmp_path / "out", typestore=make_typestore()))
+    results = [m.msg for m in out if m.topic == TOPIC_RESULT]
+    assert results and all(r.success for r in results), [r.message for r in results]
+    doc = yaml.safe_load(params.read_text())["gomp_planner"]["ros__parameters"]
+    tcp_offset = doc["robot"]["tcp_offset"]
+    arm = RobotModel(tcp_offset=tcp_offset, description=from_file(urdf))
+    nominal = RobotModel(tcp_offset=tcp_offset)
+    spec = SceneSpec()
+    for r, res in enumerate(results):
+        q = np.array([p.positions for p in res.trajectory.points], dtype=float)
+        v = np.array([p.velocities for p in res.trajectory.points], dtype=float)
+        candidate = truth.requests[r][res.grasp_index]
+        report = verify(truth, candidate, q, v, spec.t_step, arm, np.asarray(doc["robot"]["velocity_limits"]),
+                        np.asarray(doc["robot"]["acceleration_limits"]), spec.grasp_rotation_limit,
+                        spec.place_rotation_limit, finger_length=FINGER_LENGTH)
+        assert report.ok, report.failures
+        grasp = truth.candidates[candidate].matrix()
+        tcp = arm.fk(q[0])
+        assert np.linalg.norm(tcp[:3, 3] - grasp[:3, 3]) < 5e-4
+        assert math.degrees(math.acos(min(1.0, float(tcp[:3, 0] @ grasp[:3, 0])))) < 0.1
+        assert np.linalg.norm(nominal.fk(q[0])[:3, 3] - grasp[:3, 3]) > 1e-3
+
+
+@pytest.mark.parametrize("source, file, why", [
+    ("file", "/no/such/robot.urdf", "/no/such/robot.urdf"),
+    ("file", "", "robot.description_file is empty"),
+    ("topic", "", "robot.description_source is 'topic'"),
+])
+def test_a_description_that_cannot_be_used_fails_naming_it(small_scene: Path, tmp_path: Path, source: str,
+                                                           file: str, why: str) -> None:
+    params = _with_description(small_scene / "params.yaml", tmp_path / "params.yaml", source, file)
+    proc = run_replay(small_scene / "bag", tmp_path / "out", params)
+    assert proc.returncode == 2, _describe(proc)
+    assert why in _one_line_reason(proc)
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_description_that_is_no_ur_arm_fails_saying_what_is_wrong(small_scene: Path, tmp_path: Path) -> None:
+    from gomp_ros.core.description import bundled
+
+    urdf = tmp_path / "bent.urdf"
+    urdf.write_text(bundled().xml.replace('<origin rpy="0.0 0.0 0.0" xyz="0.0 -0.1197 0.425"/>',
+                                          '<origin rpy="0.3 0.0 0.0" xyz="0.0 -0.1197 0.425"/>'))
+    params = _with_description(small_scene / "params.yaml", tmp_path / "params.yaml", "file", str(urdf))
+    proc = run_replay(small_scene / "bag", tmp_path / "out", params)
+    assert proc.returncode == 2, _describe(proc)
+    assert "not a UR arm's chain" in _one_line_reason(proc)
