@@ -20,8 +20,8 @@ from gomp_ros.core.results import CheckReport, Trajectory
 from gomp_ros.core.robot import RobotModel
 
 LIMIT_TOL = 1e-6  # relative
-POS_TOL = 1e-3  # m, end point to its pose set
-ANGLE_TOL = np.deg2rad(0.5)  # rad
+POS_TOL = 5e-4  # m, end point to its pose set
+ANGLE_TOL = np.deg2rad(0.1)  # rad
 SUBSTEPS = 4  # samples per segment for clearance
 HEIGHT_TOL = 0.003  # m below the raw height map (its noise); boxes are exact
 

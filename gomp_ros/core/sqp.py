@@ -25,8 +25,8 @@ from gomp_ros.core.qp import INF, Pattern, QPData, make_solver
 from gomp_ros.core.robot import RobotModel
 
 LIMIT_MARGIN = 0.995  # plan at 99.5% of the limits; the check is at 100%
-POS_TOL = 5e-4  # m
-ANGLE_TOL = 2e-3  # rad
+POS_TOL = 4e-4  # m (within the check's 0.5 mm: the TCP at the grasp as the candidate asks)
+ANGLE_TOL = 1.5e-3  # rad (within the check's 0.1 deg)
 OBSTACLE_TOL = 1e-3  # m below the required height (which includes the clearance)
 ROW_MARGIN = 2e-3  # m more than the requirement that a QP's obstacle rows ask for (see ``HorizonQP.qp``)
 MARGIN_LEVER = 0.5  # m, the lever of the slowest joint's acceleration that sets how soon a motion can give it

@@ -215,8 +215,8 @@ def test_start_pose_five_mm_off_its_set(traj: Trajectory, model: CheckModel) -> 
     report = check_trajectory(traj, dataclasses.replace(model, start=off))
     failed_with(report, "start", "5.00 mm", "grasp set")
     assert report.start_position_error == pytest.approx(0.005, rel=1e-6)
-    # 0.5 mm off is within the tolerance
-    near = dataclasses.replace(s, position=s.position + np.array([0.0, 0.0005, 0.0]))
+    # 0.4 mm off is within the tolerance (0.5 mm)
+    near = dataclasses.replace(s, position=s.position + np.array([0.0, 0.0004, 0.0]))
     assert check_trajectory(traj, dataclasses.replace(model, start=near)).ok
 
 

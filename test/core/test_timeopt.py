@@ -228,7 +228,7 @@ def test_sqp_at_one_and_a_half_times_the_bound_is_feasible(ctx: PlannerContext, 
     np.testing.assert_allclose(r.v[-1], 0.0, atol=1e-6)
     model = ctx.model
     pos, ang, free = problem.start.errors(model.fk(r.q[0]))
-    assert pos <= POS_TOL == 5e-4 and ang <= ANGLE_TOL == 2e-3 and abs(free) <= 0.5 + 1e-9
+    assert pos <= POS_TOL == 4e-4 and ang <= ANGLE_TOL == 1.5e-3 and abs(free) <= 0.5 + 1e-9
     pos, ang, free = problem.goal.errors(model.fk(r.q[-1]))
     assert pos <= 5e-4 and ang <= 2e-3 and abs(free) <= 0.5 + 1e-9
     # within the limits (at the planning margin) and consistent with the dynamics to the QP's tolerance
