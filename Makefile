@@ -60,7 +60,7 @@ test: venv
 # The planner's tests again with numba's portable kernels (NUMBA_CPU_NAME=generic: other round-off than the
 # host's build, as another CPU has): a test that holds only on one CPU's numerical path fails here first.
 PLANNER_TESTS := $(addprefix test/core/test_,planner.py timeopt.py obstacles.py obstacles_robot.py arm.py robotcheck.py \
-	robot.py ik.py check.py heightmap.py setbound.py pathtime.py cells.py approach.py)
+	robot.py ik.py check.py heightmap.py setbound.py pathtime.py cells.py approach.py arms.py)
 test-generic: venv
 	NUMBA_CPU_NAME=generic NUMBA_CACHE_DIR=$(CURDIR)/out/numba-generic $(VPY) -m gomp_ros.core.precompile
 	$(ROS_ENV) NUMBA_CPU_NAME=generic NUMBA_CACHE_DIR=$(CURDIR)/out/numba-generic \
