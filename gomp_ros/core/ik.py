@@ -341,29 +341,17 @@ class URKinematics:
         return tool, jac
 
     def _refine(self, q: FloatArray, target: FloatArray) -> tuple[FloatArray, np.ndarray]:
-        """Newton steps on the exact chain from branches q (N, 6) towards tool0 poses target (N, 4, 4): the
-        refined q (N, 6), wrapped to [-π, π), and which reached their target to ``REFINE_TOLERANCE`` without
-        moving more than ``REFINE_MAX_STEP``."""
-        start = q.copy()
-        err = np.zeros((len(q), 6))
-        for _ in range(REFINE_ITERATIONS):
-            tool, jac = self._chain_tool0(q)
-            err[:, :3] = target[:, :3, 3] - tool[:, :3, 3]
-            r = target[:, :3, :3] @ tool[:, :3, :3].transpose(0, 2, 1)
-            err[:, 3:] = 0.5 * np.stack([r[:, 2, 1] - r[:, 1, 2], r[:, 0, 2] - r[:, 2, 0], r[:, 1, 0] - r[:, 0, 1]], 1)
-            if np.abs(err).max(initial=0.0) <= REFINE_TOLERANCE * 1e-2:
-                break
-            jjt = jac @ jac.transpose(0, 2, 1) + REFINE_DAMPING * np.eye(6)
-            q = q + np.einsum("nji,nj->ni", jac, np.linalg.solve(jjt, err[..., None])[..., 0])
-        tool, _ = self._chain_tool0(q)
-        r = target[:, :3, :3] @ tool[:, :3, :3].transpose(0, 2, 1)
-        sine = 0.5 * np.linalg.norm(np.stack([r[:, 2, 1] - r[:, 1, 2], r[:, 0, 2] - r[:, 2, 0],
-                                              r[:, 1, 0] - r[:, 0, 1]], 1), axis=1)
-        angle = np.arctan2(sine, 0.5 * (np.trace(r, axis1=1, axis2=2) - 1.0))  # (acos loses 1e-8 near 0)
-        reached = (np.linalg.norm(target[:, :3, 3] - tool[:, :3, 3], axis=1) <= REFINE_TOLERANCE) & (
-            angle <= REFINE_TOLERANCE)
-        near = np.abs(q - start).max(axis=1, initial=0.0) <= REFINE_MAX_STEP
-        return (q + math.pi) % TWO_PI - math.pi, reached & near & np.isfinite(q).all(axis=1)
+        """Damped Newton steps on the exact chain from branches q (N, 6) towards tool0 poses target (N, 4, 4)
+        (``ik_kernels.refine``): the refined q (N, 6), wrapped to [-π, π), and which reached their target to
+        ``REFINE_TOLERANCE`` without moving more than ``REFINE_MAX_STEP``."""
+        from gomp_ros.core.ik_kernels import refine
+
+        col, parent, coeffs, axis, tool_joint, placement = self.chain
+        q = np.ascontiguousarray(q, dtype=float)
+        ok = np.empty(len(q), dtype=bool)
+        refine(q, np.ascontiguousarray(target, dtype=float), col, parent, coeffs, axis, int(tool_joint), placement,
+               REFINE_ITERATIONS, REFINE_TOLERANCE, REFINE_DAMPING, REFINE_MAX_STEP, ok)
+        return q, ok
 
     def ik_branches(self, t_tool0: ArrayLike, q6_ref: float = 0.0) -> FloatArray:
         """The analytic branches (K, 6) rad, K <= 8, model order, wrapped to [-π, π), limits not applied,
