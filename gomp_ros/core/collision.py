@@ -14,7 +14,7 @@ import hashlib
 import logging
 import os
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -194,13 +194,28 @@ class LinkMesh:
         return mesh_triangles(self.vertices, self.faces)
 
 
-@functools.lru_cache(maxsize=8)
 def collision_meshes(description: RobotDescription, links: tuple[str, ...] = ARM_LINKS, prefix: str = ""
                      ) -> tuple[LinkMesh, ...]:
     """The collision meshes of ``links`` (named ``prefix`` + link in the description) from the description
     (pinocchio's ``buildGeomFromUrdfString``, coal's loader, ``package://`` through ``description.package_dirs``),
     each moved into its link's frame; DescriptionError when a link has none, is not a mesh or its file does
     not load."""
+    where = description.origin or "the description"
+    found = _link_meshes(description, prefix)
+    out = []
+    for link in links:
+        mesh = found.get(link)
+        if mesh is None:
+            raise DescriptionError(f"link {prefix + link!r} has no collision geometry in {where}")
+        if isinstance(mesh, str):
+            raise DescriptionError(mesh)
+        out.append(mesh)
+    return tuple(out)
+
+
+@functools.lru_cache(maxsize=8)
+def _link_meshes(description: RobotDescription, prefix: str) -> dict[str, LinkMesh | str]:
+    """Every link's collision mesh (by its name without ``prefix``), or why it is not one; loaded once."""
     import pinocchio as pin
 
     where = description.origin or "the description"
@@ -210,18 +225,20 @@ def collision_meshes(description: RobotDescription, links: tuple[str, ...] = ARM
                                            package_dirs=description.package_dirs())
     except (RuntimeError, ValueError) as exc:
         raise DescriptionError(f"the collision meshes of {where} do not load: {exc}") from exc
-    out = []
-    for link in links:
-        objs = [g for g in geom.geometryObjects if model.frames[g.parentFrame].name == prefix + link]
-        if not objs:
-            raise DescriptionError(f"link {prefix + link!r} has no collision geometry in {where}")
+    by_link: dict[str, list] = {}
+    for g in geom.geometryObjects:
+        name = model.frames[g.parentFrame].name
+        if name.startswith(prefix):
+            by_link.setdefault(name[len(prefix):], []).append(g)
+    out: dict[str, LinkMesh | str] = {}
+    for link, objs in by_link.items():
         verts, faces = [], []
         digest = hashlib.sha256()
         for g in objs:
             mesh = g.geometry
             if not hasattr(mesh, "vertices"):
-                raise DescriptionError(f"link {prefix + link!r}: collision geometry {g.name!r} in {where} is not "
-                                       "a mesh")
+                out[link] = f"link {prefix + link!r}: collision geometry {g.name!r} in {where} is not a mesh"
+                break
             v = np.asarray(mesh.vertices(), dtype=float) * np.asarray(g.meshScale, dtype=float)
             # geometry placements are in the parent joint's frame; the link frame's too
             to_link = model.frames[g.parentFrame].placement.inverse() * g.placement
@@ -231,9 +248,10 @@ def collision_meshes(description: RobotDescription, links: tuple[str, ...] = ARM
             verts.append(v)
             path = Path(g.meshPath)
             digest.update(path.read_bytes() if path.is_file() else g.meshPath.encode())
-        out.append(LinkMesh(link, np.concatenate(verts), np.concatenate(faces), ", ".join(g.meshPath for g in objs),
-                            digest.hexdigest()))
-    return tuple(out)
+        else:
+            out[link] = LinkMesh(link, np.concatenate(verts), np.concatenate(faces),
+                                 ", ".join(g.meshPath for g in objs), digest.hexdigest())
+    return out
 
 
 def coal_mesh(vertices: FloatArray, faces: np.ndarray):  # -> coal.BVHModelOBBRSS
@@ -316,11 +334,36 @@ def stored_key(path: Path) -> str:
         return ""
 
 
-def cache_dir() -> Path:
-    """Where fitted sphere models are kept: ``$GOMP_ROS_CACHE_DIR``, else ``$XDG_CACHE_HOME/gomp_ros`` (default
-    ``~/.cache/gomp_ros``), then ``spheres/``."""
+def cache_root() -> Path:
+    """Where what is built from a robot's meshes is kept: ``$GOMP_ROS_CACHE_DIR``, else
+    ``$XDG_CACHE_HOME/gomp_ros`` (default ``~/.cache/gomp_ros``)."""
     root = os.environ.get(CACHE_ENV) or Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "gomp_ros"
-    return Path(root) / "spheres"
+    return Path(root)
+
+
+def cache_dir() -> Path:
+    """Where fitted sphere models are kept (``cache_root()/spheres``)."""
+    return cache_root() / "spheres"
+
+
+def cached_arrays(kind: str, key: str, make: Callable[[], dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    """Arrays built from a mesh, kept in ``cache_root()/kind/key.npz``: read when there, else ``make()`` and
+    stored (written beside and renamed; a cache that cannot be written is only not used)."""
+    path = cache_root() / kind / f"{key}.npz"
+    try:
+        with np.load(path, allow_pickle=False) as d:
+            return {name: d[name] for name in d.files}
+    except (OSError, ValueError):
+        pass
+    arrays = make()
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.npz")
+        np.savez(tmp, **arrays)
+        os.replace(tmp, path)
+    except OSError as exc:
+        log.warning("cannot keep %s in %s: %s", kind, path, exc)
+    return arrays
 
 
 @functools.lru_cache(maxsize=8)

@@ -26,6 +26,7 @@ are left out.
 
 from __future__ import annotations
 
+import hashlib
 import math
 from dataclasses import dataclass, field
 from typing import NamedTuple
@@ -38,8 +39,10 @@ from gomp_ros.core.collision import (
     ARM_LINKS,
     GRIPPER,
     TCP_FRAME,
+    cached_arrays,
     coal_mesh,
     collision_meshes,
+    geometry_key,
     gripper_triangles,
 )
 from gomp_ros.core.description import RobotDescription
@@ -51,6 +54,7 @@ from gomp_ros.core.robot import RobotModel
 from gomp_ros.core.spherefit import box_triangles, subdivide
 
 SUBSTEPS = 4  # samples per controller period
+SAMPLES_FORMAT = "samples/1"  # of the kept surface samples (their cache key has SAMPLE_DELTA, GROUP, OUTER too)
 SAMPLE_DELTA = 0.0025  # m, every point of a body's surface is within this of one of its samples
 HEIGHT_TOL = 0.003  # m below the raw height map (its noise)
 GROUP = 0.03  # m, samples are grouped in cubes of this size (in the body's frame) for the broad phase
@@ -91,6 +95,7 @@ class _Body:
     centre: FloatArray = field(init=False)
     radius: float = field(init=False)
     hull: FloatArray = field(init=False)
+    key: str = ""  # a mesh's ``collision.geometry_key``: its samples are kept on disk by it ("": not kept)
     _groups: Groups | None = None
 
     def __post_init__(self) -> None:
@@ -115,8 +120,15 @@ class _Body:
         """The surface samples in groups, in the body's frame (``Groups``); every point of the surface is within
         SAMPLE_DELTA of a sample."""
         if self._groups is None:
-            pts = subdivide(self.triangles, SAMPLE_DELTA * math.sqrt(3.0) * (1 - 1e-9)).reshape(-1, 3)
-            self._groups = _grouped(np.unique(np.round(pts, 7), axis=0))
+            def make() -> dict[str, np.ndarray]:
+                pts = subdivide(self.triangles, SAMPLE_DELTA * math.sqrt(3.0) * (1 - 1e-9)).reshape(-1, 3)
+                return _grouped(np.unique(np.round(pts, 7), axis=0))._asdict()
+
+            if self.key:  # (a big arm's links take seconds to sample: each worker of each start would)
+                sizes = hashlib.sha256(f"{SAMPLES_FORMAT} {SAMPLE_DELTA!r} {GROUP!r} {OUTER!r}".encode()).hexdigest()
+                self._groups = Groups(**cached_arrays("samples", f"{self.key[:32]}-{sizes[:16]}", make))
+            else:
+                self._groups = Groups(**make())
         return self._groups
 
 
@@ -154,7 +166,7 @@ class RobotGeometry:
         self.bodies: list[_Body] = []
         for mesh in collision_meshes(description, links, prefix):
             self.bodies.append(_Body(mesh.link, mesh.link, mesh.vertices, mesh.triangles,
-                                     coal_mesh(mesh.vertices, mesh.faces), np.eye(4)))
+                                     coal_mesh(mesh.vertices, mesh.faces), np.eye(4), key=geometry_key([mesh])))
         boxes = np.asarray(gripper_boxes, dtype=float).reshape(-1, 6)
         for k, box in enumerate(boxes):
             self.bodies.append(_box_body(f"{GRIPPER} box {k}" if len(boxes) > 1 else GRIPPER, TCP_FRAME, box[3:],

@@ -199,3 +199,65 @@ def test_each_arm_plans_a_cell_sized_for_its_reach(arm: str) -> None:
         assert math.degrees(math.acos(min(1.0, float(tcp[:3, 0] @ grasp[:3, 0])))) < 0.1  # (free about it)
         if arm == "calibrated_ur5":  # the nominal constants would grasp beside the object
             assert np.linalg.norm(nominal.fk(t.q[0])[:3, 3] - grasp[:3, 3]) > 1e-3
+
+
+E_SERIES = {  # UR's published DH lengths (d1, a2, a3, d4, d5, d6), m
+    "ur3e": (0.15185, -0.24355, -0.2132, 0.13105, 0.08535, 0.0921),
+    "ur5e": (0.1625, -0.425, -0.3922, 0.1333, 0.0997, 0.0996),
+    "ur10e": (0.1807, -0.6127, -0.57155, 0.17415, 0.11985, 0.11655),
+    "ur16e": (0.1807, -0.4784, -0.36, 0.17415, 0.11985, 0.11655),
+}
+
+
+@pytest.mark.parametrize("arm", sorted(E_SERIES))
+def test_an_e_series_arm_laid_out_as_the_ros2_description_is_solved_exactly(arm: str) -> None:
+    """The kinematics of Universal_Robots_ROS2_Description's layout (frames turned differently from
+    example-robot-data's, the same joint angles as the controller's) come out of the description."""
+    from gomp_ros.scenegen.arms import ros2_style
+
+    model = RobotModel(description=from_text(ros2_style(*E_SERIES[arm], name=arm), arm), tcp_offset=TCP)
+    got = ur_params_of(model)
+    assert np.allclose([got.d1, got.a2, got.a3, got.d4, got.d5, got.d6], E_SERIES[arm], atol=1e-9)
+    kin = kinematics_for(model)
+    assert not kin.calibrated and kin.base_yaw == pytest.approx(math.pi)  # the DH base is UR's `base`
+    q_true = np.random.default_rng(2).uniform(-math.pi, math.pi, (50, 6))
+    targets = np.array([model.tool0(q) for q in q_true])
+    q, ok = kin.ik_branches_many(targets)
+    for m in range(len(q_true)):
+        assert ok[m].any()
+        assert max(np.abs(model.tool0(b) - targets[m]).max() for b in q[m, ok[m]]) < 1e-9
+        wrapped = np.abs((q[m, ok[m]] - q_true[m] + math.pi) % (2 * math.pi) - math.pi)
+        assert wrapped.max(axis=1).min() < 1e-7
+
+
+def test_package_meshes_resolve_through_the_ament_prefix_and_ros_package_path(tmp_path, monkeypatch) -> None:
+    """``package://`` as ROS tools resolve it: <prefix>/share/<pkg> for AMENT_PREFIX_PATH's prefixes, <dir>/<pkg>
+    for ROS_PACKAGE_PATH's directories."""
+    import shutil
+
+    src = "package://example-robot-data/robots/ur_description/meshes/ur5/collision/"
+    meshes = tmp_path / "prefix" / "share" / "my_ur_description" / "meshes"
+    meshes.mkdir(parents=True)
+    for f in bundled_collision_dir().glob("*.stl"):
+        shutil.copy(f, meshes / f.name)
+    own = from_text(bundled().xml.replace(src, "package://my_ur_description/meshes/"), "my UR5")
+    monkeypatch.delenv("AMENT_PREFIX_PATH", raising=False)
+    monkeypatch.delenv("ROS_PACKAGE_PATH", raising=False)
+    collision._link_meshes.cache_clear()
+    with pytest.raises(DescriptionError, match="my_ur_description"):
+        collision.collision_meshes(own)
+    reference = collision.collision_meshes(bundled())
+    for var, value in (("AMENT_PREFIX_PATH", tmp_path / "prefix"), ("ROS_PACKAGE_PATH", tmp_path / "prefix" / "share")):
+        collision._link_meshes.cache_clear()
+        with monkeypatch.context() as m:
+            m.setenv(var, str(value))
+            got = collision.collision_meshes(own)
+        assert [g.link for g in got] == [r.link for r in reference]
+        assert all(np.array_equal(g.vertices, r.vertices) for g, r in zip(got, reference, strict=True))
+    collision._link_meshes.cache_clear()
+
+
+def bundled_collision_dir():
+    from gomp_ros.core.description import bundled_urdf_path
+
+    return bundled_urdf_path().parents[1] / "meshes" / "ur5" / "collision"
