@@ -19,7 +19,7 @@ import numpy as np
 from gomp_ros.core.collision import ARM_LINKS, SphereModel, arm_spheres, collision_meshes, gripper_spheres
 from gomp_ros.core.description import DescriptionError, RobotDescription
 from gomp_ros.core.geometry import FloatArray
-from gomp_ros.core.ik import URKinematics, kinematics_for
+from gomp_ros.core.ik import UR5, URKinematics, kinematics_for
 from gomp_ros.core.params import UR_JOINTS
 from gomp_ros.core.robot import RobotModel
 
@@ -49,6 +49,13 @@ class Robot:
     @property
     def spheres(self) -> SphereModel:
         return self.arm.spheres
+
+    @property
+    def scale(self) -> float:
+        """The arm's size against the UR5's, |a2| + |a3| over the UR5's (lengths the planner was tuned with on
+        the UR5 that are about the arm's own workspace scale with it)."""
+        p = self.kinematics.params
+        return (abs(p.a2) + abs(p.a3)) / (abs(UR5.a2) + abs(UR5.a3))
 
     def new_model(self) -> RobotModel:
         """Another model of the same chain (for another thread)."""

@@ -61,7 +61,8 @@ SAFE_MARGIN = 0.03  # m, baseline lift above everything plus the held object
 GRASP_STEPS = (math.radians(15.0), math.radians(5.0))
 PLACE_SAMPLES = 12
 CHECK_DILATE = 0.0  # m, the check takes the raw max-pooled cells (the planner's envelope is wider)
-RISE_CHECK = 0.1  # m, an end configuration must be able to move this far up in its own branch
+RISE_CHECK = 0.1  # m for a UR5 (in proportion for other arms), an end configuration must be able to move this far
+# up in its own branch
 RISE_JUMP = 0.6  # rad, largest joint change allowed for that rise
 VIA_JUMP = 1.0  # rad, largest joint change from an end point to its via that the initial guess goes through
 RETREAT_RADIUS = 0.1  # m around the TCP whose highest cell an initial guess's first via backs out above
@@ -226,11 +227,12 @@ def _nearest_of(ctx: PlannerContext, branches: np.ndarray, q: np.ndarray, above_
     return None
 
 
-def can_rise(ctx: PlannerContext, q: np.ndarray, t: np.ndarray, rise: float = RISE_CHECK) -> bool:
-    """The branch of q (n,) at TCP pose t (4, 4) still reaches ``rise`` m higher nearby: not at the edge of
-    the workspace or a branch that only exists at that height, from which the arm could not lift."""
+def can_rise(ctx: PlannerContext, q: np.ndarray, t: np.ndarray, rise: float | None = None) -> bool:
+    """The branch of q (n,) at TCP pose t (4, 4) still reaches ``rise`` m higher nearby (default RISE_CHECK
+    scaled to the arm: ``Robot.scale``): not at the edge of the workspace or a branch that only exists at that
+    height, from which the arm could not lift."""
     up = t.copy()
-    up[2, 3] += rise
+    up[2, 3] += RISE_CHECK * ctx.robot.scale if rise is None else rise
     near = nearest_branch(ctx, up, q)
     return near is not None and near[1] <= RISE_JUMP
 
