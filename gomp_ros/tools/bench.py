@@ -21,6 +21,8 @@ of the grasps the robot can take (by the exact ground truth) are planned alone a
 invalid trajectories, the one-grasp request's time, and whether the camera frame and the base frame agree.
 Then the whole pick on the same splits (``bench_pick``): approach + transport from start states above and
 beside the bin, against planning the two apart and the paper's baseline cycle at UR default speed.
+Then the other arms (``bench_arms``): the UR3, the UR10 and a calibrated UR5 from their descriptions on the
+cells of both splits sized for each reach, against the UR5, and how fast each description is ready at start.
 """
 
 from __future__ import annotations
@@ -45,6 +47,9 @@ from gomp_ros.parallel.pool import PlannerPool
 from gomp_ros.parallel.request import PlanRequest, plan
 from gomp_ros.scenegen import generate, params_dict, render_scene_depth, scene_suite
 from gomp_ros.scenegen.verify import verify
+from gomp_ros.tools.bench_arms import COLUMNS as ARM_COLUMNS
+from gomp_ros.tools.bench_arms import START_COLUMNS
+from gomp_ros.tools.bench_arms import run as run_arms
 from gomp_ros.tools.bench_cells import COLUMNS as CELL_COLUMNS
 from gomp_ros.tools.bench_cells import run_split
 from gomp_ros.tools.bench_pick import COLUMNS as PICK_COLUMNS
@@ -154,9 +159,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="requests per scene on the same pool; 'scene t' is their median wall time")
     ap.add_argument("--no-single", action="store_true",
                     help="skip the one-candidate requests (the 1-cand, alone best and gap columns)")
-    ap.add_argument("--split", choices=("all", "suite", "dev", "heldout", "pick"), default="all",
+    ap.add_argument("--split", choices=("all", "suite", "dev", "heldout", "pick", "arms"), default="all",
                     help="the suite's table, the cells by class of the development or the held-out split, the "
-                         "whole pick on both splits, or all")
+                         "whole pick on both splits, the other arms on both splits, or all")
     ap.add_argument("--pick-seeds", type=int, default=1, help="scenes per class for the whole pick's table")
     ap.add_argument("--cell-seeds", type=int, default=2, help="scenes per class of the dev and held-out splits")
     args = ap.parse_args(argv)
@@ -182,6 +187,14 @@ def main(argv: list[str] | None = None) -> int:
         print(table(rows, PICK_COLUMNS))
         for line in notes:
             print(f"  {line}")
+    if args.split in ("all", "arms"):
+        rows, starts, notes = run_arms(args.workers, args.only)
+        print("\nany UR arm from its description, the cells of both splits sized for its reach (one per class):")
+        print(table(rows, ARM_COLUMNS))
+        for line in notes:
+            print(f"  {line}")
+        print("\nstart-up: a description made ready in a fresh process, first (spheres fitted) and second (cached):")
+        print(table(starts, START_COLUMNS))
     return 0
 
 
