@@ -5,7 +5,8 @@ Usage (from the repository root)::
 
     .venv/bin/python tools/fit_spheres.py [--urdf URDF] [--out FILE] [--delta M] [--max-radius M]
 
-Defaults: example-robot-data's ``ur5_robot.urdf`` into ``gomp_ros/core/data/ur5_spheres.npz``. Per link it prints the
+Defaults: example-robot-data's ``ur5_robot.urdf`` into ``gomp_ros/core/data/ur5_spheres.npz``. (The node fits
+any other arm's spheres itself at its first start and caches them: ``collision.arm_spheres``.) Per link it prints the
 fine spheres, the coarse balls and their radii. Deterministic: the same meshes give the same file. Re-run it
 after changing the URDF's collision meshes (a test compares the stored hashes with the installed meshes).
 """
@@ -21,6 +22,7 @@ _REPO_ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(_REPO_ROOT))
 
 from gomp_ros.core.collision import ARM_BALL_RADIUS, DELTA, PLANNED_LINKS, UR5_SPHERES, fit_arm, save_spheres  # noqa: E402
+from gomp_ros.core.description import from_file  # noqa: E402
 from gomp_ros.core.robot import default_urdf_path  # noqa: E402
 
 
@@ -36,7 +38,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     urdf = args.urdf or default_urdf_path()
     t0 = time.perf_counter()
-    model, meshes = fit_arm(str(urdf), tuple(args.links.split(",")), args.delta, args.max_radius)
+    model, meshes = fit_arm(from_file(urdf), tuple(args.links.split(",")), args.delta, args.max_radius)
     for link in dict.fromkeys(model.frames):
         balls = [b for b, f in enumerate(model.frames) if f == link]
         groups = range(model.group_start[balls[0]], model.group_start[balls[-1] + 1])

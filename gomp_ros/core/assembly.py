@@ -90,10 +90,13 @@ def prepare(description: RobotDescription, joint_names: tuple[str, ...] = UR_JOI
     where = description.origin or "the description"
     try:
         model = RobotModel(joint_names=joint_names, tcp_offset=tcp_offset, description=description, prefix=prefix)
-        kinematics = kinematics_for(model)
     except DescriptionError:
-        raise
-    except ValueError as exc:  # missing joints or frames, a joint that is not revolute, a chain that is no UR's
+        raise  # (it names the description)
+    except ValueError as exc:  # missing joints or frames, a joint that is not revolute
+        raise DescriptionError(f"{where}: {exc}") from exc
+    try:
+        kinematics = kinematics_for(model)
+    except ValueError as exc:  # a chain that is no UR arm's
         raise DescriptionError(f"{where}: {exc}") from exc
     collision_meshes(description, ARM_LINKS, prefix)  # every link's meshes load (the check needs them)
     spheres, spheres_from = arm_spheres(description, prefix)
