@@ -62,7 +62,7 @@ from gomp_ros.core.robot import RobotModel
 from gomp_ros.parallel.pool import GRACE, PlannerPool
 from gomp_ros.parallel.request import failed, plan
 from gomp_ros.ros.convert import diagnostics_msg, plan_request, plan_result_msg, premap, stamp_ns, trajectory_msg
-from gomp_ros.ros.health import RequestStats, TopicStats, WorkerStats
+from gomp_ros.ros.health import Level, Report, RequestStats, TopicStats, WorkerStats
 from gomp_ros.ros.inputs import MatchedInput
 from gomp_ros.ros.markers import plan_markers
 from gomp_ros.ros.robot_input import DescriptionInput
@@ -175,6 +175,7 @@ class GompPlanner(Node):
         super().__init__(NODE_NAME, **kwargs)
         declare_all(self)
         self.cfg = PlannerConfig.from_params(current_values(self))
+        self._robot_summary = ""
         # the robot: made ready before the workers start (a new arm's spheres are fitted once, here)
         self.model = self._robot_model(self.cfg, None)
         self.pool = PlannerPool(self.cfg)
@@ -249,7 +250,22 @@ class GompPlanner(Node):
         except DescriptionError as exc:
             raise ParameterError(f"robot.description_source {cfg.description_source}: {exc}") from exc
         self.get_logger().info(f"robot: {ready.summary}")
+        self._robot_summary = ready.summary
         return ready.model
+
+    def _robot_state(self) -> tuple[Level, str]:
+        """How the robot stands: its level and what it is (or why there is none), in words."""
+        cfg, inp = self._config(), self.description_input
+        if cfg.description is not None:
+            newer = f"; a newer one on {DESCRIPTION_TOPIC} was refused: {inp.refused}" if inp and inp.refused else ""
+            return (Level.WARN if newer else Level.OK), f"{self._robot_summary}{newer}"
+        if inp is not None and inp.preparing:
+            return Level.WARN, (f"the description from {DESCRIPTION_TOPIC} is being made ready (a new arm's "
+                                "spheres are fitted at its first start: seconds)")
+        if inp is not None and inp.refused:
+            return Level.ERROR, f"the one on {DESCRIPTION_TOPIC} was refused: {inp.refused}"
+        return Level.WARN, (f"none yet: nothing has arrived on {DESCRIPTION_TOPIC} (robot.description_source "
+                            "topic)")
 
     def _robot_names(self) -> tuple:
         cfg = self._config()
@@ -260,6 +276,7 @@ class GompPlanner(Node):
         with self._cfg_lock:
             self.cfg = dataclasses.replace(self.cfg, description=description)
             self.model = ready.model
+            self._robot_summary = ready.summary
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         current = self._config()
@@ -368,10 +385,7 @@ class GompPlanner(Node):
         cfg = self._config()
         error, age = None, None
         if cfg.description is None:
-            why = self.description_input.refused if self.description_input is not None else None
-            error = (f"no robot description yet: nothing has arrived on {DESCRIPTION_TOPIC} "
-                     "(robot.description_source topic)") if why is None else \
-                f"no robot description: the one on {DESCRIPTION_TOPIC} was refused: {why}"
+            error = f"no robot description: {self._robot_state()[1]}"
         if depth is None:
             depth, when = self.depth.get()
             age = arrival - when
@@ -405,6 +419,12 @@ class GompPlanner(Node):
         reports.append(self.worker_stats.report(now, self.pool.worker_pids(), self.pool.size, self.pool.restarts,
                                                 self.pool.ready_count))
         reports.append(self.request_stats.report(now))
+        level, what = self._robot_state()
+        cfg = self._config()
+        values = [("source", cfg.description_source), ("tf_prefix", cfg.tf_prefix)]
+        if cfg.description is not None:
+            values += [("description", cfg.description.origin), ("sha256", cfg.description.sha256)]
+        reports.append(Report("robot", level, what, tuple(values)))
         self.diag_pub.publish(diagnostics_msg(reports, self.get_clock().now().nanoseconds, NODE_NAME, ros_type))
 
     # --- planning (the planning thread) ---------------------------------------------------------------

@@ -40,6 +40,7 @@ class DescriptionInput:
         self._done: str | None = None  # the last text prepared (accepted or refused)
         self._closed = False
         self.refused: str | None = None  # why the latest description was refused (None: it was not)
+        self.preparing = False  # a description is being made ready (a new arm's spheres: seconds)
         self.received = 0
         self.topic = node.resolve_topic_name(DESCRIPTION_TOPIC)
         node.create_subscription(String, DESCRIPTION_TOPIC, self._on_message, DESCRIPTION_QOS, callback_group=group)
@@ -63,7 +64,11 @@ class DescriptionInput:
             if text == self._done:
                 continue  # the same description again (a late joiner's transient-local copy)
             self._done = text
-            self._take(text)
+            self.preparing = True
+            try:
+                self._take(text)
+            finally:
+                self.preparing = False
 
     def _take(self, text: str) -> None:
         log = self._node.get_logger()

@@ -18,7 +18,8 @@ from typing import Any
 import numpy as np
 import pytest
 import yaml
-from node_harness import Client, NodeProcess, cell_request, written_cell
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from node_harness import Client, NodeProcess, cell_request, wait_until, written_cell
 from std_msgs.msg import String
 
 from gomp_interfaces.srv import PlanPick
@@ -46,6 +47,15 @@ def cell(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     return c
 
 
+def _robot_status(client: Client, since: float) -> Any:
+    """The node's latest ``robot`` status on /diagnostics received after ``since`` (None: none yet)."""
+    for msg in reversed(client.received("/diagnostics", since)):
+        for status in msg.status:
+            if status.name == "gomp_planner: robot":
+                return status
+    return None
+
+
 def _plan(client: Client, cli: Any, cell: dict[str, Any]) -> Any:
     resp, _ = client.call(cli, cell_request(cell, BUDGET), CALL_TIMEOUT)
     assert resp is not None, "no answer from ~/plan_pick"
@@ -57,13 +67,17 @@ def test_the_robot_comes_from_robot_description(cell: dict[str, Any], tmp_path: 
     client = Client("gomp_description_test")
     try:
         cli = client.node.create_client(PlanPick, "/gomp_planner/plan_pick")
+        client.subscribe(DiagnosticArray, "/diagnostics")
         end = time.monotonic() + STARTUP_TIMEOUT
         while not cli.wait_for_service(timeout_sec=0.5):
             assert node.alive() and time.monotonic() < end, node.log()[-3000:]
+        waiting = wait_until(lambda: _robot_status(client, -1.0), 10.0)
+        assert waiting is not None and waiting.level == DiagnosticStatus.WARN and "nothing has arrived" in \
+            waiting.message, waiting
         # nothing published yet: refused with the reason
         r = _plan(client, cli, cell)
-        assert not r.success and "no robot description yet" in r.message and "/robot_description" in r.message, \
-            r.message
+        assert not r.success and "no robot description" in r.message, r.message
+        assert "nothing has arrived on /robot_description" in r.message, r.message
         pub = client.node.create_publisher(String, "/robot_description", DESCRIPTION_QOS)
         # a malformed description: refused with what is wrong, the node runs on and says why it refuses
         broken = bundled().xml.replace('<origin rpy="0.0 0.0 0.0" xyz="0.0 -0.1197 0.425"/>',
@@ -77,6 +91,10 @@ def test_the_robot_comes_from_robot_description(cell: dict[str, Any], tmp_path: 
         pub.publish(String(data=text))
         assert node.wait_for_log("robot description taken up", 30.0), node.log()[-3000:]
         assert "calibrated" in node.log()
+        since = time.monotonic()
+        ok = wait_until(lambda: (s := _robot_status(client, since)) is not None and s.level == DiagnosticStatus.OK
+                        and s, 10.0)  # (the status of a taken-up description)
+        assert ok and "calibrated" in ok.message, ok
         r = _plan(client, cli, cell)
         assert r.success, r.message
         assert node.alive()
