@@ -157,3 +157,27 @@ def test_a_description_published_before_the_node_started_with_a_prefix(cell: dic
         client.close()
         if node is not None:
             node.kill()
+
+
+@pytest.mark.parametrize("text, why", [
+    (None, "cannot read the robot description"),
+    ("bent", "not a UR arm's chain"),
+])
+def test_a_description_file_that_cannot_be_used_stops_the_node_with_the_reason(cell: dict[str, Any],
+                                                                               tmp_path: Path, text: str | None,
+                                                                               why: str) -> None:
+    urdf = tmp_path / "robot.urdf"
+    if text == "bent":
+        urdf.write_text(bundled().xml.replace('<origin rpy="0.0 0.0 0.0" xyz="0.0 -0.1197 0.425"/>',
+                                              '<origin rpy="0.3 0.0 0.0" xyz="0.0 -0.1197 0.425"/>'))
+    doc = yaml.safe_load((cell["dir"] / "params.yaml").read_text())
+    doc["gomp_planner"]["ros__parameters"]["robot"].update(description_source="file", description_file=str(urdf))
+    params = tmp_path / "file.yaml"
+    params.write_text(yaml.safe_dump(doc))
+    node = NodeProcess(params, tmp_path / "node.log")
+    try:
+        assert wait_until(lambda: not node.alive(), STARTUP_TIMEOUT), node.log()[-3000:]
+        assert node.proc.returncode == 2, node.log()[-3000:]
+        assert "invalid parameter" in node.log() and why in node.log(), node.log()[-3000:]
+    finally:
+        node.kill()
