@@ -16,7 +16,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from gomp_ros.core.collision import ARM_LINKS, SphereModel, arm_spheres, collision_meshes, gripper_spheres
+from gomp_ros.core.collision import (
+    ARM_LINKS,
+    SphereModel,
+    arm_spheres,
+    collision_meshes,
+    geometry_key,
+    gripper_spheres,
+)
 from gomp_ros.core.description import DescriptionError, RobotDescription
 from gomp_ros.core.geometry import FloatArray
 from gomp_ros.core.ik import UR5, URKinematics, kinematics_for
@@ -100,12 +107,23 @@ def prepare(description: RobotDescription, joint_names: tuple[str, ...] = UR_JOI
         raise DescriptionError(f"{where}: {exc}") from exc
     collision_meshes(description, ARM_LINKS, prefix)  # every link's meshes load (the check needs them)
     spheres, spheres_from = arm_spheres(description, prefix)
+    _sample_meshes(description, prefix)
     p = kinematics.params
     chain = "calibrated (solved on its DH model, refined on its chain)" if kinematics.calibrated else "nominal"
     summary = (f"{where}: DH d1 {p.d1:.4f} a2 {p.a2:.4f} a3 {p.a3:.4f} d4 {p.d4:.4f} d5 {p.d5:.4f} "
                f"d6 {p.d6:.4f} m, {chain}; {spheres.n_balls} arm spheres ({spheres_from}); "
                f"prepared in {time.monotonic() - t0:.2f} s")
     return Prepared(model, kinematics, spheres, spheres_from, summary)
+
+
+@functools.lru_cache(maxsize=8)
+def _sample_meshes(description: RobotDescription, prefix: str) -> None:
+    """The check's surface samples of every link, kept on disk (``robotcheck``): a new arm's are made here, once,
+    not by each worker at its first check, within a request's budget."""
+    from gomp_ros.core.robotcheck import surface_groups
+
+    for mesh in collision_meshes(description, ARM_LINKS, prefix):
+        surface_groups(mesh.triangles, geometry_key([mesh]))
 
 
 def build_robot(description: RobotDescription, joint_names: tuple[str, ...] = UR_JOINTS, prefix: str = "",

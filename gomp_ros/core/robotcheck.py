@@ -120,16 +120,21 @@ class _Body:
         """The surface samples in groups, in the body's frame (``Groups``); every point of the surface is within
         SAMPLE_DELTA of a sample."""
         if self._groups is None:
-            def make() -> dict[str, np.ndarray]:
-                pts = subdivide(self.triangles, SAMPLE_DELTA * math.sqrt(3.0) * (1 - 1e-9)).reshape(-1, 3)
-                return _grouped(np.unique(np.round(pts, 7), axis=0))._asdict()
-
-            if self.key:  # (a big arm's links take seconds to sample: each worker of each start would)
-                sizes = hashlib.sha256(f"{SAMPLES_FORMAT} {SAMPLE_DELTA!r} {GROUP!r} {OUTER!r}".encode()).hexdigest()
-                self._groups = Groups(**cached_arrays("samples", f"{self.key[:32]}-{sizes[:16]}", make))
-            else:
-                self._groups = Groups(**make())
+            self._groups = surface_groups(self.triangles, self.key)
         return self._groups
+
+
+def surface_groups(triangles: FloatArray, key: str = "") -> Groups:
+    """A surface's (T, 3, 3) samples in groups (``_Body.groups``); with a mesh's ``collision.geometry_key``
+    they are kept on disk by it (a big arm's links take seconds to sample: each worker of each start would)."""
+    def make() -> dict[str, np.ndarray]:
+        pts = subdivide(triangles, SAMPLE_DELTA * math.sqrt(3.0) * (1 - 1e-9)).reshape(-1, 3)
+        return _grouped(np.unique(np.round(pts, 7), axis=0))._asdict()
+
+    if not key:
+        return Groups(**make())
+    sizes = hashlib.sha256(f"{SAMPLES_FORMAT} {SAMPLE_DELTA!r} {GROUP!r} {OUTER!r}".encode()).hexdigest()
+    return Groups(**cached_arrays("samples", f"{key[:32]}-{sizes[:16]}", make))
 
 
 class Groups(NamedTuple):

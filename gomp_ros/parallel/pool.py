@@ -202,6 +202,15 @@ def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
             if new_cfg is not None:
                 ctx = PlannerContext.create(new_cfg)  # parameters changed: model and limits anew (~1 ms)
             continue
+        if kind == "config":  # between requests: a new configuration now, its robot loaded and warmed if new
+            try:
+                new_ctx = PlannerContext.create(payload)
+                if new_ctx.robot is not ctx.robot:
+                    warm_up(new_ctx)
+                ctx = new_ctx
+            except Exception:
+                log.error("a new configuration could not be taken: %s", traceback.format_exc())
+            continue
         if kind == "warm":
             request, motions = payload
             if request in maps:
@@ -357,6 +366,17 @@ class PlannerPool:
         self._closed = False
         if wait_ready:
             self._wait_ready(timeout=120.0)
+
+    def configure(self, cfg: PlannerConfig) -> None:
+        """Give the ready workers ``cfg`` now (each loads a new robot and warms up with it at once) rather than
+        with the next request's map. Call it only between requests, from the thread that makes them."""
+        if cfg is self.cfg:
+            return
+        self.cfg = cfg
+        self._cfg_version += 1
+        for w in self._workers:
+            if w.ready and w.send(("config", cfg)):
+                w.cfg_version = self._cfg_version
 
     @property
     def size(self) -> int:

@@ -456,6 +456,9 @@ class GompPlanner(Node):
             except Exception as exc:  # never the planning thread
                 self.get_logger().error(f"worker upkeep failed: {type(exc).__name__}: {exc}",
                                         throttle_duration_sec=WARN_PERIOD)
+        cfg = self._config()
+        if cfg.description is not None and cfg.description is not self.pool.cfg.description:
+            self.pool.configure(cfg)  # a new robot: the workers load it now, not within the next request
         self._premap()
 
     def _premap(self) -> None:

@@ -542,3 +542,25 @@ def test_a_request_with_the_map_a_worker_has_sends_none_and_plans_the_same(pool:
     for a, b in zip(kept, sent, strict=True):
         if a.ok and not (a.stats.get("settled") or b.stats.get("settled")):
             np.testing.assert_array_equal(a.trajectory.q, b.trajectory.q)
+
+
+def test_a_new_robot_given_between_requests_is_the_one_the_next_request_plans_with(scene: Scene) -> None:
+    """``configure`` between requests: the workers take a calibrated UR5 at once, and the next request's answer
+    starts with the TCP at its grasp by that arm's chain (the nominal UR5's puts it millimetres off)."""
+    from gomp_ros.core.description import bundled, from_text
+    from gomp_ros.core.robot import RobotModel
+    from gomp_ros.scenegen.arms import calibrated
+
+    arm = from_text(calibrated(bundled().xml, 4), "a calibrated UR5")
+    req = PlanRequest(scene.depth, scene.k, scene.camera, scene.grasps, scene.place)
+    with PlannerPool(scene.cfg, size=2) as p:
+        assert plan_request(p, req, scene.cfg, budget=BUDGET).best is not None
+        cfg = dataclasses.replace(scene.cfg, description=arm)
+        p.configure(cfg)
+        out = plan_request(p, req, cfg, budget=BUDGET)
+    assert out.best is not None, [c.message for c in out.candidates]
+    grasp = scene.grasps[out.best.index]
+    tcp = RobotModel(tcp_offset=cfg.tcp_offset, description=arm).fk(out.best.trajectory.q[0])
+    assert np.linalg.norm(tcp[:3, 3] - grasp[:3, 3]) < 5e-4
+    nominal = RobotModel(tcp_offset=cfg.tcp_offset).fk(out.best.trajectory.q[0])
+    assert np.linalg.norm(nominal[:3, 3] - grasp[:3, 3]) > 1e-3
