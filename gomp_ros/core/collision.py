@@ -293,13 +293,19 @@ def geometry_key(meshes: Sequence[LinkMesh], delta: float = DELTA, max_radius: f
 def save_spheres(path: Path, model: SphereModel, meshes: Sequence[LinkMesh], urdf_name: str) -> None:
     """Write a sphere model and what it was fitted to (mesh file hashes, ``geometry_key``) as a compressed .npz
     (written beside and renamed: a reader never sees half a file)."""
+    _write_npz(path, np.savez_compressed, format=np.array(FORMAT), urdf=np.array(urdf_name),
+               frames=np.array(model.frames), labels=np.array(model.labels), centres=model.centres, radii=model.radii,
+               group_start=model.group_start, group_centres=model.group_centres, group_radii=model.group_radii,
+               fine_start=model.fine_start, fine=model.fine, delta=np.array(model.delta),
+               mesh_links=np.array([m.link for m in meshes]), mesh_sha256=np.array([m.sha256 for m in meshes]),
+               key=np.array(geometry_key(meshes)))
+
+
+def _write_npz(path: Path, save: Callable[..., None], **arrays: np.ndarray) -> None:
+    """``save`` (``np.savez`` or ``np.savez_compressed``) the arrays beside ``path``, then rename it there: a
+    reader (another worker, another start) never sees half a file."""
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.npz")
-    np.savez_compressed(tmp, format=np.array(FORMAT), urdf=np.array(urdf_name), frames=np.array(model.frames),
-                        labels=np.array(model.labels), centres=model.centres, radii=model.radii,
-                        group_start=model.group_start, group_centres=model.group_centres,
-                        group_radii=model.group_radii, fine_start=model.fine_start, fine=model.fine,
-                        delta=np.array(model.delta), mesh_links=np.array([m.link for m in meshes]),
-                        mesh_sha256=np.array([m.sha256 for m in meshes]), key=np.array(geometry_key(meshes)))
+    save(tmp, **arrays)
     os.replace(tmp, path)
 
 
@@ -358,9 +364,7 @@ def cached_arrays(kind: str, key: str, make: Callable[[], dict[str, np.ndarray]]
     arrays = make()
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.npz")
-        np.savez(tmp, **arrays)
-        os.replace(tmp, path)
+        _write_npz(path, np.savez, **arrays)
     except OSError as exc:
         log.warning("cannot keep %s in %s: %s", kind, path, exc)
     return arrays

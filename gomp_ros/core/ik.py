@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
+from gomp_ros.core.description import DescriptionError
 from gomp_ros.core.geometry import FloatArray, invert_transform, rot_z
 from gomp_ros.core.params import UR_JOINTS
 from gomp_ros.core.robot import RobotModel
@@ -98,8 +99,6 @@ def ur_params_of(model: RobotModel, ur_joint_names: Sequence[str] = UR_JOINTS) -
     fifth and sixth axes, to the tool frame's origin for d6. A calibrated chain gives its nominal geometry to
     within its offsets. DescriptionError (``description``) saying what is wrong when the axes are not a UR
     arm's (first ⊥ second ∥ third ∥ fourth ⊥ fifth ⊥ sixth)."""
-    from gomp_ros.core.description import DescriptionError
-
     order = [model.joint_names.index(name) for name in ur_joint_names]
     origins, axes = model.joint_lines(np.zeros(model.n_joints))
     p, z = origins[order], axes[order]
@@ -319,26 +318,14 @@ class URKinematics:
         """tool0 pose (4, 4) in base_link at q (6,) rad (model order): the DH model's, or the exact chain's
         when it differs from it."""
         if self.chain is not None:
-            return self._chain_tool0(np.asarray(q, dtype=float)[None])[0][0]
+            from gomp_ros.core.kernels import joint_frames
+
+            col, parent, coeffs, _, tool_joint, placement = self.chain
+            frames = np.empty((len(parent), 1, 4, 4))
+            joint_frames(np.ascontiguousarray(q, dtype=float).reshape(1, -1), col, parent, coeffs, frames)
+            return frames[tool_joint, 0] @ placement
         q_ur = np.asarray(q, dtype=float)[np.argsort(self.to_model)]
         return self._base() @ dh_fk(self.params, q_ur)[0] @ self.flange
-
-    def _chain_tool0(self, q: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """The exact chain at q (N, 6): tool0 poses (N, 4, 4) and their Jacobians (N, 6, 6) (linear rows
-        first, base-frame axes, model order)."""
-        from gomp_ros.core.kernels import joint_frames
-
-        col, parent, coeffs, axis, tool_joint, placement = self.chain
-        q = np.ascontiguousarray(q, dtype=float)
-        frames = np.empty((len(parent), len(q), 4, 4))
-        joint_frames(q, col, parent, coeffs, frames)
-        tool = frames[tool_joint] @ placement
-        w = np.einsum("knij,kj->nki", frames[:, :, :3, :3], axis)  # (N, J, 3) joint axes
-        lever = tool[:, None, :3, 3] - frames[:, :, :3, 3].transpose(1, 0, 2)
-        jac = np.zeros((len(q), 6, 6))
-        jac[:, :3, col] = np.cross(w, lever).transpose(0, 2, 1)
-        jac[:, 3:, col] = w.transpose(0, 2, 1)
-        return tool, jac
 
     def _refine(self, q: FloatArray, target: FloatArray) -> tuple[FloatArray, np.ndarray]:
         """Damped Newton steps on the exact chain from branches q (N, 6) towards tool0 poses target (N, 4, 4)

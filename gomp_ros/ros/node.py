@@ -350,9 +350,7 @@ class GompPlanner(Node):
         answered.add_done_callback(lambda _f: None)  # its completion from the planning thread wakes the executor
         job = self._job(request.grasps, depth, info, place, budget, request.execute, arrival, answered.set_result)
         if request.approach and job.error is None:
-            start, why = self._start_state(request.start, cfg, arrival)
-            job.start = start
-            job.error = job.error or why
+            job.start, job.error = self._start_state(request.start, cfg, arrival)
         self._jobs.put(job)
         response.result = await answered
         return response
