@@ -75,6 +75,9 @@ ARM_BATCH = 4  # start configurations whose robot spheres are evaluated at a tim
 TABLE_CLEARANCE = 0.005  # m, the arm's link origins above the table (a first filter of IK branches)
 TIE = 1e-6  # s: a motion this much faster than ``beat`` is one that beats it, one as fast is not
 ROTATION_PENALTY = 0.02  # s per rad, prefer the nominal grasp when the bound ties
+# with an approach: the horizons the bracket of the pair of least approach and transport together tries (the first,
+# ~1.15x its bound) before the transport's own pair is searched instead
+JOINT_BRACKETS = 1
 BRANCH_TRIES = 3  # end point pairs of different IK branches searched when the first has no feasible horizon
 ADDED_STATS = ("qp_time", "qp_iterations", "sqp_iterations", "horizons")  # summed over those searches
 _NO_POINTS = np.zeros((0, 1, 1))  # an obstacle model for the robot's spheres alone has no points' maps
@@ -821,14 +824,21 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     searched: set[tuple[bool, ...]] = set()
     tried: list[tuple[int, bool]] = []
     stats: dict[str, float] = {}
+    # with an approach, the pair of least approach and transport together first, its transport's bracket only at
+    # its first horizon (JOINT_BRACKETS): a rotation or branch that shortens the approach can put the transport's
+    # path into the cell (its bracket then grows the horizon for the rest of the candidate's share, to a motion
+    # slower than the whole pick it saved); then the transport's own pair, as without an approach
+    joint = approach_from is not None
     while True:
         q_start, q_goal, th, ph, status, msg = choose_endpoints(ctx, start, goal, obstacles, extent, footprint,
-                                                                frozenset(searched), approach_from)
+                                                                frozenset(searched),
+                                                                approach_from if joint else None)
         if q_start is None or q_goal is None:
             if not searched:
                 return done(status, msg)
             break
-        searched.add(branch_class(q_start, q_goal))
+        pair = branch_class(q_start, q_goal)
+        searched.add(pair)
         q_lift, q_over, lift, lower = _vias(ctx, raw, q_start, q_goal)
         if approach_from is not None:
             from gomp_ros.core.approach import approach_bound  # (it builds on this module)
@@ -836,13 +846,25 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
             own = bound - approach_bound(ctx, approach_from, q_start)
         else:
             own = bound
+        if joint and own < bang_bang_time(q_start, q_goal, cfg.v_max, cfg.a_max):
+            joint = False  # (its transport's own bound already loses to the fastest total known: not searched)
+            searched.discard(pair)
+            continue
         search = minimize_horizon(problem, q_start, q_goal,
                                   partial(_guesses, problem, ctx, raw, q_start, q_goal, q_lift, q_over),
-                                  deadline, [(t.q, t.v, t.t_step) for t in warm], own)
+                                  deadline, [(t.q, t.v, t.t_step) for t in warm], own,
+                                  brackets=JOINT_BRACKETS if joint else None, strict=approach_from is not None)
         tried += search.tried
         for k, v in search.stats.items():
             stats[k] = stats.get(k, 0.0) + v if k in ADDED_STATS else v
-        if search.best is not None or search.timed_out or len(searched) >= BRANCH_TRIES:
+        if search.best is not None or search.timed_out:
+            break
+        if joint:  # (the same branches may still get out by the transport's own pair: not excluded yet)
+            joint = False
+            searched.discard(pair)
+            stats["joint_given_up"] = 1.0
+            continue
+        if len(searched) >= BRANCH_TRIES:
             break
     if search.best is None:
         status = Status.TIMED_OUT if search.timed_out else Status.INFEASIBLE
@@ -927,6 +949,16 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
 
     first = search.best
     search.stats["search_runs"] = float(len(search.tried))  # (the horizons of the search, before any repair's)
+    if approach_from is not None and math.isfinite(bound):
+        # the whole pick: a transport whose total with its approach's bound cannot beat the fastest total known is
+        # pruned (``pool.with_approach``) whatever its check finds (a repair only lengthens it): not checked
+        from gomp_ros.core.approach import approach_bound
+
+        least = first.horizon * first.t_step + approach_bound(ctx, approach_from, first.q[0])
+        if least >= (beat - TIE if beat_index is not None and beat_index < index else beat + TIE):
+            return done(Status.PRUNED, f"its {first.horizon * first.t_step:.3f} s transport and an approach of at "
+                        f"least {least - first.horizon * first.t_step:.3f} s cannot beat the {beat:.3f} s "
+                        "already planned", horizons=tuple(search.tried), stats=search.stats)
     if not passes(first, robot_check, deadline, beat):
         repair(problem, search, deadline, partial(passes, robot=robot_check, until=deadline, slowest=beat))
     outcome = finish(first, time.perf_counter() - t0)

@@ -238,7 +238,7 @@ def adapt(q: np.ndarray, v: np.ndarray, t_step: float, q_start: np.ndarray, q_go
 def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.ndarray,
                      vias: list[np.ndarray] | Callable[[], Iterable[list[np.ndarray]]], deadline: float,
                      warm: list[tuple[np.ndarray, np.ndarray, float]] | None = None,
-                     beat: float = math.inf) -> SearchResult:
+                     beat: float = math.inf, brackets: int | None = None, strict: bool = False) -> SearchResult:
     """Find the shortest feasible horizon from the IK end points, within ``deadline`` (monotonic s).
 
     The search runs on a grid ``search_factor`` times the controller's period (a QP as many times smaller),
@@ -259,6 +259,10 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
     open to this search is longer, the search stops with the feasible trajectory it has
     (``stats['settled']``): shortening it further could not make it the fastest candidate (one of equal
     duration still can: ties are searched).
+    brackets: the most horizons the bracket tries without the warm start (each with every initial path; None: as
+    many as it takes, up to MAX_DURATION): no feasible one among them is no result.
+    strict: the tries at the own end points' bound are cut by ``beat`` too (the search's ``seed`` then depends on
+    it: for a search whose motion, when it cannot beat ``beat``, is no one's warm start).
     Every choice depends on the problem, ``warm`` and ``beat`` alone (an SQP run is capped by its iterations,
     not by a clock), so the same inputs give the same answer, but for ``deadline``.
     """
@@ -291,7 +295,8 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
                 out.stats["settled"] = 1.0
             return out
         out.stats["cold_after_warm"] = 1.0
-    cold = _cold_search(search, coarse, q_start, q_goal, vias, h_lb, h_max, lo, limit, strict=warmed is not None)
+    cold = _cold_search(search, coarse, q_start, q_goal, vias, h_lb, h_max, lo, limit,
+                        strict=strict or warmed is not None, brackets=brackets, seed=warmed is None)
     if warmed is not None and (cold is None or cold[0].horizon >= warmed[0].horizon):
         out.best = warmed[0]
         out.stats["coarse_lo"] = float(warmed[1])
@@ -351,12 +356,14 @@ def _warm_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_
 
 def _cold_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_goal: np.ndarray,
                  vias: list[np.ndarray] | Callable[[], Iterable[list[np.ndarray]]], h_lb: int, h_max: int,
-                 lo: int, beat: float, strict: bool = False) -> tuple[SQPResult, int] | None:
+                 lo: int, beat: float, strict: bool = False, brackets: int | None = None,
+                 seed: bool | None = None) -> tuple[SQPResult, int] | None:
     """The search from a smooth path between the end points: bracket, the own end points' bound, bisection
     (see ``minimize_horizon``); the bisection stops once no horizon left can be shorter than ``beat``, and with
     ``strict`` so do the tries at the own bound. Returns the best and the largest horizon found infeasible,
     None when no horizon is feasible (or the search ran out of time first). Without ``strict`` the best
-    before the bisection is the search's ``seed``."""
+    before the bisection is the search's ``seed`` (with ``seed``: whether it is, by default without ``strict``).
+    ``brackets``: the most horizons the bracket tries."""
     out = search.out
     dt = coarse.t_step
 
@@ -372,6 +379,7 @@ def _cold_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_
     paths: list[TimedPath | None] = []  # (taken from ``source`` only when the ones before have not got out)
     blocked: list[int] = []
     r = None
+    bracketed = 0  # horizons of the bracket found infeasible
     while True:
         stuck = False
         for k in itertools.count():
@@ -406,7 +414,8 @@ def _cold_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_
         if all(p is None for p in paths):
             out.stats["blocked_guess"] = 1.0
             return None
-        if h >= h_max:
+        bracketed += 1
+        if h >= h_max or (brackets is not None and bracketed >= brackets):
             return None
         if stuck:
             lo = max(lo, h)
@@ -440,8 +449,8 @@ def _cold_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_
                     r, h = r3, near
                 else:
                     lo = near
-    if not strict:
-        out.seed = r  # (the bracket and these tries are made whatever ``beat`` is)
+    if not strict if seed is None else seed:
+        out.seed = r  # (the bracket and these tries are made whatever ``beat`` is, unless ``strict``)
     return search.bisect(coarse, r, lo, h, stop=settled)
 
 
