@@ -39,7 +39,7 @@ from gomp_ros.core.results import LATE_CHECK, CandidateOutcome, CheckReport, Sta
 from gomp_ros.core.robot import RobotModel
 from gomp_ros.core.robotcheck import HeldObject, RobotGeometry, Scene, check_robot
 from gomp_ros.core.setbound import SetBoxes, least_time, member_poses, set_angles, set_boxes
-from gomp_ros.core.sqp import MotionProblem, SQPResult, object_points, violations
+from gomp_ros.core.sqp import MAX_ITERATIONS, MotionProblem, SQPResult, object_points, violations
 from gomp_ros.core.timeopt import (
     bang_bang_time,
     bang_bang_times,
@@ -78,6 +78,8 @@ ROTATION_PENALTY = 0.02  # s per rad, prefer the nominal grasp when the bound ti
 # with an approach: the horizons the bracket of the pair of least approach and transport together tries (the first,
 # ~1.15x its bound) before the transport's own pair is searched instead
 JOINT_BRACKETS = 1
+JOINT_ITERATIONS = 3  # and the SQP iterations each of its runs may take (on the suite and the development cells
+# from above, 95 % of the feasible ones take 1-3; one that does not converge in 15 at an awkward rotation cost ~90 ms)
 BRANCH_TRIES = 3  # end point pairs of different IK branches searched when the first has no feasible horizon
 ADDED_STATS = ("qp_time", "qp_iterations", "sqp_iterations", "horizons")  # summed over those searches
 _NO_POINTS = np.zeros((0, 1, 1))  # an obstacle model for the robot's spheres alone has no points' maps
@@ -853,7 +855,8 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
         search = minimize_horizon(problem, q_start, q_goal,
                                   partial(_guesses, problem, ctx, raw, q_start, q_goal, q_lift, q_over),
                                   deadline, [(t.q, t.v, t.t_step) for t in warm], own,
-                                  brackets=JOINT_BRACKETS if joint else None, strict=approach_from is not None)
+                                  brackets=JOINT_BRACKETS if joint else None, strict=approach_from is not None,
+                                  bracket_iterations=JOINT_ITERATIONS if joint else MAX_ITERATIONS)
         tried += search.tried
         for k, v in search.stats.items():
             stats[k] = stats.get(k, 0.0) + v if k in ADDED_STATS else v

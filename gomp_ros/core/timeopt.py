@@ -238,7 +238,8 @@ def adapt(q: np.ndarray, v: np.ndarray, t_step: float, q_start: np.ndarray, q_go
 def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.ndarray,
                      vias: list[np.ndarray] | Callable[[], Iterable[list[np.ndarray]]], deadline: float,
                      warm: list[tuple[np.ndarray, np.ndarray, float]] | None = None,
-                     beat: float = math.inf, brackets: int | None = None, strict: bool = False) -> SearchResult:
+                     beat: float = math.inf, brackets: int | None = None, strict: bool = False,
+                     bracket_iterations: int = MAX_ITERATIONS) -> SearchResult:
     """Find the shortest feasible horizon from the IK end points, within ``deadline`` (monotonic s).
 
     The search runs on a grid ``search_factor`` times the controller's period (a QP as many times smaller),
@@ -260,7 +261,8 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
     (``stats['settled']``): shortening it further could not make it the fastest candidate (one of equal
     duration still can: ties are searched).
     brackets: the most horizons the bracket tries without the warm start (each with every initial path; None: as
-    many as it takes, up to MAX_DURATION): no feasible one among them is no result.
+    many as it takes, up to MAX_DURATION): no feasible one among them is no result; ``bracket_iterations`` the SQP
+    iterations each of its runs may take.
     strict: the tries at the own end points' bound are cut by ``beat`` too (the search's ``seed`` then depends on
     it: for a search whose motion, when it cannot beat ``beat``, is no one's warm start).
     Every choice depends on the problem, ``warm`` and ``beat`` alone (an SQP run is capped by its iterations,
@@ -296,7 +298,8 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
             return out
         out.stats["cold_after_warm"] = 1.0
     cold = _cold_search(search, coarse, q_start, q_goal, vias, h_lb, h_max, lo, limit,
-                        strict=strict or warmed is not None, brackets=brackets, seed=warmed is None)
+                        strict=strict or warmed is not None, brackets=brackets, seed=warmed is None,
+                        bracket_iterations=bracket_iterations)
     if warmed is not None and (cold is None or cold[0].horizon >= warmed[0].horizon):
         out.best = warmed[0]
         out.stats["coarse_lo"] = float(warmed[1])
@@ -357,13 +360,14 @@ def _warm_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_
 def _cold_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_goal: np.ndarray,
                  vias: list[np.ndarray] | Callable[[], Iterable[list[np.ndarray]]], h_lb: int, h_max: int,
                  lo: int, beat: float, strict: bool = False, brackets: int | None = None,
-                 seed: bool | None = None) -> tuple[SQPResult, int] | None:
+                 seed: bool | None = None, bracket_iterations: int = MAX_ITERATIONS
+                 ) -> tuple[SQPResult, int] | None:
     """The search from a smooth path between the end points: bracket, the own end points' bound, bisection
     (see ``minimize_horizon``); the bisection stops once no horizon left can be shorter than ``beat``, and with
     ``strict`` so do the tries at the own bound. Returns the best and the largest horizon found infeasible,
     None when no horizon is feasible (or the search ran out of time first). Without ``strict`` the best
     before the bisection is the search's ``seed`` (with ``seed``: whether it is, by default without ``strict``).
-    ``brackets``: the most horizons the bracket tries."""
+    ``brackets``: the most horizons the bracket tries, each run of at most ``bracket_iterations``."""
     out = search.out
     dt = coarse.t_step
 
@@ -393,7 +397,7 @@ def _cold_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_
             if path is None:
                 continue
             q0, v0 = path.at(h, dt)
-            r = search.run(coarse, h, q0, v0)
+            r = search.run(coarse, h, q0, v0, bracket_iterations)
             if r.feasible:
                 out.stats["guess"] = float(k)
                 break
