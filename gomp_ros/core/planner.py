@@ -78,8 +78,8 @@ ROTATION_PENALTY = 0.02  # s per rad, prefer the nominal grasp when the bound ti
 # with an approach: the horizons the bracket of the pair of least approach and transport together tries (the first,
 # ~1.15x its bound) before the transport's own pair is searched instead
 JOINT_BRACKETS = 1
-JOINT_ITERATIONS = 3  # and the SQP iterations each of its runs may take (on the suite and the development cells
-# from above, 94 % of its feasible runs took 1-3; one that does not converge in 15 at an awkward rotation cost ~90 ms)
+JOINT_ITERATIONS = 5  # and the SQP iterations each of its runs may take (on the suite and the development cells
+# from above, 96 % of its feasible runs took 1-5; one that does not converge in 15 at an awkward rotation cost ~90 ms)
 BRANCH_TRIES = 3  # end point pairs of different IK branches searched when the first has no feasible horizon
 ADDED_STATS = ("qp_time", "qp_iterations", "sqp_iterations", "horizons")  # summed over those searches
 _NO_POINTS = np.zeros((0, 1, 1))  # an obstacle model for the robot's spheres alone has no points' maps
