@@ -132,3 +132,47 @@ def test_a_box_on_the_approach_line_is_refused_not_returned(cell) -> None:
                         time.monotonic() + BUDGET)
     assert out.status == Status.CHECK_FAILED and out.trajectory is None
     assert "descent" in out.message, out.message
+
+
+def test_a_transport_whose_total_cannot_beat_the_fastest_is_pruned_before_its_check(cell) -> None:
+    # branch and bound on the whole pick: a transport that with its approach's bound cannot beat the fastest total
+    # another candidate has is PRUNED (its check, which could only lengthen it, is not made); one that can is planned
+    truth, cfg, ctx, raw, _ = cell
+    place, start = pose_to_matrix(cfg.place_pose), STARTS["above"]
+    grasps = truth.candidate_matrices()
+    free = [(i, plan_candidate(ctx, raw, i, g, place, time.monotonic() + BUDGET, approach_from=start))
+            for i, g in enumerate(grasps)]
+    i, alone = next((i, o) for i, o in free if o.ok and i > 0)
+    least = alone.duration + approach_bound(ctx, start, alone.trajectory.q[0])
+    # (the search cannot get below its own end points' bound: a total a tenth under that of the motion found alone)
+    beaten = 0.9 * (alone.lower_bound + approach_bound(ctx, start, alone.trajectory.q[0]))
+    out = plan_candidate(ctx, raw, i, grasps[i], place, time.monotonic() + BUDGET, beat=beaten, beat_index=0,
+                         approach_from=start)
+    assert out.status == Status.PRUNED and out.trajectory is None, (out.status, out.message)
+    assert "cannot beat" in out.message and out.check is None
+    out = plan_candidate(ctx, raw, i, grasps[i], place, time.monotonic() + BUDGET, beat=least + 1.0, beat_index=0,
+                         approach_from=start)
+    assert out.ok and out.robot_checked, (out.status, out.message)
+
+
+def test_the_transport_of_a_whole_pick_stays_near_its_bound_in_a_crowded_cell() -> None:
+    # the end points of least approach and transport together can put the transport's path into the cell (a grasp
+    # rotation at its limit that shortens the approach); searched at its first horizon only, such a pair gives way
+    # to the transport's own pair, instead of a transport 2.6x its bound after seconds of growing horizons
+    from gomp_ros.scenegen import scene_suite
+
+    spec = next(s for s in scene_suite() if s.name == "crowded_mm_camera_frame")
+    truth = generate(spec, spec.seed)
+    cfg = PlannerConfig.from_params(flatten(params_dict(spec, truth)["gomp_planner"]["ros__parameters"]))
+    ctx = PlannerContext.create(cfg)
+    raw = build_height_map(render_scene_depth(truth, spec), np.array(truth.intrinsics.k).reshape(3, 3),
+                           truth.camera_matrix())
+    place = pose_to_matrix(cfg.place_pose)
+    ratios = {}
+    for i, g in enumerate(truth.candidate_matrices()):
+        out = plan_candidate(ctx, raw, i, g, place, time.monotonic() + BUDGET, robot_check=False,
+                             approach_from=STARTS["above"])
+        if out.ok:
+            ratios[i] = out.duration / out.lower_bound
+    assert len(ratios) >= 20, ratios
+    assert max(ratios.values()) <= 1.25, ratios
