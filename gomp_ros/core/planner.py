@@ -780,8 +780,8 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     decides what the outcome is, so a pool passes only what does not depend on the order candidates finish.
     approach_from: the state (n,) the candidate's approach will start from (``core.approach``): its end points
     are chosen for the least approach and transport together (``choose_endpoints``), and ``beat`` is then a
-    total of approach and transport: the transport must beat it less the approach's bound
-    (``approach_bound``) from its start configuration.
+    total of approach and transport: the transport must beat it less the approach's bound over the whole pick set
+    (``approach_set_bound``: wherever the search's rotations take the transport's start).
     """
     t0 = time.perf_counter()
     cfg, model = ctx.cfg, ctx.model
@@ -794,12 +794,14 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
                                 planning_time=time.perf_counter() - t0, **kw)
 
     start, goal = pose_sets(cfg, grasp, place)
-    if prune_index is not None and math.isfinite(prune):
-        least = 0.0
-        if approach_from is not None:  # (``prune`` is a total then: the approach's bound over the set comes off)
-            from gomp_ros.core.approach import approach_set_bound  # (it builds on this module)
+    # with an approach, ``prune`` and ``beat`` are totals: the approach's bound over the whole pick set comes off
+    # (wherever the search's rotations take the transport's start, its approach takes at least this)
+    least = 0.0
+    if approach_from is not None:
+        from gomp_ros.core.approach import approach_set_bound  # (it builds on this module)
 
-            least = approach_set_bound(ctx, start, approach_from)
+        least = approach_set_bound(ctx, start, approach_from)
+    if prune_index is not None and math.isfinite(prune):
         pruned = _pruned(ctx, start, goal, index, prune, prune_index, least)
         if pruned is not None:
             return done(Status.PRUNED, pruned[0], stats={"set_bound": pruned[1]})
@@ -842,12 +844,7 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
         pair = branch_class(q_start, q_goal)
         searched.add(pair)
         q_lift, q_over, lift, lower = _vias(ctx, raw, q_start, q_goal)
-        if approach_from is not None:
-            from gomp_ros.core.approach import approach_bound  # (it builds on this module)
-
-            own = bound - approach_bound(ctx, approach_from, q_start)
-        else:
-            own = bound
+        own = bound - least  # (what the transport must beat)
         if joint and own < bang_bang_time(q_start, q_goal, cfg.v_max, cfg.a_max):
             joint = False  # (its transport's own bound already loses to the fastest total known: not searched)
             searched.discard(pair)
@@ -957,11 +954,12 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
         # pruned (``pool.with_approach``) whatever its check finds (a repair only lengthens it): not checked
         from gomp_ros.core.approach import approach_bound
 
-        least = first.horizon * first.t_step + approach_bound(ctx, approach_from, first.q[0])
-        if least >= (beat - TIE if beat_index is not None and beat_index < index else beat + TIE):
-            return done(Status.PRUNED, f"its {first.horizon * first.t_step:.3f} s transport and an approach of at "
-                        f"least {least - first.horizon * first.t_step:.3f} s cannot beat the {beat:.3f} s "
-                        "already planned", horizons=tuple(search.tried), stats=search.stats)
+        moved = first.horizon * first.t_step
+        total = moved + approach_bound(ctx, approach_from, first.q[0])
+        if total >= (beat - TIE if beat_index is not None and beat_index < index else beat + TIE):
+            return done(Status.PRUNED, f"its {moved:.3f} s transport and an approach of at least {total - moved:.3f} s "
+                        f"cannot beat the {beat:.3f} s already planned", horizons=tuple(search.tried),
+                        stats=search.stats)
     if not passes(first, robot_check, deadline, beat):
         repair(problem, search, deadline, partial(passes, robot=robot_check, until=deadline, slowest=beat))
     outcome = finish(first, time.perf_counter() - t0)

@@ -564,3 +564,26 @@ def test_a_new_robot_given_between_requests_is_the_one_the_next_request_plans_wi
     assert np.linalg.norm(tcp[:3, 3] - grasp[:3, 3]) < 5e-4
     nominal = RobotModel(tcp_offset=cfg.tcp_offset).fk(out.best.trajectory.q[0])
     assert np.linalg.norm(nominal[:3, 3] - grasp[:3, 3]) > 1e-3
+
+
+def test_a_whole_pick_request_answers_the_fastest_total_of_its_candidates_planned_alone() -> None:
+    # branch and bound on approach + transport stops a search, or prunes a candidate, only where no motion of it
+    # could beat the fastest total (the approach's bound over the whole pick set: the search's rotations move the
+    # transport's start, and with it the approach): the request's answer is no slower than the fastest of its
+    # candidates planned alone (a development cell, from above the base, where a search cut by its first start's
+    # approach bound had lost 24 ms)
+    from gomp_ros.scenegen.suite import class_suite
+
+    spec = next(s for s in class_suite("dev") if s.name == "floored_bin")
+    truth = generate(spec, spec.seed)
+    cfg = PlannerConfig.from_params(flatten(params_dict(spec, truth)["gomp_planner"]["ros__parameters"]))
+    depth, k = render_scene_depth(truth, spec), np.array(truth.intrinsics.k).reshape(3, 3)
+    grasps, place = list(truth.candidate_matrices()), pose_to_matrix(cfg.place_pose)
+    start = np.array([0.0, -1.57, 1.57, -1.57, -1.57, 0.0])
+    with PlannerPool(cfg, size=2) as two:
+        whole = plan_request(two, PlanRequest(depth, k, truth.camera_matrix(), grasps, place, start), cfg, BUDGET)
+        alone = [plan_request(two, PlanRequest(depth, k, truth.camera_matrix(), [g], place, start), cfg, BUDGET)
+                 for g in grasps]
+    totals = [r.best.total for r in alone if r.best is not None]
+    assert len(totals) >= len(grasps) // 2, [r.message for r in alone]
+    assert whole.best is not None and whole.best.total <= min(totals) + 1e-9, (whole.best.total, sorted(totals))
