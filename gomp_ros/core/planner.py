@@ -795,9 +795,10 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
 
     start, goal = pose_sets(cfg, grasp, place)
     # with an approach, ``prune`` and ``beat`` are totals: the approach's bound over the whole pick set comes off
-    # (wherever the search's rotations take the transport's start, its approach takes at least this)
+    # (wherever the search's rotations take the transport's start, its approach takes at least this; ~1 ms, not
+    # worked out when neither is known)
     least = 0.0
-    if approach_from is not None:
+    if approach_from is not None and (math.isfinite(bound) or (prune_index is not None and math.isfinite(prune))):
         from gomp_ros.core.approach import approach_set_bound  # (it builds on this module)
 
         least = approach_set_bound(ctx, start, approach_from)
