@@ -27,6 +27,7 @@ from gomp_ros.core.planner import (
     CAP_MARGIN,
     CHECK_DILATE,
     JAW_MARGIN,
+    TIE,
     PlannerContext,
     _envelope,
     _guesses,
@@ -207,6 +208,19 @@ def approach_bound(ctx: PlannerContext, start: np.ndarray, q_grasp: np.ndarray) 
     if np.isnan(near).any():
         return least
     return max(bang_bang_time(np.asarray(start, float), near[0, 0], cfg.v_max, cfg.a_max) + extra, least)
+
+
+def cannot_beat(ctx: PlannerContext, start: np.ndarray, q_grasp: np.ndarray, transport: float, beat: float,
+                beat_index: int | None, index: int) -> str | None:
+    """Why candidate ``index``'s transport of ``transport`` s from ``q_grasp`` (n,), with its approach's bound from
+    ``start`` (``approach_bound``), cannot beat the fastest total ``beat`` s (candidate ``beat_index``'s; of equal
+    totals the lower index wins); None when it could."""
+    total = transport + approach_bound(ctx, start, q_grasp)
+    if total < (beat - TIE if beat_index is not None and beat_index < index else beat + TIE):
+        return None
+    whose = f"of candidate {beat_index}" if beat_index is not None else "already planned"
+    return (f"its {transport:.3f} s transport and an approach of at least {total - transport:.3f} s cannot beat the "
+            f"{beat:.3f} s {whose}")
 
 
 def descent_least(ctx: PlannerContext) -> float:

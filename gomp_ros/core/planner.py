@@ -952,15 +952,12 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     search.stats["search_runs"] = float(len(search.tried))  # (the horizons of the search, before any repair's)
     if approach_from is not None and math.isfinite(bound):
         # the whole pick: a transport whose total with its approach's bound cannot beat the fastest total known is
-        # pruned (``pool.with_approach``) whatever its check finds (a repair only lengthens it): not checked
-        from gomp_ros.core.approach import approach_bound
+        # pruned (as ``pool.with_approach`` would) whatever its check finds (a repair only lengthens it): not checked
+        from gomp_ros.core.approach import cannot_beat
 
-        moved = first.horizon * first.t_step
-        total = moved + approach_bound(ctx, approach_from, first.q[0])
-        if total >= (beat - TIE if beat_index is not None and beat_index < index else beat + TIE):
-            return done(Status.PRUNED, f"its {moved:.3f} s transport and an approach of at least {total - moved:.3f} s "
-                        f"cannot beat the {beat:.3f} s already planned", horizons=tuple(search.tried),
-                        stats=search.stats)
+        why = cannot_beat(ctx, approach_from, first.q[0], first.horizon * first.t_step, beat, beat_index, index)
+        if why is not None:
+            return done(Status.PRUNED, why, horizons=tuple(search.tried), stats=search.stats)
     if not passes(first, robot_check, deadline, beat):
         repair(problem, search, deadline, partial(passes, robot=robot_check, until=deadline, slowest=beat))
     outcome = finish(first, time.perf_counter() - t0)

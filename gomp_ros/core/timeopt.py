@@ -360,13 +360,12 @@ def _warm_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_
 def _cold_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_goal: np.ndarray,
                  vias: list[np.ndarray] | Callable[[], Iterable[list[np.ndarray]]], h_lb: int, h_max: int,
                  lo: int, beat: float, strict: bool = False, brackets: int | None = None,
-                 seed: bool | None = None, bracket_iterations: int = MAX_ITERATIONS
-                 ) -> tuple[SQPResult, int] | None:
+                 seed: bool = True, bracket_iterations: int = MAX_ITERATIONS) -> tuple[SQPResult, int] | None:
     """The search from a smooth path between the end points: bracket, the own end points' bound, bisection
     (see ``minimize_horizon``); the bisection stops once no horizon left can be shorter than ``beat``, and with
     ``strict`` so do the tries at the own bound. Returns the best and the largest horizon found infeasible,
-    None when no horizon is feasible (or the search ran out of time first). Without ``strict`` the best
-    before the bisection is the search's ``seed`` (with ``seed``: whether it is, by default without ``strict``).
+    None when no horizon is feasible (or the search ran out of time first). With ``seed`` the best before the
+    bisection is the search's ``seed``.
     ``brackets``: the most horizons the bracket tries, each run of at most ``bracket_iterations``."""
     out = search.out
     dt = coarse.t_step
@@ -453,7 +452,7 @@ def _cold_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_
                     r, h = r3, near
                 else:
                     lo = near
-    if not strict if seed is None else seed:
+    if seed:
         out.seed = r  # (the bracket and these tries are made whatever ``beat`` is, unless ``strict``)
     return search.bisect(coarse, r, lo, h, stop=settled)
 

@@ -95,20 +95,16 @@ def with_approach(ctx: PlannerContext, hmap: HeightMap, out: CandidateOutcome, s
     start): a failed approach fails the candidate, with its status and reason. ``beat``: the fastest total of
     the request known (s, candidate): when this transport and the approach's bound (``approach_bound``) cannot
     beat it, the approach is not planned (PRUNED: branch and bound; planned again when that total fails)."""
-    from gomp_ros.core.approach import approach_bound, plan_approach
-    from gomp_ros.core.planner import TIE
+    from gomp_ros.core.approach import cannot_beat, plan_approach
 
     if not out.ok or out.trajectory is None:
         return out
     out = _nearest_turns(ctx, out, start)
     q_grasp = out.trajectory.q[0]
     if beat[1] >= 0 and beat[1] != out.index and out.index not in kept:
-        least = out.duration + approach_bound(ctx, start, q_grasp)
-        if least >= beat[0] - (TIE if beat[1] < out.index else -TIE):
-            return dataclasses.replace(
-                out, status=Status.PRUNED, trajectory=None,
-                message=f"its {out.duration:.3f} s transport and an approach of at least "
-                        f"{least - out.duration:.3f} s cannot beat the {beat[0]:.3f} s of candidate {beat[1]}")
+        why = cannot_beat(ctx, start, q_grasp, out.duration, beat[0], beat[1], out.index)
+        if why is not None:
+            return dataclasses.replace(out, status=Status.PRUNED, trajectory=None, message=why)
     a = kept.get(out.index)
     if a is None or not np.array_equal(a.trajectory.q[-1], q_grasp):
         a = kept[out.index] = plan_approach(ctx, hmap, start, q_grasp, deadline)
