@@ -49,7 +49,10 @@ $(STAMP): $(VENV_INPUTS)
 
 # numba's cache of the planner's kernels, compiled again whenever they change (else the first planning
 # process after a change compiles them inside its first request's time budget)
-$(KERNELS_STAMP): $(STAMP) gomp_ros/core/kernels.py gomp_ros/core/pathtime.py gomp_ros/core/precompile.py
+# (numba keys a cached kernel on its own file only: one that inlines another module's loops would keep a stale
+# copy, so the cache is dropped first)
+$(KERNELS_STAMP): $(STAMP) $(wildcard gomp_ros/core/*_kernels.py) gomp_ros/core/pathtime.py gomp_ros/core/precompile.py
+	rm -f gomp_ros/core/__pycache__/*.nbi gomp_ros/core/__pycache__/*.nbc
 	$(VPY) -m gomp_ros.core.precompile
 	@touch $@
 

@@ -19,24 +19,16 @@ from functools import partial
 
 import numpy as np
 
-from gomp_ros.core.check import CheckModel, check_trajectory, hermite
+from gomp_ros.core.check import CHECK_DILATE, CheckModel, check_trajectory, hermite
+from gomp_ros.core.context import PlannerContext, envelope
+from gomp_ros.core.endpoints import project_ends
+from gomp_ros.core.guesses import guesses, vias
 from gomp_ros.core.heightmap import HeightMap
-from gomp_ros.core.kernels import nearest_equivalents
+from gomp_ros.core.held import CAP_MARGIN, JAW_MARGIN, nominal_points
+from gomp_ros.core.ik_kernels import nearest_equivalents
 from gomp_ros.core.obstacles import build_obstacles, without_picked
-from gomp_ros.core.planner import (
-    CAP_MARGIN,
-    CHECK_DILATE,
-    JAW_MARGIN,
-    TIE,
-    PlannerContext,
-    _envelope,
-    _guesses,
-    _vias,
-    nominal_points,
-    project_ends,
-)
 from gomp_ros.core.posesets import PoseSet
-from gomp_ros.core.results import CheckReport, Status, Trajectory
+from gomp_ros.core.results import TIE, CheckReport, Status, Trajectory
 from gomp_ros.core.robotcheck import Scene, check_robot
 from gomp_ros.core.sqp import MotionProblem, SQPResult
 from gomp_ros.core.timeopt import bang_bang_time, minimize_horizon, repair, to_controller_grid
@@ -295,16 +287,16 @@ def plan_approach(ctx: PlannerContext, raw: HeightMap, q_start: np.ndarray, q_gr
     nominal = nominal_points(ctx, pre, 0.0)
     obstacles = build_obstacles(raw, np.zeros(raw.shape, dtype=bool), pre, nominal[:, 2] - CAP_MARGIN, cfg.boxes,
                                 cfg.clearance, pick_radius=cfg.gripper_half_width + 0.03,
-                                envelope=_envelope(ctx, raw), sphere_reach=ctx.arm.fine_reach(cfg.robot_clearance),
+                                envelope=envelope(ctx, raw), sphere_reach=ctx.arm.fine_reach(cfg.robot_clearance),
                                 robot_clearance=cfg.robot_clearance)
     problem = MotionProblem(model, obstacles, ctx.gripper_points, start_set, pre_set, cfg.v_max, cfg.a_max,
                             cfg.t_step, q_min, q_max, cfg.qp_solver, 0.0, partial(project_ends, ctx), ctx.arm)
     bound = bang_bang_time(q_start, q_pre, cfg.v_max, cfg.a_max)
     if bound < cfg.t_step:  # already at the pre-grasp
         return _finish(ctx, raw, grasp, None, down, t0, 0.0)
-    q_lift, q_over, _, _ = _vias(ctx, raw, q_start, q_pre)
+    q_lift, q_over, _, _ = vias(ctx, raw, q_start, q_pre)
     search = minimize_horizon(problem, q_start, q_pre,
-                              partial(_guesses, problem, ctx, raw, q_start, q_pre, q_lift, q_over), deadline)
+                              partial(guesses, problem, ctx, raw, q_start, q_pre, q_lift, q_over), deadline)
     if search.best is None:
         status = Status.TIMED_OUT if search.timed_out else Status.INFEASIBLE
         why = "the time budget ran out before a feasible approach" if search.timed_out else \

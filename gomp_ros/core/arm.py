@@ -1,10 +1,10 @@
 """The robot's spheres on its kinematic chain: the SQP's rows for the arm and the gripper's body, and how far a
-configuration puts them into the obstacles (``kernels.arm_rows``).
+configuration puts them into the obstacles (``arm_kernels.arm_rows``).
 
 One row per coarse ball and waypoint (``collision.SphereModel``): a ball clear of the height map and the boxes
 by more than NEAR (its cheap bounds say so) gives its own row; a ball nearer than that gives the row of its
 worst fine sphere, each evaluated exactly against the height map's cells taken as columns (over a column it
-must rise; beside one, below its top, move off it: ``kernels._column_depth``) and against the boxes. Every
+must rise; beside one, below its top, move off it: ``arm_kernels._column_depth``) and against the boxes. Every
 sphere keeps the obstacle model's ``sphere_clearance``; the table (z = 0) is the floor under the map and
 everywhere off it.
 """
@@ -16,9 +16,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
+from gomp_ros.core.arm_kernels import arm_rows
 from gomp_ros.core.collision import SphereModel
 from gomp_ros.core.heightmap import FLOOR_Z
-from gomp_ros.core.kernels import arm_rows
 from gomp_ros.core.obstacles import ObstacleModel
 from gomp_ros.core.robot import RobotModel
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gomp_ros.core.heightmap import FLOOR_Z, HeightMap
-from gomp_ros.core.kernels import least_box_distance, lowest_gap
+from gomp_ros.core.obstacle_kernels import least_box_distance, lowest_gap
 from gomp_ros.core.obstacles import CAP_SLIDE
 from gomp_ros.core.posesets import PoseSet
 from gomp_ros.core.results import CheckReport, Trajectory
@@ -24,6 +24,7 @@ POS_TOL = 5e-4  # m, end point to its pose set
 ANGLE_TOL = np.deg2rad(0.1)  # rad
 SUBSTEPS = 4  # samples per segment for clearance
 HEIGHT_TOL = 0.003  # m below the raw height map (its noise); boxes are exact
+CHECK_DILATE = 0.0  # m, the check takes the raw max-pooled cells (the planner's envelope is wider)
 
 
 @dataclass(frozen=True)
@@ -101,7 +102,7 @@ def _clearance(traj: Trajectory, cm: CheckModel, failures: list[str]) -> float:
     pos = cm.model.point_positions(qs, cm.points)
     hm = cm.height
     slides = cm.slides if cm.slides is not None else np.zeros(len(cm.caps), dtype=bool)
-    # each point over the raw map's cell nearest it (``kernels.lowest_gap``)
+    # each point over the raw map's cell nearest it (``obstacle_kernels.lowest_gap``)
     worst, s, p = lowest_gap(pos, np.ascontiguousarray(hm.z, dtype=float), float(hm.origin[0]),
                              float(hm.origin[1]), float(hm.cell), np.ascontiguousarray(cm.cleared, dtype=np.bool_),
                              np.ascontiguousarray(cm.caps, dtype=float), np.ascontiguousarray(slides, dtype=np.bool_),

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from gomp_ros.core.kernels import back_project, carve, max_pool, run_max
+from gomp_ros.core.heightmap_kernels import back_project, carve, max_pool, run_max
 from gomp_ros.core.results import InvalidInput
 
 CELL = 0.005  # m
@@ -99,7 +99,7 @@ def grey_dilation(z: np.ndarray, footprint: np.ndarray, structure: np.ndarray | 
                   cval: float = 0.0) -> np.ndarray:
     """``ndimage.grey_dilation(z, footprint=footprint, structure=structure, mode=mode, cval=cval)`` (without a
     structure: ``ndimage.maximum_filter``), the same numbers, in a compiled pass per row of the footprint and
-    value of the structure there (``kernels.run_max``): for a footprint of odd size whose rows are each one
+    value of the structure there (``heightmap_kernels.run_max``): for a footprint of odd size whose rows are each one
     run about its centre column, and whose structure in each row is no lower nearer that column (a disk, a
     rounded square; 4-5x faster than scipy's filters, which visit every cell of the footprint at every cell).
     Any other footprint or mode goes to scipy as it is."""
@@ -125,7 +125,7 @@ def grey_dilation(z: np.ndarray, footprint: np.ndarray, structure: np.ndarray | 
 @functools.lru_cache(maxsize=32)
 def _run_terms(footprint: bytes, shape: tuple[int, ...], structure: bytes | None
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-    """``kernels.run_max``'s terms for a footprint of ``shape`` (and structure), as bytes (the few the
+    """``heightmap_kernels.run_max``'s terms for a footprint of ``shape`` (and structure), as bytes (the few the
     planner uses are cached): per row, per value of the structure in it, the run of the cells whose value
     is at least that (row, half width, value); None when a row's run is not centred or contiguous, or the
     footprint's size is even or it is empty."""
@@ -229,7 +229,7 @@ def _visibility_bound(pts: np.ndarray, eye: np.ndarray, lo: np.ndarray, cell: fl
     count = np.where(stop > t0, steps - 1, 0)
     rate = (stop - t0) / (steps - 1)
     # per ray, each coordinate is affine in the sample k: start + k * slope (x, y in cells from the map's
-    # origin); ``kernels.carve`` walks them
+    # origin); ``heightmap_kernels.carve`` walks them
     start = eye + t0[:, None] * d
     slope = rate[:, None] * d
     c = np.ascontiguousarray

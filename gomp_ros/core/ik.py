@@ -180,7 +180,7 @@ def dh_ik_many(params: URParams, t06: ArrayLike, q6_ref: float = 0.0, seeds: boo
     """``dh_ik`` for M poses t06 (M, 4, 4) at once: q (M, 8, 6) rad and ok (M, 8) bool; pose m's branches
     are q[m, ok[m]], in the order shoulder, then wrist, then elbow choice. Rows not ok mean nothing.
 
-    Per pose (compiled: ``kernels.ur_ik``): the wrist centre p05 = p06 - d6 z6 must lie outside the
+    Per pose (compiled: ``ik_kernels.ur_ik``): the wrist centre p05 = p06 - d6 z6 must lie outside the
     cylinder of radius d4 about the base axis, which gives q1's two roots; |sin q5| comes from the data
     (z1 in frame 6 is (s5 c6, -s5 s6, c5)) and q5 from atan2(|s5|, c5), exactly 0 or pi at a singular wrist
     (acos alone is ill-conditioned there), where q6 is q6_ref; q2-q4 from the planar 2-link problem in
@@ -190,7 +190,7 @@ def dh_ik_many(params: URParams, t06: ArrayLike, q6_ref: float = 0.0, seeds: boo
     chain near this DH model (``SEED_COS_TOLERANCE``, ``CALIBRATION_LIMIT``): a pose just beyond the DH
     model's reach, which the chain may reach, still gives its (clamped) branches.
     """
-    from gomp_ros.core.kernels import ur_ik  # here: importing ik needs no numba until an IK is solved
+    from gomp_ros.core.ik_kernels import ur_ik  # here: importing ik needs no numba until an IK is solved
 
     t = np.ascontiguousarray(np.asarray(t06, dtype=float).reshape(-1, 4, 4))
     fwd, inv = _link_coeffs(params)
@@ -318,7 +318,7 @@ class URKinematics:
         """tool0 pose (4, 4) in base_link at q (6,) rad (model order): the DH model's, or the exact chain's
         when it differs from it."""
         if self.chain is not None:
-            from gomp_ros.core.kernels import joint_frames
+            from gomp_ros.core.robot_kernels import joint_frames
 
             col, parent, coeffs, _, tool_joint, placement = self.chain
             frames = np.empty((len(parent), 1, 4, 4))

@@ -1,4 +1,5 @@
-"""Compiled loops of the UR kinematics (numba): a calibrated chain's refinement of the analytic branches.
+"""Compiled loops of the UR kinematics (numba): the analytic branches (``ur_ik``), a calibrated chain's
+refinement of them, and the 2pi-equivalents of joint values nearest a reference within the limits.
 
 ``refine`` takes branches solved on a chain's nominal DH model and moves each by damped Newton steps on the
 exact chain (its joint frames as ``robot._Chain`` has them) until its tool0 pose is the target's; the same
@@ -12,7 +13,7 @@ import math
 import numba
 import numpy as np
 
-from gomp_ros.core.kernels import _joint_local, _matmul4
+from gomp_ros.core.robot_kernels import _chain_frame, _link, _matmul4
 
 
 @numba.njit(inline="always")
@@ -21,11 +22,7 @@ def _tool_and_jacobian(q: np.ndarray, col: np.ndarray, parent: np.ndarray, coeff
                        tool: np.ndarray, jac: np.ndarray) -> None:
     """tool (4, 4): the tool frame at q (n,); jac (6, n): its Jacobian (linear rows first, base axes)."""
     for k in range(coeffs.shape[0]):
-        _joint_local(coeffs, k, q[col[k]], local)
-        if parent[k] < 0:
-            frames[k] = local
-        else:
-            _matmul4(frames[parent[k]], local, frames[k])
+        _chain_frame(coeffs, parent, k, q[col[k]], local, frames)
     _matmul4(frames[tool_joint], placement, tool)
     jac[:, :] = 0.0
     k = tool_joint
@@ -141,3 +138,91 @@ def refine(q: np.ndarray, target: np.ndarray, col: np.ndarray, parent: np.ndarra
             moved = max(moved, abs(q[b, j] - start[j]))
             q[b, j] = (q[b, j] + math.pi) % two_pi - math.pi
         ok[b] = good and pos <= tolerance and angle <= tolerance and moved <= max_step
+
+
+@numba.njit(cache=True, nogil=True)
+def nearest_equivalents(q: np.ndarray, ref: np.ndarray, q_min: np.ndarray, q_max: np.ndarray,
+                        out: np.ndarray) -> None:
+    """``endpoints.nearest_equivalent`` for every pair: out[s, g] (S, G, n) is, per joint, the 2pi-equivalent
+    of q[g] (G, n) nearest ref[s] (S, n) within [q_min, q_max] (1e-9 of slack, clipped to them), else the
+    first of it plus -2pi, 2pi, -4pi, 4pi that is, else NaN."""
+    two_pi = 2 * math.pi
+    for s in range(ref.shape[0]):
+        for g in range(q.shape[0]):
+            for j in range(q.shape[1]):
+                base = ref[s, j] + np.mod(q[g, j] - ref[s, j] + math.pi, two_pi) - math.pi
+                value = np.nan
+                for k in (0.0, -1.0, 1.0, -2.0, 2.0):
+                    c = base + k * two_pi if k != 0.0 else base
+                    if c >= q_min[j] - 1e-9 and c <= q_max[j] + 1e-9:
+                        value = min(max(c, q_min[j]), q_max[j])
+                        break
+                out[s, g, j] = value
+
+
+@numba.njit(cache=True, nogil=True)
+def ur_ik(t: np.ndarray, d4: float, d6: float, a2: float, a3: float, fwd: np.ndarray, inv: np.ndarray,
+          q6_ref: float, singular_eps: float, cos_tol: float, ik_tol: float, q_out: np.ndarray,
+          ok_out: np.ndarray) -> None:
+    """``ik.dh_ik_many``, pose by pose: the 8 analytic branches q_out (M, 8, 6) of DH flange poses t
+    (M, 4, 4) and which are solutions ok_out (M, 8) (shoulder, then wrist, then elbow choice; every branch
+    checked by forward kinematics to ``ik_tol``). fwd, inv: ``ik._link_coeffs``."""
+    two_pi = 2.0 * math.pi
+    a1i, a5i, a6i, m1, m2 = np.empty((4, 4)), np.empty((4, 4)), np.empty((4, 4)), np.empty((4, 4)), np.empty((4, 4))
+    t14, link, fk = np.empty((4, 4)), np.empty((4, 4)), np.empty((4, 4))
+    q = np.empty(6)
+    for m in range(t.shape[0]):
+        px6, py6 = t[m, 0, 3], t[m, 1, 3]
+        p05x, p05y = px6 - d6 * t[m, 0, 2], py6 - d6 * t[m, 1, 2]
+        radius = math.hypot(p05x, p05y)
+        reach = radius >= 1e-12 and abs(d4) <= radius * (1.0 + cos_tol)
+        beta = math.asin(min(1.0, d4 / (radius if reach else 1.0)))
+        phi = math.atan2(p05y, p05x)
+        for a in range(2):
+            q1 = phi + beta if a == 0 else phi + math.pi - beta
+            ok1 = reach if a == 0 else reach and beta != math.pi / 2
+            s1, c1 = math.sin(q1), math.cos(q1)
+            c5 = (px6 * s1 - py6 * c1 - d4) / d6
+            vx = t[m, 0, 0] * s1 - t[m, 1, 0] * c1
+            vy = t[m, 0, 1] * s1 - t[m, 1, 1] * c1
+            s5 = math.hypot(vx, vy)
+            singular = s5 < singular_eps
+            q5_abs = (math.pi if c5 < 0.0 else 0.0) if singular else math.atan2(s5, c5)
+            ok15 = ok1 and abs(c5) <= 1.0 + cos_tol
+            _link(inv, 0, q1, a1i)
+            _matmul4(a1i, t[m], m1)
+            for b in range(2):
+                q5 = q5_abs if b == 0 else -q5_abs
+                ok5 = ok15 if b == 0 else ok15 and not singular
+                sign = math.copysign(1.0, math.sin(q5))
+                q6 = q6_ref if singular else math.atan2(-vy * sign, vx * sign)
+                _link(inv, 5, q6, a6i)
+                _link(inv, 4, q5, a5i)
+                _matmul4(m1, a6i, m2)
+                _matmul4(m2, a5i, t14)
+                px, py = t14[0, 3], t14[1, 3]
+                c3 = (px * px + py * py - a2 ** 2 - a3 ** 2) / (2.0 * a2 * a3)
+                q3_abs = math.acos(min(max(c3, -1.0), 1.0))
+                ok3 = ok5 and abs(c3) <= 1.0 + cos_tol
+                coincide = q3_abs == 0.0 or q3_abs == math.pi
+                for e in range(2):
+                    k = 4 * a + 2 * b + e
+                    q3 = q3_abs if e == 0 else -q3_abs
+                    ok = ok3 if e == 0 else ok3 and not coincide
+                    q2 = math.atan2(py, px) - math.atan2(a3 * math.sin(q3), a2 + a3 * math.cos(q3))
+                    q[0], q[1], q[2] = q1, q2, q3
+                    q[3] = math.atan2(t14[1, 0], t14[0, 0]) - q2 - q3
+                    q[4], q[5] = q5, q6
+                    for j in range(6):
+                        q[j] = (q[j] + math.pi) % two_pi - math.pi
+                        q_out[m, k, j] = q[j]
+                    # forward kinematics of the branch: A_0 ... A_5
+                    _link(fwd, 0, q[0], fk)
+                    for j in range(1, 6):
+                        _link(fwd, j, q[j], link)
+                        _matmul4(fk, link, m2)
+                        fk[:, :] = m2
+                    within = True  # (a NaN anywhere fails it)
+                    for e2 in range(16):
+                        within = within and abs(fk[e2 // 4, e2 % 4] - t[m, e2 // 4, e2 % 4]) <= ik_tol
+                    ok_out[m, k] = ok and within

@@ -15,7 +15,7 @@ import numpy as np
 from scipy import ndimage
 
 from gomp_ros.core.heightmap import FLOOR_Z, HeightMap, box_mean, grey_dilation
-from gomp_ros.core.kernels import block_maxima, box_distances, required_heights
+from gomp_ros.core.obstacle_kernels import block_maxima, box_distances, required_heights
 
 DILATE_FAR = 0.02  # m, envelope radius away from the grasp
 DILATE_NEAR = 0.01  # m, envelope radius in the pick zone (fingers go between objects)
@@ -151,7 +151,7 @@ class ObstacleModel:
         map already holds the envelope, and interpolating across the edge of its free cells would invent a
         slope there: at the grasp, a fingertip one cell from a neighbour would look buried) and the slope
         of its guide, bilinear over the four cells around it, capped at MAX_SLOPE (a wall's slope is a poor
-        linear model over a step). Off the map: the table plus clearance, flat. (``kernels.required_heights``)
+        linear model over a step). Off the map: the table plus clearance, flat. (``obstacle_kernels.required_heights``)
         """
         shape = pos.shape[:-1]
         pts = np.ascontiguousarray(pos, dtype=float).reshape(-1, pos.shape[-2], 3)
@@ -215,7 +215,7 @@ class ObstacleModel:
 
         Returns sd (...) and n (..., 3); +inf and 0 when there are no boxes. Points farther than BOX_NEAR
         from the boxes' bounding box get the distance to that bounding box (a lower bound, far above any
-        clearance), which saves the per-box work for most of a trajectory. (``kernels.box_distances``)
+        clearance), which saves the per-box work for most of a trajectory. (``obstacle_kernels.box_distances``)
         """
         if len(self.boxes) == 0:
             return np.full(pos.shape[:-1], np.inf), np.zeros(pos.shape)

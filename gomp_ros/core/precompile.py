@@ -3,8 +3,8 @@
 ``python -m gomp_ros.core.precompile`` (``make venv`` runs it after the install and whenever the kernels change): a
 height map is built from a made-up depth image and a planner context plans and checks a made-up pick with no
 time limit, which compiles every kernel the height map, the planner and its check use and caches them next to
-``gomp_ros/core/kernels.py`` (or in ``NUMBA_CACHE_DIR``). Without it the first process to plan after an install
-compiles them itself, about a minute on a 2-core machine, inside the first request's time budget and its
+the ``gomp_ros/core/*_kernels.py`` modules (or in ``NUMBA_CACHE_DIR``). Without it the first process to plan after
+an install compiles them itself, about a minute on a 2-core machine, inside the first request's time budget and its
 workers' start-up.
 """
 
@@ -25,8 +25,10 @@ _CELL = {"camera.pose_in_base": [0.5, 0.0, 0.8, 1.0, 0.0, 0.0, 0.0],
 
 def compile_kernels() -> float:
     """Plan and check a made-up pick with no deadline (every kernel compiled or loaded); returns seconds."""
+    from gomp_ros.core.context import PlannerContext
+    from gomp_ros.core.endpoints import motion_bound, pose_sets
     from gomp_ros.core.heightmap import HeightMap, build_height_map
-    from gomp_ros.core.planner import PlannerContext, check_holding, motion_bound, plan_candidate, pose_sets
+    from gomp_ros.core.planner import check_holding, plan_candidate
 
     t0 = time.perf_counter()
     # a flat depth image 0.8 m under a camera looking down: the height map's kernels

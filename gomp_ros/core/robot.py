@@ -4,7 +4,7 @@ Everything is expressed in the base frame (``base_link`` for the UR arms, z up) 
 the order of the ``joint_names`` given to ``RobotModel``, whatever the URDF's own order is. The pinocchio
 model serves the single-configuration queries; the planner's hot path (``points_and_jacobians``, many
 configurations at once) runs the same joint placements through a compiled loop
-(``kernels.point_kinematics``; ``frame_poses`` in numpy), which needs only revolute joints and is checked
+(``robot_kernels.point_kinematics``; ``frame_poses`` in numpy), which needs only revolute joints and is checked
 against pinocchio in the tests. A model holds one pinocchio ``Data``: use one model per thread.
 
 example-robot-data's UR URDFs: the root link is ``world``, fixed to ``base_link`` at identity; UR's
@@ -305,7 +305,7 @@ class RobotModel:
     def frames_poses(self, q_batch: ArrayLike, frame_names: Sequence[str], compiled: bool = False
                      ) -> dict[str, FloatArray]:
         """``frame_poses`` of several frames at once (the chain's transforms computed once): name -> (M, 4, 4).
-        compiled: the chain's transforms in a compiled loop (``kernels.joint_frames``; the check's hundreds of
+        compiled: the chain's transforms in a compiled loop (``robot_kernels.joint_frames``; the check's hundreds of
         configurations), else with numpy (no numba needed: a node that only draws markers)."""
         q = self._as_batch(q_batch)
         joints: FloatArray | None = None
@@ -322,8 +322,8 @@ class RobotModel:
         return out
 
     def _joint_frames(self, q_batch: ArrayLike) -> FloatArray:
-        """``_joint_transforms`` compiled (``kernels.joint_frames``)."""
-        from gomp_ros.core.kernels import joint_frames
+        """``_joint_transforms`` compiled (``robot_kernels.joint_frames``)."""
+        from gomp_ros.core.robot_kernels import joint_frames
 
         ch = self._chain
         q = np.ascontiguousarray(self._as_batch(q_batch))
@@ -349,8 +349,8 @@ class RobotModel:
 
     def _kinematics(self, q_batch: ArrayLike, points: Sequence[BodyPoint], jacobians: bool
                     ) -> tuple[FloatArray, FloatArray | None]:
-        """The chain's transforms and the points in them, compiled (``kernels.point_kinematics``)."""
-        from gomp_ros.core.kernels import point_kinematics  # here: a node that only draws markers needs no numba
+        """The chain's transforms and the points in them, compiled (``robot_kernels.point_kinematics``)."""
+        from gomp_ros.core.robot_kernels import point_kinematics  # here: a node that only draws markers needs no numba
 
         spec = self._point_spec(points)
         q = np.ascontiguousarray(self._as_batch(q_batch))

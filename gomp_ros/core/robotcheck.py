@@ -154,8 +154,8 @@ class Groups(NamedTuple):
 
 def _grouped(pts: FloatArray) -> Groups:
     """Samples (N, 3) in groups of the GROUP cubes they fall in, and those in outer groups of the cubes OUTER
-    groups a side (``kernels.group_samples``)."""
-    from gomp_ros.core.kernels import group_samples
+    groups a side (``robotcheck_kernels.group_samples``)."""
+    from gomp_ros.core.robotcheck_kernels import group_samples
 
     order, start, lo, hi, outer_start, bounds = group_samples(np.ascontiguousarray(pts, dtype=float), GROUP, OUTER)
     olo, ohi = bounds[:, :3], bounds[:, 3:]
@@ -324,10 +324,10 @@ def _first_box_hit(body: _Body, pose: FloatArray, near: np.ndarray, box: FloatAr
 
 def _held_hit(body: _Body, world: FloatArray, centre: FloatArray, hm: HeightMap, cleared: np.ndarray | None,
               tops: FloatArray) -> tuple[tuple[int, float] | None, int]:
-    """``_height_hit`` for the held object (``kernels.held_hits``): over its own cells (``cleared``) and what
+    """``_height_hit`` for the held object (``robotcheck_kernels.held_hits``): over its own cells (``cleared``) and what
     it stands on it may stay where it starts; samples that start inside the map are not its surface."""
-    from gomp_ros.core.kernels import held_hits
     from gomp_ros.core.obstacles import BLOCK
+    from gomp_ros.core.robotcheck_kernels import held_hits
 
     key = body.placement.tobytes() + body.corners.tobytes()
     if key not in _HELD_GROUPS:  # the same object for every motion of a candidate
@@ -350,10 +350,10 @@ def _height_hit(body: _Body, world: FloatArray, body_c: FloatArray, hm: HeightMa
     """The first sample time at which a surface sample of the body (frame poses world (S, 4, 4), its bounding
     sphere's centre body_c (S, 3)) is inside
     the height map (with SAMPLE_DELTA and HEIGHT_TOL), and how deep; and how many samples were tested
-    (``kernels.surface_hits``). tops: ``obstacles.block_tops`` of the map (the blocks' maxima grown by 0 ..
+    (``robotcheck_kernels.surface_hits``). tops: ``obstacles.block_tops`` of the map (the blocks' maxima grown by 0 ..
     REACH_BLOCKS blocks)."""
-    from gomp_ros.core.kernels import surface_hits
     from gomp_ros.core.obstacles import BLOCK
+    from gomp_ros.core.robotcheck_kernels import surface_hits
 
     centres, half, start, pts, outer, outer_start = body.groups()
     high = max(FLOOR_Z, float(hm.z.max()))

@@ -18,7 +18,7 @@ only raise the bound. Distances are taken modulo 2 pi, which can only lower it.
 
 The test compares boxes (an interval per joint): first groups of ``GROUP`` neighbouring intervals of a
 branch (their hull), then, only for a pair of groups that could beat the bound, their intervals
-(``kernels.set_pair_bound``).
+(``setbound_kernels.set_pair_bound``).
 """
 
 from __future__ import annotations
@@ -77,8 +77,8 @@ def set_boxes(ik_many, tool0_poses: np.ndarray, closed: bool) -> SetBoxes | None
     """``SetBoxes`` of a set sampled at tool0 poses (N, 4, 4) (``set_angles``), ``ik_many`` the analytic IK
     (poses -> q (N, B, n), ok (N, B)); None when there is no bound: no branch at some sample (the TCP leaves
     the workspace, or its wrist centre comes near the base axis) or a branch that ends without the other
-    elbow's ending with it (``kernels.branch_boxes``)."""
-    from gomp_ros.core.kernels import branch_boxes  # (compiled kernels load with the planner, not this module)
+    elbow's ending with it (``setbound_kernels.branch_boxes``)."""
+    from gomp_ros.core.setbound_kernels import branch_boxes  # (compiled kernels load with the planner, not this module)
 
     q, ok = ik_many(tool0_poses)
     if not ok.any(axis=1).all() or (ok != ok[:, np.arange(ok.shape[1]) ^ 1]).any():
@@ -99,7 +99,9 @@ def set_boxes(ik_many, tool0_poses: np.ndarray, closed: bool) -> SetBoxes | None
 def least_time(start: SetBoxes, goal: SetBoxes, v_max: np.ndarray, a_max: np.ndarray, within: float) -> float:
     """The least bang-bang time (s) between the boxes of two sets, or some time no greater than ``within`` as
     soon as a pair of boxes reaches that (the search stops there)."""
-    from gomp_ros.core.kernels import set_pair_bound  # (compiled kernels load with the planner, not this module)
+    from gomp_ros.core.setbound_kernels import (
+        set_pair_bound,  # (compiled kernels load with the planner, not this module)
+    )
 
     return set_pair_bound(start.centre, start.half, start.group_centre, start.group_half, start.starts,
                           goal.centre, goal.half, goal.group_centre, goal.group_half, goal.starts,

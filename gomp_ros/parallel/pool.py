@@ -47,7 +47,7 @@ from gomp_ros.parallel.waves import wave_start
 
 if TYPE_CHECKING:
     from gomp_ros.core.approach import ApproachOutcome
-    from gomp_ros.core.planner import PlannerContext
+    from gomp_ros.core.context import PlannerContext
 
 log = logging.getLogger(__name__)
 
@@ -138,7 +138,8 @@ def _nearest_turns(ctx: PlannerContext, out: CandidateOutcome, start: np.ndarray
 
 def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
     # imported here so the parent does not pay for what only workers use
-    from gomp_ros.core.planner import PlannerContext, check_pending, plan_candidate, warm_up
+    from gomp_ros.core.context import PlannerContext
+    from gomp_ros.core.planner import check_pending, plan_candidate, warm_up
 
     # Ctrl-C in a terminal reaches the whole process group: the parent decides when workers stop
     signal.signal(signal.SIGINT, signal.SIG_IGN)

@@ -25,10 +25,13 @@ import numpy as np
 from gomp_ros.core.approach import plan_approach
 from gomp_ros.core.baseline import MOVEJ_A, MOVEJ_V, MOVEL_A, MOVEL_V, trapezoid_time
 from gomp_ros.core.config import PlannerConfig
+from gomp_ros.core.context import PlannerContext
+from gomp_ros.core.endpoints import nearest_branch
 from gomp_ros.core.geometry import canonical_pose, pose_to_matrix
+from gomp_ros.core.guesses import vias
 from gomp_ros.core.heightmap import MapCache, build_height_map
 from gomp_ros.core.params import flatten
-from gomp_ros.core.planner import PlannerContext, _vias, nearest_branch, plan_candidate
+from gomp_ros.core.planner import plan_candidate
 from gomp_ros.core.results import CandidateOutcome
 from gomp_ros.core.timeopt import bang_bang_time
 from gomp_ros.parallel.pool import PlannerPool
@@ -70,7 +73,7 @@ def _baseline_cycle(ctx: PlannerContext, raw, best: CandidateOutcome, grasp: np.
     (the baseline's lift height), movel down, then the transport baseline (lift, move, lower)."""
     pick = nearest_branch(ctx, canonical_pose(grasp), best.trajectory.q[0])
     q0 = pick[0] if pick is not None else best.trajectory.q[0]
-    q_lift, _, lift, _ = _vias(ctx, raw, q0, best.trajectory.q[-1])
+    q_lift, _, lift, _ = vias(ctx, raw, q0, best.trajectory.q[-1])
     over = bang_bang_time(start, q_lift, np.full(6, MOVEJ_V), np.full(6, MOVEJ_A))
     return over + trapezoid_time(lift, MOVEL_V, MOVEL_A) + best.baseline_duration
 

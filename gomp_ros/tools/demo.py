@@ -57,10 +57,11 @@ def _plots(result, out: Path, extent: float) -> list[Path]:
     every candidate and the TCP path."""
     from gomp_ros.bags.bagio import read_bag
     from gomp_ros.core.config import PlannerConfig
+    from gomp_ros.core.context import PlannerContext
     from gomp_ros.core.geometry import pose_to_matrix
     from gomp_ros.core.heightmap import build_height_map
     from gomp_ros.core.params import load_params_file
-    from gomp_ros.core.planner import PlannerContext, plan_candidate
+    from gomp_ros.core.planner import plan_candidate
     from gomp_ros.core.results import Status
     from gomp_ros.ros.convert import depth_from_image, grasps_from_pose_array, intrinsics
     from gomp_ros.tools.plots import plot_horizons, plot_top_view

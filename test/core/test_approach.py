@@ -15,10 +15,12 @@ from helpers import with_boxes
 
 from gomp_ros.core.approach import approach_bound, approach_set_bound, descent, plan_approach, pre_grasp
 from gomp_ros.core.config import PlannerConfig
+from gomp_ros.core.context import PlannerContext
+from gomp_ros.core.endpoints import pose_sets
 from gomp_ros.core.geometry import canonical_pose, pose_to_matrix
 from gomp_ros.core.heightmap import build_height_map
 from gomp_ros.core.params import flatten
-from gomp_ros.core.planner import PlannerContext, plan_candidate, pose_sets
+from gomp_ros.core.planner import plan_candidate
 from gomp_ros.core.results import Status
 from gomp_ros.scenegen import SceneSpec, generate, params_dict, render_scene_depth
 from gomp_ros.scenegen.verify import verify_approach

@@ -1,4 +1,4 @@
-"""The robot's spheres on its chain (gomp_ros.core.arm, kernel ``kernels.arm_rows``), against brute force
+"""The robot's spheres on its chain (gomp_ros.core.arm, kernel ``arm_kernels.arm_rows``), against brute force
 worked out here.
 
 The scene: a bare table with a tall column under the forearm, a lower block beside the gripper and a static box

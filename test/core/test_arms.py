@@ -20,12 +20,13 @@ import pytest
 from gomp_ros.core import collision
 from gomp_ros.core.assembly import prepare
 from gomp_ros.core.config import PlannerConfig
+from gomp_ros.core.context import PlannerContext
 from gomp_ros.core.description import DescriptionError, RobotDescription, bundled, from_file, from_text
 from gomp_ros.core.geometry import pose_to_matrix
 from gomp_ros.core.heightmap import build_height_map
 from gomp_ros.core.ik import UR3, UR5, UR10, kinematics_for, ur_params_of
 from gomp_ros.core.params import UR_JOINTS, flatten
-from gomp_ros.core.planner import PlannerContext, plan_candidate
+from gomp_ros.core.planner import plan_candidate
 from gomp_ros.core.results import Status
 from gomp_ros.core.robot import RobotModel
 from gomp_ros.scenegen import generate, params_dict, render_scene_depth

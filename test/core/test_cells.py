@@ -11,10 +11,11 @@ import numpy as np
 import pytest
 
 from gomp_ros.core.config import PlannerConfig
+from gomp_ros.core.context import PlannerContext
 from gomp_ros.core.geometry import pose_to_matrix
 from gomp_ros.core.heightmap import HeightMap, build_height_map
 from gomp_ros.core.params import flatten
-from gomp_ros.core.planner import PlannerContext, plan_candidate
+from gomp_ros.core.planner import plan_candidate
 from gomp_ros.core.results import CandidateOutcome, Status
 from gomp_ros.scenegen import BASE_FRAME, OPTICAL_FRAME, SceneTruth, generate, params_dict, render_scene_depth
 from gomp_ros.scenegen.suite import class_suite

@@ -300,7 +300,7 @@ def test_make_consistent() -> None:
 
 
 def test_the_checks_box_distance_is_the_least_signed_distance_of_all_pairs() -> None:
-    from gomp_ros.core.kernels import least_box_distance
+    from gomp_ros.core.obstacle_kernels import least_box_distance
 
     rng = np.random.default_rng(12)
     for k in range(300):

@@ -18,10 +18,11 @@ import pytest
 from helpers import with_boxes
 
 from gomp_ros.core.config import PlannerConfig
+from gomp_ros.core.context import PlannerContext
 from gomp_ros.core.geometry import pose_to_matrix
 from gomp_ros.core.heightmap import HeightMap, build_height_map
 from gomp_ros.core.params import flatten
-from gomp_ros.core.planner import PlannerContext, plan_candidate
+from gomp_ros.core.planner import plan_candidate
 from gomp_ros.core.results import CandidateOutcome, Status, Trajectory
 from gomp_ros.core.timeopt import bang_bang_time
 from gomp_ros.parallel.request import choose, summarize
@@ -210,13 +211,13 @@ def test_a_lift_via_in_another_ik_branch_is_not_the_initial_guess() -> None:
     # UR default speeds, no rotation freedom: the configuration above the grasp at the safe height may be in
     # another IK branch (the arm would swing around to reach it); a guess through it made every horizon's
     # first QP infeasible, up to 6 s. (With the robot's spheres this candidate now starts in another branch.)
-    from gomp_ros.core.planner import VIA_JUMP, _vias
+    from gomp_ros.core.guesses import VIA_JUMP, vias
 
     truth, cfg, ctx, raw = suite_scene("few_grasps_slow_fixed", 700)
     grasp = truth.candidate_matrices()[0]
     c = plan_candidate(ctx, raw, 0, grasp, pose_to_matrix(cfg.place_pose), time.monotonic() + BUDGET)
     assert c.status == Status.SUCCESS, c.message
-    q_lift, _, lift, _ = _vias(ctx, raw, c.trajectory.q[0], c.trajectory.q[-1])
+    q_lift, _, lift, _ = vias(ctx, raw, c.trajectory.q[0], c.trajectory.q[-1])
     assert lift > 0.1  # the via is well above the start
     far = np.abs(q_lift - c.trajectory.q[0]).max() > VIA_JUMP
     # near the bound whether the via is in the start's branch or not
@@ -404,21 +405,21 @@ def test_warm_up_plans_and_leaves_only_the_place_cache(scene: Scene) -> None:
 def test_place_configurations_keep_their_frames_for_every_candidates_points(scene: Scene) -> None:
     # the place configurations are the same for every candidate: their frames are computed once, the
     # points (the held object's differ by candidate) placed in them, as forward kinematics would
-    from gomp_ros.core.planner import _goal_branches, _goal_positions
+    from gomp_ros.core.endpoints import goal_branches, goal_positions
     from gomp_ros.core.posesets import PoseSet
 
     ctx = PlannerContext.create(scene.cfg)
     goal = PoseSet(scene.place[:3, :3], scene.place[:3, 3], 2, scene.cfg.place_rotation_limit)
-    q = np.array([g[1] for g in _goal_branches(ctx, goal)])
+    q = np.array([g[1] for g in goal_branches(ctx, goal)])
     assert len(q) > 1
     for grasp, extent in ((scene.grasps[0], 0.03), (scene.grasps[1], 0.06)):
         points = ctx.points_holding(grasp, extent)
-        np.testing.assert_allclose(_goal_positions(ctx, goal, points), ctx.model.point_positions(q, points),
+        np.testing.assert_allclose(goal_positions(ctx, goal, points), ctx.model.point_positions(q, points),
                                    atol=1e-12)
 
 
 def test_projecting_both_ends_at_once_puts_each_on_its_set(scene: Scene, outcomes: list[CandidateOutcome]) -> None:
-    from gomp_ros.core.planner import PROJECT_JUMP, project_ends
+    from gomp_ros.core.endpoints import PROJECT_JUMP, project_ends
     from gomp_ros.core.posesets import PoseSet
 
     cfg, model = scene.cfg, scene.ctx.model
@@ -455,10 +456,10 @@ def _equivalents_reference(q: np.ndarray, ref: np.ndarray, q_min: np.ndarray, q_
 @pytest.mark.parametrize("limit", [2 * math.pi, math.pi, 1.0])
 def test_nearest_equivalents_are_the_reference_bit_for_bit(limit: float) -> None:
     """The compiled 2pi-equivalents against the numpy reference, for all pairs (choose_endpoints) and for
-    one reference configuration (planner._nearest_equivalent): wide limits (every joint has an equivalent),
+    one reference configuration (endpoints.nearest_equivalent): wide limits (every joint has an equivalent),
     a half turn and narrow ones (shifts and NaNs where none is within the limits)."""
-    from gomp_ros.core.kernels import nearest_equivalents
-    from gomp_ros.core.planner import _nearest_equivalent
+    from gomp_ros.core.endpoints import nearest_equivalent
+    from gomp_ros.core.ik_kernels import nearest_equivalents
 
     rng = np.random.default_rng(5)
     goals, starts = rng.uniform(-7.0, 7.0, (40, 6)), rng.uniform(-limit, limit, (9, 6))
@@ -466,7 +467,7 @@ def test_nearest_equivalents_are_the_reference_bit_for_bit(limit: float) -> None
     out = np.empty((9, 40, 6))
     nearest_equivalents(goals, starts, q_min, q_max, out)
     np.testing.assert_array_equal(out, _equivalents_reference(goals[None, :, :], starts[:, None, :], q_min, q_max))
-    np.testing.assert_array_equal(_nearest_equivalent(goals, starts[0], q_min, q_max),
+    np.testing.assert_array_equal(nearest_equivalent(goals, starts[0], q_min, q_max),
                                   _equivalents_reference(goals, starts[0], q_min, q_max))
     assert limit < math.pi or not np.isnan(out).any()
     assert limit >= math.pi or np.isnan(out).any()
@@ -534,8 +535,9 @@ def test_a_grasp_walled_in_above_the_flange_is_refused_with_its_reason() -> None
 def test_no_chosen_start_has_the_robot_in_the_cell(scene: Scene, outcomes: list[CandidateOutcome]) -> None:
     # among the grasp's rotations and IK branches some put the arm into the bin or the table (elbow-down
     # branches among them); the planned starts are never those: their spheres are clear of the scene
+    from gomp_ros.core.context import envelope
+    from gomp_ros.core.held import JAW_MARGIN
     from gomp_ros.core.obstacles import build_obstacles, without_picked
-    from gomp_ros.core.planner import JAW_MARGIN, _envelope
 
     ctx, cfg = scene.ctx, scene.cfg
     for c in outcomes:
@@ -545,7 +547,7 @@ def test_no_chosen_start_has_the_robot_in_the_cell(scene: Scene, outcomes: list[
         base, region, _ = without_picked(scene.raw, grasp, cfg.gripper_half_width - JAW_MARGIN)
         obstacles = build_obstacles(base, region, grasp, np.zeros(len(ctx.gripper_points)), cfg.boxes,
                                     cfg.clearance, pick_radius=cfg.gripper_half_width + 0.03,
-                                    envelope=_envelope(ctx, scene.raw),
+                                    envelope=envelope(ctx, scene.raw),
                                     sphere_reach=ctx.arm.fine_reach(cfg.robot_clearance),
                                     robot_clearance=cfg.robot_clearance)
         assert ctx.arm.depth(c.trajectory.q[:1], obstacles)[0] <= 1e-3, c.index
@@ -633,8 +635,8 @@ def test_the_held_objects_outline_is_the_box_the_check_takes() -> None:
     """The planner's outline of the held object is the box ``held_object`` gives the check (its corners and
     sides' middles), not the turned object's own farthest cells, which lie inside it: a corner the planner
     does not have would be found in a wall by the check."""
+    from gomp_ros.core.held import held_object, object_footprint
     from gomp_ros.core.obstacles import DILATE_FAR, picked_region
-    from gomp_ros.core.planner import held_object, object_footprint
 
     raw, grasp, jaw = _turned_object(neighbour=False)
     region = picked_region(raw, grasp, jaw)
@@ -672,8 +674,8 @@ def test_a_box_corner_over_a_neighbour_takes_the_objects_own_cell() -> None:
     """Where the box's corner is over a neighbour at the pick (the box is larger than the turned object),
     the outline takes the object's own farthest cell in that direction: a point that starts inside the
     neighbour could not be lifted out (and the check does not count what starts inside)."""
+    from gomp_ros.core.held import object_footprint
     from gomp_ros.core.obstacles import picked_region
-    from gomp_ros.core.planner import object_footprint
 
     clear, grasp, jaw = _turned_object(neighbour=False)
     crowded, _, _ = _turned_object(neighbour=True)

@@ -1,4 +1,4 @@
-"""Branch and bound's lower bound on every motion of a candidate (gomp_ros.core.setbound, planner.motion_bound):
+"""Branch and bound's lower bound on every motion of a candidate (gomp_ros.core.setbound, endpoints.motion_bound):
 under the bang-bang time of every pair of configurations on the two pose sets, sampled where the bound's own
 samples are not, and close to their least."""
 
@@ -10,10 +10,11 @@ import numpy as np
 import pytest
 
 from gomp_ros.core.config import PlannerConfig
+from gomp_ros.core.context import PlannerContext
+from gomp_ros.core.endpoints import motion_bound
 from gomp_ros.core.geometry import pose_to_matrix
 from gomp_ros.core.ik import kinematics_for
 from gomp_ros.core.params import validate
-from gomp_ros.core.planner import PlannerContext, motion_bound
 from gomp_ros.core.posesets import PoseSet
 from gomp_ros.core.setbound import least_time, member_poses, set_angles, set_boxes
 

@@ -17,9 +17,10 @@ import numpy as np
 import pytest
 
 from gomp_ros.core.config import PlannerConfig
+from gomp_ros.core.context import PlannerContext
+from gomp_ros.core.endpoints import project_ends
 from gomp_ros.core.heightmap import HeightMap
 from gomp_ros.core.obstacles import build_obstacles
-from gomp_ros.core.planner import PlannerContext, project_ends
 from gomp_ros.core.posesets import PoseSet
 from gomp_ros.core.sqp import (
     ANGLE_TOL,
@@ -532,7 +533,7 @@ def test_the_arm_comes_out_of_the_table(ctx: PlannerContext) -> None:
     """An initial guess that dips the wrist and the gripper's body into the table half way (through a via 32 cm
     lower than both ends): with the robot's spheres as rows, the SQP's motion keeps every fine sphere of the
     arm and the gripper the robot's clearance above the table (z = 0)."""
-    from gomp_ros.core.planner import nearest_branch
+    from gomp_ros.core.endpoints import nearest_branch
     from gomp_ros.core.sqp import OBSTACLE_TOL
 
     down = np.diag([1.0, -1.0, -1.0])  # TCP z (the approach) down

@@ -21,10 +21,11 @@ import pytest
 from helpers import with_boxes
 
 from gomp_ros.core.config import PlannerConfig
+from gomp_ros.core.context import PlannerContext
 from gomp_ros.core.geometry import pose_to_matrix
 from gomp_ros.core.heightmap import HeightMap, build_height_map
 from gomp_ros.core.params import flatten
-from gomp_ros.core.planner import PlannerContext, check_pending, pending_checks, plan_candidate
+from gomp_ros.core.planner import check_pending, pending_checks, plan_candidate
 from gomp_ros.core.results import LATE_CHECK, CandidateOutcome, CheckReport, InvalidInput, Status, Trajectory
 from gomp_ros.parallel.pool import GRACE, WORKER_NICE, PlannerPool, _settle_unchecked
 from gomp_ros.parallel.request import PlanRequest, choose
