@@ -144,6 +144,7 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     # path into the cell (its bracket then grows the horizon for the rest of the candidate's share, to a motion
     # slower than the whole pick it saved); then the transport's own pair, as without an approach
     joint = approach_from is not None
+    own = bound - least  # (what the transport must beat)
     while True:
         q_start, q_goal, th, ph, status, msg = choose_endpoints(ctx, start, goal, obstacles, extent, footprint,
                                                                 frozenset(searched),
@@ -152,14 +153,12 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
             if not searched:
                 return done(status, msg)
             break
+        if joint and own < bang_bang_time(q_start, q_goal, cfg.v_max, cfg.a_max):
+            joint = False  # (its transport's own bound already loses to the fastest total known: not searched)
+            continue
         pair = branch_class(q_start, q_goal)
         searched.add(pair)
         q_lift, q_over, lift, lower = vias(ctx, raw, q_start, q_goal)
-        own = bound - least  # (what the transport must beat)
-        if joint and own < bang_bang_time(q_start, q_goal, cfg.v_max, cfg.a_max):
-            joint = False  # (its transport's own bound already loses to the fastest total known: not searched)
-            searched.discard(pair)
-            continue
         search = minimize_horizon(problem, q_start, q_goal,
                                   partial(guesses, problem, ctx, raw, q_start, q_goal, q_lift, q_over),
                                   deadline, [(t.q, t.v, t.t_step) for t in warm], own,
