@@ -25,7 +25,7 @@ from gomp_ros.core.heightmap import HeightMap
 from gomp_ros.core.held import CAP_MARGIN, JAW_MARGIN, held_object, nominal_points, object_footprint
 from gomp_ros.core.obstacles import build_obstacles, without_picked
 from gomp_ros.core.posesets import PoseSet
-from gomp_ros.core.results import LATE_CHECK, TIE, CandidateOutcome, CheckReport, Status, Trajectory
+from gomp_ros.core.results import LATE_CHECK, NOT_CHECKED, TIE, CandidateOutcome, CheckReport, Status, Trajectory
 from gomp_ros.core.robotcheck import HeldObject, Scene, check_robot
 from gomp_ros.core.sqp import MAX_ITERATIONS, MotionProblem, SQPResult
 from gomp_ros.core.timeopt import bang_bang_time, minimize_horizon, repair, to_controller_grid
@@ -214,7 +214,8 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
         return report.ok
 
     def finish(first: SQPResult, elapsed: float) -> CandidateOutcome:
-        """The outcome of search.best (``checked``), ``first`` the one the search or the check started from."""
+        """The outcome of search.best (``checked``; not checked yet when it is not there), ``first`` the one the
+        search or the check started from."""
         repaired = ""
         if search.best is not first:
             # a point dipped into an obstacle between waypoints: constrained at every controller step, or longer
@@ -223,7 +224,7 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
                 "re-solved at every controller step, the same duration passes"
             repaired = f"the {old.duration:.3f} s motion failed the check ({why.message}); {how}"
             search.stats["repaired"] = 1.0
-        traj, report = checked[id(search.best)]
+        traj, report = checked.get(id(search.best)) or (to_controller_grid(search.best, cfg.t_step), None)
         if id(search.best) not in ends:  # (the motion's end figures: the same when its check comes later)
             t_start, t_goal = model.fk(traj.q[0]), model.fk(traj.q[-1])
             own = baseline_times(traj.q[0], q_lift, q_over, traj.q[-1], lift, lower, cfg.v_max, cfg.a_max)
@@ -245,12 +246,15 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
                                   "initial_lower_bound": bang_bang_time(q_start, q_goal, cfg.v_max, cfg.a_max)},
         )
         out = partial(CandidateOutcome, index=index, planning_time=elapsed, **common)
+        settled = (f"stopped at {traj.duration:.3f} s: no shorter horizon left could beat the {beat:.3f} s motion "
+                   "already planned" if search.stats.get("settled") else "")
+        if report is None:  # (``lazy``: its check waits in ``pending_checks`` until it could be the answer)
+            later = f"{NOT_CHECKED}: no faster than the {beat:.3f} s motion already planned"
+            return out(status=Status.SUCCESS, message="; ".join(m for m in (settled, later) if m), trajectory=traj)
         if not report.ok and LATE_CHECK in report.failures:
             return out(status=Status.TIMED_OUT, message=f"{LATE_CHECK} of its {traj.duration:.3f} s motion")
         if not report.ok:
             return out(status=Status.CHECK_FAILED, message=f"trajectory failed the check: {report.message}")
-        settled = (f"stopped at {traj.duration:.3f} s: no shorter horizon left could beat the {beat:.3f} s motion "
-                   "already planned" if search.stats.get("settled") else "")
         # a motion slower than one already planned cannot be the answer: the robot's own geometry was not checked
         unchecked = "" if report.robot_checked or not robot_check else \
             f"not checked with the robot's meshes: slower than the {beat:.3f} s motion already planned"
@@ -265,7 +269,12 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
         why = cannot_beat(ctx, approach_from, first.q[0], first.horizon * first.t_step, beat, beat_index, index)
         if why is not None:
             return done(Status.PRUNED, why, horizons=tuple(search.tried), stats=search.stats)
-    if not passes(first, robot_check, deadline, beat):
+    # a motion slower than one already planned cannot be the answer: in a request's pool (``robot_check`` False)
+    # its check, and the repair a failed one needs, wait until it could be (``pending_checks``: after the faster
+    # ones have failed theirs); on cells where the held object leaves the table, most of those motions have a
+    # mm-deep dip to repair
+    lazy = not robot_check and first.horizon * first.t_step > own + 1e-9
+    if not lazy and not passes(first, robot_check, deadline, beat):
         repair(problem, search, deadline, partial(passes, robot=robot_check, until=deadline, slowest=beat))
     outcome = finish(first, time.perf_counter() - t0)
     if robot_check or not outcome.ok:

@@ -35,6 +35,8 @@ class InvalidInput(PlanningError):
 
 # why a motion that could have been the answer is not one: it was not checked with the robot's geometry in time
 LATE_CHECK = "the time budget ran out before the check of the robot's geometry"
+# how a success whose motion was not checked yet says so (slower than another: checked only if it could be the answer)
+NOT_CHECKED = "not checked yet"
 TIE = 1e-6  # s: a motion this much faster than another is one that beats it, one as fast is not
 
 

@@ -42,7 +42,7 @@ import numpy as np
 
 from gomp_ros.core.config import PlannerConfig
 from gomp_ros.core.heightmap import HeightMap
-from gomp_ros.core.results import LATE_CHECK, CandidateOutcome, Status, Trajectory
+from gomp_ros.core.results import LATE_CHECK, NOT_CHECKED, CandidateOutcome, Status, Trajectory
 from gomp_ros.parallel.waves import wave_start
 
 if TYPE_CHECKING:
@@ -278,7 +278,7 @@ def _settle_unchecked(out: dict[int, CandidateOutcome]) -> None:
         if c.total < fastest - 1e-9:
             out[i] = dataclasses.replace(c, status=Status.TIMED_OUT, trajectory=None,
                                          message=f"{LATE_CHECK} of its {c.duration:.3f} s motion")
-        else:
+        elif NOT_CHECKED not in c.message:  # (one not checked at all says so already)
             note = f"not checked with the robot's meshes: not faster than the {fastest:.3f} s motion chosen"
             out[i] = dataclasses.replace(c, message="; ".join(m for m in (c.message, note) if m))
 
@@ -458,6 +458,9 @@ class PlannerPool:
         # other candidates' searches short: those are planned again against the new one (``again``), once per
         # such failure (``failures``; ``round_of``: the failures counted when each outcome was planned)
         failures, round_of, again = 0, {}, set()
+        # those are held back until the fastest motion left has passed its own check (or none is left): a check
+        # costs far less than a round of plans, and a round against a motion that then fails is one more round
+        held_back: set[int] = set()
         pending = [i for i, g in enumerate(grasps) if g is not None and i not in out]
         pending.reverse()
         alone = len(pending) == 1  # (its worker checks its motion as it plans it: ``Task.check_until``)
@@ -478,7 +481,12 @@ class PlannerPool:
                                                   message="not started before the deadline")
                 pending.clear()
                 again.clear()
+                held_back.clear()
             unchecked = self._to_check(out, owner, take, again)
+            if unchecked is None and held_back and not any(w.checks for w in self._workers):
+                again.update(held_back)
+                pending.extend(sorted(held_back, reverse=True))
+                held_back.clear()
             if not (pending or unchecked is not None or any(w.held or w.checks for w in self._workers)):
                 break
             # branch and bound: every task carries the fastest motion planned so far (see plan_candidate)
@@ -510,18 +518,15 @@ class PlannerPool:
                     if r == req and before is not None and (
                             not outcome.ok or outcome.total > before.total + 1e-9):
                         failures += 1
-                        stopped = [i for i, c in out.items() if _bounded(c) and i not in again
-                                   and round_of.get(i, 0) < failures and i != outcome.index]
-                        again.update(stopped)
-                        pending.extend(sorted(stopped, reverse=True))
+                        held_back.update(i for i, c in out.items() if _bounded(c) and i not in again
+                                         and round_of.get(i, 0) < failures and i != outcome.index)
                 else:
                     if r == req:  # (its search stopped against the bounds known when it was sent)
                         sent = [t for t in w.held if (t.request, t.index) == (r, outcome.index)]
                         round_of[outcome.index] = sent[0].round if sent else failures
                         again.discard(outcome.index)
                         if _bounded(outcome) and round_of[outcome.index] < failures:
-                            again.add(outcome.index)  # stopped against a bound that has failed since
-                            pending.insert(0, outcome.index)
+                            held_back.add(outcome.index)  # stopped against a bound that has failed since
                     w.held = [t for t in w.held if (t.request, t.index) != (r, outcome.index)]
                     if r == req and outcome.ok and outcome.trajectory is not None:
                         if outcome.warm_source is not None:  # (see waves.warm_starts)
@@ -590,7 +595,7 @@ class PlannerPool:
                 if not pending or (depth > 1 and len(pending) <= len(ready)):
                     return
                 below = wave_start(pending[-1])
-                if any(j not in out for j in range(below)):
+                if any(j not in out or j in again for j in range(below)):  # (one planned again: not decided)
                     return
                 if len(w.held) < depth and w.proc.is_alive():
                     self._send_task(w, req, hmap, pending, grasps, place, deadline, beat, below, planned, again,

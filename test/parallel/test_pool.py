@@ -26,7 +26,15 @@ from gomp_ros.core.geometry import pose_to_matrix
 from gomp_ros.core.heightmap import HeightMap, build_height_map
 from gomp_ros.core.params import flatten
 from gomp_ros.core.planner import check_pending, pending_checks, plan_candidate
-from gomp_ros.core.results import LATE_CHECK, CandidateOutcome, CheckReport, InvalidInput, Status, Trajectory
+from gomp_ros.core.results import (
+    LATE_CHECK,
+    NOT_CHECKED,
+    CandidateOutcome,
+    CheckReport,
+    InvalidInput,
+    Status,
+    Trajectory,
+)
 from gomp_ros.parallel.pool import GRACE, WORKER_NICE, PlannerPool, _settle_unchecked
 from gomp_ros.parallel.request import PlanRequest, choose
 from gomp_ros.parallel.request import plan as plan_request
@@ -423,11 +431,13 @@ def test_only_the_answer_pays_for_the_robot_check(pool: PlannerPool, scene: Scen
     assert chosen >= 0 and out[chosen].check.robot_checked and out[chosen].check.ok
     for c in out:
         assert c.ok or c.status == Status.PRUNED, (c.index, c.status, c.message)
-        if c.ok and not c.check.robot_checked:
-            # one that was not checked with the robot's meshes cannot be the answer, and says so
+        if c.ok and not c.robot_checked:
+            # one that was not checked with the robot's meshes cannot be the answer, and says so (one that was
+            # slower than a motion already planned is not checked at all, and says that)
             assert c.duration >= out[chosen].duration
-            assert "not checked with the robot's meshes" in c.message
-    assert sum(c.ok and c.check.robot_checked for c in out) <= len(out) - len(out) // 2
+            assert "not checked with the robot's meshes" in c.message or (
+                c.check is None and f"{NOT_CHECKED}: no faster than the " in c.message), c.message
+    assert sum(c.ok and c.robot_checked for c in out) <= len(out) - len(out) // 2
 
 
 def test_the_answers_check_fits_a_short_budget(pool: PlannerPool, scene: Scene) -> None:
@@ -449,6 +459,31 @@ def test_a_request_of_one_candidate_gets_the_outcome_of_its_plan_and_deferred_ch
         assert got.ok and got.check.robot_checked and got.stats["robot_check_time"] > 0, got.message
         assert (got.status, got.duration, got.message) == (ref.status, ref.duration, ref.message)
         np.testing.assert_allclose(got.trajectory.q, ref.trajectory.q, atol=1e-9)
+
+
+def test_a_motion_slower_than_one_already_planned_is_checked_only_when_asked(scene: Scene,
+                                                                            in_process: list[CandidateOutcome]) -> None:
+    """In a pool (no robot check while planning) a motion that cannot beat the fastest known is not checked at all
+    (nor repaired) until its check is asked for: then it gets the outcome it has planned and checked at once."""
+    ctx = PlannerContext.create(scene.cfg)
+    for i, (g, ref) in enumerate(zip(scene.grasps, in_process, strict=True)):
+        assert ref.ok and ref.check.ok and ref.check.robot_checked, ref.message
+        beat = 0.5 * ref.duration  # (a motion it cannot beat)
+        c = plan_candidate(ctx, scene.raw, i, g, scene.place, time.monotonic() + BUDGET, beat, robot_check=False)
+        assert c.ok and c.check is None and not c.robot_checked, c.message
+        assert c.message.endswith(f"{NOT_CHECKED}: no faster than the {beat:.3f} s motion already planned")
+        assert c.duration >= ref.duration - 1e-9 and "repaired" not in c.stats
+        done = check_pending(ctx, i, time.monotonic() + BUDGET)
+        assert done.ok and done.check.ok and done.check.robot_checked, done.message
+        assert NOT_CHECKED not in done.message and done.planning_time == c.planning_time
+        # (its search stopped where the bound let it; checked, a motion of its own end points the check passes)
+        assert done.duration >= c.duration - 1e-9
+        if not c.stats.get("settled"):
+            assert done.duration == ref.duration
+    # told of a motion it can beat, it is checked as it is planned, as before
+    c = plan_candidate(ctx, scene.raw, 0, scene.grasps[0], scene.place, time.monotonic() + BUDGET,
+                       in_process[0].duration + 0.1, robot_check=False)
+    assert c.ok and c.check is not None and c.check.ok and NOT_CHECKED not in c.message
 
 
 def test_a_deferred_check_gives_the_same_outcome(scene: Scene, in_process: list[CandidateOutcome]) -> None:
@@ -515,7 +550,9 @@ def test_the_same_request_gets_the_same_answer_with_one_worker_or_two(pool: Plan
     assert pruned[0] == pruned[1] == pruned[2], pruned
     # every candidate searched to its end (not stopped for a faster one) has the same motion in each
     for cands in zip(*(a.candidates for a in answers), strict=True):
-        full = [c for c in cands if c.ok and not c.stats.get("settled") and not c.check.robot_checked]
+        # (and checked: one not checked at all, as slower than a motion known when it was planned, is not repaired)
+        full = [c for c in cands if c.ok and not c.stats.get("settled") and not c.robot_checked
+                and c.check is not None]
         assert len({c.duration for c in full}) <= 1, [(c.index, c.duration) for c in cands]
     # in this process, in turn
     ctx = PlannerContext.create(cfg)
