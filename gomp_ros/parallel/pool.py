@@ -42,7 +42,7 @@ import numpy as np
 
 from gomp_ros.core.config import PlannerConfig
 from gomp_ros.core.heightmap import HeightMap
-from gomp_ros.core.results import LATE_CHECK, NOT_CHECKED, CandidateOutcome, Status, Trajectory
+from gomp_ros.core.results import LATE_CHECK, CandidateOutcome, Status, Trajectory
 from gomp_ros.parallel.waves import wave_start
 
 if TYPE_CHECKING:
@@ -278,7 +278,7 @@ def _settle_unchecked(out: dict[int, CandidateOutcome]) -> None:
         if c.total < fastest - 1e-9:
             out[i] = dataclasses.replace(c, status=Status.TIMED_OUT, trajectory=None,
                                          message=f"{LATE_CHECK} of its {c.duration:.3f} s motion")
-        elif NOT_CHECKED not in c.message:  # (one not checked at all says so already)
+        elif c.check is not None:  # (one not checked at all says so already: ``NOT_CHECKED``)
             note = f"not checked with the robot's meshes: not faster than the {fastest:.3f} s motion chosen"
             out[i] = dataclasses.replace(c, message="; ".join(m for m in (c.message, note) if m))
 
