@@ -25,7 +25,16 @@ from gomp_ros.core.heightmap import HeightMap
 from gomp_ros.core.held import CAP_MARGIN, JAW_MARGIN, held_object, nominal_points, object_footprint
 from gomp_ros.core.obstacles import build_obstacles, without_picked
 from gomp_ros.core.posesets import PoseSet
-from gomp_ros.core.results import LATE_CHECK, NOT_CHECKED, TIE, CandidateOutcome, CheckReport, Status, Trajectory
+from gomp_ros.core.results import (
+    DECIDED_BELOW,
+    LATE_CHECK,
+    NOT_CHECKED,
+    TIE,
+    CandidateOutcome,
+    CheckReport,
+    Status,
+    Trajectory,
+)
 from gomp_ros.core.robotcheck import HeldObject, Scene, check_robot
 from gomp_ros.core.sqp import MAX_ITERATIONS, MotionProblem, SQPResult
 from gomp_ros.core.timeopt import bang_bang_time, minimize_horizon, repair, to_controller_grid
@@ -43,14 +52,15 @@ ADDED_STATS = ("qp_time", "qp_iterations", "sqp_iterations", "horizons")  # summ
 
 
 def _pruned(ctx: PlannerContext, start: PoseSet, goal: PoseSet, index: int, prune: float,
-            prune_index: int, approach: float = 0.0) -> tuple[str, float] | None:
+            prune_index: int, approach: float = 0.0) -> tuple[str, float, float] | None:
     """Why candidate ``index`` cannot be the answer when candidate ``prune_index`` has a ``prune`` s motion
-    (of equal motions the lower index wins; durations are whole controller steps), and its bound; None when
-    it could be. ``approach``: s the candidate's approach takes at least (the whole pick: ``prune`` is the other's
-    total of approach and transport, and the transport must beat it less this)."""
+    (of equal motions the lower index wins; durations are whole controller steps), its bound, and the least
+    time (s) it could take (with an approach, the two together); None when it could be. ``approach``: s the
+    candidate's approach takes at least (the whole pick: ``prune`` is the other's total of approach and
+    transport, and the transport must beat it less this)."""
     if approach > 0 and approach >= prune:  # (every transport takes some time: the approach alone loses)
         return (f"cannot be faster than the {prune:.3f} s of candidate {prune_index}'s approach and transport: "
-                f"every approach to its pick poses takes {approach:.3f} s or more"), approach
+                f"every approach to its pick poses takes {approach:.3f} s or more"), approach, approach
     dt = ctx.cfg.t_step
     limit = prune - approach - TIE if prune_index < index else prune - approach
     within = math.floor(limit / dt + 1e-9) * dt  # the longest motion that could still be the answer
@@ -60,10 +70,11 @@ def _pruned(ctx: PlannerContext, start: PoseSet, goal: PoseSet, index: int, prun
     if approach > 0:
         return (f"cannot be faster than the {prune:.3f} s of candidate {prune_index}'s approach and "
                 f"transport: every transport from its pick poses to the place poses takes {bound:.3f} s or more "
-                f"(the bang-bang bound over both pose sets) and every approach {approach:.3f} s or more"), bound
+                f"(the bang-bang bound over both pose sets) and every approach {approach:.3f} s or more"), bound, \
+            bound + approach
     return (f"cannot be faster than the {prune:.3f} s motion of candidate {prune_index}: every motion from its "
             f"pick poses to the place poses takes {bound:.3f} s or more (the bang-bang bound over both pose "
-            "sets)"), bound
+            "sets)"), bound, bound
 
 
 def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.ndarray, place: np.ndarray,
@@ -115,7 +126,7 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     if prune_index is not None and math.isfinite(prune):
         pruned = _pruned(ctx, start, goal, index, prune, prune_index, least)
         if pruned is not None:
-            return done(Status.PRUNED, pruned[0], stats={"set_bound": pruned[1]})
+            return done(Status.PRUNED, pruned[0], stats={"set_bound": pruned[1], DECIDED_BELOW: pruned[2]})
     base_map, region, floor = without_picked(raw, grasp, cfg.gripper_half_width - JAW_MARGIN)
     # the picked object rests on what is under it: it cannot hang lower than that at the pick
     extent = float(np.clip(grasp[2, 3] - floor, 0.0, cfg.object_extent))
@@ -263,6 +274,8 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
 
     first = search.best
     search.stats["search_runs"] = float(len(search.tried))  # (the horizons of the search, before any repair's)
+    if approach_from is None and "open_from" in search.stats:  # (with an approach, the pairs tried depend on it too)
+        search.stats[DECIDED_BELOW] = search.stats["open_from"]
     if approach_from is not None and math.isfinite(bound):
         # the whole pick: a transport whose total with its approach's bound cannot beat the fastest total known is
         # pruned (as ``pool.with_approach`` would) whatever its check finds (a repair only lengthens it): not checked

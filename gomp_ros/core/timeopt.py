@@ -259,7 +259,9 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
     beat: a motion time (s) already planned for another candidate of the request. Once every horizon still
     open to this search is longer, the search stops with the feasible trajectory it has
     (``stats['settled']``): shortening it further could not make it the fastest candidate (one of equal
-    duration still can: ties are searched).
+    duration still can: ties are searched). ``stats['open_from']`` (s) is then the shortest horizon it left
+    open: the same search against any ``beat`` below that stops at the same point with the same result (every
+    choice before the stop is the same; ``inf``: its result does not depend on ``beat`` at all).
     brackets: the most horizons the bracket tries without the warm start (each with every initial path; None: as
     many as it takes, up to MAX_DURATION): no feasible one among them is no result; ``bracket_iterations`` the SQP
     iterations each of its runs may take.
@@ -282,7 +284,7 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
     warmed = _warm_search(search, coarse, q_start, q_goal, warm or [], h_lb, h_max, lo, beat)
     limit = beat
     if warmed is not None:
-        best_w, lo_w, cut, out.seed = warmed
+        best_w, lo_w, cut, out.seed, untried = warmed
         out.stats["warm"] = 1.0
         # the search without the warm start, for what could beat its motion (it ends no lower than lo + 1)
         cap = (best_w.horizon - 1) * dt + 1e-9
@@ -293,8 +295,9 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
         if best_w.horizon <= min(h_lb, own) or out.timed_out or (lo + 1) * dt > limit + 1e-9:
             out.best = best_w
             out.stats["coarse_lo"] = float(lo_w)
-            if cut or (best_w.horizon > h_lb and beat < cap and not out.timed_out):
+            if cut or math.isfinite(untried) or (best_w.horizon > h_lb and beat < cap and not out.timed_out):
                 out.stats["settled"] = 1.0
+                out.stats["open_from"] = min(untried, (lo + 1) * dt)  # (what stopped it)
             return out
         out.stats["cold_after_warm"] = 1.0
     cold = _cold_search(search, coarse, q_start, q_goal, vias, h_lb, h_max, lo, limit,
@@ -303,30 +306,36 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
     if warmed is not None and (cold is None or cold[0].horizon >= warmed[0].horizon):
         out.best = warmed[0]
         out.stats["coarse_lo"] = float(warmed[1])
-        if beat < cap and not out.timed_out:  # (the search without it may have stopped for ``beat``)
+        if (beat < cap or math.isfinite(untried)) and not out.timed_out:  # (it may have stopped for ``beat``)
             out.stats["settled"] = 1.0
+            out.stats["open_from"] = min(untried, math.inf if cold is None else (cold[1] + 1) * dt)
         return out
     if cold is None:
         return out
     out.best, lo = cold
+    # (with a warm start, a try it left out for ``beat`` could have ended below this one too)
+    untried = untried if warmed is not None and untried < out.best.horizon * dt - 1e-9 else math.inf
     if warmed is not None:
         out.stats["cold_won"] = 1.0
-    if (lo + 1) * dt > beat + 1e-9 and out.best.horizon - lo > 1:  # stopped short for ``beat``
+    stopped = (lo + 1) * dt > beat + 1e-9 and out.best.horizon - lo > 1  # stopped short for ``beat``
+    if stopped or (math.isfinite(untried) and not out.timed_out):
         out.stats["settled"] = 1.0
+        out.stats["open_from"] = min(untried, (lo + 1) * dt if stopped else math.inf)
     out.stats["coarse_lo"] = float(lo)
     return out
 
 
 def _warm_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_goal: np.ndarray,
                  warm: list[tuple[np.ndarray, np.ndarray, float]], h_lb: int, h_max: int, lo: int,
-                 beat: float) -> tuple[SQPResult, int, bool, SQPResult] | None:
+                 beat: float) -> tuple[SQPResult, int, bool, SQPResult, float] | None:
     """The nearest of the ``warm`` trajectories bent to the end points, solved one step above their bound
     h_lb (in WARM_ITERATIONS: a guess that needs more is a poor one) and, when that is feasible and some
     horizon the search could end at (above lo) could tie ``beat``, at the bound (capped at BOUND_TRY times the
     first run's SQP iterations: a feasible bound converges about as fast; when the bound itself cannot tie
     ``beat``, the search without the warm start would run anyway, and a warm start that ends at the bound
-    spares it). Returns the best, the largest horizon found infeasible and whether the
-    bound was left untried for ``beat``; None when no warm start is near or its first run is infeasible."""
+    spares it). Returns the best, the largest horizon found infeasible, whether the bound was left untried for
+    ``beat``, the first run, and the shortest horizon (s) left untried for ``beat`` (inf: none); None when no
+    warm start is near or its first run is infeasible."""
     bent, bent_dt = None, coarse.t_step
     for wq, wv, wdt in warm:
         b = adapt(wq, wv, wdt, q_start, q_goal, coarse.q_min, coarse.q_max)
@@ -341,20 +350,24 @@ def _warm_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_
     if not r.feasible:
         return None
     if not (lo < h_lb < h) or search.out.timed_out:
-        return r, max(lo, h - 2), False, r
+        return r, max(lo, h - 2), False, r, math.inf
     if (lo + 1) * dt > beat + 1e-9:  # (lo < h_lb: then the bound cannot tie it either)
-        return r, max(lo, h - 2), True, r
+        return r, max(lo, h - 2), True, r, (lo + 1) * dt
     r2 = search.retimed(coarse, r, h_lb, max_iterations=max(2, math.ceil(BOUND_TRY * r.iterations)))
     if not r2.feasible:
-        return r, h_lb, False, r
+        return r, h_lb, False, r, math.inf
     # at the bound of the end points it started from; its own end points (the rotations moved them) may have a
     # lower one, as the search without it would find: tried there too, when that could tie ``beat``
     own = math.ceil(bang_bang_time(r2.q[0], r2.q[-1], coarse.v_max, coarse.a_max) / dt - 1e-9)
-    if lo < own < h_lb and own * dt <= beat + 1e-9 and not search.out.timed_out:
-        r3 = search.retimed(coarse, r2, own, max_iterations=max(2, math.ceil(BOUND_TRY * r.iterations)))
-        if r3.feasible:
-            return r3, max(lo, own - 1), False, r
-    return r2, max(lo, h_lb - 2), False, r
+    untried = math.inf
+    if lo < own < h_lb and not search.out.timed_out:
+        if own * dt <= beat + 1e-9:
+            r3 = search.retimed(coarse, r2, own, max_iterations=max(2, math.ceil(BOUND_TRY * r.iterations)))
+            if r3.feasible:
+                return r3, max(lo, own - 1), False, r, untried
+        else:
+            untried = own * dt
+    return r2, max(lo, h_lb - 2), False, r, untried
 
 
 def _cold_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_goal: np.ndarray,

@@ -23,7 +23,7 @@ from gomp_ros.core.geometry import pose_to_matrix
 from gomp_ros.core.heightmap import HeightMap, build_height_map
 from gomp_ros.core.params import flatten
 from gomp_ros.core.planner import plan_candidate
-from gomp_ros.core.results import CandidateOutcome, Status, Trajectory
+from gomp_ros.core.results import DECIDED_BELOW, CandidateOutcome, Status, Trajectory
 from gomp_ros.core.timeopt import bang_bang_time
 from gomp_ros.parallel.request import choose, summarize
 from gomp_ros.parallel.waves import warm_starts
@@ -175,6 +175,7 @@ def test_a_candidate_is_left_unplanned_only_when_no_motion_of_it_could_beat_the_
     not_planned(c, Status.PRUNED)
     bound = c.stats["set_bound"]
     assert bound <= ref.lower_bound + 1e-9  # under its own motion's end points' bound: every motion's
+    assert c.stats[DECIDED_BELOW] == bound  # (against any faster motion than that it cannot be the answer)
     assert "candidate 0" in c.message and f"{bound:.3f} s or more" in c.message
     # the fastest motion above its bound that could still lose to it: one as fast from a lower candidate
     edge = math.ceil(bound / dt - 1e-9) * dt

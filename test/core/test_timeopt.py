@@ -624,3 +624,35 @@ def test_the_searchs_seed_does_not_depend_on_beat(ctx: PlannerContext, search) -
     for r in runs:
         assert r.seed is not None
         np.testing.assert_array_equal(r.seed.q, runs[0].seed.q)
+
+
+@pytest.mark.parametrize("warmed", [False, True])
+def test_a_search_stopped_for_beat_stops_the_same_against_any_beat_below_what_it_left_open(
+        ctx: PlannerContext, search, warmed: bool) -> None:
+    """``stats['open_from']``: the shortest horizon a search stopped for ``beat`` left open. Against any beat
+    below it the same search makes the same runs and ends at the same motion (what lets a pool keep such an
+    outcome when the motion that stopped it fails its check and a slower one becomes the fastest); against one
+    above it, it goes on. Without a warm start: over a block 30 cm high whose own end points' bound is
+    infeasible (the bisection is cut); with one: the try at its end points' bound is left out."""
+    src = search.best
+    if warmed:
+        problem, warm = free_problem(ctx, DT), [(src.q + np.linspace(0.0, 0.05, len(src.q))[:, None], src.v,
+                                                 src.t_step)]
+    else:
+        problem, warm = dataclasses.replace(bumped_problem(ctx, 0.3)[0], t_step=DT), None
+
+    def run(beat: float) -> SearchResult:
+        return minimize_horizon(problem, Q_START, Q_GOAL, [], time.monotonic() + 30.0, warm=warm, beat=beat)
+
+    full = run(math.inf)
+    stopped = run(0.8 * duration(full.best))
+    assert stopped.stats.get("settled") == 1.0 and bool(stopped.stats.get("warm")) == warmed
+    assert "settled" not in full.stats and "open_from" not in full.stats
+    open_from = stopped.stats["open_from"]
+    assert 0.8 * duration(full.best) < open_from <= duration(full.best) + 1e-9 < duration(stopped.best)
+    for beat in (0.5 * duration(full.best), open_from - 1e-3):
+        same = run(beat)
+        assert same.tried == stopped.tried and same.stats["open_from"] == open_from
+        np.testing.assert_array_equal(same.best.q, stopped.best.q)
+    further = run(open_from)  # (a motion as fast as the one left open could tie it: searched for)
+    assert len(further.tried) > len(stopped.tried) and duration(further.best) < duration(stopped.best)

@@ -27,6 +27,7 @@ from gomp_ros.core.heightmap import HeightMap, build_height_map
 from gomp_ros.core.params import flatten
 from gomp_ros.core.planner import check_pending, pending_checks, plan_candidate
 from gomp_ros.core.results import (
+    DECIDED_BELOW,
     LATE_CHECK,
     NOT_CHECKED,
     CandidateOutcome,
@@ -35,7 +36,7 @@ from gomp_ros.core.results import (
     Status,
     Trajectory,
 )
-from gomp_ros.parallel.pool import GRACE, WORKER_NICE, PlannerPool, _settle_unchecked
+from gomp_ros.parallel.pool import GRACE, WORKER_NICE, PlannerPool, _could_beat, _settle_unchecked
 from gomp_ros.parallel.request import PlanRequest, choose
 from gomp_ros.parallel.request import plan as plan_request
 from gomp_ros.parallel.waves import warm_starts
@@ -517,6 +518,27 @@ def test_unchecked_motions_faster_than_the_checked_answer_are_not_answers() -> N
     alone = {0: ok(0, 0.8, False)}
     _settle_unchecked(alone)
     assert alone[0].status == Status.TIMED_OUT
+
+
+def test_after_a_failed_answer_only_what_could_beat_the_fastest_left_is_planned_again() -> None:
+    """An answer that fails its check frees the candidates branch and bound stopped: one decided below the
+    fastest motion left (``DECIDED_BELOW``: pruned by a bound, or searched as far as could beat a motion that
+    fast) would stop there again and keeps its outcome; one decided at or above it could beat it (of equal
+    motions the lower index wins), and so could one without such a figure."""
+    def ok(i: int, duration: float, **stats: float) -> CandidateOutcome:
+        n = round(duration / 0.008) + 1
+        return CandidateOutcome(index=i, status=Status.SUCCESS, stats=dict(stats),
+                                trajectory=Trajectory(np.zeros((n, 6)), np.zeros((n, 6)), 0.008))
+
+    def pruned(i: int, below: float) -> CandidateOutcome:
+        return CandidateOutcome(index=i, status=Status.PRUNED, stats={DECIDED_BELOW: below})
+
+    out = {0: ok(0, 1.2, settled=1.0, **{DECIDED_BELOW: 0.9}), 1: pruned(1, 0.85), 2: pruned(2, 0.792),
+           3: ok(3, 0.792), 4: pruned(4, 0.792), 5: ok(5, 0.96, settled=1.0), 6: pruned(6, 0.70)}
+    could = {i for i in out if i != 3 and _could_beat(out[i], out)}
+    # 0 and 1 cannot reach 0.792 s; 2 could tie it and wins ties with 3, 4 loses them; 5 has no figure
+    assert could == {2, 5, 6}
+    assert _could_beat(out[0], {0: out[0]})  # (nothing left to beat)
 
 
 def _suite_spec(name: str) -> SceneSpec:
