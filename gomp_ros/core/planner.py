@@ -37,7 +37,7 @@ from gomp_ros.core.results import (
 )
 from gomp_ros.core.robotcheck import HeldObject, Scene, check_robot
 from gomp_ros.core.sqp import MAX_ITERATIONS, MotionProblem, SQPResult
-from gomp_ros.core.timeopt import bang_bang_time, minimize_horizon, repair, to_controller_grid
+from gomp_ros.core.timeopt import bang_bang_time, minimize_horizon, repair, shortest_search, to_controller_grid
 
 log = logging.getLogger(__name__)
 
@@ -167,6 +167,14 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
         if joint and own < bang_bang_time(q_start, q_goal, cfg.v_max, cfg.a_max):
             joint = False  # (its transport's own bound already loses to the fastest total known: not searched)
             continue
+        if not searched and approach_from is None and prune_index is not None and math.isfinite(prune):
+            # the search from the fastest end points ends no lower than it assumes infeasible: when that already
+            # loses to ``prune``, it is not run (what ``prune`` decides does not depend on the order of finishing)
+            lowest = shortest_search(problem, q_start, q_goal)
+            if lowest > (prune - TIE if prune_index < index else prune) + 1e-9:
+                return done(Status.PRUNED, f"cannot be faster than the {prune:.3f} s motion of candidate "
+                            f"{prune_index}: its search from its fastest end points ends at {lowest:.3f} s or "
+                            "more", stats={"search_bound": lowest, DECIDED_BELOW: lowest})
         pair = branch_class(q_start, q_goal)
         searched.add(pair)
         q_lift, q_over, lift, lower = vias(ctx, raw, q_start, q_goal)

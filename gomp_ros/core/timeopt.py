@@ -271,15 +271,12 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
     not by a clock), so the same inputs give the same answer, but for ``deadline``.
     """
     fine_dt = problem.t_step
-    factor = search_factor(fine_dt, problem.v_max)
-    coarse = dataclasses.replace(problem, t_step=fine_dt * factor)
+    coarse = dataclasses.replace(problem, t_step=fine_dt * search_factor(fine_dt, problem.v_max))
     dt = coarse.t_step
     search = _Search(deadline, fine_dt)
     out = search.out
-    t_lb = bang_bang_time(q_start, q_goal, problem.v_max, problem.a_max)
-    h_lb = max(2, math.ceil(t_lb / dt))
+    h_lb, lo = _lowest(coarse, q_start, q_goal)
     h_max = max(h_lb + 2, math.ceil(MAX_DURATION / dt))
-    lo = max(1, math.floor(LOWEST * h_lb))  # assumed infeasible: end rotations rarely gain more
 
     warmed = _warm_search(search, coarse, q_start, q_goal, warm or [], h_lb, h_max, lo, beat)
     limit = beat
@@ -323,6 +320,21 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
         out.stats["open_from"] = min(untried, (lo + 1) * dt if stopped else math.inf)
     out.stats["coarse_lo"] = float(lo)
     return out
+
+
+def _lowest(coarse: MotionProblem, q_start: np.ndarray, q_goal: np.ndarray) -> tuple[int, int]:
+    """The search's grid horizons: the bang-bang bound of the end points, and the largest horizon assumed
+    infeasible (LOWEST times that: end rotations rarely gain more; no horizon of the search is this short)."""
+    t_lb = bang_bang_time(q_start, q_goal, coarse.v_max, coarse.a_max)
+    h_lb = max(2, math.ceil(t_lb / coarse.t_step))
+    return h_lb, max(1, math.floor(LOWEST * h_lb))
+
+
+def shortest_search(problem: MotionProblem, q_start: np.ndarray, q_goal: np.ndarray) -> float:
+    """s, the shortest motion ``minimize_horizon`` could end at from these end points, whatever its inputs
+    (the horizon above the one it assumes infeasible, on its grid): a bound that does not depend on ``beat``."""
+    coarse = dataclasses.replace(problem, t_step=problem.t_step * search_factor(problem.t_step, problem.v_max))
+    return (_lowest(coarse, q_start, q_goal)[1] + 1) * coarse.t_step
 
 
 def _warm_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_goal: np.ndarray,

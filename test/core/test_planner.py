@@ -187,6 +187,42 @@ def test_a_candidate_is_left_unplanned_only_when_no_motion_of_it_could_beat_the_
     assert with_prune(ref.duration + dt, 0).duration == ref.duration
 
 
+def test_a_candidate_whose_search_could_not_end_below_a_faster_motion_is_left_unplanned(
+        scene: Scene, outcomes: list[CandidateOutcome]) -> None:
+    """Told of a motion of a lower candidate, each candidate is left unplanned from the slowest such motion
+    that it could not beat: by its pose sets' bound, or by the shortest motion its search could end at from its
+    fastest end points (``search_bound``; it assumes horizons below LOWEST times their bound infeasible). Both
+    could at best tie that motion and no more than its own motion planned alone; a motion one control period
+    slower is no reason to leave it unplanned: its motion is the one planned alone."""
+    dt = scene.cfg.t_step
+    by_search = 0
+    for ref in outcomes:
+        lower = 1 if ref.index == 0 else 0  # (ties: the other's index is lower, it wins them)
+
+        def told(prune: float, ref: CandidateOutcome = ref, lower: int = lower) -> CandidateOutcome:
+            return plan_candidate(scene.ctx, scene.raw, ref.index, scene.grasps[ref.index], scene.place,
+                                  time.monotonic() + BUDGET, prune=prune, prune_index=lower)
+
+        prune = ref.duration
+        c = told(prune)
+        while c.status != Status.PRUNED:
+            assert c.status == Status.SUCCESS and c.duration == ref.duration, (c.status, c.message)
+            prune -= dt
+            c = told(prune)
+        bound = c.stats.get("search_bound", c.stats.get("set_bound"))
+        # (motions are whole control periods: one at the bound rounded up would at best tie it, and lose)
+        assert prune - 1e-9 <= math.ceil(bound / dt - 1e-9) * dt and bound <= ref.duration + 1e-9
+        assert c.stats[DECIDED_BELOW] == bound
+        if "search_bound" in c.stats:
+            by_search += 1
+            assert f"its search from its fastest end points ends at {bound:.3f} s or more" in c.message
+        if lower < ref.index:  # (a motion as fast from a higher candidate: it could tie and win; planned)
+            again = plan_candidate(scene.ctx, scene.raw, ref.index, scene.grasps[ref.index], scene.place,
+                                   time.monotonic() + BUDGET, prune=prune, prune_index=ref.index + 1)
+            assert again.status == Status.SUCCESS or bound > prune + 1e-9
+    assert by_search > 0
+
+
 def suite_scene(name: str, offset: int):
     """A suite scene generated from its seed plus ``offset``: (truth, config, context, raw height map)."""
     from gomp_ros.scenegen import scene_suite

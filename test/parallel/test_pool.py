@@ -162,9 +162,12 @@ def test_same_results_as_in_process(pool: PlannerPool, scene: Scene, in_process:
         assert ref.status == Status.SUCCESS, (c.index, ref.status, ref.message)
         if c.status == Status.PRUNED:
             # branch and bound: no motion between its pose sets could beat the fastest of the waves before it,
-            # a bound under its own motion's
+            # a bound under its own motion's; or no motion its search could end at
             assert c.index >= 2 and c.index != fastest  # (the first wave is never pruned)
-            assert c.stats["set_bound"] <= ref.lower_bound + 1e-9
+            if "set_bound" in c.stats:
+                assert c.stats["set_bound"] <= ref.lower_bound + 1e-9
+            else:
+                assert c.stats["search_bound"] <= ref.duration + 1e-9
             assert ref.duration > min(x.duration for x in in_process[:2])
             continue
         assert c.status == Status.SUCCESS, (c.index, c.status, c.message)
@@ -208,7 +211,10 @@ def test_skipped_candidates_are_passed_through(pool: PlannerPool, scene: Scene,
     assert [c.index for c in out] == [0, 1, 2]
     assert out[1] == bad
     assert out[0].status == in_process[0].status and out[0].duration == in_process[0].duration
-    assert out[2].status == in_process[2].status and out[2].duration == in_process[2].duration
+    if out[2].status == Status.PRUNED:  # (branch and bound: what its search could end at loses to candidate 0)
+        assert out[0].duration < out[2].stats["search_bound"] <= in_process[2].duration + 1e-9
+    else:
+        assert out[2].status == in_process[2].status and out[2].duration == in_process[2].duration
 
 
 def test_short_deadline(pool: PlannerPool, scene: Scene) -> None:
