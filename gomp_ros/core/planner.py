@@ -156,6 +156,12 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     # slower than the whole pick it saved); then the transport's own pair, as without an approach
     joint = approach_from is not None
     own = bound - least  # (what the transport must beat)
+    # a search ends no lower than the horizon it assumes infeasible (``shortest_search``): when that, with the
+    # approach's bound, already loses to ``prune``, it is not run, and when the search from the transport's own
+    # fastest end points is not, the candidate is pruned (``prune`` does not depend on the order of finishing)
+    prunes = prune_index is not None and math.isfinite(prune)
+    limit = (prune - TIE if prune_index is not None and prune_index < index else prune) + 1e-9
+    joint_lowest = math.inf  # (the joint pair's, when its search was left out: planned again, it could be run)
     while True:
         q_start, q_goal, th, ph, status, msg = choose_endpoints(ctx, start, goal, obstacles, extent, footprint,
                                                                 frozenset(searched),
@@ -164,17 +170,19 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
             if not searched:
                 return done(status, msg)
             break
-        if joint and own < bang_bang_time(q_start, q_goal, cfg.v_max, cfg.a_max):
-            joint = False  # (its transport's own bound already loses to the fastest total known: not searched)
+        lowest = least + shortest_search(problem, q_start, q_goal) if prunes and not searched else math.inf
+        if joint and (own < bang_bang_time(q_start, q_goal, cfg.v_max, cfg.a_max) or lowest > limit):
+            joint = False  # (its transport's own bound, or its search's, already loses to a total known: not searched)
+            joint_lowest = lowest
             continue
-        if not searched and approach_from is None and prune_index is not None and math.isfinite(prune):
-            # the search from the fastest end points ends no lower than it assumes infeasible: when that already
-            # loses to ``prune``, it is not run (what ``prune`` decides does not depend on the order of finishing)
-            lowest = shortest_search(problem, q_start, q_goal)
-            if lowest > (prune - TIE if prune_index < index else prune) + 1e-9:
-                return done(Status.PRUNED, f"cannot be faster than the {prune:.3f} s motion of candidate "
-                            f"{prune_index}: its search from its fastest end points ends at {lowest:.3f} s or "
-                            "more", stats={"search_bound": lowest, DECIDED_BELOW: lowest})
+        if not joint and not searched and min(lowest, joint_lowest) > limit:
+            lowest = min(lowest, joint_lowest)
+            ends = f"search from its fastest end points ends at {lowest - least:.3f} s or more"
+            why = f"the {prune:.3f} s motion of candidate {prune_index}: its {ends}" if approach_from is None else \
+                f"the {prune:.3f} s of candidate {prune_index}'s approach and transport: its transport's {ends} " \
+                f"and every approach takes {least:.3f} s or more"
+            return done(Status.PRUNED, f"cannot be faster than {why}",
+                        stats={"search_bound": lowest, DECIDED_BELOW: lowest})
         pair = branch_class(q_start, q_goal)
         searched.add(pair)
         q_lift, q_over, lift, lower = vias(ctx, raw, q_start, q_goal)

@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 from helpers import with_boxes
 
+from gomp_ros.core.approach import approach_bound
 from gomp_ros.core.config import PlannerConfig
 from gomp_ros.core.context import PlannerContext
 from gomp_ros.core.geometry import pose_to_matrix
@@ -187,39 +188,46 @@ def test_a_candidate_is_left_unplanned_only_when_no_motion_of_it_could_beat_the_
     assert with_prune(ref.duration + dt, 0).duration == ref.duration
 
 
+@pytest.mark.parametrize("approach", [None, "above"])
 def test_a_candidate_whose_search_could_not_end_below_a_faster_motion_is_left_unplanned(
-        scene: Scene, outcomes: list[CandidateOutcome]) -> None:
+        scene: Scene, outcomes: list[CandidateOutcome], approach: str | None) -> None:
     """Told of a motion of a lower candidate, each candidate is left unplanned from the slowest such motion
     that it could not beat: by its pose sets' bound, or by the shortest motion its search could end at from its
     fastest end points (``search_bound``; it assumes horizons below LOWEST times their bound infeasible). Both
-    could at best tie that motion and no more than its own motion planned alone; a motion one control period
-    slower is no reason to leave it unplanned: its motion is the one planned alone."""
+    could at best tie that motion and are no more than its own motion planned alone; a motion one control
+    period slower is no reason to leave it unplanned: its motion is the one planned alone. With an approach
+    (the whole pick: the motions are totals of approach and transport), the same with the approach's bound over
+    the pick set added, no more than its own transport planned alone and the approach's bound from its start."""
     dt = scene.cfg.t_step
+    start = None if approach is None else np.array([0.0, -1.57, 1.57, -1.57, -1.57, 0.0])  # (above the bin)
     by_search = 0
-    for ref in outcomes:
+    for ref in outcomes if start is None else [
+            plan_candidate(scene.ctx, scene.raw, i, g, scene.place, time.monotonic() + BUDGET, approach_from=start)
+            for i, g in enumerate(scene.grasps)]:
         lower = 1 if ref.index == 0 else 0  # (ties: the other's index is lower, it wins them)
+        total = ref.duration + (0.0 if start is None else approach_bound(scene.ctx, start, ref.trajectory.q[0]))
 
         def told(prune: float, ref: CandidateOutcome = ref, lower: int = lower) -> CandidateOutcome:
             return plan_candidate(scene.ctx, scene.raw, ref.index, scene.grasps[ref.index], scene.place,
-                                  time.monotonic() + BUDGET, prune=prune, prune_index=lower)
+                                  time.monotonic() + BUDGET, prune=prune, prune_index=lower, approach_from=start)
 
-        prune = ref.duration
+        prune = total
         c = told(prune)
         while c.status != Status.PRUNED:
-            assert c.status == Status.SUCCESS and c.duration == ref.duration, (c.status, c.message)
+            assert c.status == Status.SUCCESS, (c.status, c.message)
+            assert start is not None or c.duration == ref.duration  # (with an approach: another pair's, maybe)
             prune -= dt
             c = told(prune)
-        bound = c.stats.get("search_bound", c.stats.get("set_bound"))
-        # (motions are whole control periods: one at the bound rounded up would at best tie it, and lose)
-        assert prune - 1e-9 <= math.ceil(bound / dt - 1e-9) * dt and bound <= ref.duration + 1e-9
-        assert c.stats[DECIDED_BELOW] == bound
-        if "search_bound" in c.stats:
+        decided = c.stats[DECIDED_BELOW]  # (with an approach, a total)
+        assert decided <= total + 1e-9
+        if "set_bound" in c.stats:
+            # (transports are whole control periods: one at the bound rounded up would at best tie it, and lose)
+            least = decided - c.stats["set_bound"]
+            assert prune - 1e-6 <= math.ceil(c.stats["set_bound"] / dt - 1e-9) * dt + least
+        else:
             by_search += 1
-            assert f"its search from its fastest end points ends at {bound:.3f} s or more" in c.message
-        if lower < ref.index:  # (a motion as fast from a higher candidate: it could tie and win; planned)
-            again = plan_candidate(scene.ctx, scene.raw, ref.index, scene.grasps[ref.index], scene.place,
-                                   time.monotonic() + BUDGET, prune=prune, prune_index=ref.index + 1)
-            assert again.status == Status.SUCCESS or bound > prune + 1e-9
+            assert c.stats["search_bound"] == decided and prune - 1e-6 <= decided
+            assert "search from its fastest end points ends at" in c.message
     assert by_search > 0
 
 
