@@ -7,13 +7,22 @@ meshes, nothing held, the descent's line and speed), not against the planner's o
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
 import pytest
 from helpers import with_boxes
 
-from gomp_ros.core.approach import approach_bound, approach_set_bound, descent, plan_approach, pre_grasp
+from gomp_ros.core.approach import (
+    approach_bound,
+    approach_set_bound,
+    descent,
+    descent_least,
+    descent_of,
+    plan_approach,
+    pre_grasp,
+)
 from gomp_ros.core.config import PlannerConfig
 from gomp_ros.core.context import PlannerContext
 from gomp_ros.core.endpoints import pose_sets
@@ -78,6 +87,34 @@ def test_every_planned_transport_gets_an_approach_valid_by_the_ground_truth(cell
         assert approach_bound(ctx, STARTS[start], q_grasp) <= out.duration + 1e-9
         grasp_set, _ = pose_sets(cfg, canonical_pose(truth.candidate_matrices()[i]), pose_to_matrix(cfg.place_pose))
         assert approach_set_bound(ctx, grasp_set, STARTS[start]) <= approach_bound(ctx, STARTS[start], q_grasp) + 1e-9
+
+
+@pytest.mark.parametrize("start", sorted(STARTS))
+def test_the_pick_sets_approach_bound_counts_the_descents_joint_time_on_a_slow_arm(
+        cell, start, monkeypatch: pytest.MonkeyPatch) -> None:
+    """At UR's default joint speed (1.05 rad/s, 1.4 rad/s^2) the descent takes the joints longer than its
+    Cartesian profile (``descent_least``): the bound over the pick set counts each stretch's descent joint by
+    joint and is higher than with the Cartesian least alone, and still no higher than the bound of the
+    approach to any sampled grasp of the set (every IK branch that has a descent)."""
+    import gomp_ros.core.approach as approach
+
+    truth, cfg, _, _, _ = cell
+    slow = PlannerContext.create(dataclasses.replace(cfg, v_max=np.full(6, 1.05), a_max=np.full(6, 1.4)))
+    tighter = 0
+    for g in truth.candidate_matrices():
+        grasp_set, _ = pose_sets(cfg, canonical_pose(g), pose_to_matrix(cfg.place_pose))
+        bound = approach_set_bound(slow, grasp_set, STARTS[start])
+        with monkeypatch.context() as m:
+            m.setattr(approach, "_paired_bound", lambda *a, **k: None)
+            loose = approach_set_bound(slow, grasp_set, STARTS[start])
+        assert bound >= loose - 1e-12 and bound >= descent_least(slow)
+        tighter += bound > loose + 0.05
+        for a in np.linspace(-grasp_set.limit, grasp_set.limit, 61):
+            qs, ok = slow.robot.kinematics.ik_branches_many((grasp_set.member(a) @ slow.tcp_to_tool0)[None])
+            for q in qs[0, ok[0]]:
+                if descent_of(slow, q)[0] is not None:
+                    assert bound <= approach_bound(slow, STARTS[start], q) + 1e-9, (a, q)
+    assert tighter > 0
 
 
 def test_descent_follows_the_approach_line_at_the_approach_speed(cell) -> None:
