@@ -236,16 +236,17 @@ def approach_set_bound(ctx: PlannerContext, grasps: PoseSet, start: np.ndarray, 
     branch) plus ``descent_least``; the descent alone where the pre-grasps give no bound. Where every IK branch
     holds over the whole set at both the pre-grasps and the grasps, the least over the boxes of each branch
     and stretch of the set of that time plus the descent's own there (``_paired_bound``), when it is more."""
-    from gomp_ros.core.setbound import SLACK, SetBoxes, least_time, member_poses, set_angles, set_boxes
+    from gomp_ros.core.setbound import SLACK, SetBoxes, boxes_of, least_time, member_poses, set_angles
 
     cfg = ctx.cfg
+    ik = ctx.robot.kinematics.ik_branches_many
     down = descent_least(ctx)
     angles, closed = set_angles(grasps)
     back = np.eye(4)
     back[2, 3] = -cfg.approach_distance
     members = member_poses(grasps, angles)
-    pre_poses = members @ back @ ctx.tcp_to_tool0
-    boxes = set_boxes(ctx.robot.kinematics.ik_branches_many, pre_poses, closed)
+    q_pre, ok_pre = ik(members @ back @ ctx.tcp_to_tool0)
+    boxes = boxes_of(q_pre, ok_pre, closed)
     if boxes is None:
         return down
     c = np.asarray(start, float)[None]
@@ -254,28 +255,26 @@ def approach_set_bound(ctx: PlannerContext, grasps: PoseSet, start: np.ndarray, 
     loose = least_time(here, boxes, cfg.v_max, cfg.a_max, within - down) + down
     if loose <= within:
         return loose
-    paired = _paired_bound(ctx, boxes, pre_poses, members @ ctx.tcp_to_tool0, closed, start, down)
+    paired = _paired_bound(ctx, boxes, ok_pre, *ik(members @ ctx.tcp_to_tool0), closed, start, down)
     return loose if paired is None else max(loose, paired)
 
 
-def _paired_bound(ctx: PlannerContext, pre: SetBoxes, pre_poses: np.ndarray, grasp_poses: np.ndarray, closed: bool,
-                  start: np.ndarray, down: float) -> float | None:
+def _paired_bound(ctx: PlannerContext, pre: SetBoxes, ok_pre: np.ndarray, q_grasp: np.ndarray, ok_grasp: np.ndarray,
+                  closed: bool, start: np.ndarray, down: float) -> float | None:
     """The least over the pick set of the bang-bang time from ``start`` (n,) to a pre-grasp and the descent from
     it: per IK branch and stretch between two of the set's samples, the time to the pre-grasps' box there
     (``pre``) and the descent's least from it, ``down`` (Cartesian: ``descent_least``) or, when longer, the
     slowest joint's bang-bang time over the least distance from that box to a grasp box of the same stretch,
     any branch (the descent keeps the grasp's rotation; it is a rest-to-rest motion within the joint limits,
-    ``descent``). None unless each branch holds over the whole set at both (tool0 poses (N, 4, 4) each), or none
-    of it: then the boxes of the two are laid out alike, branch by branch and stretch by stretch."""
-    from gomp_ros.core.setbound import SLACK, set_boxes
+    ``descent``). None unless each branch holds over the whole set at both (where the pre-grasps' branches
+    exist, ok_pre (N, B); the grasps' q_grasp (N, B, n) and ok_grasp), or none of it: then the boxes of the two
+    are laid out alike, branch by branch and stretch by stretch."""
+    from gomp_ros.core.setbound import SLACK, boxes_of
 
     cfg = ctx.cfg
-    ik = ctx.robot.kinematics.ik_branches_many
-    _, ok_pre = ik(pre_poses)
-    _, ok_grasp = ik(grasp_poses)
     if not (ok_pre.all(axis=0) | ~ok_pre.any(axis=0)).all() or not np.array_equal(ok_pre, ok_grasp):
         return None
-    grasp = set_boxes(ik, grasp_poses, closed)
+    grasp = boxes_of(q_grasp, ok_grasp, closed)
     n_b = int(ok_pre[0].sum())
     if grasp is None or grasp.centre.shape != pre.centre.shape or n_b == 0 or len(pre.centre) % n_b:
         return None

@@ -29,11 +29,11 @@ from gomp_ros.core.results import (
     DECIDED_BELOW,
     LATE_CHECK,
     NOT_CHECKED,
-    TIE,
     CandidateOutcome,
     CheckReport,
     Status,
     Trajectory,
+    to_beat,
 )
 from gomp_ros.core.robotcheck import HeldObject, Scene, check_robot
 from gomp_ros.core.sqp import MAX_ITERATIONS, MotionProblem, SQPResult
@@ -62,7 +62,7 @@ def _pruned(ctx: PlannerContext, start: PoseSet, goal: PoseSet, index: int, prun
         return (f"cannot be faster than the {prune:.3f} s of candidate {prune_index}'s approach and transport: "
                 f"every approach to its pick poses takes {approach:.3f} s or more"), approach, approach
     dt = ctx.cfg.t_step
-    limit = prune - approach - TIE if prune_index < index else prune - approach
+    limit = to_beat(prune, prune_index, index) - approach
     within = math.floor(limit / dt + 1e-9) * dt  # the longest motion that could still be the answer
     bound = motion_bound(ctx, start, goal, within)
     if bound is None or bound <= within + 1e-9:
@@ -108,7 +108,7 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     """
     t0 = time.perf_counter()
     cfg, model = ctx.cfg, ctx.model
-    bound = beat - TIE if beat_index is not None and beat_index < index else beat  # what the search must beat
+    bound = beat if beat_index is None else to_beat(beat, beat_index, index)  # what the search must beat
     # (the same grasp given in another frame differs by round-off: taken to a grid, it is the same numbers)
     grasp, place = canonical_pose(grasp), canonical_pose(place)
 
@@ -160,7 +160,7 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     # approach's bound, already loses to ``prune``, it is not run, and when the search from the transport's own
     # fastest end points is not, the candidate is pruned (``prune`` does not depend on the order of finishing)
     prunes = prune_index is not None and math.isfinite(prune)
-    limit = (prune - TIE if prune_index is not None and prune_index < index else prune) + 1e-9
+    limit = (to_beat(prune, prune_index, index) if prunes else math.inf) + 1e-9
     joint_lowest = math.inf  # (the joint pair's, when its search was left out: planned again, it could be run)
     while True:
         q_start, q_goal, th, ph, status, msg = choose_endpoints(ctx, start, goal, obstacles, extent, footprint,

@@ -38,6 +38,14 @@ LATE_CHECK = "the time budget ran out before the check of the robot's geometry"
 # how a success whose motion was not checked yet says so (slower than another: checked only if it could be the answer)
 NOT_CHECKED = "not checked yet"
 TIE = 1e-6  # s: a motion this much faster than another is one that beats it, one as fast is not
+
+
+def to_beat(motion: float, holder: int, index: int) -> float:
+    """s, what candidate ``index`` must beat to win over candidate ``holder``'s ``motion`` s (of equal motions the
+    lower index wins: a higher one must be TIE faster)."""
+    return motion - TIE if holder < index else motion
+
+
 # an outcome's stat (s): planned again against a fastest motion shorter than this (with an approach, a total), the
 # candidate's outcome would be no faster (branch and bound stopped it: its bound over its pose sets, or the shortest
 # horizon its search left open, ``timeopt.minimize_horizon``'s ``open_from``); absent when that is not known

@@ -75,12 +75,17 @@ def member_poses(pset: PoseSet, angles: np.ndarray) -> np.ndarray:
 
 def set_boxes(ik_many, tool0_poses: np.ndarray, closed: bool) -> SetBoxes | None:
     """``SetBoxes`` of a set sampled at tool0 poses (N, 4, 4) (``set_angles``), ``ik_many`` the analytic IK
-    (poses -> q (N, B, n), ok (N, B)); None when there is no bound: no branch at some sample (the TCP leaves
-    the workspace, or its wrist centre comes near the base axis) or a branch that ends without the other
-    elbow's ending with it (``setbound_kernels.branch_boxes``)."""
+    (poses -> q (N, B, n), ok (N, B)): ``boxes_of`` its branches there."""
+    return boxes_of(*ik_many(tool0_poses), closed)
+
+
+def boxes_of(q: np.ndarray, ok: np.ndarray, closed: bool) -> SetBoxes | None:
+    """``SetBoxes`` of a set's IK branches q (N, B, n) where they exist (ok (N, B)) at its N sampled angles; None
+    when there is no bound: no branch at some sample (the TCP leaves the workspace, or its wrist centre comes
+    near the base axis) or a branch that ends without the other elbow's ending with it
+    (``setbound_kernels.branch_boxes``)."""
     from gomp_ros.core.setbound_kernels import branch_boxes  # (compiled kernels load with the planner, not this module)
 
-    q, ok = ik_many(tool0_poses)
     if not ok.any(axis=1).all() or (ok != ok[:, np.arange(ok.shape[1]) ^ 1]).any():
         return None
     n_s, n_b, n = q.shape

@@ -271,7 +271,7 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
     not by a clock), so the same inputs give the same answer, but for ``deadline``.
     """
     fine_dt = problem.t_step
-    coarse = dataclasses.replace(problem, t_step=fine_dt * search_factor(fine_dt, problem.v_max))
+    coarse = _coarse(problem)
     dt = coarse.t_step
     search = _Search(deadline, fine_dt)
     out = search.out
@@ -281,7 +281,7 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
     warmed = _warm_search(search, coarse, q_start, q_goal, warm or [], h_lb, h_max, lo, beat)
     limit = beat
     if warmed is not None:
-        best_w, lo_w, cut, out.seed, untried = warmed
+        best_w, lo_w, out.seed, untried = warmed
         out.stats["warm"] = 1.0
         # the search without the warm start, for what could beat its motion (it ends no lower than lo + 1)
         cap = (best_w.horizon - 1) * dt + 1e-9
@@ -292,7 +292,7 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
         if best_w.horizon <= min(h_lb, own) or out.timed_out or (lo + 1) * dt > limit + 1e-9:
             out.best = best_w
             out.stats["coarse_lo"] = float(lo_w)
-            if cut or math.isfinite(untried) or (best_w.horizon > h_lb and beat < cap and not out.timed_out):
+            if math.isfinite(untried) or (best_w.horizon > h_lb and beat < cap and not out.timed_out):
                 out.stats["settled"] = 1.0
                 out.stats["open_from"] = min(untried, (lo + 1) * dt)  # (what stopped it)
             return out
@@ -322,6 +322,11 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
     return out
 
 
+def _coarse(problem: MotionProblem) -> MotionProblem:
+    """The problem on the search's grid (``search_factor`` times the controller's period)."""
+    return dataclasses.replace(problem, t_step=problem.t_step * search_factor(problem.t_step, problem.v_max))
+
+
 def _lowest(coarse: MotionProblem, q_start: np.ndarray, q_goal: np.ndarray) -> tuple[int, int]:
     """The search's grid horizons: the bang-bang bound of the end points, and the largest horizon assumed
     infeasible (LOWEST times that: end rotations rarely gain more; no horizon of the search is this short)."""
@@ -333,21 +338,21 @@ def _lowest(coarse: MotionProblem, q_start: np.ndarray, q_goal: np.ndarray) -> t
 def shortest_search(problem: MotionProblem, q_start: np.ndarray, q_goal: np.ndarray) -> float:
     """s, the shortest motion ``minimize_horizon`` could end at from these end points, whatever its inputs
     (the horizon above the one it assumes infeasible, on its grid): a bound that does not depend on ``beat``."""
-    coarse = dataclasses.replace(problem, t_step=problem.t_step * search_factor(problem.t_step, problem.v_max))
+    coarse = _coarse(problem)
     return (_lowest(coarse, q_start, q_goal)[1] + 1) * coarse.t_step
 
 
 def _warm_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_goal: np.ndarray,
                  warm: list[tuple[np.ndarray, np.ndarray, float]], h_lb: int, h_max: int, lo: int,
-                 beat: float) -> tuple[SQPResult, int, bool, SQPResult, float] | None:
+                 beat: float) -> tuple[SQPResult, int, SQPResult, float] | None:
     """The nearest of the ``warm`` trajectories bent to the end points, solved one step above their bound
     h_lb (in WARM_ITERATIONS: a guess that needs more is a poor one) and, when that is feasible and some
     horizon the search could end at (above lo) could tie ``beat``, at the bound (capped at BOUND_TRY times the
     first run's SQP iterations: a feasible bound converges about as fast; when the bound itself cannot tie
     ``beat``, the search without the warm start would run anyway, and a warm start that ends at the bound
-    spares it). Returns the best, the largest horizon found infeasible, whether the bound was left untried for
-    ``beat``, the first run, and the shortest horizon (s) left untried for ``beat`` (inf: none); None when no
-    warm start is near or its first run is infeasible."""
+    spares it). Returns the best, the largest horizon found infeasible, the first run, and the shortest horizon
+    (s) left untried for ``beat`` (inf: none, the bound included); None when no warm start is near or its first
+    run is infeasible."""
     bent, bent_dt = None, coarse.t_step
     for wq, wv, wdt in warm:
         b = adapt(wq, wv, wdt, q_start, q_goal, coarse.q_min, coarse.q_max)
@@ -362,12 +367,12 @@ def _warm_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_
     if not r.feasible:
         return None
     if not (lo < h_lb < h) or search.out.timed_out:
-        return r, max(lo, h - 2), False, r, math.inf
+        return r, max(lo, h - 2), r, math.inf
     if (lo + 1) * dt > beat + 1e-9:  # (lo < h_lb: then the bound cannot tie it either)
-        return r, max(lo, h - 2), True, r, (lo + 1) * dt
+        return r, max(lo, h - 2), r, (lo + 1) * dt
     r2 = search.retimed(coarse, r, h_lb, max_iterations=max(2, math.ceil(BOUND_TRY * r.iterations)))
     if not r2.feasible:
-        return r, h_lb, False, r, math.inf
+        return r, h_lb, r, math.inf
     # at the bound of the end points it started from; its own end points (the rotations moved them) may have a
     # lower one, as the search without it would find: tried there too, when that could tie ``beat``
     own = math.ceil(bang_bang_time(r2.q[0], r2.q[-1], coarse.v_max, coarse.a_max) / dt - 1e-9)
@@ -376,10 +381,10 @@ def _warm_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_
         if own * dt <= beat + 1e-9:
             r3 = search.retimed(coarse, r2, own, max_iterations=max(2, math.ceil(BOUND_TRY * r.iterations)))
             if r3.feasible:
-                return r3, max(lo, own - 1), False, r, untried
+                return r3, max(lo, own - 1), r, untried
         else:
             untried = own * dt
-    return r2, max(lo, h_lb - 2), False, r, untried
+    return r2, max(lo, h_lb - 2), r, untried
 
 
 def _cold_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_goal: np.ndarray,

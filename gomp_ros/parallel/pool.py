@@ -42,7 +42,7 @@ import numpy as np
 
 from gomp_ros.core.config import PlannerConfig
 from gomp_ros.core.heightmap import HeightMap
-from gomp_ros.core.results import DECIDED_BELOW, LATE_CHECK, TIE, CandidateOutcome, Status, Trajectory
+from gomp_ros.core.results import DECIDED_BELOW, LATE_CHECK, CandidateOutcome, Status, Trajectory, to_beat
 from gomp_ros.parallel.waves import wave_start
 
 if TYPE_CHECKING:
@@ -270,10 +270,7 @@ def _could_beat(c: CandidateOutcome, out: dict[int, CandidateOutcome]) -> bool:
     """Whether candidate c, planned again, could beat the fastest motion of ``out`` (of equal ones the lower index
     wins): not when its outcome was decided below that (``results.DECIDED_BELOW``)."""
     best = min(((o.total, o.index) for o in out.values() if o.ok and o.index != c.index), default=None)
-    if best is None:
-        return True
-    limit = best[0] - TIE if best[1] < c.index else best[0]
-    return c.stats.get(DECIDED_BELOW, -math.inf) <= limit + 1e-9
+    return best is None or c.stats.get(DECIDED_BELOW, -math.inf) <= to_beat(*best, c.index) + 1e-9
 
 
 def _settle_unchecked(out: dict[int, CandidateOutcome]) -> None:
@@ -496,9 +493,9 @@ class PlannerPool:
             if unchecked is None and held_back and not any(w.checks for w in self._workers):
                 # those that branch and bound stopped against a motion shorter than what is the fastest now would
                 # stop there again, no faster (``results.DECIDED_BELOW``): they keep their outcomes
-                held_back = {i for i in held_back if _could_beat(out[i], out)}
-                again.update(held_back)
-                pending.extend(sorted(held_back, reverse=True))
+                released = {i for i in held_back if _could_beat(out[i], out)}
+                again.update(released)
+                pending.extend(sorted(released, reverse=True))
                 held_back.clear()
             if not (pending or unchecked is not None or any(w.held or w.checks for w in self._workers)):
                 break
