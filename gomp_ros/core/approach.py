@@ -16,7 +16,6 @@ import math
 import time
 from dataclasses import dataclass
 from functools import partial
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -32,10 +31,7 @@ from gomp_ros.core.posesets import PoseSet
 from gomp_ros.core.results import TIE, CheckReport, Status, Trajectory
 from gomp_ros.core.robotcheck import Scene, check_robot
 from gomp_ros.core.sqp import MotionProblem, SQPResult
-from gomp_ros.core.timeopt import bang_bang_time, bang_bang_times, minimize_horizon, repair, to_controller_grid
-
-if TYPE_CHECKING:
-    from gomp_ros.core.setbound import SetBoxes
+from gomp_ros.core.timeopt import bang_bang_time, minimize_horizon, repair, to_controller_grid
 
 DESCENT_ACCEL = 2.0  # m/s^2, the TCP's acceleration along the approach axis at the descent's ends
 DESCENT_TRIES = 6  # profiles tried, each scaled to what the last asked of the joints
@@ -226,72 +222,6 @@ def descent_least(ctx: PlannerContext) -> float:
     d = cfg.approach_distance
     top = min(LIMIT_MARGIN * cfg.approach_speed, math.sqrt(d * DESCENT_ACCEL))
     return d / top + top / DESCENT_ACCEL
-
-
-def approach_set_bound(ctx: PlannerContext, grasps: PoseSet, start: np.ndarray, within: float = -math.inf
-                       ) -> float:
-    """s no approach from ``start`` (n,) to any grasp of the pick set ``grasps`` can beat, or some time no
-    greater than ``within`` once that is found: the least bang-bang time from ``start`` to the set's pre-grasp
-    configurations (``setbound``'s boxes over the set's members backed off along their approach axes, every
-    branch) plus ``descent_least``; the descent alone where the pre-grasps give no bound. Where every IK branch
-    holds over the whole set at both the pre-grasps and the grasps, the least over the boxes of each branch
-    and stretch of the set of that time plus the descent's own there (``_paired_bound``), when it is more."""
-    from gomp_ros.core.setbound import SLACK, SetBoxes, boxes_of, least_time, member_poses, set_angles
-
-    cfg = ctx.cfg
-    ik = ctx.robot.kinematics.ik_branches_many
-    down = descent_least(ctx)
-    angles, closed = set_angles(grasps)
-    back = np.eye(4)
-    back[2, 3] = -cfg.approach_distance
-    members = member_poses(grasps, angles)
-    q_pre, ok_pre = ik(members @ back @ ctx.tcp_to_tool0)
-    boxes = boxes_of(q_pre, ok_pre, closed)
-    if boxes is None:
-        return down
-    c = np.asarray(start, float)[None]
-    h = np.full_like(c, SLACK)
-    here = SetBoxes(c, h, c, h, np.arange(2))
-    loose = least_time(here, boxes, cfg.v_max, cfg.a_max, within - down) + down
-    if loose <= within:
-        return loose
-    paired = _paired_bound(ctx, boxes, ok_pre, *ik(members @ ctx.tcp_to_tool0), closed, start, down)
-    return loose if paired is None else max(loose, paired)
-
-
-def _paired_bound(ctx: PlannerContext, pre: SetBoxes, ok_pre: np.ndarray, q_grasp: np.ndarray, ok_grasp: np.ndarray,
-                  closed: bool, start: np.ndarray, down: float) -> float | None:
-    """The least over the pick set of the bang-bang time from ``start`` (n,) to a pre-grasp and the descent from
-    it: per IK branch and stretch between two of the set's samples, the time to the pre-grasps' box there
-    (``pre``) and the descent's least from it, ``down`` (Cartesian: ``descent_least``) or, when longer, the
-    slowest joint's bang-bang time over the least distance from that box to a grasp box of the same stretch,
-    any branch (the descent keeps the grasp's rotation; it is a rest-to-rest motion within the joint limits,
-    ``descent``). None unless each branch holds over the whole set at both (where the pre-grasps' branches
-    exist, ok_pre (N, B); the grasps' q_grasp (N, B, n) and ok_grasp), or none of it: then the boxes of the two
-    are laid out alike, branch by branch and stretch by stretch."""
-    from gomp_ros.core.setbound import SLACK, boxes_of
-
-    cfg = ctx.cfg
-    if not (ok_pre.all(axis=0) | ~ok_pre.any(axis=0)).all() or not np.array_equal(ok_pre, ok_grasp):
-        return None
-    grasp = boxes_of(q_grasp, ok_grasp, closed)
-    n_b = int(ok_pre[0].sum())
-    if grasp is None or grasp.centre.shape != pre.centre.shape or n_b == 0 or len(pre.centre) % n_b:
-        return None
-    n = pre.centre.shape[1]
-    shape = (n_b, len(pre.centre) // n_b, n)  # (branch, stretch, joint)
-
-    def least(a: np.ndarray, ha: np.ndarray, b: np.ndarray, hb: np.ndarray) -> np.ndarray:
-        """The slowest joint's bang-bang time over the least distance (modulo 2 pi) between boxes, broadcast."""
-        d = np.maximum(np.abs(np.remainder(b - a + math.pi, 2 * math.pi) - math.pi) - ha - hb, 0.0)
-        return bang_bang_times(np.zeros_like(d), d, cfg.v_max, cfg.a_max)
-
-    pc, ph = pre.centre.reshape(shape), pre.half.reshape(shape)
-    gc, gh = grasp.centre.reshape(shape), grasp.half.reshape(shape)
-    to_pre = least(np.asarray(start, float), SLACK, pc, ph)  # (branch, stretch)
-    # (pre-grasp branch, grasp branch, stretch): from each pre-grasp box to the nearest grasp box of its stretch
-    descend = least(pc[:, None], ph[:, None], gc[None], gh[None]).min(axis=1)
-    return float(np.min(to_pre + np.maximum(descend, down)))
 
 
 def _fixed(t: np.ndarray) -> PoseSet:

@@ -389,14 +389,20 @@ def _set_boxes(ctx: PlannerContext, pset: PoseSet) -> SetBoxes | None:
                      closed)
 
 
-def motion_bound(ctx: PlannerContext, start: PoseSet, goal: PoseSet, within: float = -math.inf) -> float | None:
-    """A lower bound (s) on every motion from the pick set ``start`` to the place set ``goal`` (``setbound``),
-    or some time no greater than ``within`` once the search finds one; None when a set gives no bound. The
-    place set's boxes are kept per worker with its other shared figures (``place_cache``)."""
+def place_boxes(ctx: PlannerContext, goal: PoseSet) -> SetBoxes | None:
+    """The place set's ``setbound`` boxes (None: it gives none), kept per worker with its other shared figures
+    (``place_cache``)."""
     shared = place_cache(ctx, goal)
     if not shared.boxes_known:
         shared.boxes, shared.boxes_known = _set_boxes(ctx, goal), True
-    place = shared.boxes
+    return shared.boxes
+
+
+def motion_bound(ctx: PlannerContext, start: PoseSet, goal: PoseSet, within: float = -math.inf) -> float | None:
+    """A lower bound (s) on every motion from the pick set ``start`` to the place set ``goal`` (``setbound``),
+    or some time no greater than ``within`` once the search finds one; None when a set gives no bound
+    (``place_boxes``)."""
+    place = place_boxes(ctx, goal)
     pick = _set_boxes(ctx, start) if place is not None else None
     if pick is None or place is None:
         return None

@@ -14,7 +14,7 @@ from functools import partial
 
 import numpy as np
 
-from gomp_ros.core.approach import approach_set_bound, cannot_beat
+from gomp_ros.core.approach import cannot_beat
 from gomp_ros.core.baseline import baseline_times
 from gomp_ros.core.check import CHECK_DILATE, CheckModel, check_trajectory
 from gomp_ros.core.context import PlannerContext, envelope
@@ -24,6 +24,7 @@ from gomp_ros.core.guesses import guesses, nominal_baseline, vias
 from gomp_ros.core.heightmap import HeightMap
 from gomp_ros.core.held import CAP_MARGIN, JAW_MARGIN, held_object, nominal_points, object_footprint
 from gomp_ros.core.obstacles import build_obstacles, without_picked
+from gomp_ros.core.pickbound import PickBounds, pick_bounds
 from gomp_ros.core.posesets import PoseSet
 from gomp_ros.core.results import (
     DECIDED_BELOW,
@@ -52,29 +53,43 @@ ADDED_STATS = ("qp_time", "qp_iterations", "sqp_iterations", "horizons")  # summ
 
 
 def _pruned(ctx: PlannerContext, start: PoseSet, goal: PoseSet, index: int, prune: float,
-            prune_index: int, approach: float = 0.0) -> tuple[str, float, float] | None:
+            prune_index: int | None, pick: PickBounds | None = None) -> tuple[str, dict[str, float]] | None:
     """Why candidate ``index`` cannot be the answer when candidate ``prune_index`` has a ``prune`` s motion
-    (of equal motions the lower index wins; durations are whole controller steps), its bound, and the least
-    time (s) it could take (with an approach, the two together); None when it could be. ``approach``: s the
-    candidate's approach takes at least (the whole pick: ``prune`` is the other's total of approach and
-    transport, and the transport must beat it less this)."""
+    (of equal motions the lower index wins; durations are whole controller steps; None: a motion already planned,
+    whose index is not known), and its stats: the bound that says so (``set_bound``, the transport's over both
+    pose sets; ``pick_bound``, the whole pick's) and the least time (s) it could take (``DECIDED_BELOW``; with an
+    approach, a total); None when it could be. ``pick``: the candidate's bounds of its approach and its whole
+    pick (``pickbound``: ``prune`` is the other's total of approach and transport)."""
+    whose = f"candidate {prune_index}'s" if prune_index is not None else "the fastest"
+    approach = pick.approach if pick is not None else 0.0
     if approach > 0 and approach >= prune:  # (every transport takes some time: the approach alone loses)
-        return (f"cannot be faster than the {prune:.3f} s of candidate {prune_index}'s approach and transport: "
-                f"every approach to its pick poses takes {approach:.3f} s or more"), approach, approach
+        return (f"cannot be faster than the {prune:.3f} s of {whose} approach and transport: "
+                f"every approach to its pick poses takes {approach:.3f} s or more"), \
+            {"set_bound": 0.0, DECIDED_BELOW: approach}
     dt = ctx.cfg.t_step
-    limit = to_beat(prune, prune_index, index) - approach
+    limit = prune if prune_index is None else to_beat(prune, prune_index, index)
+    if pick is not None and pick.total is not None:
+        # (approach and transport are whole controller steps each: a total that could still be the answer is too;
+        # the total is no less than the approach's bound and the transport's added, tested below without it)
+        if pick.total <= math.floor(limit / dt + 1e-9) * dt + 1e-9:
+            return None
+        return (f"cannot be faster than the {prune:.3f} s of {whose} approach and transport: every approach "
+                f"to its pick poses and transport from there to the place poses take {pick.total:.3f} s or "
+                "more together (the bang-bang bounds of the two, rotation by rotation over its pick poses)"), \
+            {"pick_bound": pick.total, DECIDED_BELOW: pick.total}
+    limit -= approach
     within = math.floor(limit / dt + 1e-9) * dt  # the longest motion that could still be the answer
     bound = motion_bound(ctx, start, goal, within)
     if bound is None or bound <= within + 1e-9:
         return None
     if approach > 0:
-        return (f"cannot be faster than the {prune:.3f} s of candidate {prune_index}'s approach and "
+        return (f"cannot be faster than the {prune:.3f} s of {whose} approach and "
                 f"transport: every transport from its pick poses to the place poses takes {bound:.3f} s or more "
-                f"(the bang-bang bound over both pose sets) and every approach {approach:.3f} s or more"), bound, \
-            bound + approach
+                f"(the bang-bang bound over both pose sets) and every approach {approach:.3f} s or more"), \
+            {"set_bound": bound, DECIDED_BELOW: bound + approach}
     return (f"cannot be faster than the {prune:.3f} s motion of candidate {prune_index}: every motion from its "
             f"pick poses to the place poses takes {bound:.3f} s or more (the bang-bang bound over both pose "
-            "sets)"), bound, bound
+            "sets)"), {"set_bound": bound, DECIDED_BELOW: bound}
 
 
 def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.ndarray, place: np.ndarray,
@@ -104,7 +119,7 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     approach_from: the state (n,) the candidate's approach will start from (``core.approach``): its end points
     are chosen for the least approach and transport together (``choose_endpoints``), and ``beat`` is then a
     total of approach and transport: the transport must beat it less the approach's bound over the whole pick set
-    (``approach_set_bound``: wherever the search's rotations take the transport's start).
+    (``pickbound.pick_bounds``: wherever the search's rotations take the transport's start).
     """
     t0 = time.perf_counter()
     cfg, model = ctx.cfg, ctx.model
@@ -120,13 +135,24 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     # with an approach, ``prune`` and ``beat`` are totals: the approach's bound over the whole pick set comes off
     # (wherever the search's rotations take the transport's start, its approach takes at least this; ~1 ms, not
     # worked out when neither is known)
-    least = 0.0
+    least, pick = 0.0, None
     if approach_from is not None and (math.isfinite(bound) or (prune_index is not None and math.isfinite(prune))):
-        least = approach_set_bound(ctx, start, approach_from)
+        # (the whole pick's bound only as far as the tests below need it: ``prune``, else ``beat``)
+        limit = to_beat(prune, prune_index, index) if prune_index is not None and math.isfinite(prune) else bound
+        pick = pick_bounds(ctx, start, goal, approach_from, math.floor(limit / cfg.t_step + 1e-9) * cfg.t_step)
+        least = pick.approach
     if prune_index is not None and math.isfinite(prune):
-        pruned = _pruned(ctx, start, goal, index, prune, prune_index, least)
+        pruned = _pruned(ctx, start, goal, index, prune, prune_index, pick)
         if pruned is not None:
-            return done(Status.PRUNED, pruned[0], stats={"set_bound": pruned[1], DECIDED_BELOW: pruned[2]})
+            return done(Status.PRUNED, pruned[0], stats=pruned[1])
+    # the whole pick: a transport whose total with its approach cannot beat the fastest total known is pruned
+    # after its search whatever it finds (``cannot_beat``, below); when the bounds over the pose sets already say
+    # so, before it (unlike ``prune``, ``beat`` depends on the order candidates finish, as that prune does)
+    whole_beat = approach_from is not None and math.isfinite(bound)
+    if whole_beat and bound < prune:
+        pruned = _pruned(ctx, start, goal, index, beat, beat_index, pick)
+        if pruned is not None:
+            return done(Status.PRUNED, pruned[0], stats=pruned[1])
     base_map, region, floor = without_picked(raw, grasp, cfg.gripper_half_width - JAW_MARGIN)
     # the picked object rests on what is under it: it cannot hang lower than that at the pick
     extent = float(np.clip(grasp[2, 3] - floor, 0.0, cfg.object_extent))
@@ -161,6 +187,9 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     # fastest end points is not, the candidate is pruned (``prune`` does not depend on the order of finishing)
     prunes = prune_index is not None and math.isfinite(prune)
     limit = (to_beat(prune, prune_index, index) if prunes else math.inf) + 1e-9
+    by_beat = whole_beat and bound + 1e-9 < limit  # (with an approach, ``beat`` prunes the search too: see above)
+    if by_beat:
+        limit = bound + 1e-9
     joint_lowest = math.inf  # (the joint pair's, when its search was left out: planned again, it could be run)
     while True:
         q_start, q_goal, th, ph, status, msg = choose_endpoints(ctx, start, goal, obstacles, extent, footprint,
@@ -170,7 +199,8 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
             if not searched:
                 return done(status, msg)
             break
-        lowest = least + shortest_search(problem, q_start, q_goal) if prunes and not searched else math.inf
+        lowest = least + shortest_search(problem, q_start, q_goal) if (prunes or by_beat) and not searched \
+            else math.inf
         if joint and (own < bang_bang_time(q_start, q_goal, cfg.v_max, cfg.a_max) or lowest > limit):
             joint = False  # (its transport's own bound, or its search's, already loses to a total known: not searched)
             joint_lowest = lowest
@@ -178,8 +208,10 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
         if not joint and not searched and min(lowest, joint_lowest) > limit:
             lowest = min(lowest, joint_lowest)
             ends = f"search from its fastest end points ends at {lowest - least:.3f} s or more"
+            total, holder = (beat, beat_index) if by_beat else (prune, prune_index)
+            whose = f"candidate {holder}'s" if holder is not None else "the fastest"
             why = f"the {prune:.3f} s motion of candidate {prune_index}: its {ends}" if approach_from is None else \
-                f"the {prune:.3f} s of candidate {prune_index}'s approach and transport: its transport's {ends} " \
+                f"the {total:.3f} s of {whose} approach and transport: its transport's {ends} " \
                 f"and every approach takes {least:.3f} s or more"
             return done(Status.PRUNED, f"cannot be faster than {why}",
                         stats={"search_bound": lowest, DECIDED_BELOW: lowest})
@@ -365,6 +397,7 @@ def warm_up(ctx: PlannerContext) -> None:
         plan_candidate(ctx, table, 0, grasp, place, time.monotonic() + 1.0)
         # branch and bound's pose-set bound: its kernels, and the place set's boxes (cached) for the place pose
         motion_bound(ctx, *pose_sets(ctx.cfg, grasp, place))
+        pick_bounds(ctx, *pose_sets(ctx.cfg, grasp, place), np.zeros(ctx.model.n_joints))  # (and the whole pick's)
         # (that plan holds nothing: else a worker's first request loads the held object's kernel within its deadline)
         check_holding(ctx, table)
     except Exception as exc:  # a warm-up must never keep a worker from starting

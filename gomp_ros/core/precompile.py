@@ -28,6 +28,7 @@ def compile_kernels() -> float:
     from gomp_ros.core.context import PlannerContext
     from gomp_ros.core.endpoints import motion_bound, pose_sets
     from gomp_ros.core.heightmap import HeightMap, build_height_map
+    from gomp_ros.core.pickbound import pick_bounds
     from gomp_ros.core.planner import check_holding, plan_candidate
 
     t0 = time.perf_counter()
@@ -54,6 +55,7 @@ def compile_kernels() -> float:
     plan_candidate(ctx, table, 0, grasp, place, time.monotonic() + 600.0)
     check_holding(ctx, table)
     motion_bound(ctx, *pose_sets(cfg, grasp, place))
+    pick_bounds(ctx, *pose_sets(cfg, grasp, place), np.zeros(ctx.model.n_joints))  # (the whole pick's bound)
     # and with a static box (its array comes read-only from the configuration: other compiled signatures)
     boxed = PlannerConfig.from_params(validate({**_CELL, "obstacles.boxes": [1.5, 1.5, 0.1, 0.1, 0.1, 0.1]}))
     plan_candidate(PlannerContext.create(boxed), table, 0, grasp, place, time.monotonic() + 600.0)

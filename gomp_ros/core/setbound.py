@@ -79,14 +79,17 @@ def set_boxes(ik_many, tool0_poses: np.ndarray, closed: bool) -> SetBoxes | None
     return boxes_of(*ik_many(tool0_poses), closed)
 
 
-def boxes_of(q: np.ndarray, ok: np.ndarray, closed: bool) -> SetBoxes | None:
+def boxes_of(q: np.ndarray, ok: np.ndarray, closed: bool, gaps: bool = False) -> SetBoxes | None:
     """``SetBoxes`` of a set's IK branches q (N, B, n) where they exist (ok (N, B)) at its N sampled angles; None
     when there is no bound: no branch at some sample (the TCP leaves the workspace, or its wrist centre comes
     near the base axis) or a branch that ends without the other elbow's ending with it
-    (``setbound_kernels.branch_boxes``)."""
+    (``setbound_kernels.branch_boxes``). ``gaps``: samples with no branch at all are allowed, where every branch
+    ends with its elbow's as anywhere else (the set leaves the arm's reach: for a set whose members without IK
+    cannot be part of any motion, as the approach's pre-grasps); no branch anywhere is still None. The boxes are
+    laid out as ``box_layout`` says."""
     from gomp_ros.core.setbound_kernels import branch_boxes  # (compiled kernels load with the planner, not this module)
 
-    if not ok.any(axis=1).all() or (ok != ok[:, np.arange(ok.shape[1]) ^ 1]).any():
+    if not (ok.any() if gaps else ok.any(axis=1).all()) or (ok != ok[:, np.arange(ok.shape[1]) ^ 1]).any():
         return None
     n_s, n_b, n = q.shape
     if n_s == 1:
@@ -101,6 +104,19 @@ def boxes_of(q: np.ndarray, ok: np.ndarray, closed: bool) -> SetBoxes | None:
     return SetBoxes(centre[:k], half[:k], g_centre[:g], g_half[:g], starts[:g + 1])
 
 
+def box_layout(ok: np.ndarray, closed: bool) -> np.ndarray:
+    """(B, I) the index of each IK branch's box of each interval between neighbouring samples of a set in its
+    ``boxes_of`` (ok (N, B): where the branches exist at the N samples; I intervals, one when N is 1), -1
+    where there is none (neither end of the interval has that branch)."""
+    n_s, n_b = ok.shape
+    if n_s == 1:
+        has = ok[0][:, None]
+    else:
+        n_i = n_s if closed else n_s - 1
+        has = (ok[:n_i] | ok[(np.arange(n_i) + 1) % n_s]).T
+    return np.where(has, np.cumsum(has.ravel()).reshape(has.shape) - 1, -1)
+
+
 def least_time(start: SetBoxes, goal: SetBoxes, v_max: np.ndarray, a_max: np.ndarray, within: float) -> float:
     """The least bang-bang time (s) between the boxes of two sets, or some time no greater than ``within`` as
     soon as a pair of boxes reaches that (the search stops there)."""
@@ -111,3 +127,18 @@ def least_time(start: SetBoxes, goal: SetBoxes, v_max: np.ndarray, a_max: np.nda
     return set_pair_bound(start.centre, start.half, start.group_centre, start.group_half, start.starts,
                           goal.centre, goal.half, goal.group_centre, goal.group_half, goal.starts,
                           np.asarray(v_max, dtype=float), np.asarray(a_max, dtype=float), float(within))
+
+
+def added_time(start: SetBoxes, first: np.ndarray, goal: SetBoxes, v_max: np.ndarray, a_max: np.ndarray,
+               within: float) -> float:
+    """The least over the fine boxes of ``start`` (K of them) of ``first`` (K,) s (each box's own time before the
+    motion: inf leaves it out) plus the least bang-bang time from the box to a box of ``goal``, or some time no
+    greater than ``within`` once one reaches that."""
+    from gomp_ros.core.setbound_kernels import added_set_bound  # (compiled kernels load with the planner)
+
+    order = np.argsort(first, kind="stable")
+    order = order[np.isfinite(first[order])]
+    return added_set_bound(np.ascontiguousarray(start.centre[order]), np.ascontiguousarray(start.half[order]),
+                           np.ascontiguousarray(first[order], dtype=float), goal.centre, goal.half,
+                           goal.group_centre, goal.group_half, goal.starts, np.asarray(v_max, dtype=float),
+                           np.asarray(a_max, dtype=float), float(within))

@@ -131,3 +131,31 @@ def branch_boxes(q: np.ndarray, ok: np.ndarray, closed: bool, slack: float, grou
             n_g += 1
             starts[n_g] = g1
     return k, n_g
+
+
+@numba.njit(cache=True, nogil=True)
+def added_set_bound(sc: np.ndarray, sh: np.ndarray, first: np.ndarray, gc: np.ndarray, gh: np.ndarray,
+                    ggc: np.ndarray, ggh: np.ndarray, g_starts: np.ndarray, v_max: np.ndarray, a_max: np.ndarray,
+                    within: float) -> float:
+    """``setbound.added_time``: the least over the start boxes i of (sc, sh) (K, n) of first[i] (K,), taken in
+    order (non-decreasing), plus the least bang-bang time from box i to a goal box (gc, gh), each group of goal
+    boxes (its hull ggc, ggh; group g's boxes being g_starts[g]:g_starts[g + 1]) first and its boxes only when
+    it could beat the least so far; stops with it once it is ``within`` or less, or once no box left could beat
+    it (first[i] alone does not)."""
+    best = math.inf
+    for i in range(sc.shape[0]):
+        if first[i] >= best:
+            break
+        b = best - first[i]
+        for j in range(ggc.shape[0]):
+            if _box_pair_time(sc, sh, i, ggc, ggh, j, v_max, a_max, b) >= b:
+                continue
+            for fj in range(g_starts[j], g_starts[j + 1]):
+                t = _box_pair_time(sc, sh, i, gc, gh, fj, v_max, a_max, b)
+                if t < b:
+                    b = t
+        if first[i] + b < best:
+            best = first[i] + b
+            if best <= within:
+                return best
+    return best

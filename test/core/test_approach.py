@@ -16,7 +16,6 @@ from helpers import with_boxes
 
 from gomp_ros.core.approach import (
     approach_bound,
-    approach_set_bound,
     descent,
     descent_least,
     descent_of,
@@ -25,12 +24,13 @@ from gomp_ros.core.approach import (
 )
 from gomp_ros.core.config import PlannerConfig
 from gomp_ros.core.context import PlannerContext
-from gomp_ros.core.endpoints import pose_sets
+from gomp_ros.core.endpoints import motion_bound, pose_sets
 from gomp_ros.core.geometry import canonical_pose, pose_to_matrix
 from gomp_ros.core.heightmap import build_height_map
 from gomp_ros.core.params import flatten
+from gomp_ros.core.pickbound import approach_set_bound, pick_bounds
 from gomp_ros.core.planner import plan_candidate
-from gomp_ros.core.results import Status
+from gomp_ros.core.results import DECIDED_BELOW, Status
 from gomp_ros.scenegen import SceneSpec, generate, params_dict, render_scene_depth
 from gomp_ros.scenegen.verify import verify_approach
 
@@ -96,7 +96,7 @@ def test_the_pick_sets_approach_bound_counts_the_descents_joint_time_on_a_slow_a
     Cartesian profile (``descent_least``): the bound over the pick set counts each stretch's descent joint by
     joint and is higher than with the Cartesian least alone, and still no higher than the bound of the
     approach to any sampled grasp of the set (every IK branch that has a descent)."""
-    import gomp_ros.core.approach as approach
+    import gomp_ros.core.pickbound as pickbound
 
     truth, cfg, _, _, _ = cell
     slow = PlannerContext.create(dataclasses.replace(cfg, v_max=np.full(6, 1.05), a_max=np.full(6, 1.4)))
@@ -105,7 +105,7 @@ def test_the_pick_sets_approach_bound_counts_the_descents_joint_time_on_a_slow_a
         grasp_set, _ = pose_sets(cfg, canonical_pose(g), pose_to_matrix(cfg.place_pose))
         bound = approach_set_bound(slow, grasp_set, STARTS[start])
         with monkeypatch.context() as m:
-            m.setattr(approach, "_paired_bound", lambda *a, **k: None)
+            m.setattr(pickbound, "_approach_times", lambda *a, **k: np.full(1, np.inf))
             loose = approach_set_bound(slow, grasp_set, STARTS[start])
         assert bound >= loose - 1e-12 and bound >= descent_least(slow)
         tighter += bound > loose + 0.05
@@ -115,6 +115,33 @@ def test_the_pick_sets_approach_bound_counts_the_descents_joint_time_on_a_slow_a
                 if descent_of(slow, q)[0] is not None:
                     assert bound <= approach_bound(slow, STARTS[start], q) + 1e-9, (a, q)
     assert tighter > 0
+
+
+@pytest.mark.parametrize("slow", [False, True])
+def test_the_whole_picks_bound_is_under_every_transport_and_its_approach(cell, slow: bool) -> None:
+    """``pick_bounds``' total (approach and transport together, rotation by rotation over the pick set) is no
+    higher than any transport planned from its pick set with its approach's bound from the transport's start,
+    and no lower than the approach's bound over the set and the transport's over both sets added (it is those
+    two where their least lie at one rotation); asked only whether it is above some time, it says so."""
+    truth, cfg, ctx, raw, _ = cell
+    if slow:
+        ctx = PlannerContext.create(dataclasses.replace(cfg, v_max=np.full(6, 1.05), a_max=np.full(6, 1.4)))
+    place = pose_to_matrix(cfg.place_pose)
+    gained = 0
+    for start in STARTS.values():
+        for i, g in enumerate(truth.candidate_matrices()):
+            grasps, places = pose_sets(cfg, canonical_pose(g), place)
+            bounds = pick_bounds(ctx, grasps, places, start)
+            added = bounds.approach + motion_bound(ctx, grasps, places)
+            assert bounds.total is not None and bounds.total >= added - 1e-9
+            gained += bounds.total > added + 0.01
+            assert bounds.approach == approach_set_bound(ctx, grasps, start)
+            early = pick_bounds(ctx, grasps, places, start, within=bounds.total + 0.2).total
+            assert bounds.total <= early <= bounds.total + 0.2
+            o = plan_candidate(ctx, raw, i, g, place, time.monotonic() + BUDGET, approach_from=start)
+            if o.ok and descent_of(ctx, o.trajectory.q[0])[0] is not None:
+                assert bounds.total <= o.duration + approach_bound(ctx, start, o.trajectory.q[0]) + 1e-9, i
+    assert gained > 0
 
 
 def test_descent_follows_the_approach_line_at_the_approach_speed(cell) -> None:
@@ -174,24 +201,33 @@ def test_a_box_on_the_approach_line_is_refused_not_returned(cell) -> None:
 
 
 def test_a_transport_whose_total_cannot_beat_the_fastest_is_pruned_before_its_check(cell) -> None:
-    # branch and bound on the whole pick: a transport that with its approach's bound cannot beat the fastest total
-    # another candidate has is PRUNED (its check, which could only lengthen it, is not made); one that can is planned
+    # branch and bound on the whole pick: a candidate whose approach and transport together cannot beat the fastest
+    # total another candidate has is PRUNED, before its search when the whole pick's bound over its pick set says so
+    # (``pick_bounds``), else once its transport is found, with that transport's own approach bound (its check,
+    # which could only lengthen it, is not made); one that can is planned
     truth, cfg, ctx, raw, _ = cell
-    place, start = pose_to_matrix(cfg.place_pose), STARTS["above"]
+    place, start, dt = pose_to_matrix(cfg.place_pose), STARTS["above"], cfg.t_step
     grasps = truth.candidate_matrices()
     free = [(i, plan_candidate(ctx, raw, i, g, place, time.monotonic() + BUDGET, approach_from=start))
             for i, g in enumerate(grasps)]
-    i, alone = next((i, o) for i, o in free if o.ok and i > 0)
-    least = alone.duration + approach_bound(ctx, start, alone.trajectory.q[0])
-    # (the search cannot get below its own end points' bound: a total a tenth under that of the motion found alone)
-    beaten = 0.9 * (alone.lower_bound + approach_bound(ctx, start, alone.trajectory.q[0]))
-    out = plan_candidate(ctx, raw, i, grasps[i], place, time.monotonic() + BUDGET, beat=beaten, beat_index=0,
-                         approach_from=start)
-    assert out.status == Status.PRUNED and out.trajectory is None, (out.status, out.message)
-    assert "cannot beat" in out.message and out.check is None
-    out = plan_candidate(ctx, raw, i, grasps[i], place, time.monotonic() + BUDGET, beat=least + 1.0, beat_index=0,
-                         approach_from=start)
-    assert out.ok and out.robot_checked, (out.status, out.message)
+    after_search = 0
+    for i, alone in ((i, o) for i, o in free if o.ok and i > 0):
+        least = alone.duration + approach_bound(ctx, start, alone.trajectory.q[0])
+        bound = pick_bounds(ctx, *pose_sets(cfg, canonical_pose(grasps[i]), place), start).total
+        assert bound is not None and bound <= least + 1e-9
+        out = plan_candidate(ctx, raw, i, grasps[i], place, time.monotonic() + BUDGET, beat=bound - dt,
+                             beat_index=0, approach_from=start)
+        assert out.status == Status.PRUNED and not out.horizons and out.stats[DECIDED_BELOW] == bound, out.message
+        assert f"take {bound:.3f} s or more together" in out.message
+        # one control period under its total planned alone: it cannot beat that either
+        out = plan_candidate(ctx, raw, i, grasps[i], place, time.monotonic() + BUDGET, beat=least - dt,
+                             beat_index=0, approach_from=start)
+        assert out.status == Status.PRUNED and out.trajectory is None and out.check is None, out.message
+        after_search += "cannot beat" in out.message and bool(out.horizons)
+        out = plan_candidate(ctx, raw, i, grasps[i], place, time.monotonic() + BUDGET, beat=least + 1.0,
+                             beat_index=0, approach_from=start)
+        assert out.ok and out.robot_checked, (out.status, out.message)
+    assert after_search > 0
 
 
 def test_the_transport_of_a_whole_pick_stays_near_its_bound_in_a_crowded_cell() -> None:

@@ -197,10 +197,11 @@ def test_a_candidate_whose_search_could_not_end_below_a_faster_motion_is_left_un
     could at best tie that motion and are no more than its own motion planned alone; a motion one control
     period slower is no reason to leave it unplanned: its motion is the one planned alone. With an approach
     (the whole pick: the motions are totals of approach and transport), the same with the approach's bound over
-    the pick set added, no more than its own transport planned alone and the approach's bound from its start."""
+    the pick set added, or by the whole pick's bound (``pick_bound``), no more than its own transport planned
+    alone and the approach's bound from its start."""
     dt = scene.cfg.t_step
     start = None if approach is None else np.array([0.0, -1.57, 1.57, -1.57, -1.57, 0.0])  # (above the bin)
-    by_search = 0
+    by_search = by_pick = 0
     for ref in outcomes if start is None else [
             plan_candidate(scene.ctx, scene.raw, i, g, scene.place, time.monotonic() + BUDGET, approach_from=start)
             for i, g in enumerate(scene.grasps)]:
@@ -224,11 +225,15 @@ def test_a_candidate_whose_search_could_not_end_below_a_faster_motion_is_left_un
             # (transports are whole control periods: one at the bound rounded up would at best tie it, and lose)
             least = decided - c.stats["set_bound"]
             assert prune - 1e-6 <= math.ceil(c.stats["set_bound"] / dt - 1e-9) * dt + least
+        elif "pick_bound" in c.stats:  # (with an approach: the two together, rotation by rotation)
+            by_pick += 1
+            assert start is not None and c.stats["pick_bound"] == decided
+            assert prune - 1e-6 <= math.ceil(decided / dt - 1e-9) * dt
         else:
             by_search += 1
             assert c.stats["search_bound"] == decided and prune - 1e-6 <= decided
             assert "search from its fastest end points ends at" in c.message
-    assert by_search > 0
+    assert by_search > 0 and (by_pick > 0) == (start is not None)
 
 
 def suite_scene(name: str, offset: int):

@@ -16,7 +16,16 @@ from gomp_ros.core.geometry import pose_to_matrix
 from gomp_ros.core.ik import kinematics_for
 from gomp_ros.core.params import validate
 from gomp_ros.core.posesets import PoseSet
-from gomp_ros.core.setbound import least_time, member_poses, set_angles, set_boxes
+from gomp_ros.core.setbound import (
+    SetBoxes,
+    added_time,
+    box_layout,
+    boxes_of,
+    least_time,
+    member_poses,
+    set_angles,
+    set_boxes,
+)
 
 CELL = {"camera.pose_in_base": [0.5, 0.0, 0.8, 1.0, 0.0, 0.0, 0.0], "place.pose": [0.0, 0.5, 0.25, 1.0, 0.0, 0.0, 0.0]}
 TOP_DOWN = np.diag([1.0, -1.0, -1.0])
@@ -145,3 +154,60 @@ def test_the_boxes_hold_each_branch_between_samples_and_where_two_elbows_meet(cl
     lone = ok.copy()
     lone[-3:, 1] = True
     assert set_boxes(lambda _poses: (q, lone), np.zeros((n_s, 4, 4)), closed) is None
+
+
+def test_a_set_that_leaves_the_reach_at_every_branch_has_boxes_where_it_is_within_when_gaps_are_allowed() -> None:
+    # made-up: one elbow pair q = m +- c sqrt(end - theta), no other branch: beyond ``end`` no sample has any
+    # branch (the set leaves the arm's reach). That is no bound of a set every member of which could be a motion's
+    # end, and boxes over the members within reach (where a member out of reach cannot be: ``gaps``)
+    n_s, end = 24, 0.64
+    theta, fine = np.linspace(0.0, 1.0, n_s), np.linspace(0.0, 1.0, 2001)
+    m, c = np.array([0.3, -1.0, 0.0, 2.0, 1.0, -2.5]), np.array([0.8, 0.5, 1.5, 0.4, 0.2, 0.1])
+
+    def branches(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        root = np.sqrt(np.clip(end - t, 0.0, None))[:, None]
+        q = np.stack([m + c * root + 0.7 * t[:, None], m - c * root + 0.7 * t[:, None]], axis=1)
+        return q, np.repeat((t <= end)[:, None], 2, axis=1)
+
+    q, ok = branches(theta)
+    assert not ok.any(axis=1).all()
+    assert boxes_of(q, ok, False) is None
+    boxes = boxes_of(q, ok, False, gaps=True)
+    assert boxes is not None
+    q_fine, ok_fine = branches(fine)
+    assert all(in_some_box(boxes, q_fine[i, b]) for i in range(len(fine)) for b in range(2) if ok_fine[i, b])
+    # laid out branch by branch, interval by interval: each branch's box of an interval holds its ends there
+    at = box_layout(ok, False)
+    assert at.shape == (2, n_s - 1) and sorted(at[at >= 0]) == list(range(len(boxes.centre)))
+    for b in range(2):
+        for i in range(n_s - 1):
+            assert (at[b, i] >= 0) == (ok[i, b] or ok[i + 1, b])
+            for k in (i, i + 1):
+                if ok[k, b]:
+                    one = SetBoxes(boxes.centre[at[b, i]][None], boxes.half[at[b, i]][None], boxes.centre[:1],
+                                   boxes.half[:1], np.arange(2))
+                    assert in_some_box(one, q[k, b])
+    assert boxes_of(q, np.zeros_like(ok), False, gaps=True) is None  # (no branch anywhere: none)
+
+
+def test_the_added_time_is_the_least_of_each_boxs_own_time_and_its_motion(ctx: PlannerContext) -> None:
+    kin = kinematics_for(ctx.model).ik_branches_many
+    start, goal = [set_boxes(kin, member_poses(p, set_angles(p)[0]) @ ctx.tcp_to_tool0, set_angles(p)[1])
+                   for p in (grasp_set(ctx, 0.5), place_set(ctx))]
+    v, a = ctx.cfg.v_max, ctx.cfg.a_max
+    rng = np.random.default_rng(5)
+    first = rng.uniform(0.0, 1.0, len(start.centre))
+    first[rng.uniform(size=len(first)) < 0.3] = np.inf  # (left out)
+
+    def one(k: int) -> SetBoxes:
+        return SetBoxes(start.centre[k:k + 1], start.half[k:k + 1], start.centre[k:k + 1], start.half[k:k + 1],
+                        np.arange(2))
+
+    brute = min(first[k] + least_time(one(k), goal, v, a, -math.inf) for k in range(len(first))
+                if np.isfinite(first[k]))
+    full = added_time(start, first, goal, v, a, -math.inf)
+    assert full == pytest.approx(brute, abs=1e-12)
+    assert full >= least_time(start, goal, v, a, -math.inf) + first[np.isfinite(first)].min() - 1e-12
+    early = added_time(start, first, goal, v, a, full + 0.2)
+    assert full <= early <= full + 0.2
+    assert added_time(start, np.full(len(first), np.inf), goal, v, a, -math.inf) == math.inf
