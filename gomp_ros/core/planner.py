@@ -137,9 +137,10 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     # worked out when neither is known)
     least, pick = 0.0, None
     if approach_from is not None and (math.isfinite(bound) or (prune_index is not None and math.isfinite(prune))):
-        # (the whole pick's bound only as far as the tests below need it: ``prune``, else ``beat``)
-        limit = to_beat(prune, prune_index, index) if prune_index is not None and math.isfinite(prune) else bound
-        pick = pick_bounds(ctx, start, goal, approach_from, math.floor(limit / cfg.t_step + 1e-9) * cfg.t_step)
+        # (the whole pick's bound only as far as the tests below need it: below the lower of ``prune`` and
+        # ``beat`` it can prune by neither, and it is exact above)
+        asked = min(bound, to_beat(prune, prune_index, index) if prune_index is not None else math.inf)
+        pick = pick_bounds(ctx, start, goal, approach_from, math.floor(asked / cfg.t_step + 1e-9) * cfg.t_step)
         least = pick.approach
     if prune_index is not None and math.isfinite(prune):
         pruned = _pruned(ctx, start, goal, index, prune, prune_index, pick)

@@ -219,6 +219,10 @@ def test_a_transport_whose_total_cannot_beat_the_fastest_is_pruned_before_its_ch
                              beat_index=0, approach_from=start)
         assert out.status == Status.PRUNED and not out.horizons and out.stats[DECIDED_BELOW] == bound, out.message
         assert f"take {bound:.3f} s or more together" in out.message
+        # a total it could beat by that bound is no reason, whatever the waves before it had (a slower ``prune``)
+        out = plan_candidate(ctx, raw, i, grasps[i], place, time.monotonic() + BUDGET, beat=bound + dt,
+                             beat_index=0, prune=bound + 1.0, prune_index=0, approach_from=start)
+        assert "or more together" not in out.message and out.horizons, out.message
         # one control period under its total planned alone: it cannot beat that either
         out = plan_candidate(ctx, raw, i, grasps[i], place, time.monotonic() + BUDGET, beat=least - dt,
                              beat_index=0, approach_from=start)
