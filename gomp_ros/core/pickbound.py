@@ -15,7 +15,7 @@ the two added (``pick_bounds``), more than the two sets' bounds added when their
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -35,13 +35,46 @@ from gomp_ros.core.setbound import (
 from gomp_ros.core.timeopt import bang_bang_times
 
 
-@dataclass(frozen=True)
+@dataclass
 class PickBounds:
-    """s: no approach to the pick set beats ``approach``; no approach and transport together beat ``total``
-    (None: the sets give no such bound; the approach's and the transport's own bounds added are one)."""
+    """The bounds over a candidate's pick set (``pick_bounds``), s: no approach to it beats ``approach``; no transport
+    from it to the place set beats ``transport(...)``, no approach and transport together beat ``total(...)`` (each
+    worked out when first asked for, as far as asked; None: the sets give no such bound)."""
 
     approach: float
-    total: float | None = None
+    grasps: SetBoxes | None = None  # (the pick set's boxes, its members out of reach left out)
+    first: np.ndarray | None = None  # (per grasp box, the approach's bound at its interval)
+    place: SetBoxes | None = None
+    limits: tuple[np.ndarray, np.ndarray] | None = None  # (v_max, a_max)
+    _known: dict[str, tuple[float, bool]] = field(default_factory=dict)  # (figure, exact) by name
+
+    @property
+    def boxed(self) -> bool:
+        """Whether both sets have boxes (``transport`` and ``total`` can be worked out)."""
+        return self.grasps is not None and self.place is not None and self.first is not None
+
+    def transport(self, within: float = -math.inf) -> float | None:
+        """s no transport from the pick set to the place set beats (``setbound.least_time``), or some time no greater
+        than ``within`` once one reaches that."""
+        return self._figure("transport", within)
+
+    def total(self, within: float = -math.inf) -> float | None:
+        """s no approach and transport together beat, rotation by rotation over the pick set (the least over the
+        grasp boxes of the approach's bound at the box's interval plus the transport's from the box to the place
+        set, ``setbound.added_time``), or some total no greater than ``within`` once one reaches that."""
+        return self._figure("total", within)
+
+    def _figure(self, name: str, within: float) -> float | None:
+        if not self.boxed or self.limits is None:
+            return None
+        known = self._known.get(name)
+        if known is None or not (known[1] or known[0] <= within):
+            if name == "total":
+                value = added_time(self.grasps, self.first, self.place, *self.limits, within)
+            else:
+                value = least_time(self.grasps, self.place, *self.limits, within)
+            known = self._known[name] = (value, value > within)  # (above ``within``: the search did not stop)
+        return known[0] if math.isfinite(known[0]) else None
 
 
 def approach_set_bound(ctx: PlannerContext, grasps: PoseSet, start: np.ndarray) -> float:
@@ -49,15 +82,14 @@ def approach_set_bound(ctx: PlannerContext, grasps: PoseSet, start: np.ndarray) 
     return pick_bounds(ctx, grasps, None, start).approach
 
 
-def pick_bounds(ctx: PlannerContext, grasps: PoseSet, goal: PoseSet | None, start: np.ndarray,
-                within: float = -math.inf) -> PickBounds:
+def pick_bounds(ctx: PlannerContext, grasps: PoseSet, goal: PoseSet | None, start: np.ndarray) -> PickBounds:
     """The bounds over the pick set ``grasps`` of an approach from ``start`` (n,) and, with the place set ``goal``, of
-    the approach and the transport to ``goal`` together. The approach: the least bang-bang time from ``start`` to
+    the transport to ``goal`` and of the two together. The approach: the least bang-bang time from ``start`` to
     the set's pre-grasp boxes (every branch) plus ``descent_least``, or the descent alone where the pre-grasps give
     no boxes; or, when more, the least over the boxes of each branch and interval of that time plus the descent's
-    own there (``_approach_times``). The whole pick: the least over the intervals of the approach's there and the
-    transport's from the interval's grasp boxes (any branch) to the place set's boxes (``setbound.added_time``), or
-    some total no greater than ``within`` once one reaches that."""
+    own there (``_approach_times``). The transport: from the set's grasp boxes to the place set's. The whole pick:
+    the least over the intervals of the approach's there and the transport's from the interval's grasp boxes (any
+    branch) to the place set's boxes."""
     from gomp_ros.core.endpoints import place_boxes
 
     cfg = ctx.cfg
@@ -82,16 +114,13 @@ def pick_bounds(ctx: PlannerContext, grasps: PoseSet, goal: PoseSet | None, star
     times = _approach_times(ctx, pre, pre_at, grasp, grasp_at, start, down)  # (interval,)
     if not np.isfinite(times).any():  # (no interval has both: no bound beyond the loose one is claimed)
         return PickBounds(loose)
-    approach = max(loose, float(times.min()))
-    place = place_boxes(ctx, goal) if goal is not None else None
-    if place is None:
-        return PickBounds(approach)
     # each grasp box's approach: its interval's
     first = np.full(len(grasp.centre), np.inf)
     has = grasp_at >= 0
     first[grasp_at[has]] = np.broadcast_to(np.maximum(times, loose), grasp_at.shape)[has]
-    total = added_time(grasp, first, place, cfg.v_max, cfg.a_max, within)
-    return PickBounds(approach, total if math.isfinite(total) else None)
+    return PickBounds(max(loose, float(times.min())), grasp, first,
+                      place_boxes(ctx, goal) if goal is not None else None,
+                      (np.asarray(cfg.v_max, dtype=float), np.asarray(cfg.a_max, dtype=float)))
 
 
 def _approach_times(ctx: PlannerContext, pre: SetBoxes, pre_at: np.ndarray, grasp: SetBoxes, grasp_at: np.ndarray,

@@ -68,18 +68,18 @@ def _pruned(ctx: PlannerContext, start: PoseSet, goal: PoseSet, index: int, prun
             {"set_bound": 0.0, DECIDED_BELOW: approach}
     dt = ctx.cfg.t_step
     limit = prune if prune_index is None else to_beat(prune, prune_index, index)
-    if pick is not None and pick.total is not None:
-        # (approach and transport are whole controller steps each: a total that could still be the answer is too;
-        # the total is no less than the approach's bound and the transport's added, tested below without it)
-        if pick.total <= math.floor(limit / dt + 1e-9) * dt + 1e-9:
+    within = math.floor((limit - approach) / dt + 1e-9) * dt  # the longest motion that could still be the answer
+    # (with an approach, the transport's bound from the pick set's boxes, its members out of reach left out)
+    bound = pick.transport(within) if pick is not None and pick.boxed else motion_bound(ctx, start, goal, within)
+    if pick is not None and bound is not None and bound <= within + 1e-9:
+        # (approach and transport are whole controller steps each: a total that could still be the answer is too)
+        total = pick.total(math.floor(limit / dt + 1e-9) * dt)
+        if total is None or total <= math.floor(limit / dt + 1e-9) * dt + 1e-9:
             return None
         return (f"cannot be faster than the {prune:.3f} s of {whose} approach and transport: every approach "
-                f"to its pick poses and transport from there to the place poses take {pick.total:.3f} s or "
+                f"to its pick poses and transport from there to the place poses take {total:.3f} s or "
                 "more together (the bang-bang bounds of the two, rotation by rotation over its pick poses)"), \
-            {"pick_bound": pick.total, DECIDED_BELOW: pick.total}
-    limit -= approach
-    within = math.floor(limit / dt + 1e-9) * dt  # the longest motion that could still be the answer
-    bound = motion_bound(ctx, start, goal, within)
+            {"pick_bound": total, DECIDED_BELOW: total}
     if bound is None or bound <= within + 1e-9:
         return None
     if approach > 0:
@@ -137,10 +137,7 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     # worked out when neither is known)
     least, pick = 0.0, None
     if approach_from is not None and (math.isfinite(bound) or (prune_index is not None and math.isfinite(prune))):
-        # (the whole pick's bound only as far as the tests below need it: below the lower of ``prune`` and
-        # ``beat`` it can prune by neither, and it is exact above)
-        asked = min(bound, to_beat(prune, prune_index, index) if prune_index is not None else math.inf)
-        pick = pick_bounds(ctx, start, goal, approach_from, math.floor(asked / cfg.t_step + 1e-9) * cfg.t_step)
+        pick = pick_bounds(ctx, start, goal, approach_from)
         least = pick.approach
     if prune_index is not None and math.isfinite(prune):
         pruned = _pruned(ctx, start, goal, index, prune, prune_index, pick)
@@ -398,7 +395,8 @@ def warm_up(ctx: PlannerContext) -> None:
         plan_candidate(ctx, table, 0, grasp, place, time.monotonic() + 1.0)
         # branch and bound's pose-set bound: its kernels, and the place set's boxes (cached) for the place pose
         motion_bound(ctx, *pose_sets(ctx.cfg, grasp, place))
-        pick_bounds(ctx, *pose_sets(ctx.cfg, grasp, place), np.zeros(ctx.model.n_joints))  # (and the whole pick's)
+        whole = pick_bounds(ctx, *pose_sets(ctx.cfg, grasp, place), np.zeros(ctx.model.n_joints))  # (and the pick's)
+        whole.transport(), whole.total()
         # (that plan holds nothing: else a worker's first request loads the held object's kernel within its deadline)
         check_holding(ctx, table)
     except Exception as exc:  # a warm-up must never keep a worker from starting

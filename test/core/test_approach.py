@@ -132,15 +132,18 @@ def test_the_whole_picks_bound_is_under_every_transport_and_its_approach(cell, s
         for i, g in enumerate(truth.candidate_matrices()):
             grasps, places = pose_sets(cfg, canonical_pose(g), place)
             bounds = pick_bounds(ctx, grasps, places, start)
+            total = bounds.total()
             added = bounds.approach + motion_bound(ctx, grasps, places)
-            assert bounds.total is not None and bounds.total >= added - 1e-9
-            gained += bounds.total > added + 0.01
+            assert total is not None and total >= added - 1e-9
+            assert bounds.transport() == pytest.approx(motion_bound(ctx, grasps, places), abs=1e-12)
+            gained += total > added + 0.01
             assert bounds.approach == approach_set_bound(ctx, grasps, start)
-            early = pick_bounds(ctx, grasps, places, start, within=bounds.total + 0.2).total
-            assert bounds.total <= early <= bounds.total + 0.2
+            early = pick_bounds(ctx, grasps, places, start).total(within=total + 0.2)
+            assert early is not None and total <= early <= total + 0.2
+            assert bounds.total(within=total + 0.2) == total  # (known exactly: not worked out again)
             o = plan_candidate(ctx, raw, i, g, place, time.monotonic() + BUDGET, approach_from=start)
             if o.ok and descent_of(ctx, o.trajectory.q[0])[0] is not None:
-                assert bounds.total <= o.duration + approach_bound(ctx, start, o.trajectory.q[0]) + 1e-9, i
+                assert total <= o.duration + approach_bound(ctx, start, o.trajectory.q[0]) + 1e-9, i
     assert gained > 0
 
 
@@ -213,7 +216,7 @@ def test_a_transport_whose_total_cannot_beat_the_fastest_is_pruned_before_its_ch
     after_search = 0
     for i, alone in ((i, o) for i, o in free if o.ok and i > 0):
         least = alone.duration + approach_bound(ctx, start, alone.trajectory.q[0])
-        bound = pick_bounds(ctx, *pose_sets(cfg, canonical_pose(grasps[i]), place), start).total
+        bound = pick_bounds(ctx, *pose_sets(cfg, canonical_pose(grasps[i]), place), start).total()
         assert bound is not None and bound <= least + 1e-9
         out = plan_candidate(ctx, raw, i, grasps[i], place, time.monotonic() + BUDGET, beat=bound - dt,
                              beat_index=0, approach_from=start)
