@@ -12,8 +12,10 @@ between two neighbouring samples are bounded by the interval between them, widen
 changes of that interval's step to its neighbours' steps (eight times the chord's own curvature allowance
 for joint values smooth at the samples' scale; where they are not, near a singular wrist or shoulder, the
 steps change fast and the widening grows with them) and by ``SLACK`` (the end points' tolerances on their
-sets). A branch that exists at some samples of a set and not at others (the set leaves the workspace)
-gives no bound: such a candidate is always planned. Joint limits and collisions are left out: they could
+sets). A branch that exists at some samples of a set and not at others ends where it meets its other elbow
+(the set leaves the arm's reach; ``setbound_kernels.branch_boxes``); a sample where no branch exists gives no
+bound (such a candidate is always planned) unless the set's members without IK cannot be part of any motion
+(``boxes_of``' gaps: the whole pick's bounds, ``pickbound``). Joint limits and collisions are left out: they could
 only raise the bound. Distances are taken modulo 2 pi, which can only lower it.
 
 The test compares boxes (an interval per joint): first groups of ``GROUP`` neighbouring intervals of a
