@@ -258,3 +258,45 @@ def test_the_transport_of_a_whole_pick_stays_near_its_bound_in_a_crowded_cell() 
             ratios[i] = out.duration / out.lower_bound
     assert len(ratios) >= 20, ratios
     assert max(ratios.values()) <= 1.25, ratios
+
+
+@pytest.mark.parametrize(("x", "tilt"), [(0.75, 0.4), (0.8, 0.0), (0.85, 0.4)])
+def test_the_whole_picks_bounds_leave_out_the_pick_poses_out_of_reach(x: float, tilt: float) -> None:
+    """A grasp near the arm's reach: at some of its rotations the pre-grasp (and at some the grasp) has no IK
+    solution, so no approach (nor transport) there. The bounds over the pick set leave those rotations out
+    (the set's boxes end where the elbows meet) instead of falling back to the descent alone: close under the
+    least approach bound of the sampled rotations that have a descent, and the whole pick's under each of those
+    plus the least bang-bang time to the sampled place configurations."""
+    from gomp_ros.core.params import validate
+    from gomp_ros.core.posesets import PoseSet
+    from gomp_ros.core.setbound import boxes_of, member_poses, set_angles
+    from gomp_ros.core.timeopt import bang_bang_times
+
+    cfg = PlannerConfig.from_params(validate({"camera.pose_in_base": [0.5, 0.0, 0.8, 1.0, 0.0, 0.0, 0.0],
+                                              "place.pose": [0.0, 0.5, 0.25, 1.0, 0.0, 0.0, 0.0]}))
+    ctx = PlannerContext.create(cfg)
+    ik = ctx.robot.kinematics.ik_branches_many
+    turn = np.array([[1.0, 0.0, 0.0], [0.0, np.cos(tilt), -np.sin(tilt)], [0.0, np.sin(tilt), np.cos(tilt)]])
+    grasps = PoseSet(turn @ np.diag([1.0, -1.0, -1.0]), np.array([x, -0.2, 0.05]), 0, cfg.grasp_rotation_limit)
+    _, places = pose_sets(cfg, np.eye(4), pose_to_matrix(cfg.place_pose))
+    angles, closed = set_angles(grasps)
+    q_pre, ok_pre = ik(member_poses(grasps, angles) @ pre_grasp(np.eye(4), cfg.approach_distance) @ ctx.tcp_to_tool0)
+    assert not ok_pre.any(axis=1).all() and ok_pre.any() and boxes_of(q_pre, ok_pre, closed) is None
+    start = STARTS["above"]
+    bounds = pick_bounds(ctx, grasps, places, start)
+    total = bounds.total()
+    assert bounds.approach > descent_least(ctx) + 0.5 and total is not None
+    q_place, ok_place = ik(member_poses(places, np.linspace(-np.pi, np.pi, 61)) @ ctx.tcp_to_tool0)
+    q_place = q_place[ok_place]
+    least, whole = np.inf, np.inf
+    for a in np.linspace(-grasps.limit, grasps.limit, 61):
+        qs, ok = ik((grasps.member(a) @ ctx.tcp_to_tool0)[None])
+        for q in qs[0, ok[0]]:
+            if descent_of(ctx, q)[0] is None:
+                continue
+            here = approach_bound(ctx, start, q)
+            d = np.abs(np.remainder(q_place - q + np.pi, 2 * np.pi) - np.pi)
+            least = min(least, here)
+            whole = min(whole, here + float(bang_bang_times(np.zeros_like(d), d, cfg.v_max, cfg.a_max).min()))
+    assert least - 0.05 <= bounds.approach <= least + 1e-9
+    assert bounds.approach + bounds.transport() - 1e-9 <= total <= whole + 1e-9
