@@ -77,11 +77,6 @@ class PickBounds:
         return known[0] if math.isfinite(known[0]) else None
 
 
-def approach_set_bound(ctx: PlannerContext, grasps: PoseSet, start: np.ndarray) -> float:
-    """s no approach from ``start`` (n,) to any grasp of the pick set ``grasps`` can beat (``pick_bounds``)."""
-    return pick_bounds(ctx, grasps, None, start).approach
-
-
 def pick_bounds(ctx: PlannerContext, grasps: PoseSet, goal: PoseSet | None, start: np.ndarray) -> PickBounds:
     """The bounds over the pick set ``grasps`` of an approach from ``start`` (n,) and, with the place set ``goal``, of
     the transport to ``goal`` and of the two together. The approach: the least bang-bang time from ``start`` to

@@ -73,8 +73,9 @@ def _pruned(ctx: PlannerContext, start: PoseSet, goal: PoseSet, index: int, prun
     bound = pick.transport(within) if pick is not None and pick.boxed else motion_bound(ctx, start, goal, within)
     if pick is not None and bound is not None and bound <= within + 1e-9:
         # (approach and transport are whole controller steps each: a total that could still be the answer is too)
-        total = pick.total(math.floor(limit / dt + 1e-9) * dt)
-        if total is None or total <= math.floor(limit / dt + 1e-9) * dt + 1e-9:
+        longest = math.floor(limit / dt + 1e-9) * dt
+        total = pick.total(longest)
+        if total is None or total <= longest + 1e-9:
             return None
         return (f"cannot be faster than the {prune:.3f} s of {whose} approach and transport: every approach "
                 f"to its pick poses and transport from there to the place poses take {total:.3f} s or "

@@ -28,7 +28,7 @@ from gomp_ros.core.endpoints import motion_bound, pose_sets
 from gomp_ros.core.geometry import canonical_pose, pose_to_matrix
 from gomp_ros.core.heightmap import build_height_map
 from gomp_ros.core.params import flatten
-from gomp_ros.core.pickbound import approach_set_bound, pick_bounds
+from gomp_ros.core.pickbound import pick_bounds
 from gomp_ros.core.planner import plan_candidate
 from gomp_ros.core.results import DECIDED_BELOW, Status
 from gomp_ros.scenegen import SceneSpec, generate, params_dict, render_scene_depth
@@ -86,7 +86,8 @@ def test_every_planned_transport_gets_an_approach_valid_by_the_ground_truth(cell
         # the whole pick set no higher than the one for its grasp configuration
         assert approach_bound(ctx, STARTS[start], q_grasp) <= out.duration + 1e-9
         grasp_set, _ = pose_sets(cfg, canonical_pose(truth.candidate_matrices()[i]), pose_to_matrix(cfg.place_pose))
-        assert approach_set_bound(ctx, grasp_set, STARTS[start]) <= approach_bound(ctx, STARTS[start], q_grasp) + 1e-9
+        over_set = pick_bounds(ctx, grasp_set, None, STARTS[start]).approach
+        assert over_set <= approach_bound(ctx, STARTS[start], q_grasp) + 1e-9
 
 
 @pytest.mark.parametrize("start", sorted(STARTS))
@@ -103,10 +104,10 @@ def test_the_pick_sets_approach_bound_counts_the_descents_joint_time_on_a_slow_a
     tighter = 0
     for g in truth.candidate_matrices():
         grasp_set, _ = pose_sets(cfg, canonical_pose(g), pose_to_matrix(cfg.place_pose))
-        bound = approach_set_bound(slow, grasp_set, STARTS[start])
+        bound = pick_bounds(slow, grasp_set, None, STARTS[start]).approach
         with monkeypatch.context() as m:
             m.setattr(pickbound, "_approach_times", lambda *a, **k: np.full(1, np.inf))
-            loose = approach_set_bound(slow, grasp_set, STARTS[start])
+            loose = pick_bounds(slow, grasp_set, None, STARTS[start]).approach
         assert bound >= loose - 1e-12 and bound >= descent_least(slow)
         tighter += bound > loose + 0.05
         for a in np.linspace(-grasp_set.limit, grasp_set.limit, 61):
@@ -137,7 +138,7 @@ def test_the_whole_picks_bound_is_under_every_transport_and_its_approach(cell, s
             assert total is not None and total >= added - 1e-9
             assert bounds.transport() == pytest.approx(motion_bound(ctx, grasps, places), abs=1e-12)
             gained += total > added + 0.01
-            assert bounds.approach == approach_set_bound(ctx, grasps, start)
+            assert bounds.approach == pick_bounds(ctx, grasps, None, start).approach
             early = pick_bounds(ctx, grasps, places, start).total(within=total + 0.2)
             assert early is not None and total <= early <= total + 0.2
             assert bounds.total(within=total + 0.2) == total  # (known exactly: not worked out again)
