@@ -53,7 +53,9 @@ log = logging.getLogger(__name__)
 
 GRACE = 0.05  # s past the deadline to collect answers from workers that are finishing
 THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
-MIN_SHARE = 0.12  # s, the least a candidate is given (a typical plan): better some planned than all cut
+MIN_SHARE = 0.3  # s, the least a candidate is given: better some planned than all cut (a 2.4 s transport's first
+# wave, without warm starts, takes 0.13-0.15 s on a slow core: at 0.12 s it was cut to a slower motion or none,
+# depending on the machine's speed, and the rest of the request searched without its bound: 0.21 -> 0.4-0.7 s)
 NONE_YET = (math.inf, -1)  # (s, candidate) of the fastest motion of a request before any is planned
 QUEUE = 2  # candidates a worker holds while more are pending than workers: the one it plans, the next
 SPIN = 0.005  # s a worker polls for its next task before it blocks
