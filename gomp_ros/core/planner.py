@@ -278,8 +278,10 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
         if search.best is not first:
             # a point dipped into an obstacle between waypoints: constrained at every controller step, or longer
             (old, why), (new, _) = checked[id(first)], checked[id(search.best)]
+            grid = "with the heights between its waypoints" if search.best.t_step == first.t_step else \
+                "at every controller step"
             how = "this longer one passes" if new.duration > old.duration else \
-                "re-solved at every controller step, the same duration passes"
+                f"re-solved {grid}, the same duration passes"
             repaired = f"the {old.duration:.3f} s motion failed the check ({why.message}); {how}"
             search.stats["repaired"] = 1.0
         traj, report = checked.get(id(search.best)) or (to_controller_grid(search.best, cfg.t_step), None)

@@ -312,6 +312,7 @@ def test_every_returned_motion_passes_the_check_and_a_repaired_one_says_how() ->
             assert round(c.duration / cfg.t_step) >= shortest
             assert "failed the check" in c.message
             assert ("this longer one passes" in c.message) == (round(c.duration / cfg.t_step) > shortest)
+            assert ("this longer one passes" in c.message) != ("the same duration passes" in c.message)
             assert c.duration <= 1.15 * c.lower_bound
     assert planned >= 10
 

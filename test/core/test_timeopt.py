@@ -431,22 +431,34 @@ def test_repair_takes_the_shortest_longer_motion_the_check_accepts(ctx: PlannerC
     # the shortest such horizon on the search's grid: at most GALLOP (rounded up a step) above the best
     assert got.t_step == pytest.approx(best.t_step)
     assert got.horizon <= max(best.horizon + 1, math.ceil(GALLOP * best.horizon))
-    # every run is in the bookkeeping: the re-solve at the best's duration first, on the controller's grid
+    # every run is in the bookkeeping: the re-solves at the best's duration first (the search's grid, then the
+    # controller's)
     assert out.tried[: len(search.tried)] == search.tried
-    assert out.tried[len(search.tried)][0] == FACTOR * best.horizon
+    assert [h for h, _ in out.tried[len(search.tried): len(search.tried) + 2]] == [FACTOR * best.horizon] * 2
     assert out.stats["horizons"] == len(out.tried)
     assert got in out.history and [duration(r) for r in out.history] == sorted(
         (duration(r) for r in out.history), reverse=True)
 
 
-def test_repair_re_solves_on_the_controller_grid_first(ctx: PlannerContext, search) -> None:
+def test_repair_re_solves_with_swept_heights_on_the_search_grid_first(ctx: PlannerContext, search) -> None:
+    out = _copy(search)
+    best = out.best
+    # a check that takes anything but the motion that failed: the first try, the same horizon on the search's
+    # grid, re-solved with the heights between its waypoints (one run)
+    got = repair(free_problem(ctx, DT), out, time.monotonic() + 30.0, lambda r: r is not best)
+    assert got is not None and got is not best and out.best is got
+    assert got.t_step == pytest.approx(best.t_step) and got.horizon == best.horizon
+    assert len(out.tried) == len(search.tried) + 1
+
+
+def test_repair_re_solves_on_the_controller_grid_next(ctx: PlannerContext, search) -> None:
     out = _copy(search)
     best = out.best
     # a check that only takes motions constrained at every controller step
     got = repair(free_problem(ctx, DT), out, time.monotonic() + 30.0, lambda r: r.t_step == pytest.approx(DT))
     assert got is not None and got.t_step == pytest.approx(DT)
     assert got.horizon == FACTOR * best.horizon  # the same duration
-    assert len(out.tried) == len(search.tried) + 1
+    assert len(out.tried) == len(search.tried) + 2
 
 
 def test_repair_with_a_controller_as_coarse_as_the_search_grid(ctx: PlannerContext) -> None:
@@ -466,7 +478,7 @@ def test_repair_gives_up_after_a_bounded_number_of_runs(ctx: PlannerContext, sea
     assert repair(free_problem(ctx, DT), out, time.monotonic() + 30.0, lambda r: False) is None
     assert out.best is best  # unchanged
     runs = len(out.tried) - len(search.tried)
-    assert 1 <= runs <= 1 + 2 * REPAIR_TRIES
+    assert 2 <= runs <= 2 + 2 * REPAIR_TRIES
 
 
 def test_minimize_horizon_past_its_deadline(ctx: PlannerContext) -> None:
