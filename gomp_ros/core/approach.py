@@ -25,7 +25,7 @@ from gomp_ros.core.endpoints import project_ends
 from gomp_ros.core.guesses import guesses, vias
 from gomp_ros.core.heightmap import HeightMap
 from gomp_ros.core.held import CAP_MARGIN, JAW_MARGIN, nominal_points
-from gomp_ros.core.ik_kernels import nearest_equivalents
+from gomp_ros.core.ik_kernels import nearest_chain, nearest_equivalents
 from gomp_ros.core.obstacles import build_obstacles, without_picked
 from gomp_ros.core.posesets import PoseSet
 from gomp_ros.core.results import TIE, CheckReport, Status, Trajectory
@@ -133,19 +133,10 @@ def _along(ctx: PlannerContext, grasp: np.ndarray, axis: np.ndarray, back: np.nd
     q_min, q_max = ctx.q_limits
     out = np.empty((len(back), len(q_grasp)))
     out[-1] = q_grasp
-    for k in range(len(back) - 2, -1, -1):
-        cand = branches[k, ok[k]]
-        if len(cand):
-            d = np.mod(cand - out[k + 1] + np.pi, 2 * np.pi) - np.pi
-            near = out[k + 1] + d
-            inside = np.all((near >= q_min - 1e-9) & (near <= q_max + 1e-9), axis=1)
-            jumps = np.where(inside, np.abs(d).max(axis=1), np.inf)
-            best = int(np.argmin(jumps))
-        if not len(cand) or jumps[best] > DESCENT_JUMP:
-            why = "has no IK solution in the grasp's branch" if not len(cand) or not np.isfinite(jumps[best]) \
-                else "passes a singularity"
-            return None, f"the descent {why} {back[k] * 1000:.0f} mm above the grasp"
-        out[k] = np.clip(near[best], q_min, q_max)
+    k, has = nearest_chain(branches, ok, np.asarray(q_min, float), np.asarray(q_max, float), DESCENT_JUMP, out)
+    if k >= 0:
+        why = "passes a singularity" if has else "has no IK solution in the grasp's branch"
+        return None, f"the descent {why} {back[k] * 1000:.0f} mm above the grasp"
     return out, ""
 
 

@@ -1,5 +1,6 @@
 """Compiled loops of the UR kinematics (numba): the analytic branches (``ur_ik``), a calibrated chain's
-refinement of them, and the 2pi-equivalents of joint values nearest a reference within the limits.
+refinement of them, the 2pi-equivalents of joint values nearest a reference within the limits, and the branches
+along a path of poses each nearest the next (``nearest_chain``).
 
 ``refine`` takes branches solved on a chain's nominal DH model and moves each by damped Newton steps on the
 exact chain (its joint frames as ``robot._Chain`` has them) until its tool0 pose is the target's; the same
@@ -158,6 +159,41 @@ def nearest_equivalents(q: np.ndarray, ref: np.ndarray, q_min: np.ndarray, q_max
                         value = min(max(c, q_min[j]), q_max[j])
                         break
                 out[s, g, j] = value
+
+
+@numba.njit(cache=True, nogil=True)
+def nearest_chain(branches: np.ndarray, ok: np.ndarray, q_min: np.ndarray, q_max: np.ndarray, jump: float,
+                  out: np.ndarray) -> tuple[int, bool]:
+    """Along a path of poses whose IK branches are branches (K, B, n), ok (K, B), from its end back: out[k]
+    (K, n; out[K - 1] given) the branch of pose k (its 2pi-equivalent within [q_min, q_max] by 1e-9, clipped to
+    them) nearest out[k + 1] (the largest joint change; the first of equals). Returns (-1, False) when every pose
+    has one no more than ``jump`` rad from the next, else the first k (from the end) that has not and whether it
+    has one at all within the limits."""
+    two_pi = 2 * math.pi
+    n = out.shape[1]
+    near = np.empty(n)
+    for k in range(out.shape[0] - 2, -1, -1):
+        best, best_jump = -1, np.inf
+        for b in range(branches.shape[1]):
+            if not ok[k, b]:
+                continue
+            worst, inside = 0.0, True
+            for j in range(n):
+                d = np.mod(branches[k, b, j] - out[k + 1, j] + math.pi, two_pi) - math.pi
+                c = out[k + 1, j] + d
+                if c < q_min[j] - 1e-9 or c > q_max[j] + 1e-9:
+                    inside = False
+                    break
+                worst = max(worst, abs(d))
+            if inside and worst < best_jump:
+                best, best_jump = b, worst
+        if best < 0 or best_jump > jump:
+            return k, best >= 0
+        for j in range(n):
+            d = np.mod(branches[k, best, j] - out[k + 1, j] + math.pi, two_pi) - math.pi
+            near[j] = min(max(out[k + 1, j] + d, q_min[j]), q_max[j])
+        out[k] = near
+    return -1, False
 
 
 @numba.njit(cache=True, nogil=True)

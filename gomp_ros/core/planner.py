@@ -14,7 +14,7 @@ from functools import partial
 
 import numpy as np
 
-from gomp_ros.core.approach import cannot_beat
+from gomp_ros.core.approach import cannot_beat, descent_of
 from gomp_ros.core.baseline import baseline_times
 from gomp_ros.core.check import CHECK_DILATE, CheckModel, check_trajectory
 from gomp_ros.core.context import PlannerContext, envelope
@@ -400,11 +400,14 @@ def warm_up(ctx: PlannerContext) -> None:
         motion_bound(ctx, *pose_sets(ctx.cfg, grasp, place))
         whole = pick_bounds(ctx, *pose_sets(ctx.cfg, grasp, place), np.zeros(ctx.model.n_joints))  # (and the pick's)
         whole.transport(), whole.total()
+        q, ok = ctx.robot.kinematics.ik_branches_many((grasp @ ctx.tcp_to_tool0)[None])
+        if ok[0].any():  # (an approach's descent: the IK chain along its line)
+            descent_of(ctx, q[0, ok[0]][0])
         # (that plan holds nothing: else a worker's first request loads the held object's kernel within its deadline)
         check_holding(ctx, table)
     except Exception as exc:  # a warm-up must never keep a worker from starting
         log.debug("warm-up failed: %s", exc)
     for body in ctx.geometry.bodies:  # the check's surface samples, whether or not that plan reached the check
         body.groups()
-    for key in ("envelope", "lifted", "goal_arm", "pending_checks"):
+    for key in ("envelope", "lifted", "goal_arm", "pending_checks", "descents"):
         ctx.cache.pop(key, None)

@@ -361,3 +361,32 @@ def test_many_poses_at_once_give_each_poses_branches(model: RobotModel) -> None:
     for k in (-2, -1):
         singular = many[k][ok[k]]
         assert np.isclose(np.abs(np.sin(singular[:, model.joint_names.index("wrist_2_joint")])), 0.0).any()
+
+
+def test_nearest_chain_follows_the_branch_nearest_the_next_pose() -> None:
+    """Along a path of poses from its end back, each pose's branch nearest the next one's (modulo 2pi, within the
+    limits, clipped to them); the first pose without one within the jump is reported, and whether it has one
+    within the limits at all."""
+    from gomp_ros.core.ik_kernels import nearest_chain
+
+    two_pi = 2 * math.pi
+    q_min, q_max = np.full(2, -two_pi), np.full(2, two_pi)
+    # 4 poses, 3 branches each: the first near the path, the second 1 rad off, the third never a solution
+    branches = np.zeros((4, 3, 2))
+    branches[:, 0] = [[0.03, 0.0], [0.012 + two_pi, 0.0], [0.005, 0.0], [9.0, 9.0]]  # (pose 1's: 2pi away)
+    branches[:, 1] = 1.0
+    ok = np.ones((4, 3), dtype=bool)
+    ok[:, 2] = False  # (its zeros would be nearest)
+
+    def chain(jump: float, hi: np.ndarray = q_max) -> tuple[int, bool, np.ndarray]:
+        out = np.zeros((4, 2))  # (the path's end, given: 0, 0)
+        k, has = nearest_chain(branches, ok, q_min, hi, jump, out)
+        return k, has, out
+
+    k, has, out = chain(0.05)
+    assert k == -1
+    np.testing.assert_allclose(out[:3], [[0.03, 0.0], [0.012, 0.0], [0.005, 0.0]], atol=1e-12)
+    # pose 0 is 18 mrad from pose 1: a larger jump than allowed, reported there
+    assert chain(0.01)[:2] == (0, True)
+    # pose 1's branches all beyond a limit of 0.01 rad on the first joint: none within the limits there
+    assert chain(0.05, np.array([0.01, two_pi]))[:2] == (1, False)
