@@ -16,8 +16,6 @@ from gomp_ros.core.robotcheck import HeldObject
 JAW_MARGIN = 0.003  # m, the picked object ends at least this far inside the jaws
 TALL_HELD = 0.03  # m: a held object taller than this has its box's top corners as collision points too (tilted
 # 20 degrees, its top swings 1 cm more than its bottom: the envelope's dilation beside the grasp)
-BESIDE = 0.02  # m: a side of the held object's outline with a neighbour this near at the pick gets points
-# DILATE_NEAR apart, the others DILATE_FAR
 CAP_MARGIN = 0.002  # m, how far below its nominal start height a gripper point in the picked cells may go
 
 
@@ -50,8 +48,7 @@ def object_footprint(raw: HeightMap, region: np.ndarray, grasp: np.ndarray, jaw:
     (4, 4), and, when something taller than TALL_HELD is held, the outline's four corners at the box's top too, as
     (x, y, z) with z the top's height over the TCP (a tall object tilting as the gripper turns swings its top
     corners wider than its bottom's), and points along the bottom outline's sides no farther apart than twice
-    DILATE_FAR, or DILATE_NEAR along a side with a neighbour within BESIDE at the pick (the pick zone's envelope,
-    which the object lifts out of, is dilated less): in each of the eight directions of the grasp axis and its normal
+    DILATE_FAR (most objects need none): in each of the eight directions of the grasp axis and its normal
     (horizontal) and their diagonals:
     the corner or side's middle of the box that ``held_object`` (and so the check) takes for it (the extent
     of its top face's cells along the axis, no farther than ``jaw`` m across the jaws, and along the normal);
@@ -67,10 +64,10 @@ def object_footprint(raw: HeightMap, region: np.ndarray, grasp: np.ndarray, jaw:
     reach = int(np.ceil(DILATE_NEAR / raw.cell))
     bottom = float(grasp[2, 3]) - extent
 
-    def over_neighbour(x: float, y: float, cells: int = reach) -> bool:
+    def over_neighbour(x: float, y: float) -> bool:
         ix = int(round((grasp[0, 3] + x - raw.origin[0]) / raw.cell))
         iy = int(round((grasp[1, 3] + y - raw.origin[1]) / raw.cell))
-        near = others[max(iy - cells, 0): iy + cells + 1, max(ix - cells, 0): ix + cells + 1]
+        near = others[max(iy - reach, 0): iy + reach + 1, max(ix - reach, 0): ix + reach + 1]
         return near.size > 0 and float(near.max()) > bottom + CAP_SLIDE
 
     out: list[tuple[float, ...]] = []
@@ -91,18 +88,11 @@ def object_footprint(raw: HeightMap, region: np.ndarray, grasp: np.ndarray, jaw:
     if extent <= 0 or len(out) < 2:
         return (*out, *tops)
     # along the outline's sides, as many more as keep every point of them within DILATE_FAR of one (the map's
-    # envelope, dilated by that away from the grasp, then holds the whole bottom edge clear, not only its points),
-    # DILATE_NEAR along a side beside a neighbour at the pick: the pick zone's envelope is dilated by that only (with
-    # DILATE_FAR there, the check found the edge between two points mm deep in the neighbour it lifts past on 10 of
-    # the 392 held-out and development grasps, each then repaired)
+    # envelope, dilated by that away from the grasp, then holds the whole bottom edge clear, not only its points)
     ring = np.array(out + out[:1])
     sides: list[tuple[float, ...]] = []
-    beside = int(np.ceil(BESIDE / raw.cell))
     for p0, p1 in zip(ring[:-1], ring[1:], strict=True):
-        length = float(np.linalg.norm(p1 - p0))
-        n = int(np.ceil(length / (2 * DILATE_NEAR) - 1e-9))
-        if not any(over_neighbour(*(p0 + (p1 - p0) * k / max(n, 1)), beside) for k in range(n + 1)):
-            n = int(np.ceil(length / (2 * DILATE_FAR) - 1e-9))
+        n = int(np.ceil(np.linalg.norm(p1 - p0) / (2 * DILATE_FAR) - 1e-9))
         sides += [tuple(float(v) for v in p0 + (p1 - p0) * k / n) for k in range(1, n)]
     return (*out, *sides, *tops)
 

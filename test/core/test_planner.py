@@ -721,38 +721,6 @@ def test_the_held_objects_outline_is_the_box_the_check_takes() -> None:
     assert max(np.min(np.linalg.norm(outline - e, axis=1)) for e in edges) <= DILATE_FAR + 1e-9
 
 
-def test_the_held_objects_sides_beside_a_neighbour_have_points_as_near_as_the_pick_zones_envelope() -> None:
-    """Along a side of the held object's outline with a neighbour beside it at the pick, the outline's points are
-    no farther from any point of that side than the pick zone's envelope is dilated (DILATE_NEAR: the envelope
-    the object lifts out of past the neighbour holds the whole edge clear); sides with nothing near keep the far
-    envelope's spacing (fewer rows)."""
-    from gomp_ros.core.held import BESIDE, object_footprint
-    from gomp_ros.core.obstacles import DILATE_FAR, DILATE_NEAR, picked_region
-
-    def gaps(raw: HeightMap, grasp: np.ndarray, jaw: float) -> tuple[list[float], list[float]]:
-        """Per side of the outline (its eight directions' points in order), the farthest any point of it is from
-        an outline point, for the sides beside the neighbour and the others."""
-        region = picked_region(raw, grasp, jaw)
-        outline = np.array([p for p in object_footprint(raw, region, grasp, jaw, 0.045) if len(p) == 2])
-        ring = np.vstack([outline[:8], outline[:1]])
-        high = np.where(region, -np.inf, raw.z) > 0.05
-        near, far = [], []
-        for p0, p1 in zip(ring[:-1], ring[1:], strict=True):
-            side = grasp[:2, 3] + p0 + (p1 - p0) * np.linspace(0.0, 1.0, 41)[:, None]
-            gap = max(np.min(np.linalg.norm(outline - (e - grasp[:2, 3]), axis=1)) for e in side)
-            cells = raw.origin + np.stack(np.nonzero(high)[::-1], axis=1) * raw.cell
-            close = len(cells) > 0 and np.min(np.linalg.norm(side[:, None] - cells[None], axis=2)) < BESIDE
-            (near if close else far).append(gap)
-        return near, far
-
-    near, far = gaps(*_turned_object(neighbour=True))
-    assert near and far
-    assert max(near) <= DILATE_NEAR + 1e-9
-    assert max(far) <= DILATE_FAR + 1e-9
-    _, alone = gaps(*_turned_object(neighbour=False))
-    assert max(alone) > DILATE_NEAR  # (nothing beside: the far spacing, fewer points)
-
-
 def test_a_box_corner_over_a_neighbour_takes_the_objects_own_cell() -> None:
     """Where the box's corner is over a neighbour at the pick (the box is larger than the turned object),
     the outline takes the object's own farthest cell in that direction: a point that starts inside the
