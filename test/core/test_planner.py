@@ -778,8 +778,7 @@ def test_a_motion_as_fast_as_a_lower_candidates_is_not_searched_for() -> None:
     """Of equal motions the lower index wins: told that a lower candidate has a motion as fast as its own
     best, a candidate stops short of it (no more horizons than alone, never faster than alone); told that a
     higher one has it, it searches exactly as alone (it would win the tie)."""
-    # (the crowded cell's scene 1: on its scene 0 every search ends at its own end points' bound, no bisection)
-    truth, cfg, ctx, raw = suite_scene("crowded_mm_camera_frame", 1)
+    truth, cfg, ctx, raw = suite_scene("crowded_mm_camera_frame", 0)
     place = pose_to_matrix(cfg.place_pose)
     grasps = truth.candidate_matrices()
     alones = [plan_candidate(ctx, raw, i, g, place, time.monotonic() + BUDGET, robot_check=False)
