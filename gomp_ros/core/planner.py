@@ -271,6 +271,10 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
         checked[id(r)] = t, report
         return report.ok
 
+    def own_points(r: SQPResult) -> bool:
+        """Whether r failed the check of the planner's own points (not the robot's bodies after it)."""
+        return not checked[id(r)][1].robot_checked
+
     def finish(first: SQPResult, elapsed: float) -> CandidateOutcome:
         """The outcome of search.best (``checked``; not checked yet when it is not there), ``first`` the one the
         search or the check started from."""
@@ -337,7 +341,8 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     # mm-deep dip to repair
     lazy = not robot_check and first.horizon * first.t_step > own + 1e-9
     if not lazy and not passes(first, robot_check, deadline, beat):
-        repair(problem, search, deadline, partial(passes, robot=robot_check, until=deadline, slowest=beat))
+        repair(problem, search, deadline, partial(passes, robot=robot_check, until=deadline, slowest=beat),
+               swept_grid=own_points(first))
     outcome = finish(first, time.perf_counter() - t0)
     if robot_check or not outcome.ok:
         return outcome
@@ -348,7 +353,8 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
         t1 = time.perf_counter()
         before = search.best
         if not passes(before, True, until, math.inf):
-            repair(problem, search, until, partial(passes, robot=True, until=until, slowest=math.inf))
+            repair(problem, search, until, partial(passes, robot=True, until=until, slowest=math.inf),
+                   swept_grid=own_points(before))
         # (the message tells of the last repair: the check's, or the one made while planning)
         done = finish(before if search.best is not before else first, outcome.planning_time)
         done.stats["robot_check_time"] = time.perf_counter() - t1

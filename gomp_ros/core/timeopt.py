@@ -488,12 +488,13 @@ def _cold_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_
 
 
 def repair(problem: MotionProblem, out: SearchResult, deadline: float,
-           accept: Callable[[SQPResult], bool]) -> SQPResult | None:
+           accept: Callable[[SQPResult], bool], swept_grid: bool = True) -> SQPResult | None:
     """A trajectory ``accept`` (the independent check) takes, for when the best of ``out`` fails it:
     feasible at its waypoints, a point dipped into an obstacle between them (the cliff at the edge of its
     free cells, crossed in one step). Tried in order: the best re-solved with the swept heights
-    (``MotionProblem.swept``) on the search's grid (as many waypoints: a third of the cost of the next), then on
-    the controller's; then the REPAIR_TRIES shortest longer horizons among the
+    (``MotionProblem.swept``) on the search's grid (as many waypoints: a third of the cost of the next; with
+    ``swept_grid``, for a dip of the planner's own points), then on the controller's; then the REPAIR_TRIES
+    shortest longer horizons among the
     search's feasible ones and REPAIR_GROWTHS horizons each GALLOP times longer than the last, on the
     search's grid, each as it is, then re-solved. Returns the first accepted (it becomes ``out.best``), or
     None; every run is recorded in ``out`` (``tried``, ``stats``, the feasible ones in ``history``)."""
@@ -516,9 +517,10 @@ def repair(problem: MotionProblem, out: SearchResult, deadline: float,
         r = search.run(fine, src.horizon * factor, q0, v0)
         return r if r.feasible else None
 
-    # (the search's grid with the heights between its waypoints: 8 of the 15 failures of the held-out and
-    # development grasps planned alone, at a third of the cost of the controller's grid)
-    if factor > 1:
+    # (the search's grid with the heights between its waypoints, at a third of the cost of the controller's: 4 of
+    # the 7 dips of the planner's points of the held-out and development grasps planned alone end there, 4 of the
+    # 18 failures of the robot's bodies and the held object's box)
+    if factor > 1 and swept_grid:
         r = search.run(dataclasses.replace(fine, t_step=best.t_step), best.horizon, best.q, best.v)
         if r.feasible and take(r):
             return r

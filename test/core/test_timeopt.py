@@ -459,6 +459,12 @@ def test_repair_re_solves_on_the_controller_grid_next(ctx: PlannerContext, searc
     assert got is not None and got.t_step == pytest.approx(DT)
     assert got.horizon == FACTOR * best.horizon  # the same duration
     assert len(out.tried) == len(search.tried) + 2
+    # without the search's grid first (a failure of the robot's bodies, not of the planner's points): one run
+    out = _copy(search)
+    got = repair(free_problem(ctx, DT), out, time.monotonic() + 30.0, lambda r: r.t_step == pytest.approx(DT),
+                 swept_grid=False)
+    assert got is not None and got.t_step == pytest.approx(DT) and got.horizon == FACTOR * best.horizon
+    assert len(out.tried) == len(search.tried) + 1
 
 
 def test_repair_with_a_controller_as_coarse_as_the_search_grid(ctx: PlannerContext) -> None:
