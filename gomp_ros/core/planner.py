@@ -38,7 +38,14 @@ from gomp_ros.core.results import (
 )
 from gomp_ros.core.robotcheck import HeldObject, Scene, check_robot
 from gomp_ros.core.sqp import MAX_ITERATIONS, MotionProblem, SQPResult
-from gomp_ros.core.timeopt import bang_bang_time, minimize_horizon, repair, shortest_search, to_controller_grid
+from gomp_ros.core.timeopt import (
+    Stopped,
+    bang_bang_time,
+    minimize_horizon,
+    repair,
+    shortest_search,
+    to_controller_grid,
+)
 
 log = logging.getLogger(__name__)
 
@@ -97,7 +104,8 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
                    deadline: float, beat: float = math.inf, robot_check: bool = True,
                    warm: Sequence[Trajectory] = (), beat_index: int | None = None,
                    keep_history: bool = False, prune: float = math.inf, prune_index: int | None = None,
-                   approach_from: np.ndarray | None = None) -> CandidateOutcome:
+                   approach_from: np.ndarray | None = None,
+                   beat_now: Callable[[], tuple[float, int]] | None = None) -> CandidateOutcome:
     """Plan candidate ``index`` whose TCP pose at the pick is ``grasp`` (4, 4) to ``place`` (4, 4) (both taken
     to ``geometry.canonical_pose``'s grid first: the same poses in another frame plan the same).
 
@@ -121,6 +129,9 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     are chosen for the least approach and transport together (``choose_endpoints``), and ``beat`` is then a
     total of approach and transport: the transport must beat it less the approach's bound over the whole pick set
     (``pickbound.pick_bounds``: wherever the search's rotations take the transport's start).
+    beat_now: with an approach, the fastest total of the request known now and its candidate (s, index; index -1:
+    none), asked before each of the search's SQP runs: once the whole pick's bounds say this candidate cannot beat
+    it, the search stops there and the candidate is PRUNED (what another worker found meanwhile, as ``beat``).
     """
     t0 = time.perf_counter()
     cfg, model = ctx.cfg, ctx.model
@@ -190,6 +201,22 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     if by_beat:
         limit = bound + 1e-9
     joint_lowest = math.inf  # (the joint pair's, when its search was left out: planned again, it could be run)
+    stop, beaten = None, []  # (with an approach and ``beat_now``: why a total found meanwhile prunes it)
+    if approach_from is not None and beat_now is not None:
+        known = [(bound, beat_index)]
+
+        def stop() -> bool:
+            nonlocal pick
+            now, holder = beat_now()
+            if holder < 0 or holder == index or now >= known[0][0]:
+                return False
+            known[0] = (now, holder)
+            if pick is None:
+                pick = pick_bounds(ctx, start, goal, approach_from)
+            why = _pruned(ctx, start, goal, index, now, holder, pick)
+            if why is not None:
+                beaten.append(why)
+            return why is not None
     while True:
         q_start, q_goal, th, ph, status, msg = choose_endpoints(ctx, start, goal, obstacles, extent, footprint,
                                                                 frozenset(searched),
@@ -217,11 +244,16 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
         pair = branch_class(q_start, q_goal)
         searched.add(pair)
         q_lift, q_over, lift, lower = vias(ctx, raw, q_start, q_goal)
-        search = minimize_horizon(problem, q_start, q_goal,
-                                  partial(guesses, problem, ctx, raw, q_start, q_goal, q_lift, q_over),
-                                  deadline, [(t.q, t.v, t.t_step) for t in warm], own,
-                                  brackets=JOINT_BRACKETS if joint else None, strict=approach_from is not None,
-                                  bracket_iterations=JOINT_ITERATIONS if joint else MAX_ITERATIONS)
+        try:
+            search = minimize_horizon(problem, q_start, q_goal,
+                                      partial(guesses, problem, ctx, raw, q_start, q_goal, q_lift, q_over),
+                                      deadline, [(t.q, t.v, t.t_step) for t in warm], own,
+                                      brackets=JOINT_BRACKETS if joint else None, strict=approach_from is not None,
+                                      bracket_iterations=JOINT_ITERATIONS if joint else MAX_ITERATIONS, stop=stop)
+        except Stopped as stopped:
+            why, figures = beaten[-1]
+            return done(Status.PRUNED, f"{why} (a total found while it was searched)",
+                        horizons=(*tried, *stopped.args[0].tried), stats={**stats, **figures, "stopped": 1.0})
         tried += search.tried
         for k, v in search.stats.items():
             stats[k] = stats.get(k, 0.0) + v if k in ADDED_STATS else v

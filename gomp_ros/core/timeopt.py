@@ -159,13 +159,21 @@ class SearchResult:
     seed: SQPResult | None = None
 
 
+class Stopped(Exception):
+    """A search's ``stop`` said so before an SQP run: what it found so far (``args[0]``, its ``SearchResult``) is of
+    no use to its caller."""
+
+
 class _Search:
     """Bookkeeping of one candidate's horizon search: every SQP run, the best feasible one, the deadline."""
 
-    def __init__(self, deadline: float, fine_step: float, out: SearchResult | None = None) -> None:
-        """fine_step: the controller's period s, in whose steps ``tried`` records every horizon."""
+    def __init__(self, deadline: float, fine_step: float, out: SearchResult | None = None,
+                 stop: Callable[[], bool] | None = None) -> None:
+        """fine_step: the controller's period s, in whose steps ``tried`` records every horizon; ``stop``: asked
+        before each SQP run, True raises ``Stopped``."""
         self.deadline = deadline
         self.fine_step = fine_step
+        self.stop = stop
         if out is None:
             out = SearchResult(best=None)
             out.stats.update(qp_time=0.0, qp_iterations=0.0, sqp_iterations=0.0, horizons=0.0)
@@ -174,6 +182,8 @@ class _Search:
     def run(self, problem: MotionProblem, h: int, q0: np.ndarray, v0: np.ndarray,
             max_iterations: int = MAX_ITERATIONS) -> SQPResult:
         """One SQP run at horizon h from (q0, v0), by the search's deadline, of at most ``max_iterations``."""
+        if self.stop is not None and self.stop():
+            raise Stopped(self.out)
         r = solve_horizon(problem, h, q0, v0, self.deadline, max_iterations)
         st = self.out.stats
         st["qp_time"] += r.qp_time
@@ -239,7 +249,8 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
                      vias: list[np.ndarray] | Callable[[], Iterable[list[np.ndarray]]], deadline: float,
                      warm: list[tuple[np.ndarray, np.ndarray, float]] | None = None,
                      beat: float = math.inf, brackets: int | None = None, strict: bool = False,
-                     bracket_iterations: int = MAX_ITERATIONS) -> SearchResult:
+                     bracket_iterations: int = MAX_ITERATIONS, stop: Callable[[], bool] | None = None
+                     ) -> SearchResult:
     """Find the shortest feasible horizon from the IK end points, within ``deadline`` (monotonic s).
 
     The search runs on a grid ``search_factor`` times the controller's period (a QP as many times smaller),
@@ -269,11 +280,13 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
     it: for a search whose motion, when it cannot beat ``beat``, is no one's warm start).
     Every choice depends on the problem, ``warm`` and ``beat`` alone (an SQP run is capped by its iterations,
     not by a clock), so the same inputs give the same answer, but for ``deadline``.
+    stop: asked before each SQP run; once it says True the search raises ``Stopped`` (its caller learnt that
+    nothing it could find is of use, as a request's faster total found by another worker meanwhile).
     """
     fine_dt = problem.t_step
     coarse = _coarse(problem)
     dt = coarse.t_step
-    search = _Search(deadline, fine_dt)
+    search = _Search(deadline, fine_dt, stop=stop)
     out = search.out
     h_lb, lo = _lowest(coarse, q_start, q_goal)
     h_max = max(h_lb + 2, math.ceil(MAX_DURATION / dt))

@@ -35,6 +35,7 @@ import traceback
 from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
+from functools import partial
 from multiprocessing.connection import Connection, wait
 from typing import TYPE_CHECKING
 
@@ -166,6 +167,19 @@ def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
         if request in fastest:
             fastest[request] = min(fastest[request], best)
 
+    def beat_now(task: Task) -> tuple[float, int]:
+        """The fastest total of ``task``'s request known now: the beats the parent has sent since the task started
+        read (the other messages kept in order for later)."""
+        try:
+            while conn.poll():
+                inbox.append(conn.recv())
+        except (EOFError, OSError):
+            pass  # (the parent is gone: the loop ends after this task)
+        for other in [m for m in inbox if m is not None and m[0] == "beat"]:
+            inbox.remove(other)
+            note_beat(*other[1])
+        return min(task.beat, fastest.get(task.request, NONE_YET))
+
     while True:
         try:
             if not inbox:
@@ -244,7 +258,8 @@ def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
             warm = [library[i] for i in sorted(library) if i < task.warm_below]
             out = plan_candidate(ctx, maps[task.request], task.index, task.grasp, task.place, deadline, beat,
                                  robot_check=False, warm=warm, beat_index=beat_index, prune=task.prune[0],
-                                 prune_index=task.prune[1] if task.prune[1] >= 0 else None, approach_from=task.start)
+                                 prune_index=task.prune[1] if task.prune[1] >= 0 else None, approach_from=task.start,
+                                 beat_now=partial(beat_now, task) if task.start is not None else None)
             if out.ok and task.check_until is not None:
                 out = check_pending(ctx, task.index, task.check_until)
             if task.start is not None:

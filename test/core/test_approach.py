@@ -238,6 +238,45 @@ def test_a_transport_whose_total_cannot_beat_the_fastest_is_pruned_before_its_ch
     assert after_search > 0
 
 
+class _FoundAfterFirstRun:
+    """A ``beat_now`` for the tests: no total known at the search's first SQP run, then (total, holder)."""
+
+    def __init__(self, total: float, holder: int) -> None:
+        self.total, self.holder, self.asked = total, holder, 0
+
+    def __call__(self) -> tuple[float, int]:
+        self.asked += 1
+        return (self.total, self.holder) if self.asked > 1 else (float("inf"), -1)
+
+
+def test_a_total_found_while_a_transport_is_searched_stops_the_search(cell) -> None:
+    """A whole-pick candidate whose search is under way when another worker finds a total that its pick bounds say it
+    cannot beat (``beat_now``, asked before each SQP run) stops at once, PRUNED, saying so; a total it could beat, or
+    its own, stops nothing: the same motion as without ``beat_now``."""
+    truth, cfg, ctx, raw, _ = cell
+    place, start, dt = pose_to_matrix(cfg.place_pose), STARTS["above"], cfg.t_step
+    grasps = truth.candidate_matrices()
+    stopped = 0
+    for i, g in enumerate(grasps):
+        alone = plan_candidate(ctx, raw, i, g, place, time.monotonic() + BUDGET, approach_from=start)
+        if not alone.ok or len(alone.horizons) < 2:
+            continue
+        bound = pick_bounds(ctx, *pose_sets(cfg, canonical_pose(g), place), start).total()
+        found = _FoundAfterFirstRun(bound - dt, i + 1)
+        out = plan_candidate(ctx, raw, i, g, place, time.monotonic() + BUDGET, approach_from=start, beat_now=found)
+        assert out.status == Status.PRUNED and out.trajectory is None, out.message
+        assert "(a total found while it was searched)" in out.message and out.stats["stopped"] == 1.0
+        assert 1 <= len(out.horizons) < len(alone.horizons) and found.asked == 2  # (one run, then stopped)
+        stopped += 1
+        for total, holder in ((bound + 1.0, i + 1), (bound - dt, i)):  # (one it could beat; its own)
+            found = _FoundAfterFirstRun(total, holder)
+            again = plan_candidate(ctx, raw, i, g, place, time.monotonic() + BUDGET, approach_from=start,
+                                   beat_now=found)
+            assert again.ok and again.horizons == alone.horizons and again.duration == alone.duration
+            assert found.asked >= 2
+    assert stopped >= 1
+
+
 def test_the_transport_of_a_whole_pick_stays_near_its_bound_in_a_crowded_cell() -> None:
     # the end points of least approach and transport together can put the transport's path into the cell (a grasp
     # rotation at its limit that shortens the approach); searched at its first horizon only, such a pair gives way
