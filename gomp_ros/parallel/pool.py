@@ -168,14 +168,14 @@ def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
             fastest[request] = min(fastest[request], best)
 
     def beat_now(task: Task) -> tuple[float, int]:
-        """The fastest total of ``task``'s request known now: the beats the parent has sent since the task started
-        read (the other messages kept in order for later)."""
+        """The fastest total of ``task``'s request known now: the beats for it the parent has sent since the task
+        started read (every other message kept in order for later: a later request's beats follow its map)."""
         try:
             while conn.poll():
                 inbox.append(conn.recv())
         except (EOFError, OSError):
             pass  # (the parent is gone: the loop ends after this task)
-        for other in [m for m in inbox if m is not None and m[0] == "beat"]:
+        for other in [m for m in inbox if m is not None and m[0] == "beat" and m[1][0] == task.request]:
             inbox.remove(other)
             note_beat(*other[1])
         return min(task.beat, fastest.get(task.request, NONE_YET))
