@@ -203,14 +203,14 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     joint_lowest = math.inf  # (the joint pair's, when its search was left out: planned again, it could be run)
     stop, beaten = None, []  # (with an approach and ``beat_now``: why a total found meanwhile prunes it)
     if approach_from is not None and beat_now is not None:
-        known = [(bound, beat_index)]
+        seen = bound  # (the total it was last tested against)
 
         def stop() -> bool:
-            nonlocal pick
+            nonlocal pick, seen
             now, holder = beat_now()
-            if holder < 0 or holder == index or now >= known[0][0]:
+            if holder < 0 or holder == index or now >= seen:
                 return False
-            known[0] = (now, holder)
+            seen = now
             if pick is None:
                 pick = pick_bounds(ctx, start, goal, approach_from)
             why = _pruned(ctx, start, goal, index, now, holder, pick)

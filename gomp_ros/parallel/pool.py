@@ -167,17 +167,22 @@ def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
         if request in fastest:
             fastest[request] = min(fastest[request], best)
 
+    def take_beats(request: int) -> None:
+        """Note the beats for ``request`` waiting in the inbox (branch and bound's bound); every other message stays
+        in order for later (a later request's beats follow its map, which registers that request)."""
+        for other in [m for m in inbox if m is not None and m[0] == "beat" and m[1][0] == request]:
+            inbox.remove(other)
+            note_beat(*other[1])
+
     def beat_now(task: Task) -> tuple[float, int]:
-        """The fastest total of ``task``'s request known now: the beats for it the parent has sent since the task
-        started read (every other message kept in order for later: a later request's beats follow its map)."""
+        """The fastest total of ``task``'s request known now, with the beats the parent has sent since the task
+        started."""
         try:
             while conn.poll():
                 inbox.append(conn.recv())
         except (EOFError, OSError):
             pass  # (the parent is gone: the loop ends after this task)
-        for other in [m for m in inbox if m is not None and m[0] == "beat" and m[1][0] == task.request]:
-            inbox.remove(other)
-            note_beat(*other[1])
+        take_beats(task.request)
         return min(task.beat, fastest.get(task.request, NONE_YET))
 
     while True:
@@ -198,9 +203,7 @@ def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
             continue
         if kind == "task":
             # the fastest motions the parent learnt of since it queued this task: branch and bound's bound
-            for other in [m for m in inbox if m is not None and m[0] == "beat"]:
-                inbox.remove(other)
-                note_beat(*other[1])
+            take_beats(payload.request)
             if payload.again and payload.request in fastest:  # (the fastest it knew failed its check)
                 fastest[payload.request] = payload.beat
         if kind == "map":
