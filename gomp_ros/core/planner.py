@@ -123,8 +123,10 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     keep_history: the outcome's ``history`` holds every feasible motion of the search (for plots; otherwise
     empty: each is converted to the controller's grid for it).
     prune, prune_index: a motion (s) another candidate has and that candidate: when no motion of this one
-    could beat it (``motion_bound`` over both pose sets), it is not planned (PRUNED). Unlike ``beat`` this
-    decides what the outcome is, so a pool passes only what does not depend on the order candidates finish.
+    could beat it (``motion_bound`` over both pose sets), it is not planned (PRUNED), and its search's bracket does
+    not grow past it (``minimize_horizon``'s ``cap``: a bracket that found no motion within it ends the candidate,
+    PRUNED). Unlike ``beat`` this decides what the outcome is (and what its warm source is), so a pool passes only
+    what does not depend on the order candidates finish.
     approach_from: the state (n,) the candidate's approach will start from (``core.approach``): its end points
     are chosen for the least approach and transport together (``choose_endpoints``), and ``beat`` is then a
     total of approach and transport: the transport must beat it less the approach's bound over the whole pick set
@@ -201,6 +203,7 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     if by_beat:
         limit = bound + 1e-9
     joint_lowest = math.inf  # (the joint pair's, when its search was left out: planned again, it could be run)
+    cap = to_beat(prune, prune_index, index) - least if prunes else math.inf  # (what the transport's bracket may reach)
     stop, beaten = None, []  # (with an approach and ``beat_now``: why a total found meanwhile prunes it)
     if approach_from is not None and beat_now is not None:
         seen = bound  # (the total it was last tested against)
@@ -249,7 +252,8 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
                                       partial(guesses, problem, ctx, raw, q_start, q_goal, q_lift, q_over),
                                       deadline, [(t.q, t.v, t.t_step) for t in warm], own,
                                       brackets=JOINT_BRACKETS if joint else None, strict=approach_from is not None,
-                                      bracket_iterations=JOINT_ITERATIONS if joint else MAX_ITERATIONS, stop=stop)
+                                      bracket_iterations=JOINT_ITERATIONS if joint else MAX_ITERATIONS, stop=stop,
+                                      cap=cap)
         except Stopped as stopped:
             why, figures = beaten[-1]
             return done(Status.PRUNED, f"{why} (a total found while it was searched)",
@@ -259,6 +263,11 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
             stats[k] = stats.get(k, 0.0) + v if k in ADDED_STATS else v
         if search.best is not None or search.timed_out:
             break
+        if "capped" in search.stats and not joint:  # (as a search that found a slower motion: no other pair)
+            whose = "approach and transport" if approach_from is not None else "motion"
+            return done(Status.PRUNED, f"cannot be faster than the {prune:.3f} s {whose} of candidate {prune_index}: "
+                        f"its search found no transport within {cap:.3f} s",
+                        horizons=tuple(tried), stats={**stats, DECIDED_BELOW: prune})
         if joint:  # (the same branches may still get out by the transport's own pair: not excluded yet)
             joint = False
             searched.discard(pair)

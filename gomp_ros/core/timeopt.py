@@ -249,8 +249,8 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
                      vias: list[np.ndarray] | Callable[[], Iterable[list[np.ndarray]]], deadline: float,
                      warm: list[tuple[np.ndarray, np.ndarray, float]] | None = None,
                      beat: float = math.inf, brackets: int | None = None, strict: bool = False,
-                     bracket_iterations: int = MAX_ITERATIONS, stop: Callable[[], bool] | None = None
-                     ) -> SearchResult:
+                     bracket_iterations: int = MAX_ITERATIONS, stop: Callable[[], bool] | None = None,
+                     cap: float = math.inf) -> SearchResult:
     """Find the shortest feasible horizon from the IK end points, within ``deadline`` (monotonic s).
 
     The search runs on a grid ``search_factor`` times the controller's period (a QP as many times smaller),
@@ -282,6 +282,13 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
     not by a clock), so the same inputs give the same answer, but for ``deadline``.
     stop: asked before each SQP run; once it says True the search raises ``Stopped`` (its caller learnt that
     nothing it could find is of use, as a request's faster total found by another worker meanwhile).
+    cap: a motion time (s) that, unlike ``beat``, does not depend on the order candidates finish (a request's
+    earlier waves' fastest): the bracket does not grow past it. When the horizon after one found infeasible would
+    be longer, the longest horizon within ``cap`` is tried instead, and when that one was tried already the search
+    ends with no result (``stats['capped']``: ``cap``): a motion found further up could only beat ``cap`` through
+    its own end points' bound, and a bracket that has not got out by then rarely does. Its first horizon is the
+    same whatever ``cap`` is; the ``seed`` depends on it (hence only what does not depend on the order of
+    finishing). The search without a warm start, run after one, caps its bracket at the warm start's motion too.
     """
     fine_dt = problem.t_step
     coarse = _coarse(problem)
@@ -312,7 +319,8 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
         out.stats["cold_after_warm"] = 1.0
     cold = _cold_search(search, coarse, q_start, q_goal, vias, h_lb, h_max, lo, limit,
                         strict=strict or warmed is not None, brackets=brackets, seed=warmed is None,
-                        bracket_iterations=bracket_iterations)
+                        bracket_iterations=bracket_iterations,
+                        cap=cap if warmed is None else min(cap, (warmed[0].horizon - 1) * dt))
     if warmed is not None and (cold is None or cold[0].horizon >= warmed[0].horizon):
         out.best = warmed[0]
         out.stats["coarse_lo"] = float(warmed[1])
@@ -403,13 +411,15 @@ def _warm_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_
 def _cold_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_goal: np.ndarray,
                  vias: list[np.ndarray] | Callable[[], Iterable[list[np.ndarray]]], h_lb: int, h_max: int,
                  lo: int, beat: float, strict: bool = False, brackets: int | None = None,
-                 seed: bool = True, bracket_iterations: int = MAX_ITERATIONS) -> tuple[SQPResult, int] | None:
+                 seed: bool = True, bracket_iterations: int = MAX_ITERATIONS, cap: float = math.inf
+                 ) -> tuple[SQPResult, int] | None:
     """The search from a smooth path between the end points: bracket, the own end points' bound, bisection
     (see ``minimize_horizon``); the bisection stops once no horizon left can be shorter than ``beat``, and with
     ``strict`` so do the tries at the own bound. Returns the best and the largest horizon found infeasible,
     None when no horizon is feasible (or the search ran out of time first). With ``seed`` the best before the
     bisection is the search's ``seed``.
-    ``brackets``: the most horizons the bracket tries, each run of at most ``bracket_iterations``."""
+    ``brackets``: the most horizons the bracket tries, each run of at most ``bracket_iterations``; ``cap`` (s): the
+    longest horizon its growth may try (see ``minimize_horizon``)."""
     out = search.out
     dt = coarse.t_step
 
@@ -465,7 +475,16 @@ def _cold_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_
             return None
         if stuck:
             lo = max(lo, h)
-        h = min(h_max, math.ceil(h * GROW))
+        grown = min(h_max, math.ceil(h * GROW))
+        if grown * dt > cap + 1e-9:
+            # (a motion found there could not beat ``cap``: its own end points' bound could still, from a motion
+            # within it)
+            top = math.floor((cap + 1e-9) / dt)
+            if top <= h:
+                out.stats["capped"] = cap
+                return None
+            grown = top
+        h = grown
     # the optimum sits just above the bang-bang bound of its own end points (the rotations move them):
     # try right there first, then bisect what is left (these two runs are made even when ``beat`` is out
     # of reach, unless ``strict``: cheap, they usually end the search near the optimum; the bisection is what

@@ -5,6 +5,7 @@ camera's optical frame plan exactly as in the base frame."""
 
 from __future__ import annotations
 
+import itertools
 import time
 
 import numpy as np
@@ -16,7 +17,7 @@ from gomp_ros.core.geometry import pose_to_matrix
 from gomp_ros.core.heightmap import HeightMap, build_height_map
 from gomp_ros.core.params import flatten
 from gomp_ros.core.planner import plan_candidate
-from gomp_ros.core.results import CandidateOutcome, Status
+from gomp_ros.core.results import DECIDED_BELOW, CandidateOutcome, Status
 from gomp_ros.scenegen import BASE_FRAME, OPTICAL_FRAME, SceneTruth, generate, params_dict, render_scene_depth
 from gomp_ros.scenegen.suite import class_suite
 from gomp_ros.scenegen.verify import takeable, verify
@@ -98,3 +99,28 @@ def test_the_same_grasps_plan_the_same_in_either_frame(name: str) -> None:
         assert a.status == b.status and a.horizons == b.horizons, (i, a.message, b.message)
         if a.ok:
             assert np.array_equal(a.trajectory.q, b.trajectory.q)
+
+
+def test_a_search_that_cannot_get_out_within_a_faster_motion_known_is_not_grown_past_it() -> None:
+    """Tall clutter: the first horizon of some candidates' brackets is infeasible from every initial path (alone,
+    their brackets grow past it, GROW times longer). Told of a faster motion of an earlier wave (``prune``) within
+    a step of that horizon, such a candidate's bracket is not grown: PRUNED after the runs at its first horizon,
+    with the reason, and decided below that motion (planned again only if it fails)."""
+    truth, cfg, ctx, raw = cell("tall_clutter")
+    place = pose_to_matrix(cfg.place_pose)
+    grasps = truth.candidate_matrices()
+    dt = cfg.t_step
+    stuck = 0
+    for i in range(1, min(12, len(grasps))):
+        alone = plan_candidate(ctx, raw, i, grasps[i], place, time.monotonic() + BUDGET)
+        h0 = alone.horizons[0][0] if alone.horizons else 0
+        first = tuple(itertools.takewhile(lambda h, h0=h0: h[0] == h0, alone.horizons))  # (each path's run there)
+        if not alone.ok or "warm" in alone.stats or any(ok for _, ok in first) or len(first) == len(alone.horizons):
+            continue
+        stuck += 1
+        prune = h0 * dt + 0.5 * dt
+        c = plan_candidate(ctx, raw, i, grasps[i], place, time.monotonic() + BUDGET, prune=prune, prune_index=0)
+        assert c.status == Status.PRUNED, (i, c.status.name, c.message)
+        assert c.horizons == first and "found no transport within" in c.message, (i, c.horizons, c.message)
+        assert c.stats[DECIDED_BELOW] == prune
+    assert stuck, "no candidate's bracket was stuck at its first horizon"

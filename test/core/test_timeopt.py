@@ -616,6 +616,40 @@ def test_a_search_is_infeasible_only_when_no_guess_gets_out(ctx: PlannerContext)
     assert len(out.tried) == 2 * BLOCKED_GUESSES
 
 
+# a via 2 rad round the base joint from the start: the bracket's first horizons are too short for the path
+# through it (infeasible), a longer one gets out
+DETOUR = Q_START + np.array([2.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+
+
+def test_a_capped_bracket_does_not_grow_past_its_cap(ctx: PlannerContext) -> None:
+    """``cap``: the bracket's growth stops at the longest horizon within it. Between its first two horizons
+    (both infeasible without a cap), it tries the longest horizon within the cap after the first, and when
+    that does not get out either the search ends with no result (``capped``); within a step of the first, it
+    ends after the first. Its first horizon is the one tried without a cap."""
+    def run(cap: float) -> SearchResult:
+        return minimize_horizon(free_problem(ctx, DT), Q_START, Q_GOAL, [DETOUR], time.monotonic() + 30.0,
+                                cap=cap)
+
+    full = run(math.inf)
+    (h0, ok0), (h1, ok1) = full.tried[:2]
+    assert not ok0 and not ok1 and full.best is not None and "capped" not in full.stats
+    step = FACTOR * DT
+    first = run(h0 * DT + 0.5 * step)  # (no horizon of the search's grid above the first within it)
+    assert first.tried == full.tried[:1] and first.best is None
+    assert first.stats["capped"] == pytest.approx(h0 * DT + 0.5 * step)
+    cap = h1 * DT - 0.5 * step  # (the longest horizon within it is one step below the second)
+    between = run(cap)
+    assert between.tried[0] == full.tried[0] and between.tried[1][0] == h1 - FACTOR
+    if between.best is None:
+        assert between.stats["capped"] == pytest.approx(cap) and len(between.tried) == 2
+    else:  # (got out there: searched on below it, as without the cap)
+        assert between.tried[1][1] and duration(between.best) <= cap + 1e-9
+    assert all(h * DT <= cap + 1e-9 for h, _ in between.tried)
+    # a cap the bracket reaches before it gets out changes nothing
+    same = run(max(h for h, _ in full.tried) * DT)
+    assert same.tried == full.tried and "capped" not in same.stats
+
+
 def test_the_same_search_gives_the_same_answer(ctx: PlannerContext, search) -> None:
     """No choice of the search depends on a clock: with a warm start (a neighbour's motion, bent) and a bound
     to beat, twice the same horizons tried and the same motion."""
