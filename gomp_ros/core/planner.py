@@ -430,6 +430,18 @@ def check_holding(ctx: PlannerContext, hm: HeightMap) -> None:
                 Scene(hm, ctx.cfg.boxes, held, np.zeros(hm.shape, dtype=bool)))
 
 
+def bounds_and_descent(ctx: PlannerContext, grasp: np.ndarray, place: np.ndarray) -> None:
+    """Branch and bound's pose-set bound (its kernels, and the place set's boxes, cached, for ``place``), the whole
+    pick's bounds and an approach's descent to ``grasp`` (the IK chain along its line), each used once
+    (``warm_up``, ``precompile``)."""
+    motion_bound(ctx, *pose_sets(ctx.cfg, grasp, place))
+    whole = pick_bounds(ctx, *pose_sets(ctx.cfg, grasp, place), np.zeros(ctx.model.n_joints))
+    whole.transport(), whole.total()
+    q, ok = ctx.robot.kinematics.ik_branches_many((grasp @ ctx.tcp_to_tool0)[None])
+    if ok[0].any():
+        descent_of(ctx, q[0, ok[0]][0])
+
+
 def warm_up(ctx: PlannerContext) -> None:
     """Plan one made-up candidate (a grasp 10 cm above the place pose, over an empty table) so that a
     worker's first real request does not pay for first calls: the place pose's IK branches and their lift
@@ -443,13 +455,7 @@ def warm_up(ctx: PlannerContext) -> None:
     table = HeightMap(origin, 0.005, np.zeros((n, n)), np.ones((n, n), dtype=bool))
     try:
         plan_candidate(ctx, table, 0, grasp, place, time.monotonic() + 1.0)
-        # branch and bound's pose-set bound: its kernels, and the place set's boxes (cached) for the place pose
-        motion_bound(ctx, *pose_sets(ctx.cfg, grasp, place))
-        whole = pick_bounds(ctx, *pose_sets(ctx.cfg, grasp, place), np.zeros(ctx.model.n_joints))  # (and the pick's)
-        whole.transport(), whole.total()
-        q, ok = ctx.robot.kinematics.ik_branches_many((grasp @ ctx.tcp_to_tool0)[None])
-        if ok[0].any():  # (an approach's descent: the IK chain along its line)
-            descent_of(ctx, q[0, ok[0]][0])
+        bounds_and_descent(ctx, grasp, place)
         # (that plan holds nothing: else a worker's first request loads the held object's kernel within its deadline)
         check_holding(ctx, table)
     except Exception as exc:  # a warm-up must never keep a worker from starting

@@ -25,12 +25,9 @@ _CELL = {"camera.pose_in_base": [0.5, 0.0, 0.8, 1.0, 0.0, 0.0, 0.0],
 
 def compile_kernels() -> float:
     """Plan and check a made-up pick with no deadline (every kernel compiled or loaded); returns seconds."""
-    from gomp_ros.core.approach import descent_of
     from gomp_ros.core.context import PlannerContext
-    from gomp_ros.core.endpoints import motion_bound, pose_sets
     from gomp_ros.core.heightmap import HeightMap, build_height_map
-    from gomp_ros.core.pickbound import pick_bounds
-    from gomp_ros.core.planner import check_holding, plan_candidate
+    from gomp_ros.core.planner import bounds_and_descent, check_holding, plan_candidate
 
     t0 = time.perf_counter()
     # a flat depth image 0.8 m under a camera looking down: the height map's kernels
@@ -55,11 +52,7 @@ def compile_kernels() -> float:
     place[:3, 3] = (0.0, 0.5, 0.25)
     plan_candidate(ctx, table, 0, grasp, place, time.monotonic() + 600.0)
     check_holding(ctx, table)
-    motion_bound(ctx, *pose_sets(cfg, grasp, place))
-    whole = pick_bounds(ctx, *pose_sets(cfg, grasp, place), np.zeros(ctx.model.n_joints))  # (the whole pick's bounds)
-    whole.transport(), whole.total()
-    q, ok = ctx.robot.kinematics.ik_branches_many((grasp @ ctx.tcp_to_tool0)[None])
-    descent_of(ctx, q[0, ok[0]][0])  # (an approach's descent: the IK chain along its line)
+    bounds_and_descent(ctx, grasp, place)
     # and with a static box (its array comes read-only from the configuration: other compiled signatures)
     boxed = PlannerConfig.from_params(validate({**_CELL, "obstacles.boxes": [1.5, 1.5, 0.1, 0.1, 0.1, 0.1]}))
     plan_candidate(PlannerContext.create(boxed), table, 0, grasp, place, time.monotonic() + 600.0)
