@@ -105,7 +105,8 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
                    warm: Sequence[Trajectory] = (), beat_index: int | None = None,
                    keep_history: bool = False, prune: float = math.inf, prune_index: int | None = None,
                    approach_from: np.ndarray | None = None,
-                   beat_now: Callable[[], tuple[float, int]] | None = None) -> CandidateOutcome:
+                   beat_now: Callable[[], tuple[float, int]] | None = None,
+                   warm_source: bool = True) -> CandidateOutcome:
     """Plan candidate ``index`` whose TCP pose at the pick is ``grasp`` (4, 4) to ``place`` (4, 4) (both taken
     to ``geometry.canonical_pose``'s grid first: the same poses in another frame plan the same).
 
@@ -134,6 +135,10 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     beat_now: with an approach, the fastest total of the request known now and its candidate (s, index; index -1:
     none), asked before each of the search's SQP runs: once the whole pick's bounds say this candidate cannot beat
     it, the search stops there and the candidate is PRUNED (what another worker found meanwhile, as ``beat``).
+    warm_source: whether another candidate may warm-start from this one's motion (its search's ``seed``, the outcome's
+    ``warm_source``). When not (a request's last wave), the search's tries at its own end points' bound are cut by
+    ``beat`` too (``minimize_horizon``'s ``strict``, as with an approach): a motion that cannot beat it is nobody's
+    answer and nobody's warm start.
     """
     t0 = time.perf_counter()
     cfg, model = ctx.cfg, ctx.model
@@ -251,7 +256,8 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
             search = minimize_horizon(problem, q_start, q_goal,
                                       partial(guesses, problem, ctx, raw, q_start, q_goal, q_lift, q_over),
                                       deadline, [(t.q, t.v, t.t_step) for t in warm], own,
-                                      brackets=JOINT_BRACKETS if joint else None, strict=approach_from is not None,
+                                      brackets=JOINT_BRACKETS if joint else None,
+                                      strict=approach_from is not None or not warm_source,
                                       bracket_iterations=JOINT_ITERATIONS if joint else MAX_ITERATIONS, stop=stop,
                                       cap=cap)
         except Stopped as stopped:

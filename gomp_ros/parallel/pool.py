@@ -13,11 +13,14 @@ A request's candidates are handed out in index order and in waves (``waves``): a
 sent once every candidate of the waves before its own is decided, with their motions as its warm starts,
 so its outcome does not depend on which worker plans it or when (with any number of workers the same request
 gets the same answer; branch and bound's ``beat`` only stops searches that cannot be the answer). Within a wave
-a worker never waits idle between two candidates: while enough candidates are left, each holds the next
-one queued behind the one it plans, and after an answer it polls for the next task for a few milliseconds
+a worker never waits idle between two candidates: while more of the wave are left than workers, each holds the
+next one queued behind the one it plans, and after an answer it polls for the next task for a few milliseconds
 before blocking. On this project's machines a process that sleeps even 0.2 ms between
 candidates plans the next one 15-20 % slower (measured: the same candidates, the same process, with and
-without a sleep between them).
+without a sleep between them). The last of a wave are not queued: one queued behind a slow candidate would keep
+the wave's end waiting while the other workers, done with the rest, had nothing to plan.
+A candidate of a request's last wave is nobody's warm start: its search does not make the tries that only its warm
+start could use (``plan_candidate``'s ``warm_source``).
 """
 
 from __future__ import annotations
@@ -44,7 +47,7 @@ import numpy as np
 from gomp_ros.core.config import PlannerConfig
 from gomp_ros.core.heightmap import HeightMap
 from gomp_ros.core.results import DECIDED_BELOW, LATE_CHECK, CandidateOutcome, Status, Trajectory, to_beat
-from gomp_ros.parallel.waves import wave_start
+from gomp_ros.parallel.waves import wave_end, wave_start
 
 if TYPE_CHECKING:
     from gomp_ros.core.approach import ApproachOutcome
@@ -58,7 +61,7 @@ MIN_SHARE = 0.3  # s, the least a candidate is given: better some planned than a
 # wave, without warm starts, takes 0.13-0.15 s on a slow core: at 0.12 s it was cut to a slower motion or none,
 # depending on the machine's speed, and the rest of the request searched without its bound: 0.21 -> 0.4-0.7 s)
 NONE_YET = (math.inf, -1)  # (s, candidate) of the fastest motion of a request before any is planned
-QUEUE = 2  # candidates a worker holds while more are pending than workers: the one it plans, the next
+QUEUE = 2  # candidates a worker holds while more of the wave are pending than workers: the one it plans, the next
 SPIN = 0.005  # s a worker polls for its next task before it blocks
 CHECK_RESERVE = 0.1  # s of a request's budget kept for the robot check of its answer (a quarter at most)
 # the workers' niceness above their parent's: when the cores are busy, the node's own threads (taking each
@@ -89,6 +92,8 @@ class Task:
     # the state (n,) rad the approach starts from, when the request asks for one: the candidate's approach is
     # planned after its transport, and what is chosen is the fastest of the two together (``CandidateOutcome.total``)
     start: np.ndarray | None = None
+    # whether a later candidate warm-starts from its motion (not in the request's last wave: ``waves.wave_end``)
+    warm_source: bool = True
 
 
 def with_approach(ctx: PlannerContext, hmap: HeightMap, out: CandidateOutcome, start: np.ndarray, deadline: float,
@@ -262,6 +267,7 @@ def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
             out = plan_candidate(ctx, maps[task.request], task.index, task.grasp, task.place, deadline, beat,
                                  robot_check=False, warm=warm, beat_index=beat_index, prune=task.prune[0],
                                  prune_index=task.prune[1] if task.prune[1] >= 0 else None, approach_from=task.start,
+                                 warm_source=task.warm_source,
                                  beat_now=partial(beat_now, task) if task.start is not None else None)
             if out.ok and task.check_until is not None:
                 out = check_pending(ctx, task.index, task.check_until)
@@ -614,7 +620,7 @@ class PlannerPool:
                 place: np.ndarray, deadline: float, beat: tuple[float, int], out: dict[int, CandidateOutcome],
                 planned: dict[int, Trajectory], again: set[int], failures: int, check_until: float | None = None,
                 start: np.ndarray | None = None) -> None:
-        # first every free worker one candidate, then (while more are left than workers) one queued each;
+        # first every free worker one candidate, then (while more of its wave are left than workers) one queued each;
         # none after the deadline, none before the waves before its own are decided, none to a worker that
         # has not loaded its model yet (a replacement starting)
         if time.monotonic() >= deadline:
@@ -622,9 +628,13 @@ class PlannerPool:
         ready = self._ready()
         for depth in range(1, QUEUE + 1):
             for w in ready:
-                if not pending or (depth > 1 and len(pending) <= len(ready)):
+                if not pending:
                     return
                 below = wave_start(pending[-1])
+                # (one queued behind a slow candidate, while the other workers have finished the rest of its wave,
+                # would wait for it at the wave's end: queued only while more of its wave are left than workers)
+                if depth > 1 and sum(wave_start(i) == below for i in pending) <= len(ready):
+                    return
                 if any(j not in out or j in again for j in range(below)):  # (one planned again: not decided)
                     return
                 if len(w.held) < depth and w.proc.is_alive():
@@ -653,7 +663,8 @@ class PlannerPool:
         share = (deadline - time.monotonic()) * max(1, len(self._ready())) / max(1, len(pending))
         prune = min(((c.total, c.index) for c in out.values() if c.ok and c.index < below), default=NONE_YET)
         task = Task(req, pending[-1], grasps[pending[-1]], place, deadline, max(share, MIN_SHARE), beat, below,
-                    again=pending[-1] in again, round=failures, check_until=check_until, prune=prune, start=start)
+                    again=pending[-1] in again, round=failures, check_until=check_until, prune=prune, start=start,
+                    warm_source=wave_end(pending[-1]) < len(grasps))
         if w.send(("task", task)):
             pending.pop()
             w.held.append(task)

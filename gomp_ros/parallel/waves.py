@@ -24,6 +24,15 @@ def wave_start(index: int) -> int:
     return lo
 
 
+def wave_end(index: int) -> int:
+    """The first index of the wave after candidate ``index``'s: no candidate below it warm-starts from this one's
+    motion (a request of fewer candidates has none warm-started from it at all)."""
+    hi = WAVE
+    while hi <= index:
+        hi = 2 * hi + WAVE
+    return hi
+
+
 def warm_starts(outcomes: Iterable[CandidateOutcome], index: int) -> list[Trajectory]:
     """The motions of candidate ``index``'s earlier waves, by index: its warm starts. Each is its search's
     ``warm_source``, the motion it had before any choice that depends on the other candidates (branch and

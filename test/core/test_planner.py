@@ -161,6 +161,30 @@ def test_a_candidate_that_cannot_beat_a_faster_motion_keeps_a_checked_longer_one
     assert report.ok, report.failures
 
 
+def test_a_candidate_nobody_warm_starts_from_makes_no_try_that_could_not_beat_a_faster_motion(scene: Scene) -> None:
+    cfg = scene.cfg
+    refs = [plan(scene, g, i, ctx=PlannerContext.create(cfg)) for i, g in enumerate(scene.grasps)]
+    fewer = 0
+    for ref in refs:
+        assert ref.ok, (ref.index, ref.status, ref.message)
+        args = (scene.raw, ref.index, scene.grasps[ref.index], scene.place)
+        # with nothing to beat it is planned as any other
+        alone = plan_candidate(PlannerContext.create(cfg), *args, time.monotonic() + BUDGET, warm_source=False)
+        assert alone.duration == ref.duration and alone.horizons == ref.horizons
+        # told of a motion far faster than its own end points' bound: the tries at that bound (which only its warm
+        # start could use) are not made; its motion is the bracket's, checked, no faster than its own
+        fast = 0.5 * ref.duration
+        kept = plan_candidate(PlannerContext.create(cfg), *args, time.monotonic() + BUDGET, beat=fast)
+        cut = plan_candidate(PlannerContext.create(cfg), *args, time.monotonic() + BUDGET, beat=fast,
+                             warm_source=False)
+        assert cut.status == Status.SUCCESS and cut.check.ok, (cut.status, cut.message)
+        assert cut.horizons == kept.horizons[:len(cut.horizons)]  # (the same runs, up to where it stopped)
+        assert cut.duration >= kept.duration >= ref.duration - 1e-9
+        assert cut.message.startswith(f"stopped at {cut.duration:.3f} s")
+        fewer += len(cut.horizons) < len(kept.horizons)
+    assert fewer > 0  # (the scene has searches that made such tries)
+
+
 def test_a_candidate_is_left_unplanned_only_when_no_motion_of_it_could_beat_the_others(
         scene: Scene, outcomes: list[CandidateOutcome]) -> None:
     dt = scene.cfg.t_step

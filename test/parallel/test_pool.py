@@ -187,8 +187,13 @@ def test_same_results_as_in_process(pool: PlannerPool, scene: Scene, in_process:
 def test_each_worker_holds_its_next_candidate_while_enough_are_left(pool: PlannerPool, scene: Scene) -> None:
     grasps = scene.grasps * 3  # 12 candidates on two workers: the waves 0-1, 2-5, 6-11
     held: list[tuple[int, list[int]]] = []
-    out = pool.plan(scene.raw, grasps, scene.place, deadline(),
-                    on_result=lambda c: held.append((c.index, sorted(len(w.held) for w in pool._workers))))
+    holding: list[list[list[int]]] = []  # at each answer, the candidates each worker holds
+
+    def seen(c: CandidateOutcome) -> None:
+        held.append((c.index, sorted(len(w.held) for w in pool._workers)))
+        holding.append([[t.index for t in w.held] for w in pool._workers])
+
+    out = pool.plan(scene.raw, grasps, scene.place, deadline(), on_result=seen)
     # (a later copy of a candidate slower than the fastest copy before its wave is not planned: branch and bound)
     assert {c.status for c in out[:2]} == {Status.SUCCESS}
     assert {c.status for c in out} <= {Status.SUCCESS, Status.PRUNED}, [(c.status, c.message) for c in out]
@@ -197,6 +202,11 @@ def test_each_worker_holds_its_next_candidate_while_enough_are_left(pool: Planne
     first = next(h for i, h in held if i >= 6)
     assert first == [1, 2], held
     assert max(max(h) for _, h in held) == 2  # never more than the one planned and the next
+    # the wave 2-5, four candidates on two workers: none queued behind another of it (its worker would wait for it
+    # at the wave's end while the other, done with the rest, had nothing to plan); in the last wave, six, only
+    # while more than two of it were left
+    assert not any(len([i for i in h if 2 <= i <= 5]) > 1 for at in holding for h in at), holding
+    assert not any(sorted(h) in ([8, 10], [8, 11], [9, 10], [9, 11], [10, 11]) for at in holding for h in at), holding
     # no candidate of a wave before the waves before it are answered
     order = [i for i, _ in held]
     assert all(order.index(i) < order.index(j) for i in (0, 1) for j in range(2, 12))

@@ -5,11 +5,14 @@ from __future__ import annotations
 import numpy as np
 
 from gomp_ros.core.results import CandidateOutcome, Status, Trajectory
-from gomp_ros.parallel.waves import warm_starts, wave_start
+from gomp_ros.parallel.waves import warm_starts, wave_end, wave_start
 
 
 def test_waves_grow_as_twice_all_before_and_two_more() -> None:
     assert [wave_start(i) for i in range(16)] == [0, 0, 2, 2, 2, 2, 6, 6, 6, 6, 6, 6, 6, 6, 14, 14]
+    # the next wave's first: every candidate below it is of its wave or before
+    assert [wave_end(i) for i in range(16)] == [2, 2, 6, 6, 6, 6, 14, 14, 14, 14, 14, 14, 14, 14, 30, 30]
+    assert all(wave_start(wave_end(i)) == wave_end(i) > i for i in range(200))
 
 
 def test_a_candidate_is_warm_started_from_the_motions_of_the_waves_before_its_own() -> None:
