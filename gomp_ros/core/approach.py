@@ -34,8 +34,9 @@ from gomp_ros.core.sqp import MotionProblem, SQPResult
 from gomp_ros.core.timeopt import bang_bang_time, minimize_horizon, repair, to_controller_grid
 
 DESCENT_ACCEL = 2.0  # m/s^2, the TCP's acceleration along the approach axis at the descent's ends
-DESCENT_TRIES = 6  # profiles tried, each scaled to what the last asked of the joints
+DESCENT_TRIES = 9  # profiles tried, each scaled to what the last asked of the joints
 DESCENT_SLACK = 0.98  # and a little more (the steps' rounding moves the peaks)
+SLOPE_TRIES = 3  # of those, the first that cut its acceleration alone while the joints' speeds are within
 RATIO_SAMPLES = np.linspace(0.0, 1.0, 9)  # fractions of each controller step where the limits are looked at
 DESCENT_JUMP = 0.05  # rad, the most a joint may change between two samples of the descent (else a singularity)
 SAMPLE_SPACING = 0.002  # m, the descent's IK samples along its line (then interpolated to the controller's grid)
@@ -102,12 +103,14 @@ def descent(ctx: PlannerContext, q_grasp: np.ndarray, distance: float, speed: fl
     if qs is None:
         return None, why
     dq_ds = np.gradient(qs, s_line, axis=0)
-    # the joints' own limits along the line: |dq/ds| s' <= v_max first; then the profile built, its speed and
-    # acceleration scaled down by what the controller's interpolation of it asks of the joints (a uniform time
-    # scaling by f scales the joints' accelerations by f^2), until it is within the limits
+    # the joints' own limits along the line: |dq/ds| s' <= v_max first; then the profile built, and scaled down by
+    # what the controller's interpolation of it asks of the joints until it is within the limits: while their
+    # speeds are within, its acceleration alone (at the profile's ends, where the joints' accelerations peak, they
+    # are dq/ds times it: on a slow arm the descent's joint accelerations bind long before its speed does), for
+    # SLOPE_TRIES tries; then a uniform time scaling by f (it scales the joints' accelerations by f^2)
     top = min(speed, float(np.min(LIMIT_MARGIN * cfg.v_max / np.maximum(np.abs(dq_ds).max(axis=0), 1e-9))))
     acc = DESCENT_ACCEL
-    for _ in range(DESCENT_TRIES):
+    for k in range(DESCENT_TRIES):
         traj, why = _timed(ctx, grasp, distance, s_line, qs, dq_ds, top, acc)
         if traj is None:
             return None, why
@@ -116,6 +119,9 @@ def descent(ctx: PlannerContext, q_grasp: np.ndarray, distance: float, speed: fl
         ra = float(np.max(np.abs(a) / cfg.a_max))
         if rv <= LIMIT_MARGIN and ra <= LIMIT_MARGIN:
             break
+        if rv <= LIMIT_MARGIN and k < SLOPE_TRIES:
+            acc *= LIMIT_MARGIN / ra * DESCENT_SLACK
+            continue
         f = min(1.0, LIMIT_MARGIN / rv, math.sqrt(LIMIT_MARGIN / ra)) * DESCENT_SLACK
         top, acc = top * f, acc * f * f
     return traj, ""

@@ -22,6 +22,7 @@ from gomp_ros.core.approach import (
     plan_approach,
     pre_grasp,
 )
+from gomp_ros.core.check import hermite
 from gomp_ros.core.config import PlannerConfig
 from gomp_ros.core.context import PlannerContext
 from gomp_ros.core.endpoints import motion_bound, pose_sets
@@ -31,6 +32,7 @@ from gomp_ros.core.params import flatten
 from gomp_ros.core.pickbound import pick_bounds
 from gomp_ros.core.planner import plan_candidate
 from gomp_ros.core.results import DECIDED_BELOW, Status
+from gomp_ros.core.timeopt import bang_bang_time
 from gomp_ros.scenegen import SceneSpec, generate, params_dict, render_scene_depth
 from gomp_ros.scenegen.verify import verify_approach
 
@@ -167,6 +169,30 @@ def test_descent_follows_the_approach_line_at_the_approach_speed(cell) -> None:
         # no slower than needed: the top speed is reached (the joints allow it here) and held
         assert speeds.max() >= 0.9 * speed
         assert down.duration <= 0.1 / speed + 0.5
+
+
+def test_on_a_slow_arm_the_descent_keeps_its_speed_and_cuts_only_its_slope(cell) -> None:
+    """At UR's default joint speed (1.05 rad/s, 1.4 rad/s^2) the descent's joint accelerations bind, not its speed:
+    every descent to the cell's pick sets (every sampled rotation and IK branch) is within the joint limits as the
+    controller interpolates it, and they take about their joints' own bang-bang time (a descent slowed as if its
+    speed bound too, by a uniform time scaling, takes a quarter longer)."""
+    truth, cfg, _, _, _ = cell
+    slow = PlannerContext.create(dataclasses.replace(cfg, v_max=np.full(6, 1.05), a_max=np.full(6, 1.4)))
+    least = cfg.approach_distance / (0.99 * cfg.approach_speed)
+    ratios = []
+    for g in truth.candidate_matrices():
+        grasp_set, _ = pose_sets(cfg, canonical_pose(g), pose_to_matrix(cfg.place_pose))
+        for a in np.linspace(-grasp_set.limit, grasp_set.limit, 5):
+            qs, ok = slow.robot.kinematics.ik_branches_many((grasp_set.member(a) @ slow.tcp_to_tool0)[None])
+            for q in qs[0, ok[0]]:
+                down, _ = descent(slow, q, cfg.approach_distance, 0.99 * cfg.approach_speed)
+                if down is None:
+                    continue
+                _, vel, acc = hermite(down, np.linspace(0.0, 1.0, 9))
+                assert np.abs(vel).max() <= 1.05 and np.abs(acc).max() <= 1.4
+                bound = max(bang_bang_time(down.q[0], down.q[-1], slow.cfg.v_max, slow.cfg.a_max), least)
+                ratios.append(down.duration / bound)
+    assert len(ratios) > 20 and float(np.median(ratios)) <= 1.15, sorted(ratios)
 
 
 def test_a_start_state_that_is_not_a_configuration_is_refused_with_a_reason(cell) -> None:
