@@ -156,10 +156,12 @@ class CandidateOutcome:
         """Its motion passed the check with the robot's own geometry too (``robotcheck``)."""
         return self.check is not None and self.check.robot_checked
 
-    def answer_order(self) -> tuple[float, bool, int]:
-        """Sort key of the successes as a request's answer: the fastest (approach and transport), of equal
-        durations one checked with the robot's geometry, then the lower index."""
-        return self.total, not self.robot_checked, self.index
+    def answer_order(self) -> tuple[int, int]:
+        """Sort key of the successes as a request's answer: the fastest (approach and transport), of equal ones
+        (within TIE: durations are whole controller steps, their sums' round-off is far below it) the lower index,
+        whether it is checked with the robot's geometry yet or not (which one is depends on the order candidates
+        finish: the pool checks the one this puts first before it answers)."""
+        return round(self.total / TIE), self.index
 
 
 @dataclass(frozen=True)

@@ -300,15 +300,16 @@ def _could_beat(c: CandidateOutcome, out: dict[int, CandidateOutcome]) -> bool:
 
 
 def _settle_unchecked(out: dict[int, CandidateOutcome]) -> None:
-    """At the end of a request: a success not checked with the robot's geometry is TIMED_OUT when it is
-    faster than the fastest checked one (it would have been the answer), and says it was not checked when
-    not (``request.choose`` takes a checked one of equal duration first)."""
+    """At the end of a request: a success not checked with the robot's geometry is TIMED_OUT when it comes
+    before the fastest checked one in the answer's order (it would have been the answer: faster, or as fast with
+    a lower index), and says it was not checked when not."""
     checked = [c for c in out.values() if c.ok and c.robot_checked]
-    fastest = min((c.total for c in checked), default=math.inf)
+    first = min(checked, key=CandidateOutcome.answer_order, default=None)
+    fastest = first.total if first is not None else math.inf
     for i, c in list(out.items()):
         if not c.ok or c.robot_checked:
             continue
-        if c.total < fastest - 1e-9:
+        if first is None or c.answer_order() < first.answer_order():
             out[i] = dataclasses.replace(c, status=Status.TIMED_OUT, trajectory=None,
                                          message=f"{LATE_CHECK} of its {c.duration:.3f} s motion")
         elif c.check is not None:  # (one not checked at all says so already: ``NOT_CHECKED``)

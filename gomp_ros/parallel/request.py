@@ -32,8 +32,8 @@ class PlanRequest:
 
 
 def choose(candidates: list[CandidateOutcome]) -> int:
-    """Index of the fastest successful candidate (ties: one checked with the robot's geometry, then the lower
-    index), -1 when none succeeded."""
+    """Index of the fastest successful candidate (ties: the lower index, ``CandidateOutcome.answer_order``), -1
+    when none succeeded."""
     ok = [c for c in candidates if c.status == Status.SUCCESS and c.trajectory is not None]
     if not ok:
         return -1

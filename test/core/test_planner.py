@@ -9,6 +9,7 @@ successful trajectory is checked against the scene's ground truth with
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -24,7 +25,7 @@ from gomp_ros.core.geometry import pose_to_matrix
 from gomp_ros.core.heightmap import HeightMap, build_height_map
 from gomp_ros.core.params import flatten
 from gomp_ros.core.planner import plan_candidate
-from gomp_ros.core.results import DECIDED_BELOW, CandidateOutcome, Status, Trajectory
+from gomp_ros.core.results import DECIDED_BELOW, CandidateOutcome, CheckReport, Status, Trajectory
 from gomp_ros.core.timeopt import bang_bang_time
 from gomp_ros.parallel.request import choose, summarize
 from gomp_ros.parallel.waves import warm_starts
@@ -406,10 +407,22 @@ def test_choose_picks_the_fastest_success() -> None:
     # a faster trajectory that failed its check does not count
     cands.append(outcome(4, Status.CHECK_FAILED, 0.4, "trajectory failed the check"))
     assert choose(cands) == 2
-    # ties: the lower index
+    # ties: the lower index, whichever is checked with the robot's geometry (that depends on the order candidates
+    # finish) and whatever the round-off of their totals' sums
     cands.append(outcome(5, Status.SUCCESS, 0.64))
     assert choose(cands) == 2
     assert choose(list(reversed(cands))) == 2
+    checked = dataclasses.replace(cands[5], check=CheckReport(ok=True, robot_checked=True))
+    assert choose([*cands[:5], checked]) == 2
+    # (an approach and a transport of other lengths but the same total: equal, however their floats add up)
+    def steps(d: float) -> Trajectory:
+        return Trajectory(np.zeros((round(d / 0.008) + 1, 6)), np.zeros((round(d / 0.008) + 1, 6)), 0.008)
+
+    sums = [dataclasses.replace(cands[2], approach=steps(a), trajectory=steps(d))
+            for a, d in ((0.0, 1.2), (0.048, 1.152))]
+    assert sums[0].total != sums[1].total  # (1.2 and 1.2000000000000002)
+    assert len({c.answer_order()[0] for c in sums}) == 1
+    assert choose([dataclasses.replace(sums[0], index=7), dataclasses.replace(sums[1], index=6)]) == 6
 
 
 def test_choose_on_the_planned_scene(outcomes: list[CandidateOutcome]) -> None:

@@ -526,11 +526,14 @@ def test_unchecked_motions_faster_than_the_checked_answer_are_not_answers() -> N
         return CandidateOutcome(index=i, status=Status.SUCCESS, trajectory=traj,
                                 check=CheckReport(ok=True, robot_checked=checked))
 
-    out = {0: ok(0, 0.8, False), 1: ok(1, 0.8, True), 2: ok(2, 0.72, False), 3: ok(3, 0.96, False)}
+    out = {0: ok(0, 0.8, False), 1: ok(1, 0.8, True), 2: ok(2, 0.72, False), 3: ok(3, 0.96, False),
+           4: ok(4, 0.8, False)}
     _settle_unchecked(out)
     assert out[2].status == Status.TIMED_OUT and out[2].trajectory is None and LATE_CHECK in out[2].message
-    assert out[0].ok and out[3].ok and "not checked with the robot's meshes" in out[3].message
-    assert choose(list(out.values())) == 1  # of equal durations the checked one
+    # of equal durations the lower index is the answer, checked or not: 0 would have been, 4 would not
+    assert out[0].status == Status.TIMED_OUT and LATE_CHECK in out[0].message
+    assert out[4].ok and out[3].ok and "not checked with the robot's meshes" in out[3].message
+    assert choose(list(out.values())) == 1
     alone = {0: ok(0, 0.8, False)}
     _settle_unchecked(alone)
     assert alone[0].status == Status.TIMED_OUT
