@@ -25,8 +25,8 @@ def wave_start(index: int) -> int:
 
 
 def wave_end(index: int) -> int:
-    """The first index of the wave after candidate ``index``'s: no candidate below it warm-starts from this one's
-    motion (a request of fewer candidates has none warm-started from it at all)."""
+    """The first index of the wave after candidate ``index``'s: only the candidates from there on warm-start from
+    this one's motion (a request of no more candidates has none that does)."""
     hi = WAVE
     while hi <= index:
         hi = 2 * hi + WAVE
