@@ -560,6 +560,58 @@ def test_after_a_failed_answer_only_what_could_beat_the_fastest_left_is_planned_
     assert _could_beat(out[0], {0: out[0]})  # (nothing left to beat)
 
 
+def _plan_holding_two(pool: PlannerPool, scene: Scene, grasps: list[np.ndarray], hold: bool
+                      ) -> tuple[list[CandidateOutcome], dict[int, CandidateOutcome]]:
+    """The request's outcomes and the last outcome of each candidate as it came; with ``hold``, the worker that
+    holds candidate 2 stopped (SIGSTOP) as soon as it has it, until candidate 3 is answered and checked."""
+    seen: dict[int, CandidateOutcome] = {}
+    released = threading.Event()
+
+    def hold_two() -> None:
+        end = time.monotonic() + BUDGET
+        while time.monotonic() < end and not released.is_set():
+            held = [w for w in pool._workers if any(t.index == 2 for t in w.held)]
+            if held:
+                pid = held[0].proc.pid
+                os.kill(pid, signal.SIGSTOP)
+                try:
+                    while time.monotonic() < end and not (3 in seen and seen[3].robot_checked):
+                        time.sleep(0.001)
+                finally:
+                    os.kill(pid, signal.SIGCONT)
+                return
+            time.sleep(0.0005)
+
+    thread = threading.Thread(target=hold_two, daemon=True)
+    if hold:
+        thread.start()
+    try:
+        out = pool.plan(scene.raw, grasps, scene.place, deadline(), on_result=lambda c: seen.__setitem__(c.index, c))
+    finally:
+        released.set()
+        if hold:
+            thread.join()
+    return out, seen
+
+
+def test_of_two_equal_motions_the_lower_index_is_the_answer_whichever_finishes_first(
+        pool: PlannerPool, scene: Scene, in_process: list[CandidateOutcome]) -> None:
+    """The scene's fastest grasp twice, as candidates 2 and 3 (one wave, planned side by side on the two workers),
+    once as it comes and once with the worker planning 2 stopped until 3 has been answered and checked: equal
+    motions, and 2 is the answer, checked with the robot's geometry, both times (preferring the one checked first
+    made the answer depend on which worker was faster)."""
+    fastest = min((c for c in in_process if c.ok), key=lambda c: c.duration)
+    others = [g for i, g in enumerate(scene.grasps) if i != fastest.index][:2]
+    g = scene.grasps[fastest.index]
+    for hold in (False, True):
+        out, seen = _plan_holding_two(pool, scene, [*others, g, g], hold)
+        detail = [(c.index, c.status, c.total, c.message) for c in out]
+        if hold:
+            assert seen[3].robot_checked, detail  # (3 was answered and checked while 2 was still being planned)
+        assert out[2].ok and out[3].ok and out[2].total == pytest.approx(out[3].total, abs=1e-9), detail
+        assert choose(out) == 2 and out[2].robot_checked, detail
+
+
 def _suite_spec(name: str) -> SceneSpec:
     from gomp_ros.scenegen import scene_suite
 
