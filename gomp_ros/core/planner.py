@@ -203,12 +203,13 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     # approach's bound, already loses to ``prune``, it is not run, and when the search from the transport's own
     # fastest end points is not, the candidate is pruned (``prune`` does not depend on the order of finishing)
     prunes = prune_index is not None and math.isfinite(prune)
-    limit = (to_beat(prune, prune_index, index) if prunes else math.inf) + 1e-9
+    to_prune = to_beat(prune, prune_index, index) if prunes else math.inf  # (what the candidate must beat)
+    limit = to_prune + 1e-9
     by_beat = whole_beat and bound + 1e-9 < limit  # (with an approach, ``beat`` prunes the search too: see above)
     if by_beat:
         limit = bound + 1e-9
     joint_lowest = math.inf  # (the joint pair's, when its search was left out: planned again, it could be run)
-    cap = to_beat(prune, prune_index, index) - least if prunes else math.inf  # (what the transport's bracket may reach)
+    cap = to_prune - least  # (what the transport's bracket may reach)
     stop, beaten = None, []  # (with an approach and ``beat_now``: why a total found meanwhile prunes it)
     if approach_from is not None and beat_now is not None:
         seen = bound  # (the total it was last tested against)
@@ -440,8 +441,9 @@ def bounds_and_descent(ctx: PlannerContext, grasp: np.ndarray, place: np.ndarray
     """Branch and bound's pose-set bound (its kernels, and the place set's boxes, cached, for ``place``), the whole
     pick's bounds and an approach's descent to ``grasp`` (the IK chain along its line), each used once
     (``warm_up``, ``precompile``)."""
-    motion_bound(ctx, *pose_sets(ctx.cfg, grasp, place))
-    whole = pick_bounds(ctx, *pose_sets(ctx.cfg, grasp, place), np.zeros(ctx.model.n_joints))
+    sets = pose_sets(ctx.cfg, grasp, place)
+    motion_bound(ctx, *sets)
+    whole = pick_bounds(ctx, *sets, np.zeros(ctx.model.n_joints))
     whole.transport(), whole.total()
     q, ok = ctx.robot.kinematics.ik_branches_many((grasp @ ctx.tcp_to_tool0)[None])
     if ok[0].any():

@@ -16,21 +16,23 @@ from gomp_ros.core.results import CandidateOutcome, Trajectory
 WAVE = 2  # a request's first candidates, planned without warm starts
 
 
-def wave_start(index: int) -> int:
-    """The first index of candidate ``index``'s wave: the candidates below it are its warm starts."""
+def _wave(index: int) -> tuple[int, int]:
+    """Candidate ``index``'s wave: its first index and the next wave's."""
     lo, hi = 0, WAVE
     while hi <= index:
         lo, hi = hi, 2 * hi + WAVE
-    return lo
+    return lo, hi
+
+
+def wave_start(index: int) -> int:
+    """The first index of candidate ``index``'s wave: the candidates below it are its warm starts."""
+    return _wave(index)[0]
 
 
 def wave_end(index: int) -> int:
     """The first index of the wave after candidate ``index``'s: only the candidates from there on warm-start from
     this one's motion (a request of no more candidates has none that does)."""
-    hi = WAVE
-    while hi <= index:
-        hi = 2 * hi + WAVE
-    return hi
+    return _wave(index)[1]
 
 
 def warm_starts(outcomes: Iterable[CandidateOutcome], index: int) -> list[Trajectory]:
