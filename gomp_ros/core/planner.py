@@ -43,6 +43,7 @@ from gomp_ros.core.timeopt import (
     bang_bang_time,
     minimize_horizon,
     repair,
+    search_step,
     shortest_search,
     to_controller_grid,
 )
@@ -62,11 +63,12 @@ ADDED_STATS = ("qp_time", "qp_iterations", "sqp_iterations", "horizons")  # summ
 def _pruned(ctx: PlannerContext, start: PoseSet, goal: PoseSet, index: int, prune: float,
             prune_index: int | None, pick: PickBounds | None = None) -> tuple[str, dict[str, float]] | None:
     """Why candidate ``index`` cannot be the answer when candidate ``prune_index`` has a ``prune`` s motion
-    (of equal motions the lower index wins; durations are whole controller steps; None: a motion already planned,
-    whose index is not known), and its stats: the bound that says so (``set_bound``, the transport's over both
-    pose sets; ``pick_bound``, the whole pick's) and the least time (s) it could take (``DECIDED_BELOW``; with an
-    approach, a total); None when it could be. ``pick``: the candidate's bounds of its approach and its whole
-    pick (``pickbound``: ``prune`` is the other's total of approach and transport)."""
+    (of equal motions the lower index wins; a transport is a whole number of the search's steps, an approach of
+    controller steps; None: a motion already planned, whose index is not known), and its stats: the bound that
+    says so (``set_bound``, the transport's over both pose sets; ``pick_bound``, the whole pick's) and the least
+    time (s) it could take (``DECIDED_BELOW``; with an approach, a total); None when it could be. ``pick``: the
+    candidate's bounds of its approach and its whole pick (``pickbound``: ``prune`` is the other's total of
+    approach and transport)."""
     whose = f"candidate {prune_index}'s" if prune_index is not None else "the fastest"
     approach = pick.approach if pick is not None else 0.0
     if approach > 0 and approach >= prune:  # (every transport takes some time: the approach alone loses)
@@ -75,7 +77,10 @@ def _pruned(ctx: PlannerContext, start: PoseSet, goal: PoseSet, index: int, prun
             {"set_bound": 0.0, DECIDED_BELOW: approach}
     dt = ctx.cfg.t_step
     limit = prune if prune_index is None else to_beat(prune, prune_index, index)
-    within = math.floor((limit - approach) / dt + 1e-9) * dt  # the longest motion that could still be the answer
+    # the longest transport that could still be the answer: a whole number of the search's steps (its horizons are;
+    # a repair only lengthens one), so a bound between that and ``limit`` loses too (a tie with a lower index)
+    step = search_step(dt, ctx.cfg.v_max)
+    within = math.floor((limit - approach) / step + 1e-9) * step
     # (with an approach, the transport's bound from the pick set's boxes, its members out of reach left out)
     bound = pick.transport(within) if pick is not None and pick.boxed else motion_bound(ctx, start, goal, within)
     if pick is not None and bound is not None and bound <= within + 1e-9:
@@ -90,14 +95,16 @@ def _pruned(ctx: PlannerContext, start: PoseSet, goal: PoseSet, index: int, prun
             {"pick_bound": total, DECIDED_BELOW: total}
     if bound is None or bound <= within + 1e-9:
         return None
+    least = math.ceil(bound / step - 1e-9) * step  # (the shortest transport the search could end at)
+    grid = "" if least <= bound + 1e-9 else f", {bound:.3f} s, on the search's {1000 * step:.0f} ms grid"
     if approach > 0:
         return (f"cannot be faster than the {prune:.3f} s of {whose} approach and "
-                f"transport: every transport from its pick poses to the place poses takes {bound:.3f} s or more "
-                f"(the bang-bang bound over both pose sets) and every approach {approach:.3f} s or more"), \
-            {"set_bound": bound, DECIDED_BELOW: bound + approach}
+                f"transport: every transport from its pick poses to the place poses takes {least:.3f} s or more "
+                f"(the bang-bang bound over both pose sets{grid}) and every approach {approach:.3f} s or more"), \
+            {"set_bound": bound, DECIDED_BELOW: least + approach}
     return (f"cannot be faster than the {prune:.3f} s motion of candidate {prune_index}: every motion from its "
-            f"pick poses to the place poses takes {bound:.3f} s or more (the bang-bang bound over both pose "
-            "sets)"), {"set_bound": bound, DECIDED_BELOW: bound}
+            f"pick poses to the place poses takes {least:.3f} s or more (the bang-bang bound over both pose "
+            f"sets{grid})"), {"set_bound": bound, DECIDED_BELOW: least}
 
 
 def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.ndarray, place: np.ndarray,

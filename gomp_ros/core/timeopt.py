@@ -43,6 +43,12 @@ def search_factor(t_step: float, v_max: np.ndarray) -> int:
     return max(1, int(STEP_TRAVEL / (float(np.max(v_max)) * t_step) + 1e-9))
 
 
+def search_step(t_step: float, v_max: np.ndarray) -> float:
+    """s, the search grid's step (``search_factor`` controller periods of ``t_step`` s): every motion the search
+    finds is a whole number of them, and a repair only lengthens one."""
+    return t_step * search_factor(t_step, v_max)
+
+
 def bang_bang_times(q0: np.ndarray, q1: np.ndarray, v_max: np.ndarray, a_max: np.ndarray) -> np.ndarray:
     """Lower bounds (s) on rest-to-rest motions q0 -> q1 (..., n), broadcast: the slowest joint alone at its
     limits. Returns (...)."""
@@ -345,7 +351,7 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
 
 def _coarse(problem: MotionProblem) -> MotionProblem:
     """The problem on the search's grid (``search_factor`` times the controller's period)."""
-    return dataclasses.replace(problem, t_step=problem.t_step * search_factor(problem.t_step, problem.v_max))
+    return dataclasses.replace(problem, t_step=search_step(problem.t_step, problem.v_max))
 
 
 def _lowest(coarse: MotionProblem, q_start: np.ndarray, q_goal: np.ndarray) -> tuple[int, int]:

@@ -26,7 +26,7 @@ from gomp_ros.core.heightmap import HeightMap, build_height_map
 from gomp_ros.core.params import flatten
 from gomp_ros.core.planner import plan_candidate
 from gomp_ros.core.results import DECIDED_BELOW, CandidateOutcome, CheckReport, Status, Trajectory
-from gomp_ros.core.timeopt import bang_bang_time
+from gomp_ros.core.timeopt import bang_bang_time, search_step
 from gomp_ros.parallel.request import choose, summarize
 from gomp_ros.parallel.waves import warm_starts
 from gomp_ros.scenegen import SceneSpec, SceneTruth, generate, params_dict, render_scene_depth
@@ -201,11 +201,17 @@ def test_a_candidate_is_left_unplanned_only_when_no_motion_of_it_could_beat_the_
     not_planned(c, Status.PRUNED)
     bound = c.stats["set_bound"]
     assert bound <= ref.lower_bound + 1e-9  # under its own motion's end points' bound: every motion's
-    assert c.stats[DECIDED_BELOW] == bound  # (against any faster motion than that it cannot be the answer)
-    assert "candidate 0" in c.message and f"{bound:.3f} s or more" in c.message
-    # the fastest motion above its bound that could still lose to it: one as fast from a lower candidate
-    edge = math.ceil(bound / dt - 1e-9) * dt
-    not_planned(with_prune(edge, 0), Status.PRUNED)
+    # the search's motions are whole steps of its grid: the least it could take is the bound rounded up to them
+    step = search_step(dt, scene.cfg.v_max)
+    edge = math.ceil(bound / step - 1e-9) * step
+    assert step > dt and ref.duration >= edge - 1e-9  # (planned alone, its motion is no shorter)
+    assert c.stats[DECIDED_BELOW] == pytest.approx(edge)  # (against any faster motion it cannot be the answer)
+    assert "candidate 0" in c.message and f"{edge:.3f} s or more" in c.message
+    # the fastest motion above its bound that could still lose to it: one as fast from a lower candidate, and
+    # every motion between the bound and that (it could at best tie them on the search's grid)
+    for prune in (edge, edge - dt, math.ceil(bound / dt - 1e-9) * dt):
+        if prune > bound - 1e-9:
+            not_planned(with_prune(prune, 0), Status.PRUNED)
     # and the same from a higher candidate, which it would beat in a tie: planned, as without the motion
     kept = with_prune(edge, 2)
     assert kept.status == Status.SUCCESS and kept.duration == ref.duration
@@ -225,6 +231,7 @@ def test_a_candidate_whose_search_could_not_end_below_a_faster_motion_is_left_un
     the pick set added, or by the whole pick's bound (``pick_bound``), no more than its own transport planned
     alone and the approach's bound from its start."""
     dt = scene.cfg.t_step
+    step = search_step(dt, scene.cfg.v_max)
     start = None if approach is None else np.array([0.0, -1.57, 1.57, -1.57, -1.57, 0.0])  # (above the bin)
     by_search = by_pick = 0
     for ref in outcomes if start is None else [
@@ -247,9 +254,11 @@ def test_a_candidate_whose_search_could_not_end_below_a_faster_motion_is_left_un
         decided = c.stats[DECIDED_BELOW]  # (with an approach, a total)
         assert decided <= total + 1e-9
         if "set_bound" in c.stats:
-            # (transports are whole control periods: one at the bound rounded up would at best tie it, and lose)
-            least = decided - c.stats["set_bound"]
-            assert prune - 1e-6 <= math.ceil(c.stats["set_bound"] / dt - 1e-9) * dt + least
+            # (transports are whole steps of the search: one at the bound rounded up to them would at best tie it,
+            # and lose; with an approach, its bound over the pick set added)
+            least = math.ceil(c.stats["set_bound"] / step - 1e-9) * step
+            assert prune - 1e-6 <= decided and decided >= least - 1e-9
+            assert start is not None or decided == pytest.approx(least)
         elif "pick_bound" in c.stats:  # (with an approach: the two together, rotation by rotation)
             by_pick += 1
             assert start is not None and c.stats["pick_bound"] == decided

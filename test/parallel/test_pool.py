@@ -221,8 +221,9 @@ def test_skipped_candidates_are_passed_through(pool: PlannerPool, scene: Scene,
     assert [c.index for c in out] == [0, 1, 2]
     assert out[1] == bad
     assert out[0].status == in_process[0].status and out[0].duration == in_process[0].duration
-    if out[2].status == Status.PRUNED:  # (branch and bound: what its search could end at loses to candidate 0)
-        assert out[0].duration < out[2].stats["search_bound"] <= in_process[2].duration + 1e-9
+    if out[2].status == Status.PRUNED:  # (branch and bound: what it could end at loses to candidate 0, a tie too)
+        assert out[0].duration <= out[2].stats[DECIDED_BELOW] + 1e-9
+        assert out[2].stats[DECIDED_BELOW] <= in_process[2].duration + 1e-9
     else:
         assert out[2].status == in_process[2].status and out[2].duration == in_process[2].duration
 
