@@ -102,7 +102,8 @@ def _pruned(ctx: PlannerContext, start: PoseSet, goal: PoseSet, index: int, prun
                 f"transport: every transport from its pick poses to the place poses takes {least:.3f} s or more "
                 f"(the bang-bang bound over both pose sets{grid}) and every approach {approach:.3f} s or more"), \
             {"set_bound": bound, DECIDED_BELOW: least + approach}
-    return (f"cannot be faster than the {prune:.3f} s motion of candidate {prune_index}: every motion from its "
+    of = f"candidate {prune_index}" if prune_index is not None else "the fastest candidate"
+    return (f"cannot be faster than the {prune:.3f} s motion of {of}: every motion from its "
             f"pick poses to the place poses takes {least:.3f} s or more (the bang-bang bound over both pose "
             f"sets{grid})"), {"set_bound": bound, DECIDED_BELOW: least}
 
@@ -145,7 +146,8 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     warm_source: whether another candidate may warm-start from this one's motion (its search's ``seed``, the outcome's
     ``warm_source``). When not (a request's last wave), the search's tries at its own end points' bound are cut by
     ``beat`` too (``minimize_horizon``'s ``strict``, as with an approach): a motion that cannot beat it is nobody's
-    answer and nobody's warm start.
+    answer and nobody's warm start; and ``beat`` prunes it as ``prune`` does (PRUNED when its bounds say it cannot
+    beat it: the reason holds whatever order the candidates finished in, and decides no other one's outcome).
     """
     t0 = time.perf_counter()
     cfg, model = ctx.cfg, ctx.model
@@ -171,8 +173,9 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
             return done(Status.PRUNED, pruned[0], stats=pruned[1])
     # the whole pick: a transport whose total with its approach cannot beat the fastest total known is pruned
     # after its search whatever it finds (``cannot_beat``, below); when the bounds over the pose sets already say
-    # so, before it (unlike ``prune``, ``beat`` depends on the order candidates finish, as that prune does)
-    whole_beat = approach_from is not None and math.isfinite(bound)
+    # so, before it (unlike ``prune``, ``beat`` depends on the order candidates finish, as that prune does). So is
+    # a candidate of the request's last wave: nobody's warm start, what it is pruned for decides no other outcome
+    whole_beat = math.isfinite(bound) and (approach_from is not None or not warm_source)
     if whole_beat and bound < prune:
         pruned = _pruned(ctx, start, goal, index, beat, beat_index, pick)
         if pruned is not None:
@@ -212,7 +215,7 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     prunes = prune_index is not None and math.isfinite(prune)
     to_prune = to_beat(prune, prune_index, index) if prunes else math.inf  # (what the candidate must beat)
     limit = to_prune + 1e-9
-    by_beat = whole_beat and bound + 1e-9 < limit  # (with an approach, ``beat`` prunes the search too: see above)
+    by_beat = whole_beat and bound + 1e-9 < limit  # (``beat`` prunes the search too: see above)
     if by_beat:
         limit = bound + 1e-9
     joint_lowest = math.inf  # (the joint pair's, when its search was left out: planned again, it could be run)
@@ -252,7 +255,8 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
             ends = f"search from its fastest end points ends at {lowest - least:.3f} s or more"
             total, holder = (beat, beat_index) if by_beat else (prune, prune_index)
             whose = f"candidate {holder}'s" if holder is not None else "the fastest"
-            why = f"the {prune:.3f} s motion of candidate {prune_index}: its {ends}" if approach_from is None else \
+            of = f"candidate {holder}" if holder is not None else "the fastest candidate"
+            why = f"the {total:.3f} s motion of {of}: its {ends}" if approach_from is None else \
                 f"the {total:.3f} s of {whose} approach and transport: its transport's {ends} " \
                 f"and every approach takes {least:.3f} s or more"
             return done(Status.PRUNED, f"cannot be faster than {why}",

@@ -162,7 +162,8 @@ def test_a_candidate_that_cannot_beat_a_faster_motion_keeps_a_checked_longer_one
     assert report.ok, report.failures
 
 
-def test_a_candidate_nobody_warm_starts_from_makes_no_try_that_could_not_beat_a_faster_motion(scene: Scene) -> None:
+def test_a_candidate_nobody_warm_starts_from_is_pruned_or_makes_no_try_that_could_not_beat_a_faster_motion(
+        scene: Scene) -> None:
     cfg = scene.cfg
     refs = [plan(scene, g, i, ctx=PlannerContext.create(cfg)) for i, g in enumerate(scene.grasps)]
     fewer = 0
@@ -172,17 +173,32 @@ def test_a_candidate_nobody_warm_starts_from_makes_no_try_that_could_not_beat_a_
         # with nothing to beat it is planned as any other
         alone = plan_candidate(PlannerContext.create(cfg), *args, time.monotonic() + BUDGET, warm_source=False)
         assert alone.duration == ref.duration and alone.horizons == ref.horizons
-        # told of a motion far faster than its own end points' bound: the tries at that bound (which only its warm
-        # start could use) are not made; its motion is the bracket's, checked, no faster than its own
+        # told of a motion far faster than any of its own: not planned, its bounds say so; one that is a warm start
+        # is planned all the same (its motion is the later candidates' first guess, whatever the others found)
         fast = 0.5 * ref.duration
+        not_planned(plan_candidate(PlannerContext.create(cfg), *args, time.monotonic() + BUDGET, beat=fast,
+                                   warm_source=False), Status.PRUNED)
         kept = plan_candidate(PlannerContext.create(cfg), *args, time.monotonic() + BUDGET, beat=fast)
-        cut = plan_candidate(PlannerContext.create(cfg), *args, time.monotonic() + BUDGET, beat=fast,
-                             warm_source=False)
-        assert cut.status == Status.SUCCESS and cut.check.ok, (cut.status, cut.message)
-        assert cut.horizons == kept.horizons[:len(cut.horizons)]  # (the same runs, up to where it stopped)
-        assert cut.duration >= kept.duration >= ref.duration - 1e-9
-        assert cut.message.startswith(f"stopped at {cut.duration:.3f} s")
-        fewer += len(cut.horizons) < len(kept.horizons)
+        assert kept.status == Status.SUCCESS and kept.duration >= ref.duration - 1e-9
+        # told of ever faster motions: planned while its bounds let it beat them, with the tries that could not
+        # (at its own end points' bound, which only its warm start could use) left out; its motion is checked,
+        # no faster than its own, and the same as any other's when it beats them. Then pruned, for a reason that
+        # holds: it could end no lower than its motion planned alone
+        step = search_step(cfg.t_step, cfg.v_max)
+        beat = ref.duration
+        while True:
+            cut = plan_candidate(PlannerContext.create(cfg), *args, time.monotonic() + BUDGET, beat=beat,
+                                 warm_source=False)
+            if cut.status == Status.PRUNED:
+                assert beat < cut.stats[DECIDED_BELOW] <= ref.duration + 1e-9, (beat, cut.message)
+                break
+            kept = plan_candidate(PlannerContext.create(cfg), *args, time.monotonic() + BUDGET, beat=beat)
+            assert cut.status == Status.SUCCESS and cut.check.ok, (cut.status, cut.message)
+            assert cut.horizons == kept.horizons[:len(cut.horizons)]  # (the same runs, up to where it stopped)
+            assert cut.duration >= kept.duration >= ref.duration - 1e-9
+            assert cut.duration <= beat + 1e-9 or cut.message.startswith(f"stopped at {cut.duration:.3f} s")
+            fewer += len(cut.horizons) < len(kept.horizons)
+            beat -= step
     assert fewer > 0  # (the scene has searches that made such tries)
 
 
