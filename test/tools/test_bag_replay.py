@@ -109,17 +109,27 @@ STATUS_NAMES = {0: "success", 1: "ik_failed", 2: "start_in_collision", 3: "infea
                 5: "pruned", 6: "invalid_input", 7: "check_failed", 8: "goal_ik_failed", 9: "worker_failed"}
 
 
-def same_outcomes(got: list[str], recorded: list[str]) -> bool:
-    """Per candidate the same status, or success against check_failed (see the test below)."""
+def same_outcomes(got: list[str], recorded: list[str], answer: int | None = None) -> bool:
+    """Per candidate the same status, or success against check_failed (see the test below), or -- for a candidate
+    other than the recorded ``answer`` (its index) -- pruned against either: branch and bound leaves unplanned what
+    cannot beat a motion known when it starts (in the last wave, what another worker found meanwhile too, so that
+    depends on the order the workers finish in), and its bounds have grown tighter since some scenes were recorded;
+    the answer itself is compared apart."""
+    planned = {"success", "check_failed"}
     return len(got) == len(recorded) and all(
-        a == b or {a, b} == {"success", "check_failed"} for a, b in zip(got, recorded, strict=True))
+        a == b or {a, b} <= planned or (answer not in (None, i) and {a, b} <= planned | {"pruned"})
+        for i, (a, b) in enumerate(zip(got, recorded, strict=True)))
 
 
-def test_same_outcomes_allows_only_the_check_order_difference() -> None:
+def test_same_outcomes_allows_only_the_check_order_and_the_pruning_differences() -> None:
     assert same_outcomes(["success", "check_failed"], ["check_failed", "success"])
     assert not same_outcomes(["success", "infeasible"], ["success", "success"])
     assert not same_outcomes(["success"], ["success", "success"])
     assert not same_outcomes(["timed_out"], ["check_failed"])
+    assert same_outcomes(["success", "pruned", "success"], ["success", "success", "pruned"], answer=0)
+    assert not same_outcomes(["pruned", "success"], ["success", "success"], answer=0)  # (the answer is planned)
+    assert not same_outcomes(["success", "pruned"], ["success", "success"])  # (no answer recorded: nothing pruned)
+    assert not same_outcomes(["success", "pruned"], ["success", "infeasible"], answer=0)
 
 
 @pytest.mark.parametrize("scene", SCENES)
@@ -140,9 +150,11 @@ def test_scene_through_live_node_and_replay(client, scene, tmp_path):
         # the regression guard: what planned when the scene was recorded still plans, live and offline. A
         # motion slower than one already planned is not checked with the robot's meshes (it cannot be the
         # answer), so which candidates meet that check depends on the order the workers finish in: one that
-        # is `success` (unchecked) in one run can be `check_failed` in another, never anything else
-        assert same_outcomes(live_status, exp["statuses"]), (r, live_status, exp["statuses"], res.message)
-        assert same_outcomes([c["status"] for c in off["candidates"]], exp["statuses"]), r
+        # is `success` (unchecked) in one run can be `check_failed` in another; one that is not the answer can be
+        # `pruned` (``same_outcomes``); never anything else
+        answer = exp["grasp_index"] if exp["success"] else None
+        assert same_outcomes(live_status, exp["statuses"], answer), (r, live_status, exp["statuses"], res.message)
+        assert same_outcomes([c["status"] for c in off["candidates"]], exp["statuses"], answer), r
         assert res.success == exp["success"] == off["success"]
         if not res.success:
             continue
