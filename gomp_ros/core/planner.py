@@ -95,17 +95,17 @@ def _pruned(ctx: PlannerContext, start: PoseSet, goal: PoseSet, index: int, prun
             {"pick_bound": total, DECIDED_BELOW: total}
     if bound is None or bound <= within + 1e-9:
         return None
-    least = math.ceil(bound / step - 1e-9) * step  # (the shortest transport the search could end at)
-    grid = "" if least <= bound + 1e-9 else f", {bound:.3f} s, on the search's {1000 * step:.0f} ms grid"
+    shortest = math.ceil(bound / step - 1e-9) * step  # (the shortest transport the search could end at)
+    grid = "" if shortest <= bound + 1e-9 else f", {bound:.3f} s, on the search's {1000 * step:.0f} ms grid"
     if approach > 0:
         return (f"cannot be faster than the {prune:.3f} s of {whose} approach and "
-                f"transport: every transport from its pick poses to the place poses takes {least:.3f} s or more "
+                f"transport: every transport from its pick poses to the place poses takes {shortest:.3f} s or more "
                 f"(the bang-bang bound over both pose sets{grid}) and every approach {approach:.3f} s or more"), \
-            {"set_bound": bound, DECIDED_BELOW: least + approach}
+            {"set_bound": bound, DECIDED_BELOW: shortest + approach}
     of = f"candidate {prune_index}" if prune_index is not None else "the fastest candidate"
     return (f"cannot be faster than the {prune:.3f} s motion of {of}: every motion from its "
-            f"pick poses to the place poses takes {least:.3f} s or more (the bang-bang bound over both pose "
-            f"sets{grid})"), {"set_bound": bound, DECIDED_BELOW: least}
+            f"pick poses to the place poses takes {shortest:.3f} s or more (the bang-bang bound over both pose "
+            f"sets{grid})"), {"set_bound": bound, DECIDED_BELOW: shortest}
 
 
 def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.ndarray, place: np.ndarray,
