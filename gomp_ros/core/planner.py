@@ -37,7 +37,7 @@ from gomp_ros.core.results import (
     to_beat,
 )
 from gomp_ros.core.robotcheck import HeldObject, Scene, check_robot
-from gomp_ros.core.sqp import MAX_ITERATIONS, MotionProblem, SQPResult
+from gomp_ros.core.sqp import LIMIT_MARGIN, MAX_ITERATIONS, MotionProblem, SQPResult
 from gomp_ros.core.timeopt import (
     Stopped,
     bang_bang_time,
@@ -81,6 +81,10 @@ def _pruned(ctx: PlannerContext, start: PoseSet, goal: PoseSet, index: int, prun
     # a repair only lengthens one), so a bound between that and ``limit`` loses too (a tie with a lower index)
     step = search_step(dt, ctx.cfg.v_max)
     within = math.floor((limit - approach) / step + 1e-9) * step
+    # and the search plans within LIMIT_MARGIN of the limits: a bang-bang time at those is at least the bound at the
+    # limits over sqrt(LIMIT_MARGIN) (exactly that where the acceleration binds, more where the speed does)
+    slower = 1.0 / math.sqrt(LIMIT_MARGIN)
+    within /= slower
     # (with an approach, the transport's bound from the pick set's boxes, its members out of reach left out)
     bound = pick.transport(within) if pick is not None and pick.boxed else motion_bound(ctx, start, goal, within)
     if pick is not None and bound is not None and bound <= within + 1e-9:
@@ -95,8 +99,9 @@ def _pruned(ctx: PlannerContext, start: PoseSet, goal: PoseSet, index: int, prun
             {"pick_bound": total, DECIDED_BELOW: total}
     if bound is None or bound <= within + 1e-9:
         return None
-    shortest = math.ceil(bound / step - 1e-9) * step  # (the shortest transport the search could end at)
-    grid = "" if shortest <= bound + 1e-9 else f", {bound:.3f} s, on the search's {1000 * step:.0f} ms grid"
+    shortest = math.ceil(bound * slower / step - 1e-9) * step  # (the shortest transport the search could end at)
+    grid = (f", {bound:.3f} s at the limits, planned at {100 * LIMIT_MARGIN:.1f} % of them on the search's "
+            f"{1000 * step:.0f} ms grid")
     if approach > 0:
         return (f"cannot be faster than the {prune:.3f} s of {whose} approach and "
                 f"transport: every transport from its pick poses to the place poses takes {shortest:.3f} s or more "

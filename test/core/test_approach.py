@@ -240,19 +240,26 @@ def test_a_transport_whose_total_cannot_beat_the_fastest_is_pruned_before_its_ch
     grasps = truth.candidate_matrices()
     free = [(i, plan_candidate(ctx, raw, i, g, place, time.monotonic() + BUDGET, approach_from=start))
             for i, g in enumerate(grasps)]
-    after_search = 0
+    after_search = by_pick = 0
     for i, alone in ((i, o) for i, o in free if o.ok and i > 0):
         least = alone.duration + approach_bound(ctx, start, alone.trajectory.q[0])
         bound = pick_bounds(ctx, *pose_sets(cfg, canonical_pose(grasps[i]), place), start).total()
         assert bound is not None and bound <= least + 1e-9
         out = plan_candidate(ctx, raw, i, grasps[i], place, time.monotonic() + BUDGET, beat=bound - dt,
                              beat_index=0, approach_from=start)
-        assert out.status == Status.PRUNED and not out.horizons and out.stats[DECIDED_BELOW] == bound, out.message
-        assert f"take {bound:.3f} s or more together" in out.message
+        assert out.status == Status.PRUNED and not out.horizons, out.message
+        if "pick_bound" in out.stats:
+            by_pick += 1
+            assert out.stats[DECIDED_BELOW] == bound and f"take {bound:.3f} s or more together" in out.message
+        else:  # (the transport's own bound, on the search's grid at the planner's limits, said so first)
+            assert bound - dt < out.stats[DECIDED_BELOW] <= least + 1e-9, out.message
+            assert "every transport from its pick poses" in out.message
         # a total it could beat by that bound is no reason, whatever the waves before it had (a slower ``prune``)
-        out = plan_candidate(ctx, raw, i, grasps[i], place, time.monotonic() + BUDGET, beat=bound + dt,
-                             beat_index=0, prune=bound + 1.0, prune_index=0, approach_from=start)
-        assert "or more together" not in out.message and out.horizons, out.message
+        decided = out.stats[DECIDED_BELOW]
+        out = plan_candidate(ctx, raw, i, grasps[i], place, time.monotonic() + BUDGET, beat=decided + dt,
+                             beat_index=0, prune=decided + 1.0, prune_index=0, approach_from=start)
+        assert out.horizons and not any(why in out.message for why in (
+            "or more together", "every transport from its pick poses")), out.message
         # one control period under its total planned alone: it cannot beat that either
         out = plan_candidate(ctx, raw, i, grasps[i], place, time.monotonic() + BUDGET, beat=least - dt,
                              beat_index=0, approach_from=start)
@@ -261,7 +268,7 @@ def test_a_transport_whose_total_cannot_beat_the_fastest_is_pruned_before_its_ch
         out = plan_candidate(ctx, raw, i, grasps[i], place, time.monotonic() + BUDGET, beat=least + 1.0,
                              beat_index=0, approach_from=start)
         assert out.ok and out.robot_checked, (out.status, out.message)
-    assert after_search > 0
+    assert after_search > 0 and by_pick > 0
 
 
 class _FoundAfterFirstRun:

@@ -26,6 +26,7 @@ from gomp_ros.core.heightmap import HeightMap, build_height_map
 from gomp_ros.core.params import flatten
 from gomp_ros.core.planner import plan_candidate
 from gomp_ros.core.results import DECIDED_BELOW, CandidateOutcome, CheckReport, Status, Trajectory
+from gomp_ros.core.sqp import LIMIT_MARGIN
 from gomp_ros.core.timeopt import bang_bang_time, search_step
 from gomp_ros.parallel.request import choose, summarize
 from gomp_ros.parallel.waves import warm_starts
@@ -217,9 +218,10 @@ def test_a_candidate_is_left_unplanned_only_when_no_motion_of_it_could_beat_the_
     not_planned(c, Status.PRUNED)
     bound = c.stats["set_bound"]
     assert bound <= ref.lower_bound + 1e-9  # under its own motion's end points' bound: every motion's
-    # the search's motions are whole steps of its grid: the least it could take is the bound rounded up to them
+    # the search plans within LIMIT_MARGIN of the limits and its motions are whole steps of its grid: the least it
+    # could take is the bound at those limits (at least the bound over sqrt(LIMIT_MARGIN)) rounded up to them
     step = search_step(dt, scene.cfg.v_max)
-    edge = math.ceil(bound / step - 1e-9) * step
+    edge = math.ceil(bound / math.sqrt(LIMIT_MARGIN) / step - 1e-9) * step
     assert step > dt and ref.duration >= edge - 1e-9  # (planned alone, its motion is no shorter)
     assert c.stats[DECIDED_BELOW] == pytest.approx(edge)  # (against any faster motion it cannot be the answer)
     assert "candidate 0" in c.message and f"{edge:.3f} s or more" in c.message
@@ -270,9 +272,10 @@ def test_a_candidate_whose_search_could_not_end_below_a_faster_motion_is_left_un
         decided = c.stats[DECIDED_BELOW]  # (with an approach, a total)
         assert decided <= total + 1e-9
         if "set_bound" in c.stats:
-            # (transports are whole steps of the search: one at the bound rounded up to them would at best tie it,
-            # and lose; with an approach, its bound over the pick set added)
-            least = math.ceil(c.stats["set_bound"] / step - 1e-9) * step
+            # (transports are whole steps of the search, planned within LIMIT_MARGIN of the limits: one at the bound
+            # there rounded up to them would at best tie it, and lose; with an approach, its bound over the pick set
+            # added)
+            least = math.ceil(c.stats["set_bound"] / math.sqrt(LIMIT_MARGIN) / step - 1e-9) * step
             assert prune - 1e-6 <= decided and decided >= least - 1e-9
             assert start is not None or decided == pytest.approx(least)
         elif "pick_bound" in c.stats:  # (with an approach: the two together, rotation by rotation)
