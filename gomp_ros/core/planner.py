@@ -41,9 +41,11 @@ from gomp_ros.core.sqp import LIMIT_MARGIN, MAX_ITERATIONS, MotionProblem, SQPRe
 from gomp_ros.core.timeopt import (
     Stopped,
     bang_bang_time,
+    longest_bound,
     minimize_horizon,
     repair,
     search_step,
+    shortest_motion,
     shortest_search,
     to_controller_grid,
 )
@@ -77,14 +79,10 @@ def _pruned(ctx: PlannerContext, start: PoseSet, goal: PoseSet, index: int, prun
             {"set_bound": 0.0, DECIDED_BELOW: approach}
     dt = ctx.cfg.t_step
     limit = prune if prune_index is None else to_beat(prune, prune_index, index)
-    # the longest transport that could still be the answer: a whole number of the search's steps (its horizons are;
-    # a repair only lengthens one), so a bound between that and ``limit`` loses too (a tie with a lower index)
-    step = search_step(dt, ctx.cfg.v_max)
-    within = math.floor((limit - approach) / step + 1e-9) * step
-    # and the search plans within LIMIT_MARGIN of the limits: a bang-bang time at those is at least the bound at the
-    # limits over sqrt(LIMIT_MARGIN) (exactly that where the acceleration binds, more where the speed does)
-    slower = 1.0 / math.sqrt(LIMIT_MARGIN)
-    within /= slower
+    # the largest bound whose transport could still be the answer: the search's motions are whole steps of its grid,
+    # planned within LIMIT_MARGIN of the limits, so a bound a little under ``limit`` loses too (a tie with a lower
+    # index; ``timeopt.shortest_motion``)
+    within = longest_bound(limit - approach, dt, ctx.cfg.v_max)
     # (with an approach, the transport's bound from the pick set's boxes, its members out of reach left out)
     bound = pick.transport(within) if pick is not None and pick.boxed else motion_bound(ctx, start, goal, within)
     if pick is not None and bound is not None and bound <= within + 1e-9:
@@ -99,9 +97,9 @@ def _pruned(ctx: PlannerContext, start: PoseSet, goal: PoseSet, index: int, prun
             {"pick_bound": total, DECIDED_BELOW: total}
     if bound is None or bound <= within + 1e-9:
         return None
-    shortest = math.ceil(bound * slower / step - 1e-9) * step  # (the shortest transport the search could end at)
+    shortest = shortest_motion(bound, dt, ctx.cfg.v_max)  # (the shortest transport the search could end at)
     grid = (f", {bound:.3f} s at the limits, planned at {100 * LIMIT_MARGIN:.1f} % of them on the search's "
-            f"{1000 * step:.0f} ms grid")
+            f"{1000 * search_step(dt, ctx.cfg.v_max):.0f} ms grid")
     if approach > 0:
         return (f"cannot be faster than the {prune:.3f} s of {whose} approach and "
                 f"transport: every transport from its pick poses to the place poses takes {shortest:.3f} s or more "

@@ -19,7 +19,7 @@ from scipy.interpolate import CubicSpline
 
 from gomp_ros.core.pathtime import TimedPath, path_knots
 from gomp_ros.core.results import Trajectory
-from gomp_ros.core.sqp import MAX_ITERATIONS, MotionProblem, SQPResult, solve_horizon
+from gomp_ros.core.sqp import LIMIT_MARGIN, MAX_ITERATIONS, MotionProblem, SQPResult, solve_horizon
 
 MAX_DURATION = 6.0  # s, longest motion searched
 GROW = 1.3  # bracket growth when the first horizon is infeasible
@@ -367,6 +367,22 @@ def shortest_search(problem: MotionProblem, q_start: np.ndarray, q_goal: np.ndar
     (the horizon above the one it assumes infeasible, on its grid): a bound that does not depend on ``beat``."""
     coarse = _coarse(problem)
     return (_lowest(coarse, q_start, q_goal)[1] + 1) * coarse.t_step
+
+
+def shortest_motion(bound: float, t_step: float, v_max: np.ndarray) -> float:
+    """s, the shortest motion the search could end at between end points whose bang-bang time at the limits is at
+    least ``bound`` s: it plans within LIMIT_MARGIN of them (a bang-bang time there is at least the bound over
+    sqrt(LIMIT_MARGIN): exactly that where the acceleration binds, more where the speed does) and its motions are
+    whole steps of its grid (``search_step``; a repair only lengthens one)."""
+    step = search_step(t_step, v_max)
+    return math.ceil(bound / math.sqrt(LIMIT_MARGIN) / step - 1e-9) * step
+
+
+def longest_bound(motion: float, t_step: float, v_max: np.ndarray) -> float:
+    """s, the largest bound whose search could still end at ``motion`` s or less (``shortest_motion`` of a bound
+    above it is longer)."""
+    step = search_step(t_step, v_max)
+    return math.floor(motion / step + 1e-9) * step * math.sqrt(LIMIT_MARGIN)
 
 
 def _warm_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_goal: np.ndarray,
