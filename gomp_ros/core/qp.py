@@ -158,13 +158,20 @@ PIQP_KKT = "sparse_multistage"
 #: one it cannot decide, and 200 iterations of it cost ~60 ms for the same answer ('max_iter': the SQP steps
 #: back with half the trust region, as from a QP that failed)
 PIQP_MAX_ITER = 60
+#: the duality gap PIQP stops at (absolute and relative). Its own default (1e-8, 1e-9) held GOMP's QPs one or two
+#: interior-point iterations past where their residuals were within ``eps`` (86 QPs of a request: 15 -> 13 median,
+#: 14 % less solver time, the same statuses, the solutions within 5e-4 of the default's); a feasible step is the
+#: SQP's nonlinear check's to decide anyway
+PIQP_GAP = 1e-6
 
 
 class PIQPSolver:
     """PIQP (proximal interior point, sparse). Equalities, inequalities and bounds kept apart."""
 
-    def __init__(self, eps: float = 1e-5, max_iter: int = PIQP_MAX_ITER, kkt: str | None = None) -> None:
+    def __init__(self, eps: float = 1e-5, max_iter: int = PIQP_MAX_ITER, kkt: str | None = None,
+                 gap: float = PIQP_GAP) -> None:
         self.eps = eps
+        self.gap = gap
         self.max_iter = max_iter
         self.kkt = kkt or PIQP_KKT
         self._solver = None
@@ -176,6 +183,8 @@ class PIQPSolver:
         st = self._solver.settings
         st.eps_abs = self.eps
         st.eps_rel = self.eps
+        st.eps_duality_gap_abs = self.gap
+        st.eps_duality_gap_rel = self.gap
         st.max_iter = self.max_iter
         st.verbose = False
         # GOMP's rows are already scaled to O(1) (limits, metres): one equilibration pass is enough
