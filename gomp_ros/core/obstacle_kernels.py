@@ -206,3 +206,41 @@ def least_box_distance(pos: np.ndarray, boxes: np.ndarray) -> float:
             if sd < best:
                 best = sd
     return best
+
+
+@numba.njit(cache=True, nogil=True)
+def cliff_rows(pos: np.ndarray, jac: np.ndarray, dist: np.ndarray, top: np.ndarray, levels: np.ndarray, ox: float,
+               oy: float, cell: float, w0: int, w1: int, tol: float, margin: float, use_out: np.ndarray,
+               coef_out: np.ndarray, lower_out: np.ndarray) -> None:
+    """``ObstacleModel.cliff_rows`` for points pos (M, P, 3) with Jacobians jac (M, P, 3, n): writes use_out (M, P),
+    coef_out (M, P, n) and lower_out (M, P) (zero where no row applies).
+
+    Point p takes row ``levels[p]`` of the distances to the step ``dist`` and the steps' heights ``top`` (L, wy, wx),
+    whose cell (0, 0) is the map's (w0, w1) (origin (ox, oy), ``cell`` m): a row applies where its nearest cell is
+    inside the window's border, over the free cells (distance > 0) and more than ``tol`` below the step; its
+    coefficients are the distance's central-difference gradient times the point's xy Jacobian, its bound
+    ``margin`` less the distance at the point (its cell's, moved along that gradient)."""
+    wy, wx = dist.shape[1], dist.shape[2]
+    n = jac.shape[3]
+    two_cell = 2 * cell
+    for m in range(pos.shape[0]):
+        for p in range(pos.shape[1]):
+            use_out[m, p] = False
+            lower_out[m, p] = 0.0
+            for j in range(n):
+                coef_out[m, p, j] = 0.0
+            fx = (pos[m, p, 0] - ox) / cell - w1
+            fy = (pos[m, p, 1] - oy) / cell - w0
+            ix, iy = int(np.rint(fx)), int(np.rint(fy))
+            if not (1 <= ix < wx - 1 and 1 <= iy < wy - 1):
+                continue
+            k = levels[p]
+            d = dist[k, iy, ix]
+            if not (d > 0 and pos[m, p, 2] < top[k, iy, ix] - tol):
+                continue
+            use_out[m, p] = True
+            gx = (dist[k, iy, ix + 1] - dist[k, iy, ix - 1]) / two_cell
+            gy = (dist[k, iy + 1, ix] - dist[k, iy - 1, ix]) / two_cell
+            lower_out[m, p] = margin - (d + gx * (fx - ix) * cell + gy * (fy - iy) * cell)
+            for j in range(n):
+                coef_out[m, p, j] = gx * jac[m, p, 0, j] + gy * jac[m, p, 1, j]

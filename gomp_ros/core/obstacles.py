@@ -16,6 +16,7 @@ from scipy import ndimage
 
 from gomp_ros.core.heightmap import FLOOR_Z, HeightMap, box_mean, grey_dilation
 from gomp_ros.core.obstacle_kernels import block_maxima, box_distances, required_heights
+from gomp_ros.core.obstacle_kernels import cliff_rows as cliff_kernel
 
 DILATE_FAR = 0.02  # m, envelope radius away from the grasp
 DILATE_NEAR = 0.01  # m, envelope radius in the pick zone (fingers go between objects)
@@ -190,25 +191,10 @@ class ObstacleModel:
         if self.cliff_dist is None or self.cliff_dist.size == 0:
             return use, coef, lower
         w0, w1 = self.window if self.shared_req is not None else (0, 0)
-        wy, wx = self.cliff_dist.shape[1:]
-        fx = (pos[..., 0] - self.origin[0]) / self.cell - w1
-        fy = (pos[..., 1] - self.origin[1]) / self.cell - w0
-        ix, iy = np.rint(fx).astype(int), np.rint(fy).astype(int)
-        inside = (ix >= 1) & (ix < wx - 1) & (iy >= 1) & (iy < wy - 1)
-        if not inside.any():
-            return use, coef, lower
-        k = np.broadcast_to(self.point_levels(p), (m, p))
-        jx, jy = np.clip(ix, 1, wx - 2), np.clip(iy, 1, wy - 2)
-        d = self.cliff_dist[k, jy, jx]
-        use = inside & (d > 0) & (pos[..., 2] < self.cliff_top[k, jy, jx] - CLIFF_TOL)  # over its free cells
-        if not use.any():
-            return use, coef, lower
-        gx = (self.cliff_dist[k, jy, jx + 1] - self.cliff_dist[k, jy, jx - 1]) / (2 * self.cell)
-        gy = (self.cliff_dist[k, jy + 1, jx] - self.cliff_dist[k, jy - 1, jx]) / (2 * self.cell)
-        # the distance at the point itself: its cell's, moved along the gradient by its offset in the cell
-        dist = d + gx * (fx - ix) * self.cell + gy * (fy - iy) * self.cell
-        coef = gx[..., None] * jac[..., 0, :] + gy[..., None] * jac[..., 1, :]
-        return use, coef, CLIFF_MARGIN - dist
+        cliff_kernel(np.ascontiguousarray(pos, dtype=float), np.ascontiguousarray(jac, dtype=float), self.cliff_dist,
+                     self.cliff_top, self.point_levels(p), float(self.origin[0]), float(self.origin[1]),
+                     float(self.cell), int(w0), int(w1), CLIFF_TOL, CLIFF_MARGIN, use, coef, lower)
+        return use, coef, lower
 
     def box_distance(self, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Signed distance (m) to the nearest box and its gradient, at points pos (..., 3).

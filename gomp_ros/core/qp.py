@@ -15,6 +15,8 @@ from typing import Protocol
 import numpy as np
 import scipy.sparse as sp
 
+from gomp_ros.core.qp_kernels import stacked_pattern
+
 INF = 1e20
 
 
@@ -34,6 +36,25 @@ class Pattern:
         self.indices = r.astype(np.int32)
         self.indptr = np.concatenate([[0], np.cumsum(np.bincount(c, minlength=shape[1]))]).astype(np.int32)
         self.shape = shape
+
+    @classmethod
+    def stacked(cls, fixed: Pattern, stages: np.ndarray, width: int, stage_cols: int) -> Pattern:
+        """``fixed`` with rows appended below it, row i over the ``width`` columns from stages[i] * stage_cols
+        (stages non-decreasing: each a stage's variables), their COO entries after fixed's, row by row: the same
+        structure as the pattern of all those entries, without its sort (``qp_kernels.stacked_pattern``)."""
+        stages = np.ascontiguousarray(stages, dtype=np.int64)
+        k = len(stages)
+        if k and (np.any(np.diff(stages) < 0) or stages[0] < 0 or stages[-1] * stage_cols + width > fixed.shape[1]):
+            raise ValueError("appended rows must come stage by stage, inside the pattern's columns")
+        nnz = len(fixed.perm) + k * width
+        out = cls.__new__(cls)
+        out.perm = np.empty(nnz, dtype=np.int64)
+        out.indices = np.empty(nnz, dtype=np.int32)
+        out.indptr = np.empty(fixed.shape[1] + 1, dtype=np.int32)
+        stacked_pattern(fixed.indptr, fixed.indices, np.ascontiguousarray(fixed.perm, dtype=np.int64), fixed.shape[0],
+                        stages, width, stage_cols, out.perm, out.indices, out.indptr)
+        out.shape = (fixed.shape[0] + k, fixed.shape[1])
+        return out
 
     def csc(self, data: np.ndarray) -> sp.csc_matrix:
         return sp.csc_matrix((data[self.perm], self.indices.copy(), self.indptr.copy()), shape=self.shape)

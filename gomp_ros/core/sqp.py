@@ -23,6 +23,7 @@ from gomp_ros.core.obstacles import ObstacleModel
 from gomp_ros.core.posesets import PoseSet
 from gomp_ros.core.qp import INF, Pattern, QPData, make_solver
 from gomp_ros.core.robot import RobotModel
+from gomp_ros.core.sqp_kernels import select_rows
 
 LIMIT_MARGIN = 0.995  # plan at 99.5% of the limits; the check is at 100%
 POS_TOL = 4e-4  # m (within the check's 0.5 mm: the TCP at the grasp as the candidate asks)
@@ -252,8 +253,7 @@ class _Structure:
     eq_pose0: int
     eq_dyn_nnz: int
     n_eq: int
-    fixed_rows: np.ndarray
-    fixed_cols: np.ndarray
+    fixed: Pattern  # the fixed rows' structure, which every linearization's obstacle rows extend
     fixed_data: np.ndarray
     n_fixed: int
     in_free0: int
@@ -264,7 +264,6 @@ class _Structure:
     x_u: np.ndarray
     p: sp.csc_matrix  # the objective's upper triangle
     obs_wp: np.ndarray
-    obs_cols: np.ndarray
 
 
 @functools.lru_cache(maxsize=64)
@@ -323,12 +322,12 @@ def _structure(n: int, h: int, n_rows: int, dt: float, a_max: tuple, v_max: tupl
     p = _objective_upper(n, h, 1.0 / (a * dt) ** 2)
     # obstacle rows, one per (waypoint, point): the height map's or the nearest box's, whichever binds;
     # then one per (waypoint, link) above the table
+    # (each over its waypoint's q: ``Pattern.stacked``)
     obs_wp = np.repeat(np.arange(h + 1), n_rows)
-    obs_cols = qi(obs_wp[:, None], np.arange(n)[None, :])
     return _Structure(Pattern(np.concatenate(eq_rows), np.concatenate(eq_cols), (n_eq, nx)),
-                      np.concatenate(eq_vals), eq_pose0, 4 * h * n + 2 * n, n_eq, np.concatenate(in_rows),
-                      np.concatenate(in_cols), np.concatenate(in_vals), n_fixed, in_free0, 2 * h * n, g_l, g_u,
-                      x_l, x_u, p, obs_wp, obs_cols)
+                      np.concatenate(eq_vals), eq_pose0, 4 * h * n + 2 * n, n_eq,
+                      Pattern(np.concatenate(in_rows), np.concatenate(in_cols), (n_fixed, nx)),
+                      np.concatenate(in_vals), n_fixed, in_free0, 2 * h * n, g_l, g_u, x_l, x_u, p, obs_wp)
 
 
 def _objective_upper(n: int, h: int, w: np.ndarray) -> sp.csc_matrix:
@@ -390,10 +389,8 @@ class HorizonQP:
         """The inequality pattern with the obstacle rows ``keep`` (bool per row); cached while unchanged."""
         key = keep.tobytes()
         if key != self._pattern_key or self._ineq is None:
-            st, k = self.st, int(keep.sum())
-            rows = np.concatenate([st.fixed_rows, st.n_fixed + np.repeat(np.arange(k), self.pb.n)])
-            cols = np.concatenate([st.fixed_cols, st.obs_cols[keep].ravel()])
-            self._ineq = Pattern(rows, cols, (st.n_fixed + k, self.nx))
+            # (the fixed rows' structure with each kept row over its waypoint's q: rows come waypoint by waypoint)
+            self._ineq = Pattern.stacked(self.st.fixed, self.st.obs_wp[keep], self.pb.n, 2 * self.pb.n)
             self._pattern_key = key
             self._set_up = False  # a new structure: the solver sets up anew
         return self._ineq
@@ -440,27 +437,8 @@ class HorizonQP:
             step = np.abs(pos - self._last_pos).max(axis=2)
             moved[:, : pb.n_points] = step[:, : pb.n_points].max(initial=0.0)
             moved[:, pb.n_points:] = step[:, pb.n_points:]
-        coef = coef.reshape(-1, n)
-        lower = lower.ravel()
-        # a row far from binding at q_k stays out: farther than twice its point moved in the last step (the
-        # first QP of a horizon: FIRST_REACH, ARM_REACH); once in, it stays for this horizon. (Letting the
-        # first QP's wide rows go again once the steps got small let the next step push those points into
-        # what they had cleared, and the SQP circled: 15 iterations at each of four horizons, then a motion
-        # 3.9x its bound.) A row that no joint can change (a ball on a joint's axis, turning in place) and
-        # that holds is no constraint at all.
-        self.screened |= lower > -np.where(self.is_arm, ARM_SCREEN, SCREEN)
-        if self._last_pos is None:
-            # the first QP: every row that the step (up to the trust region) could bring near binding; the
-            # robot's balls stay only if they come near (dozens a waypoint, some always a little above the
-            # table: the upper arm's shoulder end)
-            keep = (lower > -np.where(self.is_arm, ARM_REACH, FIRST_REACH))
-            self.screened |= keep & ~self.is_arm
-        else:
-            keep = self.screened | (lower > -SCREEN_STEPS * moved.ravel())
-            self.screened |= keep
-        movable = np.abs(coef).max(axis=1) > STILL
-        keep = keep & (movable | (lower > 0.0))
-        self._last_pos = pos
+        coef = np.ascontiguousarray(coef.reshape(-1, n))
+        lower = np.ascontiguousarray(lower.ravel())
         x_l = st.x_l.copy()
         x_u = st.x_u.copy()
         # the pose-set rows are the most nonlinear: the end waypoints get a tighter region
@@ -469,22 +447,31 @@ class HorizonQP:
         xl_q, xu_q = x_l.reshape(h + 1, 2 * n)[:, :n], x_u.reshape(h + 1, 2 * n)[:, :n]  # views
         np.maximum(xl_q, q_k - radius, out=xl_q)
         np.minimum(xu_q, q_k + radius, out=xu_q)
-        rows = np.flatnonzero(keep)
-        wp, c = st.obs_wp[rows], coef[rows]
-        # a row the joints can move asks for ROW_MARGIN more than the requirement: a step's linearization
+        # a row far from binding at q_k stays out: farther than twice its point moved in the last step (the
+        # first QP of a horizon: FIRST_REACH, ARM_REACH); once in, it stays for this horizon. (Letting the
+        # first QP's wide rows go again once the steps got small let the next step push those points into
+        # what they had cleared, and the SQP circled: 15 iterations at each of four horizons, then a motion
+        # 3.9x its bound.) A row that no joint can change (a ball on a joint's axis, turning in place) and
+        # that holds is no constraint at all. The robot's balls stay out of the first QP unless they come near
+        # (dozens a waypoint, some always a little above the table: the upper arm's shoulder end).
+        # A row the joints can move asks for ROW_MARGIN more than the requirement: a step's linearization
         # error over the top of a wall or a neighbour (a few mm where the requirement steps up) then leaves
         # the next iterate within the check's tolerance instead of just below it, and a QP is saved (on the
-        # scene suite: a fifth fewer SQP iterations, motions no slower)
-        need = lower[rows] + np.where(movable[rows], self.margin[wp], 0.0) + np.einsum("mj,mj->m", c, q_k[wp])
-        # a row that holds wherever this QP's bounds (the trust region, the joint limits) let its waypoint go
+        # scene suite: a fifth fewer SQP iterations, motions no slower).
+        # A row that holds wherever this QP's bounds (the trust region, the joint limits) let its waypoint go
         # cannot bind: it is left out of this QP, which has the same solution without it (the next QP looks at
         # it again; on the suite's QPs a quarter of the obstacle rows, 8 % of the solver's time)
-        binds = np.minimum(c * xl_q[wp], c * xu_q[wp]).sum(axis=1) < need + IMPLIED_MARGIN
-        keep[rows[~binds]] = False
+        keep = np.empty(len(lower), dtype=bool)
+        need = np.empty(len(lower))
+        rows = np.empty(coef.size)
+        k = select_rows(coef, lower, self.is_arm, self.screened, self._last_pos is None, moved.ravel(), st.obs_wp,
+                        self.margin, np.ascontiguousarray(q_k, dtype=float), xl_q, xu_q, SCREEN, ARM_SCREEN,
+                        FIRST_REACH, ARM_REACH, SCREEN_STEPS, STILL, IMPLIED_MARGIN, keep, need, rows)
+        self._last_pos = pos
         ineq = self._rows(keep)
-        data = np.concatenate([ineq_data, c[binds].ravel()])
-        lo = np.concatenate([g_l, need[binds]])
-        hi = np.concatenate([g_u, np.full(int(binds.sum()), INF)])
+        data = np.concatenate([ineq_data, rows[: k * n]])
+        lo = np.concatenate([g_l, need[:k]])
+        hi = np.concatenate([g_u, np.full(k, INF)])
         return QPData(st.p, self.c, st.eq, eq_data, b, ineq, data, lo, hi, x_l, x_u, p_upper=True)
 
     def solve(self, q_k: np.ndarray, v_k: np.ndarray, trust: float, lin: Linearization | None = None):

@@ -61,6 +61,34 @@ def test_pattern_builds_the_scipy_matrix_and_keeps_explicit_zeros() -> None:
     np.testing.assert_array_equal(m2.toarray(), sp.coo_matrix((data + 1.0, (rows, cols)), shape=shape).toarray())
 
 
+def test_a_stacked_pattern_is_the_pattern_of_all_its_entries() -> None:
+    # a fixed pattern (entries in no particular order) with rows appended stage by stage, each over its stage's
+    # first ``width`` columns (as a QP's obstacle rows over their waypoint's q): the structure the general
+    # constructor sorts its way to, and the same matrix
+    rng = np.random.default_rng(3)
+    width, stage_cols, stages = 3, 5, 6
+    shape = (9, stage_cols * stages)
+    cells = rng.permutation(shape[0] * shape[1])[:25]
+    f_rows, f_cols = cells // shape[1], cells % shape[1]
+    fixed = Pattern(f_rows, f_cols, shape)
+    for trial in range(20):
+        at = np.sort(rng.integers(0, stages, size=int(rng.integers(0, 12))))
+        rows = np.concatenate([f_rows, shape[0] + np.repeat(np.arange(len(at)), width)])
+        cols = np.concatenate([f_cols, (at[:, None] * stage_cols + np.arange(width)).ravel()])
+        whole = Pattern(rows, cols, (shape[0] + len(at), shape[1]))
+        stacked = Pattern.stacked(fixed, at, width, stage_cols)
+        assert stacked.shape == whole.shape
+        for name in ("perm", "indices", "indptr"):
+            np.testing.assert_array_equal(getattr(stacked, name), getattr(whole, name),
+                                          err_msg=f"{name}, trial {trial}")
+        data = rng.normal(size=len(rows))
+        np.testing.assert_array_equal(stacked.csc(data).toarray(), whole.csc(data).toarray())
+    with pytest.raises(ValueError, match="stage by stage"):
+        Pattern.stacked(fixed, np.array([2, 1]), width, stage_cols)
+    with pytest.raises(ValueError, match="inside"):
+        Pattern.stacked(fixed, np.array([stages]), width, stage_cols)
+
+
 def test_pattern_refuses_duplicates() -> None:
     with pytest.raises(ValueError, match="duplicate"):
         Pattern(np.array([0, 1, 0]), np.array([0, 1, 0]), (2, 2))
