@@ -21,6 +21,7 @@ the markers. A service call is a coroutine that waits for its plan without holdi
 from __future__ import annotations
 
 import dataclasses
+import gc
 import queue
 import signal
 import sys
@@ -656,6 +657,11 @@ def main(argv: list[str] | None = None) -> int:
     code = 0
     try:
         node = GompPlanner(participant)
+        # what start-up made (the robot model, the middleware, the libraries: most of the heap) is kept for good:
+        # a full collection then looks only at what came after it (one that went through all of it held the node
+        # for ~90 ms while the camera streamed, a gap in the frames it receives)
+        gc.collect()
+        gc.freeze()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         while not stop.is_set() and rclpy.ok():
