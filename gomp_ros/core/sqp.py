@@ -463,13 +463,13 @@ class HorizonQP:
         # it again; on the suite's QPs a quarter of the obstacle rows, 8 % of the solver's time)
         keep = np.empty(len(lower), dtype=bool)
         need = np.empty(len(lower))
-        rows = np.empty(coef.size)
+        kept = np.empty(coef.size)  # (the kept rows' coefficients, row by row)
         k = select_rows(coef, lower, self.is_arm, self.screened, self._last_pos is None, moved.ravel(), st.obs_wp,
                         self.margin, np.ascontiguousarray(q_k, dtype=float), xl_q, xu_q, SCREEN, ARM_SCREEN,
-                        FIRST_REACH, ARM_REACH, SCREEN_STEPS, STILL, IMPLIED_MARGIN, keep, need, rows)
+                        FIRST_REACH, ARM_REACH, SCREEN_STEPS, STILL, IMPLIED_MARGIN, keep, need, kept)
         self._last_pos = pos
         ineq = self._rows(keep)
-        data = np.concatenate([ineq_data, rows[: k * n]])
+        data = np.concatenate([ineq_data, kept[: k * n]])
         lo = np.concatenate([g_l, need[:k]])
         hi = np.concatenate([g_u, np.full(k, INF)])
         return QPData(st.p, self.c, st.eq, eq_data, b, ineq, data, lo, hi, x_l, x_u, p_upper=True)
