@@ -185,11 +185,10 @@ class ObstacleModel:
         pos: (M, P, 3) m, jac: (M, P, 3, n). Returns use (M, P) bool (where such a row applies), coef (M, P, n),
         lower (M, P)."""
         m, p = pos.shape[:2]
-        use = np.zeros((m, p), dtype=bool)
-        coef = np.zeros((m, p, jac.shape[-1]))
-        lower = np.zeros((m, p))
         if self.cliff_dist is None or self.cliff_dist.size == 0:
-            return use, coef, lower
+            return np.zeros((m, p), dtype=bool), np.zeros((m, p, jac.shape[-1])), np.zeros((m, p))
+        # (the kernel writes every entry: zero where no row applies)
+        use, coef, lower = np.empty((m, p), dtype=bool), np.empty((m, p, jac.shape[-1])), np.empty((m, p))
         w0, w1 = self.window if self.shared_req is not None else (0, 0)
         cliff_kernel(np.ascontiguousarray(pos, dtype=float), np.ascontiguousarray(jac, dtype=float), self.cliff_dist,
                      self.cliff_top, self.point_levels(p), float(self.origin[0]), float(self.origin[1]),
