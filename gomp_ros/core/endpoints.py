@@ -398,12 +398,22 @@ def place_boxes(ctx: PlannerContext, goal: PoseSet) -> SetBoxes | None:
     return shared.boxes
 
 
+def _pick_boxes(ctx: PlannerContext, start: PoseSet) -> SetBoxes | None:
+    """The pick set's ``setbound`` boxes, kept for the last pick set asked for (a candidate's bound is asked for
+    against the waves' fastest motion and again against the request's: the same boxes)."""
+    key = (start.rotation.tobytes(), start.position.tobytes(), start.axis, start.limit)
+    kept = ctx.cache.get("pick_boxes")
+    if kept is None or kept[0] != key:
+        kept = ctx.cache["pick_boxes"] = (key, _set_boxes(ctx, start))
+    return kept[1]
+
+
 def motion_bound(ctx: PlannerContext, start: PoseSet, goal: PoseSet, within: float = -math.inf) -> float | None:
     """A lower bound (s) on every motion from the pick set ``start`` to the place set ``goal`` (``setbound``),
     or some time no greater than ``within`` once the search finds one; None when a set gives no bound
     (``place_boxes``)."""
     place = place_boxes(ctx, goal)
-    pick = _set_boxes(ctx, start) if place is not None else None
+    pick = _pick_boxes(ctx, start) if place is not None else None
     if pick is None or place is None:
         return None
     return least_time(pick, place, ctx.cfg.v_max, ctx.cfg.a_max, within)

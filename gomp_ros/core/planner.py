@@ -484,5 +484,5 @@ def warm_up(ctx: PlannerContext) -> None:
         log.debug("warm-up failed: %s", exc)
     for body in ctx.geometry.bodies:  # the check's surface samples, whether or not that plan reached the check
         body.groups()
-    for key in ("envelope", "lifted", "goal_arm", "pending_checks", "descents"):
+    for key in ("envelope", "lifted", "goal_arm", "pending_checks", "descents", "pick_boxes"):
         ctx.cache.pop(key, None)

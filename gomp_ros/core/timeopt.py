@@ -33,6 +33,12 @@ REPAIR_TRIES = 3  # longer horizons a repair tries
 WARM_ITERATIONS = 4  # SQP iterations a warm start gets at its first horizon (a near one converges in 1-3)
 BOUND_TRY = 2.0  # times the warm run's SQP iterations that the try at the bound of its end points may take
 ADAPT_REACH = 0.5  # rad, how far another candidate's end points may be for its trajectory to warm-start
+# SQP iterations a bracket run may take at a horizon longer than ``cap`` (a motion found there loses to it, and
+# only the retime to its own end points' bound could still beat it): a path that does not converge in these is
+# given up as at a blocked guess (on the development cells 96 % of the feasible bracket runs took 1-5; a tall
+# clutter candidate spent 120 ms on two paths of 13-15 iterations at its first horizon, above its cap, and was
+# pruned for the cap anyway)
+ABOVE_CAP_ITERATIONS = 5
 
 
 def search_factor(t_step: float, v_max: np.ndarray) -> int:
@@ -295,6 +301,7 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
     its own end points' bound, and a bracket that has not got out by then rarely does. Its first horizon is the
     same whatever ``cap`` is; the ``seed`` depends on it (hence only what does not depend on the order of
     finishing). The search without a warm start, run after one, caps its bracket at the warm start's motion too.
+    A bracket horizon longer than ``cap`` (its first may be) gets ABOVE_CAP_ITERATIONS SQP iterations a run.
     """
     fine_dt = problem.t_step
     coarse = _coarse(problem)
@@ -458,6 +465,7 @@ def _cold_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_
     blocked: list[int] = []
     r = None
     bracketed = 0  # horizons of the bracket found infeasible
+    above_cap = min(bracket_iterations, ABOVE_CAP_ITERATIONS)
     while True:
         stuck = False
         for k in itertools.count():
@@ -471,7 +479,7 @@ def _cold_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_
             if path is None:
                 continue
             q0, v0 = path.at(h, dt)
-            r = search.run(coarse, h, q0, v0, bracket_iterations)
+            r = search.run(coarse, h, q0, v0, above_cap if h * dt > cap + 1e-9 else bracket_iterations)
             if r.feasible:
                 out.stats["guess"] = float(k)
                 break

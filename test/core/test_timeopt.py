@@ -25,6 +25,7 @@ from gomp_ros.core.posesets import PoseSet
 from gomp_ros.core.sqp import (
     ANGLE_TOL,
     FIRST_REACH,
+    MAX_ITERATIONS,
     POS_TOL,
     PROJECT_ACCEPT,
     SCREEN,
@@ -35,6 +36,7 @@ from gomp_ros.core.sqp import (
     stage_layout,
 )
 from gomp_ros.core.timeopt import (
+    ABOVE_CAP_ITERATIONS,
     BLOCKED_GUESSES,
     GALLOP,
     MAX_DURATION,
@@ -648,6 +650,39 @@ def test_a_capped_bracket_does_not_grow_past_its_cap(ctx: PlannerContext) -> Non
     # a cap the bracket reaches before it gets out changes nothing
     same = run(max(h for h, _ in full.tried) * DT)
     assert same.tried == full.tried and "capped" not in same.stats
+
+
+def test_a_bracket_run_above_the_cap_gets_fewer_iterations(ctx: PlannerContext,
+                                                           monkeypatch: pytest.MonkeyPatch) -> None:
+    """A bracket horizon longer than ``cap`` (a motion found there loses to it) is tried with at most
+    ABOVE_CAP_ITERATIONS SQP iterations a run; the one within the cap tried next, and every run without a cap,
+    with the bracket's own (MAX_ITERATIONS)."""
+    import gomp_ros.core.timeopt as timeopt
+
+    runs: list[tuple[int, int, int]] = []  # (horizon, iterations allowed, iterations taken)
+
+    def spy(problem, horizon, q0, v0, deadline=math.inf, max_iterations=MAX_ITERATIONS):
+        r = solve_horizon(problem, horizon, q0, v0, deadline, max_iterations)
+        runs.append((horizon, max_iterations, r.iterations))
+        return r
+
+    monkeypatch.setattr(timeopt, "solve_horizon", spy)
+    assert ABOVE_CAP_ITERATIONS < MAX_ITERATIONS
+    full = minimize_horizon(free_problem(ctx, DT), Q_START, Q_GOAL, [DETOUR], time.monotonic() + 30.0)
+    assert all(allowed == MAX_ITERATIONS for _, allowed, _ in runs[:2])
+    (h0, _), (h1, _) = full.tried[:2]
+    runs.clear()
+    cap = h1 * DT - 0.5 * FACTOR * DT  # (above the first horizon, below the second)
+    out = minimize_horizon(free_problem(ctx, DT), Q_START, Q_GOAL, [DETOUR], time.monotonic() + 30.0, cap=cap)
+    coarse_step = FACTOR * DT
+    first, second = runs[0], runs[1]
+    assert first[0] * coarse_step == pytest.approx(h0 * DT) and first[1] == MAX_ITERATIONS  # (h0 within the cap)
+    assert second[0] * coarse_step <= cap + 1e-9 and second[1] == MAX_ITERATIONS
+    runs.clear()
+    below = h0 * DT - 0.5 * FACTOR * DT  # (the first horizon already above it)
+    out = minimize_horizon(free_problem(ctx, DT), Q_START, Q_GOAL, [DETOUR], time.monotonic() + 30.0, cap=below)
+    assert runs[0][1] == ABOVE_CAP_ITERATIONS and runs[0][2] <= ABOVE_CAP_ITERATIONS
+    assert out.best is None and out.stats["capped"] == pytest.approx(below)
 
 
 def test_the_same_search_gives_the_same_answer(ctx: PlannerContext, search) -> None:
