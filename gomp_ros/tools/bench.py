@@ -19,6 +19,7 @@ how much slower the whole request's chosen motion is (``gap``; the ALL row: the 
 Then the cells by class (``bench_cells``), the development split and, apart, the held-out split: how many
 of the grasps the robot can take (by the exact ground truth) are planned alone and in their scene's request,
 invalid trajectories, the one-grasp request's time, and whether the camera frame and the base frame agree.
+Then a request's time by its size (``bench_sizes``): each class of both splits with 28 and 112 candidates.
 Then the whole pick on the same splits (``bench_pick``): approach + transport from start states above and
 beside the bin, against planning the two apart and the paper's baseline cycle at UR default speed.
 Then the other arms (``bench_arms``): the UR3, the UR10 and a calibrated UR5 from their descriptions on the
@@ -54,6 +55,8 @@ from gomp_ros.tools.bench_cells import COLUMNS as CELL_COLUMNS
 from gomp_ros.tools.bench_cells import run_split
 from gomp_ros.tools.bench_pick import COLUMNS as PICK_COLUMNS
 from gomp_ros.tools.bench_pick import run_split as run_pick_split
+from gomp_ros.tools.bench_sizes import SIZES, run_sizes
+from gomp_ros.tools.bench_sizes import columns as size_columns
 
 COLUMNS = ("scene", "cands", "ok", "pruned", "settled", "t/cand med", "t/cand p90", "scene t", "motion mean", "chosen",
            "x UR default", "x limits", "x own ends", "/ bound", "truth ok", "1-cand med", "1-cand p90",
@@ -159,9 +162,12 @@ def main(argv: list[str] | None = None) -> int:
                     help="requests per scene on the same pool; 'scene t' is their median wall time")
     ap.add_argument("--no-single", action="store_true",
                     help="skip the one-candidate requests (the 1-cand, alone best and gap columns)")
-    ap.add_argument("--split", choices=("all", "suite", "dev", "heldout", "pick", "arms"), default="all",
-                    help="the suite's table, the cells by class of the development or the held-out split, the "
-                         "whole pick on both splits, the other arms on both splits, or all")
+    ap.add_argument("--split", choices=("all", "suite", "dev", "heldout", "sizes", "pick", "arms"), default="all",
+                    help="the suite's table, the cells by class of the development or the held-out split, a "
+                         "request's time by its size on both splits, the whole pick on both splits, the other arms "
+                         "on both splits, or all")
+    ap.add_argument("--sizes", default=",".join(map(str, SIZES)),
+                    help="candidates per request of the sizes table (comma-separated)")
     ap.add_argument("--pick-seeds", type=int, default=1, help="scenes per class for the whole pick's table")
     ap.add_argument("--cell-seeds", type=int, default=2, help="scenes per class of the dev and held-out splits")
     args = ap.parse_args(argv)
@@ -177,6 +183,13 @@ def main(argv: list[str] | None = None) -> int:
             print(table(rows, CELL_COLUMNS))
             for line in refused:
                 print(f"  {line}")
+    if args.split in ("all", "sizes"):
+        sizes = tuple(int(x) for x in args.sizes.split(","))
+        rows = [r for split in ("dev", "heldout")
+                for r in run_sizes(split, sizes, args.repeat, args.workers, args.only)]
+        print(f"\na request's wall time by its candidates (median of {args.repeat} after a warm-up, s) and its answer, "
+              "each class's first scene, both splits:")
+        print(table(rows, size_columns(sizes)))
     if args.split in ("all", "pick"):
         rows, notes = [], []
         for split in ("dev", "heldout"):
