@@ -35,9 +35,9 @@ BOUND_TRY = 2.0  # times the warm run's SQP iterations that the try at the bound
 ADAPT_REACH = 0.5  # rad, how far another candidate's end points may be for its trajectory to warm-start
 # SQP iterations a bracket run may take at a horizon longer than ``cap`` (a motion found there loses to it, and
 # only the retime to its own end points' bound could still beat it): a path that does not converge in these is
-# given up as at a blocked guess (on the development cells 96 % of the feasible bracket runs took 1-5; a tall
-# clutter candidate spent 120 ms on two paths of 13-15 iterations at its first horizon, above its cap, and was
-# pruned for the cap anyway)
+# given up as at a blocked guess (on the development cells at 28 and 112 candidates, 627 of the 636 feasible bracket
+# runs took 1-5; a tall clutter candidate spent 120 ms on two paths of 13-15 iterations at its first horizon, above
+# its cap, and was pruned for the cap anyway)
 ABOVE_CAP_ITERATIONS = 5
 
 
