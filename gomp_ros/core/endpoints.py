@@ -164,8 +164,13 @@ class _PlaceCache:
     boxes_known: bool = False
 
 
+def _set_key(pset: PoseSet) -> tuple[bytes, bytes, int, float]:
+    """A pose set as a key of the worker's caches (its pose, free axis and limit)."""
+    return pset.rotation.tobytes(), pset.position.tobytes(), pset.axis, pset.limit
+
+
 def place_cache(ctx: PlannerContext, goal: PoseSet) -> _PlaceCache:
-    key = (goal.rotation.tobytes(), goal.position.tobytes(), goal.axis, goal.limit)
+    key = _set_key(goal)
     cache = ctx.cache.setdefault("goals", {})
     if key not in cache:
         if len(cache) > 8:
@@ -372,7 +377,7 @@ def _goal_arm(ctx: PlannerContext, goal: PoseSet, obstacles: ObstacleModel) -> n
     if cache.get("envelope") is not env:
         cache.clear()
         cache["envelope"] = env
-    key = (goal.rotation.tobytes(), goal.position.tobytes(), goal.axis, goal.limit)
+    key = _set_key(goal)
     if key not in cache:
         raw = env.raw
         scene = ObstacleModel(origin=raw.origin, cell=raw.cell, req=_NO_POINTS, guide=_NO_POINTS,
@@ -401,7 +406,7 @@ def place_boxes(ctx: PlannerContext, goal: PoseSet) -> SetBoxes | None:
 def _pick_boxes(ctx: PlannerContext, start: PoseSet) -> SetBoxes | None:
     """The pick set's ``setbound`` boxes, kept for the last pick set asked for (a candidate's bound is asked for
     against the waves' fastest motion and again against the request's: the same boxes)."""
-    key = (start.rotation.tobytes(), start.position.tobytes(), start.axis, start.limit)
+    key = _set_key(start)
     kept = ctx.cache.get("pick_boxes")
     if kept is None or kept[0] != key:
         kept = ctx.cache["pick_boxes"] = (key, _set_boxes(ctx, start))
