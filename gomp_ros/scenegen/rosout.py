@@ -21,6 +21,8 @@ import numpy as np
 import yaml
 
 from ..bags.bagio import BagWriter, Storage, make_typestore
+from ..core.config import PlannerConfig
+from ..core.params import flatten
 from .geometry import Pose7
 from .model import OPTICAL_FRAME, UR_JOINTS, SceneSpec, SceneTruth, save_scene
 from .render import encode_depth, render_scene_depth
@@ -194,6 +196,11 @@ class _ParamsDumper(yaml.SafeDumper):
 _ParamsDumper.add_representer(
     list, lambda dumper, data: dumper.represent_sequence("tag:yaml.org,2002:seq", data, flow_style=True)
 )
+
+
+def scene_config(spec: SceneSpec, truth: SceneTruth) -> PlannerConfig:
+    """The planner's configuration from this scene's parameters (``params_dict``), as the node reads them."""
+    return PlannerConfig.from_params(flatten(params_dict(spec, truth)["gomp_planner"]["ros__parameters"]))
 
 
 def write_params(spec: SceneSpec, truth: SceneTruth, path: str | Path) -> Path:

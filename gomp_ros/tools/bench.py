@@ -38,15 +38,13 @@ import time
 
 import numpy as np
 
-from gomp_ros.core.config import PlannerConfig
 from gomp_ros.core.geometry import pose_to_matrix
 from gomp_ros.core.heightmap import MapCache
-from gomp_ros.core.params import flatten
 from gomp_ros.core.results import Status
 from gomp_ros.core.robot import RobotModel
 from gomp_ros.parallel.pool import PlannerPool
 from gomp_ros.parallel.request import PlanRequest, plan
-from gomp_ros.scenegen import generate, params_dict, render_scene_depth, scene_suite
+from gomp_ros.scenegen import generate, render_scene_depth, scene_config, scene_suite
 from gomp_ros.scenegen.verify import verify
 from gomp_ros.tools.bench_arms import COLUMNS as ARM_COLUMNS
 from gomp_ros.tools.bench_arms import START_COLUMNS
@@ -67,7 +65,7 @@ def run_scene(spec, seed: int, budget: float | None, solver: str | None, workers
               repeat: int = 1, single: bool = True) -> dict:
     truth = generate(spec, seed)
     depth = render_scene_depth(truth, spec)
-    cfg = PlannerConfig.from_params(flatten(params_dict(spec, truth)["gomp_planner"]["ros__parameters"]))
+    cfg = scene_config(spec, truth)
     if solver:
         cfg = dataclasses.replace(cfg, qp_solver=solver)
     if budget:

@@ -30,15 +30,13 @@ from pathlib import Path
 
 import numpy as np
 
-from gomp_ros.core.config import PlannerConfig
 from gomp_ros.core.description import RobotDescription, bundled, from_file
 from gomp_ros.core.geometry import pose_to_matrix
 from gomp_ros.core.heightmap import MapCache
-from gomp_ros.core.params import flatten
 from gomp_ros.core.robot import RobotModel
 from gomp_ros.parallel.pool import PlannerPool
 from gomp_ros.parallel.request import PlanRequest, plan
-from gomp_ros.scenegen import generate, params_dict, render_scene_depth
+from gomp_ros.scenegen import generate, render_scene_depth, scene_config
 from gomp_ros.scenegen.arms import REACH, UR5_REACH, for_reach, ur_urdf, write_calibrated_ur5
 from gomp_ros.scenegen.suite import class_suite
 from gomp_ros.scenegen.verify import takeable, verify
@@ -90,7 +88,7 @@ def run_arm(arm: str, description: RobotDescription, reach: float, split: str, w
                 continue
             spec = for_reach(spec, reach, spec.name)
             truth = generate(spec, spec.seed)
-            cfg = PlannerConfig.from_params(flatten(params_dict(spec, truth)["gomp_planner"]["ros__parameters"]))
+            cfg = scene_config(spec, truth)
             cfg = dataclasses.replace(cfg, description=description)
             if pool is None:
                 pool = PlannerPool(cfg, size=workers)

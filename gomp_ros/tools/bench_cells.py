@@ -24,15 +24,20 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from gomp_ros.core.config import PlannerConfig
 from gomp_ros.core.geometry import pose_to_matrix
 from gomp_ros.core.heightmap import MapCache
-from gomp_ros.core.params import flatten
 from gomp_ros.core.results import CandidateOutcome, Status
 from gomp_ros.core.robot import RobotModel
 from gomp_ros.parallel.pool import PlannerPool
 from gomp_ros.parallel.request import PlanRequest, plan
-from gomp_ros.scenegen import BASE_FRAME, OPTICAL_FRAME, SceneTruth, generate, params_dict, render_scene_depth
+from gomp_ros.scenegen import (
+    BASE_FRAME,
+    OPTICAL_FRAME,
+    SceneTruth,
+    generate,
+    render_scene_depth,
+    scene_config,
+)
 from gomp_ros.scenegen.suite import class_suite
 from gomp_ros.scenegen.verify import takeable, verify
 
@@ -82,7 +87,7 @@ def run_cell(spec, seed: int, workers: int | None) -> ClassFigures:
     request; every returned trajectory checked against the ground truth."""
     truth = generate(spec, seed)
     depth = render_scene_depth(truth, spec)
-    cfg = PlannerConfig.from_params(flatten(params_dict(spec, truth)["gomp_planner"]["ros__parameters"]))
+    cfg = scene_config(spec, truth)
     model = RobotModel(joint_names=cfg.joint_names, tcp_offset=cfg.tcp_offset)
     other = BASE_FRAME if spec.grasp_frame == OPTICAL_FRAME else OPTICAL_FRAME
     own, alt = grasps_received(truth, spec.grasp_frame), grasps_received(truth, other)

@@ -24,19 +24,17 @@ import numpy as np
 
 from gomp_ros.core.approach import plan_approach
 from gomp_ros.core.baseline import MOVEJ_A, MOVEJ_V, MOVEL_A, MOVEL_V, trapezoid_time
-from gomp_ros.core.config import PlannerConfig
 from gomp_ros.core.context import PlannerContext
 from gomp_ros.core.endpoints import nearest_branch
 from gomp_ros.core.geometry import canonical_pose, pose_to_matrix
 from gomp_ros.core.guesses import vias
 from gomp_ros.core.heightmap import MapCache, build_height_map
-from gomp_ros.core.params import flatten
 from gomp_ros.core.planner import plan_candidate
 from gomp_ros.core.results import CandidateOutcome
 from gomp_ros.core.timeopt import bang_bang_time
 from gomp_ros.parallel.pool import PlannerPool
 from gomp_ros.parallel.request import PlanRequest, plan
-from gomp_ros.scenegen import generate, params_dict, render_scene_depth
+from gomp_ros.scenegen import generate, render_scene_depth, scene_config
 from gomp_ros.scenegen.suite import class_suite
 from gomp_ros.scenegen.verify import takeable, verify, verify_approach
 
@@ -84,7 +82,7 @@ def run_scene(spec, seed: int, starts: dict[str, np.ndarray], workers: int | Non
     its approach."""
     truth = generate(spec, seed)
     depth = render_scene_depth(truth, spec)
-    cfg = PlannerConfig.from_params(flatten(params_dict(spec, truth)["gomp_planner"]["ros__parameters"]))
+    cfg = scene_config(spec, truth)
     ctx = PlannerContext.create(cfg)
     k = np.array(truth.intrinsics.k).reshape(3, 3)
     grasps = list(truth.candidate_matrices())

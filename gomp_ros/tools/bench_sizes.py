@@ -14,13 +14,11 @@ import sys
 
 import numpy as np
 
-from gomp_ros.core.config import PlannerConfig
 from gomp_ros.core.geometry import pose_to_matrix
 from gomp_ros.core.heightmap import MapCache
-from gomp_ros.core.params import flatten
 from gomp_ros.parallel.pool import PlannerPool
 from gomp_ros.parallel.request import PlanRequest, plan
-from gomp_ros.scenegen import generate, params_dict, render_scene_depth
+from gomp_ros.scenegen import generate, render_scene_depth, scene_config
 from gomp_ros.scenegen.suite import class_suite
 from gomp_ros.tools.bench_cells import grasps_received
 
@@ -37,7 +35,7 @@ def time_request(spec, n: int, repeat: int, workers: int | None) -> tuple[float,
     spec = dataclasses.replace(spec, n_candidates=(n, n))
     truth = generate(spec, spec.seed)
     depth = render_scene_depth(truth, spec)
-    cfg = PlannerConfig.from_params(flatten(params_dict(spec, truth)["gomp_planner"]["ros__parameters"]))
+    cfg = scene_config(spec, truth)
     k = np.array(truth.intrinsics.k).reshape(3, 3)
     req = PlanRequest(depth, k, truth.camera_matrix(), grasps_received(truth, spec.grasp_frame),
                       pose_to_matrix(cfg.place_pose))

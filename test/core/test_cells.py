@@ -15,10 +15,16 @@ from gomp_ros.core.config import PlannerConfig
 from gomp_ros.core.context import PlannerContext
 from gomp_ros.core.geometry import pose_to_matrix
 from gomp_ros.core.heightmap import HeightMap, build_height_map
-from gomp_ros.core.params import flatten
 from gomp_ros.core.planner import plan_candidate
 from gomp_ros.core.results import DECIDED_BELOW, CandidateOutcome, Status
-from gomp_ros.scenegen import BASE_FRAME, OPTICAL_FRAME, SceneTruth, generate, params_dict, render_scene_depth
+from gomp_ros.scenegen import (
+    BASE_FRAME,
+    OPTICAL_FRAME,
+    SceneTruth,
+    generate,
+    render_scene_depth,
+    scene_config,
+)
 from gomp_ros.scenegen.suite import class_suite
 from gomp_ros.scenegen.verify import takeable, verify
 from gomp_ros.tools.bench_cells import grasps_received
@@ -31,7 +37,7 @@ DEV = {s.name: s for s in class_suite("dev")}
 def cell(name: str, offset: int = 0) -> tuple[SceneTruth, PlannerConfig, PlannerContext, HeightMap]:
     spec = DEV[name]
     truth = generate(spec, spec.seed + offset)
-    cfg = PlannerConfig.from_params(flatten(params_dict(spec, truth)["gomp_planner"]["ros__parameters"]))
+    cfg = scene_config(spec, truth)
     raw = build_height_map(render_scene_depth(truth, spec), np.array(truth.intrinsics.k).reshape(3, 3),
                            truth.camera_matrix())
     return truth, cfg, PlannerContext.create(cfg), raw

@@ -24,7 +24,6 @@ from gomp_ros.core.config import PlannerConfig
 from gomp_ros.core.context import PlannerContext
 from gomp_ros.core.geometry import pose_to_matrix
 from gomp_ros.core.heightmap import HeightMap, build_height_map
-from gomp_ros.core.params import flatten
 from gomp_ros.core.planner import check_pending, pending_checks, plan_candidate
 from gomp_ros.core.results import (
     DECIDED_BELOW,
@@ -40,7 +39,7 @@ from gomp_ros.parallel.pool import GRACE, WORKER_NICE, PlannerPool, _could_beat,
 from gomp_ros.parallel.request import PlanRequest, choose
 from gomp_ros.parallel.request import plan as plan_request
 from gomp_ros.parallel.waves import warm_starts
-from gomp_ros.scenegen import SceneSpec, generate, params_dict, render_scene_depth
+from gomp_ros.scenegen import SceneSpec, generate, render_scene_depth, scene_config
 
 SEED = 2
 BUDGET = 30.0  # s: generous, so that nothing times out on a slow machine unless a test means it to
@@ -61,7 +60,7 @@ class Scene:
 def scene() -> Scene:
     spec = SceneSpec(n_candidates=(4, 4), n_objects=(3, 3))
     truth = generate(spec, SEED)
-    cfg = PlannerConfig.from_params(flatten(params_dict(spec, truth)["gomp_planner"]["ros__parameters"]))
+    cfg = scene_config(spec, truth)
     depth = render_scene_depth(truth, spec)
     k = np.array(truth.intrinsics.k).reshape(3, 3)
     raw = build_height_map(depth, k, truth.camera_matrix())
@@ -129,7 +128,7 @@ class Crowded:
 def crowded() -> Crowded:
     spec = SceneSpec(n_candidates=(28, 28), n_objects=(6, 6), image_size=(640, 480), focal_length=(600.0, 600.0))
     truth = generate(spec, 11)
-    cfg = PlannerConfig.from_params(flatten(params_dict(spec, truth)["gomp_planner"]["ros__parameters"]))
+    cfg = scene_config(spec, truth)
     raw = build_height_map(render_scene_depth(truth, spec), np.array(truth.intrinsics.k).reshape(3, 3),
                            truth.camera_matrix())
     return Crowded(cfg, raw, list(truth.candidate_matrices()), pose_to_matrix(cfg.place_pose))
@@ -629,7 +628,7 @@ def test_the_same_request_gets_the_same_answer_with_one_worker_or_two(pool: Plan
     which then had to be planned again for the answer to be the same."""
     spec = SceneSpec(n_candidates=(8, 8), n_objects=(4, 4)) if which == "eight candidates" else _suite_spec(which)
     truth = generate(spec, 7 if which == "eight candidates" else 1)
-    cfg = PlannerConfig.from_params(flatten(params_dict(spec, truth)["gomp_planner"]["ros__parameters"]))
+    cfg = scene_config(spec, truth)
     cfg = dataclasses.replace(cfg, time_budget=BUDGET)
     req = PlanRequest(render_scene_depth(truth, spec), np.array(truth.intrinsics.k).reshape(3, 3),
                       truth.camera_matrix(), list(truth.candidate_matrices()), pose_to_matrix(cfg.place_pose))
@@ -708,7 +707,7 @@ def test_a_whole_pick_request_answers_the_fastest_total_of_its_candidates_planne
 
     spec = next(s for s in class_suite("dev") if s.name == "floored_bin")
     truth = generate(spec, spec.seed)
-    cfg = PlannerConfig.from_params(flatten(params_dict(spec, truth)["gomp_planner"]["ros__parameters"]))
+    cfg = scene_config(spec, truth)
     depth, k = render_scene_depth(truth, spec), np.array(truth.intrinsics.k).reshape(3, 3)
     grasps, place = list(truth.candidate_matrices()), pose_to_matrix(cfg.place_pose)
     start = np.array([0.0, -1.57, 1.57, -1.57, -1.57, 0.0])
