@@ -673,7 +673,7 @@ def test_a_bracket_run_above_the_cap_gets_fewer_iterations(ctx: PlannerContext,
     (h0, _), (h1, _) = full.tried[:2]
     runs.clear()
     cap = h1 * DT - 0.5 * FACTOR * DT  # (above the first horizon, below the second)
-    out = minimize_horizon(free_problem(ctx, DT), Q_START, Q_GOAL, [DETOUR], time.monotonic() + 30.0, cap=cap)
+    minimize_horizon(free_problem(ctx, DT), Q_START, Q_GOAL, [DETOUR], time.monotonic() + 30.0, cap=cap)
     coarse_step = FACTOR * DT
     first, second = runs[0], runs[1]
     assert first[0] * coarse_step == pytest.approx(h0 * DT) and first[1] == MAX_ITERATIONS  # (h0 within the cap)
