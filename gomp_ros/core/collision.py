@@ -146,21 +146,26 @@ def gripper_spheres(boxes: FloatArray, delta: float = DELTA) -> SphereModel | No
 
 def box_surface_grid(centre: FloatArray, size: FloatArray, delta: float) -> FloatArray:
     """(N, 3) grids on the six faces of a box, spaced at most delta sqrt(2) (each point of a face within delta
-    of a grid point), corners and edges included."""
+    of a grid point), corners and edges included, each point once (the faces in order: x, y, z, each - then +;
+    a face leaves out the edges an earlier one has: the y faces the x edges, the z faces both)."""
     h = 0.5 * np.asarray(size, dtype=float)
     ticks = [np.linspace(-h[a], h[a], max(2, int(np.ceil(2 * h[a] / (delta * np.sqrt(2)))) + 1)) for a in range(3)]
+    flat = bool(np.any(h < 1e-6))  # (a flat box's two faces along that axis are one: the repeats are dropped)
     pts = []
     for axis in range(3):
         u, v = (axis + 1) % 3, (axis + 2) % 3
-        uu, vv = np.meshgrid(ticks[u], ticks[v], indexing="ij")
+        tu = ticks[u] if u > axis or flat else ticks[u][1:-1]
+        tv = ticks[v] if v > axis or flat else ticks[v][1:-1]
+        uu, vv = np.meshgrid(tu, tv, indexing="ij")
         for side in (-1.0, 1.0):
             p = np.empty((uu.size, 3))
             p[:, axis], p[:, u], p[:, v] = side * h[axis], uu.ravel(), vv.ravel()
             pts.append(p)
     pts = np.concatenate(pts)
-    # (each point once: the edges and corners are on several faces)
-    _, first = np.unique(row_keys(np.round(pts * 1e6).astype(np.int64)), return_index=True)
-    return pts[np.sort(first)] + np.asarray(centre, dtype=float)
+    if flat:
+        _, first = np.unique(row_keys(np.round(pts * 1e6).astype(np.int64)), return_index=True)
+        pts = pts[np.sort(first)]
+    return pts + np.asarray(centre, dtype=float)
 
 
 def row_keys(rows: np.ndarray) -> np.ndarray:

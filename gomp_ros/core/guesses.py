@@ -13,7 +13,7 @@ from gomp_ros.core.context import PlannerContext
 from gomp_ros.core.endpoints import goal_branches, nearest_branch, nearest_of
 from gomp_ros.core.heightmap import FLOOR_Z, HeightMap
 from gomp_ros.core.posesets import PoseSet
-from gomp_ros.core.sqp import MotionProblem, violations
+from gomp_ros.core.sqp import MotionProblem, clear_path
 from gomp_ros.core.timeopt import smooth_path
 
 SAFE_MARGIN = 0.03  # m, baseline lift above everything plus the held object
@@ -93,7 +93,7 @@ def guesses(problem: MotionProblem, ctx: PlannerContext, raw: HeightMap, q_start
     for it (none at all when a warm start ends the search first): none (the straight joint-space path) when
     that path is clear; up out of the pick, up to the safe height, over and down along the place's approach
     axis (``retreat``, ``vias``); up and over at the safe height in the end points' own orientations."""
-    v_direct = violations(problem, smooth_path([q_start, q_goal], 64, problem.t_step)[0])
+    direct = clear_path(problem, smooth_path([q_start, q_goal], 64, problem.t_step)[0])
     given: list[list[np.ndarray]] = []
 
     def new(path: list[np.ndarray]) -> bool:
@@ -103,7 +103,7 @@ def guesses(problem: MotionProblem, ctx: PlannerContext, raw: HeightMap, q_start
         given.append(path)
         return True
 
-    if max(v_direct.obstacle, v_direct.box, v_direct.arm) <= 0.0 and new([]):
+    if direct and new([]):
         yield []
     out_s, out_g = retreat(ctx, raw, q_start, holding=True), retreat(ctx, raw, q_goal, holding=False)
     if out_s is not None or out_g is not None:

@@ -243,6 +243,23 @@ def violations(problem: MotionProblem, q: np.ndarray) -> Violations:
     return linearize(problem, q, jacobians=False).violations
 
 
+def clear_path(problem: MotionProblem, q: np.ndarray) -> bool:
+    """Whether waypoints q (H+1, n) are clear of every obstacle (``violations``' obstacle, box and arm parts all
+    <= 0, the same numbers), the cheap parts first: the collision points, then the boxes, the robot's spheres
+    last (most of the cost; an initial path that drags the held object through a wall needs none of it)."""
+    points = object_points(problem.points, problem.object_extent, problem.model.fk(q[0]), problem.object_footprint)
+    pos = problem.model.point_positions(q, points)
+    r, g = problem.obstacles.required(pos)
+    if problem.swept and len(q) > 1:
+        r, g = _swept(problem.obstacles, pos, r, g)
+    if float(np.max(r - pos[..., 2])) > 0.0:
+        return False
+    sd, _ = problem.obstacles.box_distance(pos)
+    if np.isfinite(sd).any() and float(np.max(problem.obstacles.clearance - sd)) > 0.0:
+        return False
+    return problem.arm is None or float(problem.arm.rows(q, problem.obstacles, False).lower.max()) <= 0.0
+
+
 @dataclass(frozen=True, eq=False)
 class _Structure:
     """What a horizon's QP has before any linearization: patterns, constant rows, objective, bounds.

@@ -29,6 +29,7 @@ from gomp_ros.core.collision import (
     TCP_FRAME,
     LinkMesh,
     SphereModel,
+    box_surface_grid,
     collision_meshes,
     gripper_spheres,
     load_spheres,
@@ -264,3 +265,29 @@ def test_bad_files_and_arrays_are_refused(tmp_path: Path, stored: SphereModel) -
     with pytest.raises(ValueError, match="inconsistent"):
         SphereModel(stored.frames[:-1], stored.labels[:-1], stored.centres, stored.radii, stored.group_start,
                     stored.group_centres, stored.group_radii, stored.fine_start, stored.fine, stored.delta)
+
+
+@pytest.mark.parametrize("size", [(0.08, 0.06, 0.05), (0.003, 0.2, 0.01), (0.1, 0.1, 0.0), (0.0, 0.0, 0.04)])
+def test_a_box_surface_grid_has_each_face_point_once_and_covers_the_faces(size: tuple[float, float, float]) -> None:
+    """``box_surface_grid``: every point on the box's surface, none twice (the faces' shared edges and corners
+    once), the same points as every face's whole grid has (with a flat box's coinciding faces), and every point of
+    every face within delta of one of them."""
+    centre, delta = np.array([0.3, -0.2, 0.1]), 0.0025
+    h = np.asarray(size) / 2
+    pts = box_surface_grid(centre, np.asarray(size), delta)
+    local = pts - centre
+    assert np.all(np.abs(local) <= h + 1e-12)
+    assert np.all(np.isclose(np.abs(local), h, atol=1e-12).any(axis=1))  # on a face
+    keys = {tuple(k) for k in np.round(local * 1e6).astype(np.int64)}
+    assert len(keys) == len(pts)  # none twice
+    ticks = [np.linspace(-h[a], h[a], max(2, int(np.ceil(2 * h[a] / (delta * np.sqrt(2)))) + 1)) for a in range(3)]
+    whole = {tuple(np.round(np.array([x, y, z]) * 1e6).astype(np.int64))
+             for a in range(3) for side in (-1, 1) for x in (ticks[0] if a != 0 else [side * h[0]])
+             for y in (ticks[1] if a != 1 else [side * h[1]]) for z in (ticks[2] if a != 2 else [side * h[2]])}
+    assert keys == whole
+    rng = np.random.default_rng(3)
+    face = rng.uniform(-h, h, (2000, 3))
+    axis = rng.integers(0, 3, 2000)
+    face[np.arange(2000), axis] = np.where(rng.random(2000) < 0.5, -1, 1) * h[axis]
+    d, _ = cKDTree(local).query(face)
+    assert d.max() <= delta + 1e-9

@@ -31,9 +31,11 @@ from gomp_ros.core.sqp import (
     SCREEN,
     HorizonQP,
     MotionProblem,
+    clear_path,
     linearize,
     solve_horizon,
     stage_layout,
+    violations,
 )
 from gomp_ros.core.timeopt import (
     ABOVE_CAP_ITERATIONS,
@@ -577,6 +579,34 @@ def test_the_arm_comes_out_of_the_table(ctx: PlannerContext) -> None:
     spheres = ctx.arm.spheres
     lowest = float(ctx.model.point_positions(r.q, spheres.fine_points())[..., 2].min()) - spheres.delta
     assert lowest >= problem.obstacles.sphere_clearance - OBSTACLE_TOL
+
+
+def test_clear_path_says_what_the_violations_say(ctx: PlannerContext) -> None:
+    """``sqp.clear_path`` (the search's test of the straight initial path, its parts in turn) is True exactly
+    when ``violations`` has the obstacle, box and arm parts all <= 0: on a clear path, one whose gripper points
+    go through a floor, one whose points pass through a static box, and one where only the forearm meets a box
+    (the points clear: the robot's spheres decide)."""
+    base = dataclasses.replace(free_problem(ctx, SQP_DT), arm=ctx.arm)
+    q, _ = smooth_path([Q_START, Q_GOAL], 64, SQP_DT)
+    mid = len(q) // 2
+    tcp = ctx.model.fk(q[mid])[:3, 3]
+    elbow = ctx.model.fk_frame(q[mid], "forearm_link")[:3, 3]
+    cases = {
+        "clear": base,
+        "floor": free_problem(ctx, SQP_DT, floor=float(tcp[2]) + 0.05),
+        "box at the TCP": dataclasses.replace(base, obstacles=dataclasses.replace(
+            base.obstacles, boxes=np.array([[*tcp, 0.05, 0.05, 0.05]]))),
+        "box at the elbow": dataclasses.replace(base, obstacles=dataclasses.replace(
+            base.obstacles, boxes=np.array([[*elbow, 0.04, 0.04, 0.04]]))),
+    }
+    seen = {}
+    for name, problem in cases.items():
+        v = violations(problem, q)
+        assert clear_path(problem, q) == (max(v.obstacle, v.box, v.arm) <= 0.0), name
+        seen[name] = (v.obstacle <= 0.0, v.box <= 0.0, v.arm <= 0.0)
+    assert seen["clear"] == (True, True, True)
+    assert not seen["floor"][0] and not seen["box at the TCP"][1]
+    assert seen["box at the elbow"] == (True, True, False)
 
 
 def test_a_guess_whose_path_is_blocked_at_every_horizon_is_given_up(ctx: PlannerContext) -> None:
