@@ -27,7 +27,7 @@ from .model import (
     load_scene_spec,
     save_scene,
 )
-from .render import decode_depth, encode_depth, render_depth, render_scene_depth, sensor_depth
+from .render import decode_depth, encode_depth, render_depth, render_scene_depth, scene_height_map, sensor_depth
 from .rosout import (
     TOPIC_CAMERA_INFO,
     TOPIC_DEPTH,
@@ -73,6 +73,7 @@ __all__ = [
     "raycast",
     "render_depth",
     "render_scene_depth",
+    "scene_height_map",
     "save_scene",
     "scene_config",
     "scene_suite",

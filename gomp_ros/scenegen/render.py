@@ -7,10 +7,15 @@ bytes per pixel).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from .geometry import FloatArray, ray_box, raycast
 from .model import DepthEncoding, Intrinsics, SceneSpec, SceneTruth
+
+if TYPE_CHECKING:
+    from gomp_ros.core.heightmap import HeightMap
 
 __all__ = [
     "BYTES_PER_PIXEL",
@@ -18,6 +23,7 @@ __all__ = [
     "encode_depth",
     "render_depth",
     "render_scene_depth",
+    "scene_height_map",
     "sensor_depth",
 ]
 
@@ -76,6 +82,15 @@ def render_scene_depth(truth: SceneTruth, spec: SceneSpec) -> FloatArray:
     """
     rng = np.random.default_rng([truth.seed, 0xDE9])
     return sensor_depth(render_depth(truth), spec.depth_noise, spec.dropout, rng)
+
+
+def scene_height_map(truth: SceneTruth, spec: SceneSpec) -> HeightMap:
+    """The raw height map the planner builds from the recorded depth (:func:`render_scene_depth`), with the
+    scene's intrinsics and camera pose (``core.heightmap.build_height_map``)."""
+    from gomp_ros.core.heightmap import build_height_map  # (here: the rest of the generator needs no compiled kernels)
+
+    return build_height_map(render_scene_depth(truth, spec), np.array(truth.intrinsics.k).reshape(3, 3),
+                            truth.camera_matrix())
 
 
 def encode_depth(depth: FloatArray, encoding: DepthEncoding) -> tuple[bytes, int]:

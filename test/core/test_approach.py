@@ -27,12 +27,11 @@ from gomp_ros.core.config import PlannerConfig
 from gomp_ros.core.context import PlannerContext
 from gomp_ros.core.endpoints import motion_bound, pose_sets
 from gomp_ros.core.geometry import canonical_pose, pose_to_matrix
-from gomp_ros.core.heightmap import build_height_map
 from gomp_ros.core.pickbound import pick_bounds
 from gomp_ros.core.planner import plan_candidate
 from gomp_ros.core.results import DECIDED_BELOW, Status
 from gomp_ros.core.timeopt import bang_bang_time
-from gomp_ros.scenegen import SceneSpec, generate, render_scene_depth, scene_config
+from gomp_ros.scenegen import SceneSpec, generate, scene_config, scene_height_map
 from gomp_ros.scenegen.verify import verify_approach
 
 SEED = 3
@@ -47,8 +46,7 @@ def cell():
     spec = SceneSpec(n_candidates=(4, 4), n_objects=(3, 3))
     truth = generate(spec, SEED)
     cfg = scene_config(spec, truth)
-    raw = build_height_map(render_scene_depth(truth, spec), np.array(truth.intrinsics.k).reshape(3, 3),
-                           truth.camera_matrix())
+    raw = scene_height_map(truth, spec)
     ctx = PlannerContext.create(cfg)
     place = pose_to_matrix(cfg.place_pose)
     transports = [plan_candidate(ctx, raw, i, g, place, time.monotonic() + BUDGET)
@@ -319,8 +317,7 @@ def test_the_transport_of_a_whole_pick_stays_near_its_bound_in_a_crowded_cell() 
     truth = generate(spec, spec.seed)
     cfg = scene_config(spec, truth)
     ctx = PlannerContext.create(cfg)
-    raw = build_height_map(render_scene_depth(truth, spec), np.array(truth.intrinsics.k).reshape(3, 3),
-                           truth.camera_matrix())
+    raw = scene_height_map(truth, spec)
     place = pose_to_matrix(cfg.place_pose)
     ratios = {}
     for i, g in enumerate(truth.candidate_matrices()):

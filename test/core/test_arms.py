@@ -23,13 +23,12 @@ from gomp_ros.core.config import PlannerConfig
 from gomp_ros.core.context import PlannerContext
 from gomp_ros.core.description import DescriptionError, RobotDescription, bundled, from_file, from_text
 from gomp_ros.core.geometry import pose_to_matrix
-from gomp_ros.core.heightmap import build_height_map
 from gomp_ros.core.ik import UR3, UR5, UR10, kinematics_for, ur_params_of
 from gomp_ros.core.params import UR_JOINTS, flatten
 from gomp_ros.core.planner import plan_candidate
 from gomp_ros.core.results import Status
 from gomp_ros.core.robot import RobotModel
-from gomp_ros.scenegen import generate, params_dict, render_scene_depth
+from gomp_ros.scenegen import generate, params_dict, scene_height_map
 from gomp_ros.scenegen.arms import REACH, calibrated, for_reach, ur_urdf
 from gomp_ros.scenegen.suite import class_suite
 from gomp_ros.scenegen.verify import takeable, verify
@@ -170,8 +169,7 @@ def _cell(arm: str):
     import dataclasses
 
     cfg = dataclasses.replace(cfg, description=description(arm))
-    raw = build_height_map(render_scene_depth(truth, spec), np.array(truth.intrinsics.k).reshape(3, 3),
-                           truth.camera_matrix())
+    raw = scene_height_map(truth, spec)
     return spec, truth, cfg, raw
 
 

@@ -14,7 +14,7 @@ import pytest
 from gomp_ros.core.config import PlannerConfig
 from gomp_ros.core.context import PlannerContext
 from gomp_ros.core.geometry import pose_to_matrix
-from gomp_ros.core.heightmap import HeightMap, build_height_map
+from gomp_ros.core.heightmap import HeightMap
 from gomp_ros.core.planner import plan_candidate
 from gomp_ros.core.results import DECIDED_BELOW, CandidateOutcome, Status
 from gomp_ros.scenegen import (
@@ -22,8 +22,8 @@ from gomp_ros.scenegen import (
     OPTICAL_FRAME,
     SceneTruth,
     generate,
-    render_scene_depth,
     scene_config,
+    scene_height_map,
 )
 from gomp_ros.scenegen.suite import class_suite
 from gomp_ros.scenegen.verify import takeable, verify
@@ -38,8 +38,7 @@ def cell(name: str, offset: int = 0) -> tuple[SceneTruth, PlannerConfig, Planner
     spec = DEV[name]
     truth = generate(spec, spec.seed + offset)
     cfg = scene_config(spec, truth)
-    raw = build_height_map(render_scene_depth(truth, spec), np.array(truth.intrinsics.k).reshape(3, 3),
-                           truth.camera_matrix())
+    raw = scene_height_map(truth, spec)
     return truth, cfg, PlannerContext.create(cfg), raw
 
 

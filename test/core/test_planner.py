@@ -22,14 +22,14 @@ from gomp_ros.core.approach import approach_bound
 from gomp_ros.core.config import PlannerConfig
 from gomp_ros.core.context import PlannerContext
 from gomp_ros.core.geometry import pose_to_matrix
-from gomp_ros.core.heightmap import HeightMap, build_height_map
+from gomp_ros.core.heightmap import HeightMap
 from gomp_ros.core.planner import plan_candidate
 from gomp_ros.core.results import DECIDED_BELOW, CandidateOutcome, CheckReport, Status, Trajectory
 from gomp_ros.core.sqp import LIMIT_MARGIN
 from gomp_ros.core.timeopt import bang_bang_time, search_step
 from gomp_ros.parallel.request import choose, summarize
 from gomp_ros.parallel.waves import warm_starts
-from gomp_ros.scenegen import SceneSpec, SceneTruth, generate, render_scene_depth, scene_config
+from gomp_ros.scenegen import SceneSpec, SceneTruth, generate, scene_config, scene_height_map
 from gomp_ros.scenegen.verify import verify
 
 SEED = 1
@@ -51,8 +51,7 @@ def scene() -> Scene:
     spec = SceneSpec(n_candidates=(4, 4), n_objects=(3, 3))
     truth = generate(spec, SEED)
     cfg = scene_config(spec, truth)
-    raw = build_height_map(render_scene_depth(truth, spec), np.array(truth.intrinsics.k).reshape(3, 3),
-                           truth.camera_matrix())
+    raw = scene_height_map(truth, spec)
     return Scene(truth, cfg, PlannerContext.create(cfg), raw, truth.candidate_matrices(),
                  pose_to_matrix(cfg.place_pose))
 
@@ -295,8 +294,7 @@ def suite_scene(name: str, offset: int):
     spec = next(s for s in scene_suite() if s.name == name)
     truth = generate(spec, spec.seed + offset)
     cfg = scene_config(spec, truth)
-    raw = build_height_map(render_scene_depth(truth, spec), np.array(truth.intrinsics.k).reshape(3, 3),
-                           truth.camera_matrix())
+    raw = scene_height_map(truth, spec)
     return truth, cfg, PlannerContext.create(cfg), raw
 
 

@@ -39,7 +39,7 @@ from gomp_ros.parallel.pool import GRACE, WORKER_NICE, PlannerPool, _could_beat,
 from gomp_ros.parallel.request import PlanRequest, choose
 from gomp_ros.parallel.request import plan as plan_request
 from gomp_ros.parallel.waves import warm_starts
-from gomp_ros.scenegen import SceneSpec, generate, render_scene_depth, scene_config
+from gomp_ros.scenegen import SceneSpec, generate, render_scene_depth, scene_config, scene_height_map
 
 SEED = 2
 BUDGET = 30.0  # s: generous, so that nothing times out on a slow machine unless a test means it to
@@ -129,8 +129,7 @@ def crowded() -> Crowded:
     spec = SceneSpec(n_candidates=(28, 28), n_objects=(6, 6), image_size=(640, 480), focal_length=(600.0, 600.0))
     truth = generate(spec, 11)
     cfg = scene_config(spec, truth)
-    raw = build_height_map(render_scene_depth(truth, spec), np.array(truth.intrinsics.k).reshape(3, 3),
-                           truth.camera_matrix())
+    raw = scene_height_map(truth, spec)
     return Crowded(cfg, raw, list(truth.candidate_matrices()), pose_to_matrix(cfg.place_pose))
 
 
