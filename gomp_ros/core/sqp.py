@@ -209,6 +209,19 @@ def linearize(problem: MotionProblem, q: np.ndarray, jacobians: bool = True,
     """Evaluate the nonlinear constraints at waypoints q (H+1, n) once, for the check and the next QP;
     pose_errors: ``_pose_errors(problem, q)`` when already known."""
     t0, sp_, sa, gp, ga = _pose_errors(problem, q) if pose_errors is None else pose_errors
+    pos, jac, r, g = _point_heights(problem, q, t0, jacobians)
+    sd, nrm = problem.obstacles.box_distance(pos)
+    arm = problem.arm.rows(q, problem.obstacles, jacobians) if problem.arm is not None else None
+    viol = Violations(sp_, sa, gp, ga, float(np.max(r - pos[..., 2])), _box_depth(problem.obstacles, sd),
+                      float(arm.lower.max()) if arm is not None else -np.inf)
+    return Linearization(q, viol, pos, jac, r, g, sd, nrm, arm)
+
+
+def _point_heights(problem: MotionProblem, q: np.ndarray, t0: np.ndarray, jacobians: bool
+                   ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray, np.ndarray]:
+    """The collision points (the held object's as grasped with the TCP at t0 (4, 4), the pose at q[0]) at
+    waypoints q (H+1, n): positions, Jacobians (None unless asked for), required heights and their gradients
+    (``Linearization``; with the swept heights when the problem asks for them)."""
     points = object_points(problem.points, problem.object_extent, t0, problem.object_footprint)
     if jacobians:
         pos, jac = problem.model.points_and_jacobians(q, points)
@@ -217,12 +230,13 @@ def linearize(problem: MotionProblem, q: np.ndarray, jacobians: bool = True,
     r, g = problem.obstacles.required(pos)
     if problem.swept and len(q) > 1:
         r, g = _swept(problem.obstacles, pos, r, g)
-    sd, nrm = problem.obstacles.box_distance(pos)
-    box = float(np.max(problem.obstacles.clearance - sd)) if np.isfinite(sd).any() else -np.inf
-    arm = problem.arm.rows(q, problem.obstacles, jacobians) if problem.arm is not None else None
-    viol = Violations(sp_, sa, gp, ga, float(np.max(r - pos[..., 2])), box,
-                      float(arm.lower.max()) if arm is not None else -np.inf)
-    return Linearization(q, viol, pos, jac, r, g, sd, nrm, arm)
+    return pos, jac, r, g
+
+
+def _box_depth(obstacles: ObstacleModel, sd: np.ndarray) -> float:
+    """m, how far the worst point is inside a box's clearance, from its distances sd (``box_distance``); -inf
+    without boxes."""
+    return float(np.max(obstacles.clearance - sd)) if np.isfinite(sd).any() else -np.inf
 
 
 def _swept(obstacles: ObstacleModel, pos: np.ndarray, r: np.ndarray, g: np.ndarray
@@ -247,15 +261,10 @@ def clear_path(problem: MotionProblem, q: np.ndarray) -> bool:
     """Whether waypoints q (H+1, n) are clear of every obstacle (``violations``' obstacle, box and arm parts all
     <= 0, the same numbers), the cheap parts first: the collision points, then the boxes, the robot's spheres
     last (most of the cost; an initial path that drags the held object through a wall needs none of it)."""
-    points = object_points(problem.points, problem.object_extent, problem.model.fk(q[0]), problem.object_footprint)
-    pos = problem.model.point_positions(q, points)
-    r, g = problem.obstacles.required(pos)
-    if problem.swept and len(q) > 1:
-        r, g = _swept(problem.obstacles, pos, r, g)
+    pos, _, r, _ = _point_heights(problem, q, problem.model.fk(q[0]), jacobians=False)
     if float(np.max(r - pos[..., 2])) > 0.0:
         return False
-    sd, _ = problem.obstacles.box_distance(pos)
-    if np.isfinite(sd).any() and float(np.max(problem.obstacles.clearance - sd)) > 0.0:
+    if _box_depth(problem.obstacles, problem.obstacles.box_distance(pos)[0]) > 0.0:
         return False
     return problem.arm is None or float(problem.arm.rows(q, problem.obstacles, False).lower.max()) <= 0.0
 
