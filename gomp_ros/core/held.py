@@ -42,13 +42,14 @@ def _face_box(raw: HeightMap, region: np.ndarray, grasp: np.ndarray, jaw: float)
             face)
 
 
-def object_footprint(raw: HeightMap, region: np.ndarray, grasp: np.ndarray, jaw: float, extent: float = 0.0
-                     ) -> tuple[tuple[float, ...], ...]:
+def object_footprint(raw: HeightMap, region: np.ndarray, grasp: np.ndarray, jaw: float, extent: float = 0.0,
+                     spacing: float = DILATE_FAR) -> tuple[tuple[float, ...], ...]:
     """The picked object's bottom outline as (x, y) m offsets in the base frame from the TCP of the grasp
     (4, 4), and, when something taller than TALL_HELD is held, the outline's four corners at the box's top too, as
     (x, y, z) with z the top's height over the TCP (a tall object tilting as the gripper turns swings its top
     corners wider than its bottom's), and points along the bottom outline's sides no farther apart than twice
-    DILATE_FAR (most objects need none): in each of the eight directions of the grasp axis and its normal
+    ``spacing`` (DILATE_FAR: most objects need none; DILATE_NEAR, the pick zone's smaller envelope, for a repair:
+    ``planner``): in each of the eight directions of the grasp axis and its normal
     (horizontal) and their diagonals:
     the corner or side's middle of the box that ``held_object`` (and so the check) takes for it (the extent
     of its top face's cells along the axis, no farther than ``jaw`` m across the jaws, and along the normal);
@@ -87,12 +88,13 @@ def object_footprint(raw: HeightMap, region: np.ndarray, grasp: np.ndarray, jaw:
                 tops.append((*corner, rise))
     if extent <= 0 or len(out) < 2:
         return (*out, *tops)
-    # along the outline's sides, as many more as keep every point of them within DILATE_FAR of one (the map's
-    # envelope, dilated by that away from the grasp, then holds the whole bottom edge clear, not only its points)
+    # along the outline's sides, as many more as keep every point of them within ``spacing`` of one (the map's
+    # envelope, dilated by DILATE_FAR away from the grasp, then holds the whole bottom edge clear, not only its
+    # points; in the pick zone, dilated by DILATE_NEAR, the edge between two of them can pass over a neighbour)
     ring = np.array(out + out[:1])
     sides: list[tuple[float, ...]] = []
     for p0, p1 in zip(ring[:-1], ring[1:], strict=True):
-        n = int(np.ceil(np.linalg.norm(p1 - p0) / (2 * DILATE_FAR) - 1e-9))
+        n = int(np.ceil(np.linalg.norm(p1 - p0) / (2 * spacing) - 1e-9))
         sides += [tuple(float(v) for v in p0 + (p1 - p0) * k / n) for k in range(1, n)]
     return (*out, *sides, *tops)
 

@@ -23,7 +23,7 @@ from gomp_ros.core.geometry import canonical_pose, pose_to_matrix
 from gomp_ros.core.guesses import guesses, nominal_baseline, vias
 from gomp_ros.core.heightmap import HeightMap
 from gomp_ros.core.held import CAP_MARGIN, JAW_MARGIN, held_object, nominal_points, object_footprint
-from gomp_ros.core.obstacles import build_obstacles, without_picked
+from gomp_ros.core.obstacles import DILATE_NEAR, ObstacleModel, build_obstacles, without_picked
 from gomp_ros.core.pickbound import PickBounds, pick_bounds
 from gomp_ros.core.posesets import PoseSet
 from gomp_ros.core.results import (
@@ -187,19 +187,39 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     # the picked object rests on what is under it: it cannot hang lower than that at the pick
     extent = float(np.clip(grasp[2, 3] - floor, 0.0, cfg.object_extent))
     footprint = object_footprint(raw, region, grasp, cfg.gripper_half_width - JAW_MARGIN, extent)
-    slides = np.arange(len(ctx.points_holding(grasp, extent, footprint))) >= len(ctx.gripper_points)  # held
-    # the held object rests on what is under it: its points may not go below where they start
-    nominal = nominal_points(ctx, grasp, extent, footprint)
-    caps = nominal[:, 2] - np.where(slides, 0.0, CAP_MARGIN)
-    obstacles = build_obstacles(base_map, region, grasp, caps, cfg.boxes, cfg.clearance,
-                                pick_radius=cfg.gripper_half_width + 0.03, envelope=envelope(ctx, raw),
-                                sphere_reach=ctx.arm.fine_reach(cfg.robot_clearance),
-                                robot_clearance=cfg.robot_clearance, slides=slides,
-                                starts=nominal[:, :2])
+
+    def held_model(fp: tuple[tuple[float, ...], ...]) -> tuple[np.ndarray, np.ndarray, ObstacleModel]:
+        """The held points (bool per collision point), their heights' caps and the obstacle model, with the held
+        object's bottom outline ``fp``."""
+        slides = np.arange(len(ctx.points_holding(grasp, extent, fp))) >= len(ctx.gripper_points)  # held
+        # the held object rests on what is under it: its points may not go below where they start
+        nominal = nominal_points(ctx, grasp, extent, fp)
+        caps = nominal[:, 2] - np.where(slides, 0.0, CAP_MARGIN)
+        return slides, caps, build_obstacles(base_map, region, grasp, caps, cfg.boxes, cfg.clearance,
+                                             pick_radius=cfg.gripper_half_width + 0.03, envelope=envelope(ctx, raw),
+                                             sphere_reach=ctx.arm.fine_reach(cfg.robot_clearance),
+                                             robot_clearance=cfg.robot_clearance, slides=slides,
+                                             starts=nominal[:, :2])
+
+    slides, caps, obstacles = held_model(footprint)
     q_min, q_max = ctx.q_limits
     problem = MotionProblem(model, obstacles, ctx.gripper_points, start, goal, cfg.v_max, cfg.a_max, cfg.t_step,
                             q_min, q_max, cfg.qp_solver, extent, partial(project_ends, ctx), ctx.arm,
                             object_footprint=footprint)
+
+    finest: list[MotionProblem | None] = []  # (made when a repair first asks for it)
+
+    def finer() -> MotionProblem | None:
+        """For a repair (``timeopt.repair``): the problem with the held object's bottom sides sampled for the pick
+        zone's smaller envelope (``object_footprint``'s spacing DILATE_NEAR), None when that adds no point. (The
+        search without them: every candidate would pay for the points, 10-20 % of a median grasp's time.)"""
+        if not finest:
+            fp = object_footprint(raw, region, grasp, cfg.gripper_half_width - JAW_MARGIN, extent,
+                                  spacing=DILATE_NEAR)
+            finest.append(None if len(fp) == len(footprint) else
+                          dataclasses.replace(problem, obstacles=held_model(fp)[2], object_footprint=fp))
+        return finest[0]
+
     # the fastest pair of end points first; when its search finds no feasible horizon (the pair changes the
     # elbow or the wrist branch and every path between them sweeps the arm through the cell), the fastest pair
     # of other branches, BRANCH_TRIES pairs at most
@@ -404,7 +424,7 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     lazy = not robot_check and first.horizon * first.t_step > own + 1e-9
     if not lazy and not passes(first, robot_check, deadline, beat):
         repair(problem, search, deadline, partial(passes, robot=robot_check, until=deadline, slowest=beat),
-               swept_grid=own_points(first))
+               swept_grid=own_points(first), finer=finer)
     outcome = finish(first, time.perf_counter() - t0)
     if robot_check or not outcome.ok:
         return outcome
@@ -416,7 +436,7 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
         before = search.best
         if not passes(before, True, until, math.inf):
             repair(problem, search, until, partial(passes, robot=True, until=until, slowest=math.inf),
-                   swept_grid=own_points(before))
+                   swept_grid=own_points(before), finer=finer)
         # (the message tells of the last repair: the check's, or the one made while planning)
         done = finish(before if search.best is not before else first, outcome.planning_time)
         done.stats["robot_check_time"] = time.perf_counter() - t1

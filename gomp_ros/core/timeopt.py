@@ -550,17 +550,20 @@ def _cold_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_
 
 
 def repair(problem: MotionProblem, out: SearchResult, deadline: float,
-           accept: Callable[[SQPResult], bool], swept_grid: bool = True) -> SQPResult | None:
+           accept: Callable[[SQPResult], bool], swept_grid: bool = True,
+           finer: Callable[[], MotionProblem | None] | None = None) -> SQPResult | None:
     """A trajectory ``accept`` (the independent check) takes, for when the best of ``out`` fails it:
     feasible at its waypoints, a point dipped into an obstacle between them (the cliff at the edge of its
     free cells, crossed in one step). Tried in order: the best re-solved with the swept heights
     (``MotionProblem.swept``) on the search's grid (as many waypoints: a third of the cost of the next; with
-    ``swept_grid``, for a dip of the planner's own points), then on the controller's; then the REPAIR_TRIES
+    ``swept_grid``, for a dip of the planner's own points, or with ``finer``), then on the controller's; then the
+    REPAIR_TRIES
     shortest longer horizons among the
     search's feasible ones and REPAIR_GROWTHS horizons each GALLOP times longer than the last, on the
     search's grid, each as it is, then re-solved. Returns the first accepted (it becomes ``out.best``), or
-    None; every run is recorded in ``out`` (``tried``, ``stats``, the feasible ones in ``history``)."""
-    fine = dataclasses.replace(problem, swept=True)
+    None; every run is recorded in ``out`` (``tried``, ``stats``, the feasible ones in ``history``).
+    finer: gives the problem with a finer model of the held object (``planner``; None: there is none finer): every
+    run of the repair is made with it."""
     search = _Search(deadline, problem.t_step, out)
     found = out.history.copy()  # the search's own, before the repair's runs add to it
     best = out.best
@@ -579,10 +582,15 @@ def repair(problem: MotionProblem, out: SearchResult, deadline: float,
         r = search.run(fine, src.horizon * factor, q0, v0)
         return r if r.feasible else None
 
+    finest = finer() if finer is not None else None
+    if finest is not None:
+        problem = finest  # (every run of the repair with it)
+    fine = dataclasses.replace(problem, swept=True)
     # (the search's grid with the heights between its waypoints, at a third of the cost of the controller's: 4 of
     # the 7 dips of the planner's points of the held-out and development grasps planned alone end there, 4 of the
-    # 18 failures of the robot's bodies and the held object's box)
-    if factor > 1 and swept_grid:
+    # 18 failures of the robot's bodies and the held object's box; with a finer held object whatever failed: the
+    # box's bottom edge between the coarser model's points is what it adds, a dip the robot's check finds)
+    if factor > 1 and (swept_grid or finest is not None):
         r = search.run(dataclasses.replace(fine, t_step=best.t_step), best.horizon, best.q, best.v)
         if r.feasible and take(r):
             return r

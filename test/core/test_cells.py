@@ -6,6 +6,7 @@ camera's optical frame plan exactly as in the base frame."""
 from __future__ import annotations
 
 import itertools
+import re
 import time
 
 import numpy as np
@@ -17,6 +18,7 @@ from gomp_ros.core.geometry import pose_to_matrix
 from gomp_ros.core.heightmap import HeightMap
 from gomp_ros.core.planner import plan_candidate
 from gomp_ros.core.results import DECIDED_BELOW, CandidateOutcome, Status
+from gomp_ros.core.timeopt import GALLOP
 from gomp_ros.scenegen import (
     BASE_FRAME,
     OPTICAL_FRAME,
@@ -73,6 +75,24 @@ def test_the_grasps_the_robot_can_take_are_planned_and_valid(name: str) -> None:
         assert c.status == Status.SUCCESS, f"#{i}: {c.status.name} {c.message}"
         assert not valid(truth, cfg, ctx, c), f"#{i}: {valid(truth, cfg, ctx, c)}"
         assert c.duration <= 1.25 * c.lower_bound, f"#{i}: {c.duration:.3f} s, bound {c.lower_bound:.3f} s"
+
+
+def test_a_held_object_dipped_between_its_side_points_is_repaired_at_its_motion() -> None:
+    """A slow arm (UR's default speed, the place on the right): candidate 7's held object, its 5.9 cm sides' points
+    2.9 cm apart, lifts 10 cm and moves 3.6 cm, and its bottom edge between two of them passes 7.8 mm into a 12 cm
+    neighbour that the pick zone's envelope dilates by 1 cm only (the robot's check finds it). The repair re-solves
+    with the sides sampled for that envelope (``planner``'s finer model): the search's motion kept (or the next
+    horizon), not a longer one of its own (2.736 s: the repair without the finer model, after 1.8 s of
+    controller-grid runs that did not converge), valid by the ground truth."""
+    truth, cfg, ctx, raw = cell("place_right", 31501 - DEV["place_right"].seed)
+    assert max(cfg.v_max) < 1.1  # (UR's default speed: the search's grid is 9 controller periods)
+    grasps = grasps_received(truth, DEV["place_right"].grasp_frame)
+    c = plan_candidate(ctx, raw, 7, grasps[7], pose_to_matrix(cfg.place_pose), time.monotonic() + BUDGET)
+    assert c.status == Status.SUCCESS, c.message
+    failed = re.search(r"the ([0-9.]+) s motion failed the check \(the held object", c.message)
+    assert failed is not None, c.message  # (a repair of the held object's dip)
+    assert c.duration <= float(failed.group(1)) * GALLOP + 1e-9, c.message
+    assert not valid(truth, cfg, ctx, c)
 
 
 def test_an_object_lying_on_the_table_is_picked_from_where_it_rests() -> None:

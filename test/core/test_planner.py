@@ -749,7 +749,7 @@ def test_the_held_objects_outline_is_the_box_the_check_takes() -> None:
     sides' middles), not the turned object's own farthest cells, which lie inside it: a corner the planner
     does not have would be found in a wall by the check."""
     from gomp_ros.core.held import held_object, object_footprint
-    from gomp_ros.core.obstacles import DILATE_FAR, picked_region
+    from gomp_ros.core.obstacles import DILATE_FAR, DILATE_NEAR, picked_region
 
     raw, grasp, jaw = _turned_object(neighbour=False)
     region = picked_region(raw, grasp, jaw)
@@ -781,6 +781,12 @@ def test_the_held_objects_outline_is_the_box_the_check_takes() -> None:
                                                (corners[3], corners[2]), (corners[2], corners[0]))
              for t in np.linspace(0.0, 1.0, 41)]
     assert max(np.min(np.linalg.norm(outline - e, axis=1)) for e in edges) <= DILATE_FAR + 1e-9
+    # for a repair (``planner``'s finer model): within the pick zone's smaller dilation, the points above among them
+    finer = np.array([p for p in object_footprint(raw, region, grasp, jaw, extent, spacing=DILATE_NEAR)
+                      if len(p) == 2])
+    assert max(np.min(np.linalg.norm(finer - e, axis=1)) for e in edges) <= DILATE_NEAR + 1e-9
+    assert max(np.min(np.linalg.norm(finer - p, axis=1)) for p in outline) < 1e-12
+    assert len(finer) > len(outline)
 
 
 def test_a_box_corner_over_a_neighbour_takes_the_objects_own_cell() -> None:
