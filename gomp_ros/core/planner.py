@@ -36,7 +36,7 @@ from gomp_ros.core.results import (
     Trajectory,
     to_beat,
 )
-from gomp_ros.core.robotcheck import HeldObject, Scene, check_robot
+from gomp_ros.core.robotcheck import HELD, HeldObject, Scene, check_robot
 from gomp_ros.core.sqp import LIMIT_MARGIN, MAX_ITERATIONS, MotionProblem, SQPResult
 from gomp_ros.core.timeopt import (
     Stopped,
@@ -210,9 +210,14 @@ def plan_candidate(ctx: PlannerContext, raw: HeightMap, index: int, grasp: np.nd
     finest: list[MotionProblem | None] = []  # (made when a repair first asks for it)
 
     def finer() -> MotionProblem | None:
-        """For a repair (``timeopt.repair``): the problem with the held object's bottom sides sampled for the pick
-        zone's smaller envelope (``object_footprint``'s spacing DILATE_NEAR), None when that adds no point. (The
-        search without them: every candidate would pay for the points, 10-20 % of a median grasp's time.)"""
+        """For a repair (``timeopt.repair``, which tries it first) of a motion whose held object failed the robot's
+        check: the problem with the held object's bottom sides sampled for the pick zone's smaller envelope
+        (``object_footprint``'s spacing DILATE_NEAR), None when that adds no point or something else failed (the
+        points cannot help there). (The search without them: every candidate would pay for the points, 10-20 % of a
+        median grasp's time.)"""
+        failed = checked.get(id(search.best))
+        if failed is None or not any(HELD in f for f in failed[1].failures):
+            return None
         if not finest:
             fp = object_footprint(raw, region, grasp, cfg.gripper_half_width - JAW_MARGIN, extent,
                                   spacing=DILATE_NEAR)

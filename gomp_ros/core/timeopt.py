@@ -554,16 +554,14 @@ def repair(problem: MotionProblem, out: SearchResult, deadline: float,
            finer: Callable[[], MotionProblem | None] | None = None) -> SQPResult | None:
     """A trajectory ``accept`` (the independent check) takes, for when the best of ``out`` fails it:
     feasible at its waypoints, a point dipped into an obstacle between them (the cliff at the edge of its
-    free cells, crossed in one step). Tried in order: the best re-solved with the swept heights
-    (``MotionProblem.swept``) on the search's grid (as many waypoints: a third of the cost of the next; with
-    ``swept_grid``, for a dip of the planner's own points, or with ``finer``), then on the controller's; then the
-    REPAIR_TRIES
-    shortest longer horizons among the
-    search's feasible ones and REPAIR_GROWTHS horizons each GALLOP times longer than the last, on the
-    search's grid, each as it is, then re-solved. Returns the first accepted (it becomes ``out.best``), or
-    None; every run is recorded in ``out`` (``tried``, ``stats``, the feasible ones in ``history``).
-    finer: gives the problem with a finer model of the held object (``planner``; None: there is none finer): every
-    run of the repair is made with it."""
+    free cells, crossed in one step). Tried in order: with ``finer`` (it gives a problem with a finer model of the
+    held object, or None: ``planner``), the best re-solved with its swept heights (``MotionProblem.swept``) on the
+    search's grid and then on the controller's; the best re-solved with the problem's swept heights on the search's
+    grid (as many waypoints: a third of the cost of the next; with ``swept_grid``, for a dip of the planner's own
+    points), then on the controller's; then the REPAIR_TRIES shortest longer horizons among the search's feasible
+    ones and REPAIR_GROWTHS horizons each GALLOP times longer than the last, on the search's grid, each as it is,
+    then re-solved. Returns the first accepted (it becomes ``out.best``), or None; every run is recorded in ``out``
+    (``tried``, ``stats``, the feasible ones in ``history``)."""
     search = _Search(deadline, problem.t_step, out)
     found = out.history.copy()  # the search's own, before the repair's runs add to it
     best = out.best
@@ -576,25 +574,38 @@ def repair(problem: MotionProblem, out: SearchResult, deadline: float,
         out.history.sort(key=lambda x: -x.horizon * x.t_step)  # (it is there: every feasible run is)
         return True
 
-    def resolve(src: SQPResult) -> SQPResult | None:
-        """src (on the search's grid) re-solved on the controller's grid, same duration; None if infeasible."""
+    def resolve(src: SQPResult, model: MotionProblem) -> SQPResult | None:
+        """src (on the search's grid) re-solved on the controller's grid with ``model``'s swept heights, same
+        duration; None if infeasible."""
         q0, v0 = upsample(src.q, src.v, src.t_step, factor)
-        r = search.run(fine, src.horizon * factor, q0, v0)
+        r = search.run(dataclasses.replace(model, swept=True), src.horizon * factor, q0, v0)
         return r if r.feasible else None
 
+    def on_grid(model: MotionProblem) -> SQPResult | None:
+        """The best re-solved with ``model``'s swept heights on the search's grid, when accepted."""
+        r = search.run(dataclasses.replace(model, t_step=best.t_step, swept=True), best.horizon, best.q, best.v)
+        return r if r.feasible and take(r) else None
+
+    # first with the finer held object, on the search's grid and then on the controller's: the box's bottom edge
+    # between the coarser model's points is what it adds; when neither passes, the repair goes on as without it
+    # (in the crowded suite cell, a box that starts beside a neighbour passes the check re-solved with the coarser
+    # points at a longer horizon, and not with the finer ones)
     finest = finer() if finer is not None else None
     if finest is not None:
-        problem = finest  # (every run of the repair with it)
-    fine = dataclasses.replace(problem, swept=True)
+        r = on_grid(finest) if factor > 1 else None
+        if r is None:
+            r = resolve(best, finest)
+            r = r if r is not None and take(r) else None
+        if r is not None:
+            return r
     # (the search's grid with the heights between its waypoints, at a third of the cost of the controller's: 4 of
     # the 7 dips of the planner's points of the held-out and development grasps planned alone end there, 4 of the
-    # 18 failures of the robot's bodies and the held object's box; with a finer held object whatever failed: the
-    # box's bottom edge between the coarser model's points is what it adds, a dip the robot's check finds)
-    if factor > 1 and (swept_grid or finest is not None):
-        r = search.run(dataclasses.replace(fine, t_step=best.t_step), best.horizon, best.q, best.v)
-        if r.feasible and take(r):
+    # 18 failures of the robot's bodies and the held object's box)
+    if factor > 1 and swept_grid:
+        r = on_grid(problem)
+        if r is not None:
             return r
-    r = resolve(best)
+    r = resolve(best, problem)
     if r is not None and take(r):
         return r
     # longer: the search's own feasible trajectories and horizons GALLOP times longer on its grid (their
@@ -618,7 +629,7 @@ def repair(problem: MotionProblem, out: SearchResult, deadline: float,
         if take(r):
             return r
         src = r
-        r = resolve(src)
+        r = resolve(src, problem)
         if r is not None and take(r):
             return r
     return None
