@@ -556,7 +556,8 @@ def repair(problem: MotionProblem, out: SearchResult, deadline: float,
     feasible at its waypoints, a point dipped into an obstacle between them (the cliff at the edge of its
     free cells, crossed in one step). Tried in order: with ``finer`` (it gives a problem with a finer model of the
     held object, or None: ``planner``), the best re-solved with its swept heights (``MotionProblem.swept``) on the
-    search's grid and then on the controller's; the best re-solved with the problem's swept heights on the search's
+    search's grid and, when that is feasible, on the controller's; the best re-solved with the problem's swept
+    heights on the search's
     grid (as many waypoints: a third of the cost of the next; with ``swept_grid``, for a dip of the planner's own
     points), then on the controller's; then the REPAIR_TRIES shortest longer horizons among the search's feasible
     ones and REPAIR_GROWTHS horizons each GALLOP times longer than the last, on the search's grid, each as it is,
@@ -581,29 +582,26 @@ def repair(problem: MotionProblem, out: SearchResult, deadline: float,
         r = search.run(dataclasses.replace(model, swept=True), src.horizon * factor, q0, v0)
         return r if r.feasible else None
 
-    def on_grid(model: MotionProblem) -> SQPResult | None:
-        """The best re-solved with ``model``'s swept heights on the search's grid, when accepted."""
-        r = search.run(dataclasses.replace(model, t_step=best.t_step, swept=True), best.horizon, best.q, best.v)
-        return r if r.feasible and take(r) else None
-
-    # first with the finer held object, on the search's grid and then on the controller's: the box's bottom edge
-    # between the coarser model's points is what it adds; when neither passes, the repair goes on as without it
-    # (in the crowded suite cell, a box that starts beside a neighbour passes the check re-solved with the coarser
-    # points at a longer horizon, and not with the finer ones)
+    # first with the finer held object on the search's grid and, when that is feasible but fails the check between
+    # its waypoints, on the controller's: the box's bottom edge between the coarser model's points is what it adds;
+    # otherwise the repair goes on as without it (in the crowded suite cell, a box that starts beside a neighbour
+    # passes the check re-solved with the coarser points at a longer horizon, and not with the finer ones; the
+    # controller's grid after a search-grid run that did not converge got no motion the repair without it would not)
     finest = finer() if finer is not None else None
     if finest is not None:
-        r = on_grid(finest) if factor > 1 else None
-        if r is None:
-            r = resolve(best, finest)
-            r = r if r is not None and take(r) else None
-        if r is not None:
+        r = search.run(dataclasses.replace(finest, t_step=best.t_step, swept=True), best.horizon, best.q, best.v)
+        if r.feasible and take(r):
             return r
+        if r.feasible and factor > 1:
+            r = resolve(best, finest)
+            if r is not None and take(r):
+                return r
     # (the search's grid with the heights between its waypoints, at a third of the cost of the controller's: 4 of
     # the 7 dips of the planner's points of the held-out and development grasps planned alone end there, 4 of the
     # 18 failures of the robot's bodies and the held object's box)
     if factor > 1 and swept_grid:
-        r = on_grid(problem)
-        if r is not None:
+        r = search.run(dataclasses.replace(problem, t_step=best.t_step, swept=True), best.horizon, best.q, best.v)
+        if r.feasible and take(r):
             return r
     r = resolve(best, problem)
     if r is not None and take(r):
