@@ -557,12 +557,11 @@ def repair(problem: MotionProblem, out: SearchResult, deadline: float,
     free cells, crossed in one step). Tried in order: with ``finer`` (it gives a problem with a finer model of the
     held object, or None: ``planner``), the best re-solved with its swept heights (``MotionProblem.swept``) on the
     search's grid and, when that is feasible, on the controller's; the best re-solved with the problem's swept
-    heights on the search's
-    grid (as many waypoints: a third of the cost of the next; with ``swept_grid``, for a dip of the planner's own
-    points), then on the controller's; then the REPAIR_TRIES shortest longer horizons among the search's feasible
-    ones and REPAIR_GROWTHS horizons each GALLOP times longer than the last, on the search's grid, each as it is,
-    then re-solved. Returns the first accepted (it becomes ``out.best``), or None; every run is recorded in ``out``
-    (``tried``, ``stats``, the feasible ones in ``history``)."""
+    heights on the search's grid (as many waypoints: a third of the cost of the next; with ``swept_grid``, for a dip
+    of the planner's own points), then on the controller's; then the REPAIR_TRIES shortest longer horizons among the
+    search's feasible ones and REPAIR_GROWTHS horizons each GALLOP times longer than the last, on the search's grid,
+    each as it is, then re-solved. Returns the first accepted (it becomes ``out.best``), or None; every run is
+    recorded in ``out`` (``tried``, ``stats``, the feasible ones in ``history``)."""
     search = _Search(deadline, problem.t_step, out)
     found = out.history.copy()  # the search's own, before the repair's runs add to it
     best = out.best
