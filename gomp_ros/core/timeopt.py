@@ -581,6 +581,10 @@ def repair(problem: MotionProblem, out: SearchResult, deadline: float,
         r = search.run(dataclasses.replace(model, swept=True), src.horizon * factor, q0, v0)
         return r if r.feasible else None
 
+    def on_grid(model: MotionProblem) -> SQPResult:
+        """The best re-solved with ``model``'s swept heights on the search's grid."""
+        return search.run(dataclasses.replace(model, t_step=best.t_step, swept=True), best.horizon, best.q, best.v)
+
     # first with the finer held object on the search's grid and, when that is feasible but fails the check between
     # its waypoints, on the controller's: the box's bottom edge between the coarser model's points is what it adds;
     # otherwise the repair goes on as without it (in the crowded suite cell, a box that starts beside a neighbour
@@ -588,7 +592,7 @@ def repair(problem: MotionProblem, out: SearchResult, deadline: float,
     # controller's grid after a search-grid run that did not converge got no motion the repair without it would not)
     finest = finer() if finer is not None else None
     if finest is not None:
-        r = search.run(dataclasses.replace(finest, t_step=best.t_step, swept=True), best.horizon, best.q, best.v)
+        r = on_grid(finest)
         if r.feasible and take(r):
             return r
         if r.feasible and factor > 1:
@@ -599,7 +603,7 @@ def repair(problem: MotionProblem, out: SearchResult, deadline: float,
     # the 7 dips of the planner's points of the held-out and development grasps planned alone end there, 4 of the
     # 18 failures of the robot's bodies and the held object's box)
     if factor > 1 and swept_grid:
-        r = search.run(dataclasses.replace(problem, t_step=best.t_step, swept=True), best.horizon, best.q, best.v)
+        r = on_grid(problem)
         if r.feasible and take(r):
             return r
     r = resolve(best, problem)
