@@ -536,8 +536,15 @@ def _cold_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_
             r, h, lo = r2, own, own - 1
         else:
             lo = own
-            # the optimum is usually a few percent above that bound: look there before halving the gap
-            near = max(own + 1, math.ceil(own * GALLOP))
+            # the optimum is usually one step above that bound: one try there, retimed from the bracket's motion
+            # (on the development cells, most motions that do not end at the bound end there)
+            if own + 1 < h and not (strict and settled(own)):
+                r1 = search.retimed(coarse, r, own + 1)
+                if r1.feasible:
+                    r, h = r1, own + 1
+            # else a few percent above the bound before halving the gap: from a motion that near, the step above
+            # is tried again (the bisection), as a retime from there often converges where the bracket's did not
+            near = max(own + 2, math.ceil(own * GALLOP))
             if near < h and not (strict and settled(near - 1)):
                 r3 = search.retimed(coarse, r, near)
                 if r3.feasible:

@@ -18,7 +18,7 @@ from gomp_ros.core.geometry import pose_to_matrix
 from gomp_ros.core.heightmap import HeightMap
 from gomp_ros.core.planner import plan_candidate
 from gomp_ros.core.results import DECIDED_BELOW, CandidateOutcome, Status
-from gomp_ros.core.timeopt import GALLOP
+from gomp_ros.core.timeopt import GALLOP, search_factor
 from gomp_ros.scenegen import (
     BASE_FRAME,
     OPTICAL_FRAME,
@@ -97,8 +97,9 @@ def test_a_held_object_dipped_between_its_side_points_is_repaired_at_its_motion(
 
 def test_an_object_lying_on_the_table_is_picked_from_where_it_rests() -> None:
     """The bin has no floor: the objects lie on the table, and planner.object_extent is more than they are
-    tall. The held object starts on the table: its first motion passes the check (no repair, no 'below the
-    table'), as valid by the ground truth."""
+    tall. The held object starts on the table: the check of its first motion finds nothing where it rests (no
+    'below the table', nothing at t = 0; a dip between two waypoints later in the lift is repaired as any other
+    is), and the motion is valid by the ground truth."""
     truth, cfg, ctx, raw = cell("table_objects")
     assert truth.pick_bin.floor_thickness == 0.0
     assert all(o.bottom == 0.0 and o.size[2] < cfg.object_extent for o in truth.objects)
@@ -106,7 +107,7 @@ def test_an_object_lying_on_the_table_is_picked_from_where_it_rests() -> None:
     for i in takeable_grasps(truth, cfg, ctx, 3):
         c = plan_candidate(ctx, raw, i, truth.candidate_matrices()[i], place, time.monotonic() + BUDGET)
         assert c.status == Status.SUCCESS, c.message
-        assert "table" not in c.message and "failed the check" not in c.message, c.message
+        assert "table" not in c.message and "t=0.000 s" not in c.message, c.message
         assert not valid(truth, cfg, ctx, c)
 
 
@@ -149,3 +150,27 @@ def test_a_search_that_cannot_get_out_within_a_faster_motion_known_is_not_grown_
         assert c.horizons == first and "found no transport within" in c.message, (i, c.horizons, c.message)
         assert c.stats[DECIDED_BELOW] == prune
     assert stuck, "no candidate's bracket was stuck at its first horizon"
+
+
+def test_after_its_own_bound_a_search_tries_one_step_above_it_next() -> None:
+    """Objects on the table: many grasps' motions, once feasible (the bracket), are retimed to their own end points'
+    bound and are infeasible there by a step. The horizon tried next is one step of the search's grid above that
+    bound, from the bracket's motion; when it is feasible the search ends there (no horizon between is left), and
+    the motion is the shortest feasible one the search tried."""
+    truth, cfg, ctx, raw = cell("table_objects")
+    place = pose_to_matrix(cfg.place_pose)
+    step = search_factor(cfg.t_step, cfg.v_max)
+    grasps = grasps_received(truth, DEV["table_objects"].grasp_frame)
+    above = ended = 0
+    for i in takeable_grasps(truth, cfg, ctx, 10):
+        c = plan_candidate(ctx, raw, i, grasps[i], place, time.monotonic() + BUDGET)
+        assert c.status == Status.SUCCESS, (i, c.message)
+        tried = c.horizons
+        if len(tried) < 3 or not tried[0][1] or tried[1][1] or tried[1][0] >= tried[0][0]:
+            continue  # (not a bracket's motion retimed to a bound that was infeasible)
+        above += 1
+        assert tried[2][0] == tried[1][0] + step, (i, tried)
+        if tried[2][1] and "failed the check" not in c.message:  # (a repair's runs come after the search's)
+            ended += 1
+            assert len(tried) == 3 and round(c.duration / cfg.t_step) == tried[2][0], (i, tried, c.duration)
+    assert above >= 2 and ended >= 1, (above, ended)

@@ -851,9 +851,9 @@ def test_a_motion_as_fast_as_a_lower_candidates_is_not_searched_for() -> None:
     grasps = truth.candidate_matrices()
     alones = [plan_candidate(ctx, raw, i, g, place, time.monotonic() + BUDGET, robot_check=False)
               for i, g in enumerate(grasps)]
-    # up to three whose searches ran the most horizons, four or more (a bisection, where the bound can cut; a
-    # repair's not counted)
-    searched = sorted((c for c in alones if c.ok and c.stats["search_runs"] >= 4),
+    # up to three whose searches ran the most horizons, three or more (past the own end points' bound, where the
+    # bound can cut; a repair's not counted)
+    searched = sorted((c for c in alones if c.ok and c.stats["search_runs"] >= 3),
                       key=lambda c: (-c.stats["search_runs"], c.index))[:3]
     assert len(searched) >= 2
     checked = 0
