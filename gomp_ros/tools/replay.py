@@ -1,10 +1,10 @@
 """``gomp_replay IN_BAG OUT_BAG [--params-file F]``: plan every recorded request offline.
 
 For each PoseArray on /grasp_candidates (bag order) it plans against the latest depth image and camera info
-recorded before it (each image mapped as it is read, as the node maps the latest image while it waits),
-writes a PlanResult on /gomp_planner/result (always) and, on success, the trajectory on the driver topic,
-and prints one JSON line per request. Exit 0 when the bag was processed; non-zero with a
-one-line reason for an unreadable bag, a bad params file or missing topics.
+recorded before it (each image mapped as it is read, or as its camera info is when that comes after it, as the
+node maps the latest image while it waits), writes a PlanResult on /gomp_planner/result (always) and, on
+success, the trajectory on the driver topic, and prints one JSON line per request. Exit 0 when the bag was
+processed; non-zero with a one-line reason for an unreadable bag, a bad params file or missing topics.
 """
 
 from __future__ import annotations
@@ -80,7 +80,7 @@ def replay(in_bag: Path, out_bag: Path, cfg: PlannerConfig, out=sys.stdout) -> i
         raise ReplayError(f"{in_bag}: missing topics {', '.join(missing)}")
     store = make_typestore()
     types = store.types.__getitem__
-    depth = cam = None
+    depth = cam = mapped = None
     n = 0
     maps = MapCache()
     with PlannerPool(cfg) as pool, BagWriter(out_bag, typestore=store) as writer:
@@ -88,12 +88,16 @@ def replay(in_bag: Path, out_bag: Path, cfg: PlannerConfig, out=sys.stdout) -> i
         writer.add_topic(TOPIC_TRAJECTORY, "trajectory_msgs/msg/JointTrajectory")
         try:
             for m in read_bag(in_bag, topics=[TOPIC_DEPTH, TOPIC_INFO, TOPIC_GRASPS], typestore=store):
-                if m.topic == TOPIC_DEPTH:
-                    depth = m.msg
-                    if cam is not None:
+                if m.topic in (TOPIC_DEPTH, TOPIC_INFO):
+                    if m.topic == TOPIC_DEPTH:
+                        depth = m.msg
+                    else:
+                        cam = m.msg
+                    # an image is mapped once it and a camera info are both there, whichever came first (a
+                    # driver's info may be recorded just after its image: the next request finds the map built)
+                    if depth is not None and cam is not None and depth is not mapped:
                         premap(maps, depth, cam, cfg)
-                elif m.topic == TOPIC_INFO:
-                    cam = m.msg
+                        mapped = depth
                 else:
                     t0 = time.perf_counter()
                     try:

@@ -9,6 +9,7 @@ depend on the speed of the machine.
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import subprocess
@@ -503,3 +504,37 @@ def test_a_description_that_is_no_ur_arm_fails_saying_what_is_wrong(small_scene:
     proc = run_replay(small_scene / "bag", tmp_path / "out", params)
     assert proc.returncode == 2, _describe(proc)
     assert "not a UR arm's chain" in _one_line_reason(proc)
+
+
+def test_an_image_whose_camera_info_comes_after_it_is_mapped_before_the_request(
+        small_scene: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A driver's CameraInfo may be recorded just after its Image: the image is mapped once the info is there (as
+    it is when the info comes first), not by the request that follows (in process, the real pool)."""
+    from gomp_ros.core.config import PlannerConfig
+    from gomp_ros.core.heightmap import MapCache
+    from gomp_ros.core.params import load_params_file
+    from gomp_ros.tools import replay as replay_tool
+
+    builds: list[bool] = []  # per MapCache.build: whether it found the map already built
+
+    class Spy(MapCache):
+        def build(self, depth, k, cam_pose):
+            hits = self.hits
+            hm = super().build(depth, k, cam_pose)
+            builds.append(self.hits > hits)
+            return hm
+
+    monkeypatch.setattr(replay_tool, "MapCache", Spy)
+    msgs = _scene_messages(small_scene)
+    in_bag = _write_bag(tmp_path / "late_info", [
+        (0, TOPIC_DEPTH, msgs[TOPIC_DEPTH]),
+        (100, TOPIC_CAMERA_INFO, msgs[TOPIC_CAMERA_INFO]),
+        (200, TOPIC_GRASPS, msgs[TOPIC_GRASPS]),
+    ])
+    cfg = PlannerConfig.from_params(load_params_file(small_scene / "params.yaml"))
+    replay_tool.prepare(cfg.description, tuple(cfg.joint_names), cfg.tf_prefix, cfg.tcp_offset)
+    out = io.StringIO()
+    assert replay_tool.replay(in_bag, tmp_path / "out", cfg, out=out) == 1
+    assert builds == [False, True]  # (built as the info came, found by the request)
+    assert json.loads(out.getvalue().splitlines()[0])["success"], out.getvalue()
+
