@@ -11,8 +11,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from gomp_ros.core.config import PlannerConfig
-from gomp_ros.core.context import PlannerContext
+from gomp_ros.core.context import PlannerContext, envelope
 from gomp_ros.core.geometry import canonical_pose
+from gomp_ros.core.heightmap import HeightMap
 from gomp_ros.core.ik import ARM_FRAMES
 from gomp_ros.core.ik_kernels import nearest_equivalents
 from gomp_ros.core.obstacles import ObstacleModel
@@ -364,7 +365,7 @@ def _deepest(ctx: PlannerContext, depth: np.ndarray, candidates: np.ndarray) -> 
             f"(planner.robot_clearance {1000 * ctx.cfg.robot_clearance:.0f} mm included)")
 
 
-def _goal_arm(ctx: PlannerContext, goal: PoseSet, obstacles: ObstacleModel) -> np.ndarray:
+def _goal_arm(ctx: PlannerContext, goal: PoseSet, obstacles: ObstacleModel | None) -> np.ndarray:
     """(G, B) m how far each ball's worst sphere is into the scene at every configuration of
     ``goal_branches(ctx, goal)``: once per request and place pose, against the raw map (every object still
     in it, a bound for every candidate) and the boxes; against ``obstacles`` when no request's envelope is
@@ -372,6 +373,7 @@ def _goal_arm(ctx: PlannerContext, goal: PoseSet, obstacles: ObstacleModel) -> n
     q = np.array([g[1] for g in goal_branches(ctx, goal)]).reshape(-1, ctx.model.n_joints)
     env = ctx.cache.get("envelope")
     if env is None:
+        assert obstacles is not None
         return ctx.arm.rows(q, obstacles, jacobians=False).lower
     cache = ctx.cache.setdefault("goal_arm", {})
     if cache.get("envelope") is not env:
@@ -386,6 +388,15 @@ def _goal_arm(ctx: PlannerContext, goal: PoseSet, obstacles: ObstacleModel) -> n
                               sphere_own=env.sphere[None])
         cache[key] = ctx.arm.rows(q, scene, jacobians=False).lower
     return cache[key]
+
+
+def prepare_map(ctx: PlannerContext, raw: HeightMap, place: np.ndarray) -> None:
+    """What every candidate of a request against the raw map ``raw`` shares, worked out before the request comes
+    (a worker waiting between requests: ``pool.PlannerPool.prepare``): the scene's envelope and, for ``place``
+    (4, 4), the place set's arm against it (``_goal_arm``). A request then finds them kept; its outcomes are the
+    same as without (about 4 ms of a candidate's 7 ms that a request on a new map adds, on the development cells)."""
+    envelope(ctx, raw)
+    _goal_arm(ctx, pose_sets(ctx.cfg, place, place)[1], None)
 
 
 def _set_boxes(ctx: PlannerContext, pset: PoseSet) -> SetBoxes | None:

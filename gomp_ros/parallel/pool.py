@@ -147,6 +147,7 @@ def _nearest_turns(ctx: PlannerContext, out: CandidateOutcome, start: np.ndarray
 def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
     # imported here so the parent does not pay for what only workers use
     from gomp_ros.core.context import PlannerContext
+    from gomp_ros.core.endpoints import prepare_map
     from gomp_ros.core.planner import check_pending, plan_candidate, warm_up
 
     # Ctrl-C in a terminal reaches the whole process group: the parent decides when workers stop
@@ -222,6 +223,17 @@ def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
             ctx.cache.pop("pending_checks", None)  # the last request's plans waiting for their check
             if new_cfg is not None:
                 ctx = PlannerContext.create(new_cfg)  # parameters changed: model and limits anew (~1 ms)
+            continue
+        if kind == "prepare":  # between requests: the map the next one is expected to plan against, worked out now
+            hmap, place = payload
+            maps = {-1: hmap}  # (a request's "map" without one takes it)
+            fastest = {-1: NONE_YET}
+            starts, approaches, library = {}, {}, {}
+            ctx.cache.pop("pending_checks", None)
+            try:
+                prepare_map(ctx, hmap, place)
+            except Exception:  # (the request works it out itself then)
+                log.error("a map could not be prepared: %s", traceback.format_exc())
             continue
         if kind == "config":  # between requests: a new configuration now, its robot loaded and warmed if new
             try:
@@ -408,6 +420,16 @@ class PlannerPool:
         for w in self._workers:
             if w.ready and w.send(("config", cfg)):
                 w.cfg_version = self._cfg_version
+
+    def prepare(self, hmap: HeightMap, place: np.ndarray) -> None:
+        """Give the idle workers ``hmap``, the map the next request is expected to plan against (the latest image,
+        mapped), with ``place`` (4, 4): each works out what every candidate against it shares while it waits
+        (``endpoints.prepare_map``), and a request on that map then sends none. A request on another map plans as it
+        would without. Call it only between requests, from the thread that makes them."""
+        for w in self._workers:
+            if w.ready and w.map is not hmap and w.cfg_version == self._cfg_version and not w.held \
+                    and w.send(("prepare", (hmap, place))):
+                w.map_request, w.map, w.warm_sent = -1, hmap, set()
 
     @property
     def size(self) -> int:

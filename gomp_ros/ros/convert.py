@@ -16,7 +16,7 @@ import numpy as np
 
 from gomp_ros.core.config import PlannerConfig
 from gomp_ros.core.geometry import matrix_to_quat, pose_to_matrix, quat_to_matrix
-from gomp_ros.core.heightmap import MapCache
+from gomp_ros.core.heightmap import HeightMap, MapCache
 from gomp_ros.core.results import CandidateOutcome, InvalidInput, PlanOutcome, Trajectory
 from gomp_ros.parallel.request import PlanRequest
 from gomp_ros.ros.health import Report
@@ -179,14 +179,14 @@ def grasps_from_pose_array(msg: Any, cfg: PlannerConfig) -> list[np.ndarray | In
     return out
 
 
-def premap(maps: MapCache, depth: Any, info: Any, cfg: PlannerConfig) -> None:
+def premap(maps: MapCache, depth: Any, info: Any, cfg: PlannerConfig) -> HeightMap | None:
     """The height map of an Image (with its CameraInfo) into ``maps`` before a request plans against it, the
-    image decoded as ``plan_request`` decodes it (so the request finds the map). A bad image or message is
-    left to the request, which says why (nothing is kept)."""
+    image decoded as ``plan_request`` decodes it (so the request finds the map); returns it. A bad image or
+    message is left to the request, which says why (nothing is kept: None)."""
     try:
-        maps.build(*_camera_inputs(depth, info, cfg))
+        return maps.build(*_camera_inputs(depth, info, cfg))
     except Exception:  # (InvalidInput, a malformed message)
-        return
+        return None
 
 
 def _camera_inputs(depth: Any, info: Any, cfg: PlannerConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -462,13 +462,18 @@ class GompPlanner(Node):
 
     def _premap(self) -> None:
         """While no request waits: the height map of the latest depth image, for the request that comes next
-        (in a cell every request plans against a fresh image; mapping it then would be its latency)."""
+        (in a cell every request plans against a fresh image; mapping it then would be its latency), and what
+        every candidate against it shares, worked out by the idle workers (``PlannerPool.prepare``: 7 ms of a
+        request on a new map, about 4 of them)."""
         depth, _ = self.depth.get()
         info, _ = self.info.get()
         if depth is None or info is None or depth is self._premapped:
             return
         self._premapped = depth
-        premap(self.maps, depth, info, self._config())
+        cfg = self._config()
+        hmap = premap(self.maps, depth, info, cfg)
+        if hmap is not None and cfg is self.pool.cfg:
+            self.pool.prepare(hmap, pose_to_matrix(cfg.place_pose))
 
     def _run(self, job: _Job) -> None:
         t0 = time.perf_counter() - (time.monotonic() - job.arrival)

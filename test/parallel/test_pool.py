@@ -22,6 +22,7 @@ from helpers import with_boxes
 
 from gomp_ros.core.config import PlannerConfig
 from gomp_ros.core.context import PlannerContext
+from gomp_ros.core.endpoints import prepare_map
 from gomp_ros.core.geometry import pose_to_matrix
 from gomp_ros.core.heightmap import HeightMap, build_height_map
 from gomp_ros.core.planner import check_pending, pending_checks, plan_candidate
@@ -35,7 +36,7 @@ from gomp_ros.core.results import (
     Status,
     Trajectory,
 )
-from gomp_ros.parallel.pool import GRACE, WORKER_NICE, PlannerPool, _could_beat, _settle_unchecked
+from gomp_ros.parallel.pool import GRACE, WORKER_NICE, PlannerPool, _could_beat, _settle_unchecked, _Worker
 from gomp_ros.parallel.request import PlanRequest, choose
 from gomp_ros.parallel.request import plan as plan_request
 from gomp_ros.parallel.waves import warm_starts
@@ -672,6 +673,52 @@ def test_a_request_with_the_map_a_worker_has_sends_none_and_plans_the_same(pool:
     for a, b in zip(kept, sent, strict=True):
         if a.ok and not (a.stats.get("settled") or b.stats.get("settled")):
             np.testing.assert_array_equal(a.trajectory.q, b.trajectory.q)
+
+
+def test_a_map_prepared_between_requests_is_the_one_the_next_request_plans_against(
+        pool: PlannerPool, scene: Scene, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The node's idle time: the latest image's map given to the idle workers (``prepare``) before the request
+    comes. The request on it sends no map (they plan against the one they prepared) and plans as a request that
+    sends one."""
+    sent: list[tuple[str, object]] = []
+    send = _Worker.send
+
+    def recording(w: _Worker, item: object) -> bool:
+        sent.append(item)  # type: ignore[arg-type]
+        return send(w, item)
+
+    monkeypatch.setattr(_Worker, "send", recording)
+    prepared = dataclasses.replace(scene.raw)  # (a new map: the workers have another)
+    pool.prepare(prepared, scene.place)
+    assert all(w.map is prepared for w in pool._workers)
+    assert [kind for kind, _ in sent] == ["prepare"] * pool.size
+    del sent[:]
+    got = pool.plan(prepared, scene.grasps, scene.place, deadline())
+    maps = [payload for kind, payload in sent if kind == "map"]
+    assert maps and all(m[1] is None for m in maps)  # (request, no map, no configuration)
+    ref = pool.plan(dataclasses.replace(scene.raw), scene.grasps, scene.place, deadline())  # (sent)
+    assert [c.status for c in got] == [c.status for c in ref]
+    assert choose(got) == choose(ref) and got[choose(got)].duration == ref[choose(ref)].duration
+    for a, b in zip(got, ref, strict=True):
+        if a.ok and not (a.stats.get("settled") or b.stats.get("settled")):
+            np.testing.assert_array_equal(a.trajectory.q, b.trajectory.q)
+
+
+def test_a_prepared_map_keeps_what_it_prepared_and_plans_the_same(scene: Scene) -> None:
+    """``prepare_map``: the scene's envelope and the place set's arm, kept for the candidates that follow (the
+    same objects after a plan), which plan exactly as in a context that prepared nothing."""
+    ctx = PlannerContext.create(scene.cfg)
+    prepare_map(ctx, scene.raw, scene.place)
+    env, arm = ctx.cache["envelope"], dict(ctx.cache["goal_arm"])
+    assert env.raw is scene.raw and len(arm) == 2  # (the envelope it is for, and the place set's)
+    fresh = PlannerContext.create(scene.cfg)
+    for i in range(2):
+        a = plan_candidate(ctx, scene.raw, i, scene.grasps[i], scene.place, deadline())
+        b = plan_candidate(fresh, scene.raw, i, scene.grasps[i], scene.place, deadline())
+        assert a.status == b.status and a.horizons == b.horizons, (i, a.message, b.message)
+        if a.ok:
+            np.testing.assert_array_equal(a.trajectory.q, b.trajectory.q)
+    assert ctx.cache["envelope"] is env and all(ctx.cache["goal_arm"][k] is v for k, v in arm.items())
 
 
 def test_a_new_robot_given_between_requests_is_the_one_the_next_request_plans_with(scene: Scene) -> None:
