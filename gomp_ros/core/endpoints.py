@@ -393,8 +393,9 @@ def _goal_arm(ctx: PlannerContext, goal: PoseSet, obstacles: ObstacleModel | Non
 def prepare_map(ctx: PlannerContext, raw: HeightMap, place: np.ndarray) -> None:
     """What every candidate of a request against the raw map ``raw`` shares, worked out before the request comes
     (a worker waiting between requests: ``pool.PlannerPool.prepare``): the scene's envelope and, for ``place``
-    (4, 4), the place set's arm against it (``_goal_arm``). A request then finds them kept; its outcomes are the
-    same as without (about 4 ms of a candidate's 7 ms that a request on a new map adds, on the development cells)."""
+    (4, 4), the place set's arm against it (``_goal_arm``). A request then finds them kept, and its outcomes are
+    the same as without (a request on an image mapped 50 ms before it, on the development cells: 10.5-10.8 ms more
+    than on a map already used, 2.1-2.8 ms prepared)."""
     envelope(ctx, raw)
     _goal_arm(ctx, pose_sets(ctx.cfg, place, place)[1], None)
 

@@ -463,8 +463,8 @@ class GompPlanner(Node):
     def _premap(self) -> None:
         """While no request waits: the height map of the latest depth image, for the request that comes next
         (in a cell every request plans against a fresh image; mapping it then would be its latency), and what
-        every candidate against it shares, worked out by the idle workers (``PlannerPool.prepare``: 7 ms of a
-        request on a new map, about 4 of them)."""
+        every candidate against it shares, worked out by the idle workers (``PlannerPool.prepare``: most of the
+        8-10 ms a new map added to a request's first candidate)."""
         depth, _ = self.depth.get()
         info, _ = self.info.get()
         if depth is None or info is None or depth is self._premapped:
