@@ -212,8 +212,10 @@ def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
             take_beats(payload.request)
             if payload.again and payload.request in fastest:  # (the fastest it knew failed its check)
                 fastest[payload.request] = payload.beat
-        if kind == "map":
-            request, hmap, new_cfg = payload
+        if kind in ("map", "prepare"):
+            # "prepare": between requests, the map the next one is expected to plan against (request -1, which a
+            # request's "map" without one then takes), with the place to work out what its candidates share now
+            request, hmap, new_cfg, place = payload if kind == "prepare" else (*payload, None)
             if hmap is None:  # the same map as the last request's (its envelope, cached, stays good)
                 hmap = next(iter(maps.values()))
             maps = {request: hmap}
@@ -223,17 +225,11 @@ def _worker_main(cfg: PlannerConfig, conn: Connection) -> None:
             ctx.cache.pop("pending_checks", None)  # the last request's plans waiting for their check
             if new_cfg is not None:
                 ctx = PlannerContext.create(new_cfg)  # parameters changed: model and limits anew (~1 ms)
-            continue
-        if kind == "prepare":  # between requests: the map the next one is expected to plan against, worked out now
-            hmap, place = payload
-            maps = {-1: hmap}  # (a request's "map" without one takes it)
-            fastest = {-1: NONE_YET}
-            starts, approaches, library = {}, {}, {}
-            ctx.cache.pop("pending_checks", None)
-            try:
-                prepare_map(ctx, hmap, place)
-            except Exception:  # (the request works it out itself then)
-                log.error("a map could not be prepared: %s", traceback.format_exc())
+            if place is not None:
+                try:
+                    prepare_map(ctx, hmap, place)
+                except Exception:  # (the request works it out itself then)
+                    log.error("a map could not be prepared: %s", traceback.format_exc())
             continue
         if kind == "config":  # between requests: a new configuration now, its robot loaded and warmed if new
             try:
@@ -428,7 +424,7 @@ class PlannerPool:
         would without. Call it only between requests, from the thread that makes them."""
         for w in self._workers:
             if w.ready and w.map is not hmap and w.cfg_version == self._cfg_version and not w.held \
-                    and w.send(("prepare", (hmap, place))):
+                    and w.send(("prepare", (-1, hmap, None, place))):
                 w.map_request, w.map, w.warm_sent = -1, hmap, set()
 
     @property
