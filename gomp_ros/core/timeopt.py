@@ -278,7 +278,9 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
     whole-turn shifts; the first of equals), if within ADAPT_REACH, is bent to these and tried first one step
     above the bound of the end points, then at the bound. When that does not end at the bound, the search
     without the warm start runs too, for what could beat the warm start's motion: a warm start never leaves
-    the answer slower than the search alone (``stats['cold_after_warm']``).
+    the answer slower than the search alone (``stats['cold_after_warm']``) -- unless the bound of the end
+    points and that of the warm start's own end points already lose to ``beat``: what the search without it
+    could find then is below both, where it does not end (``stats['settled']``, ``open_from`` the lower).
     beat: a motion time (s) already planned for another candidate of the request. Once every horizon still
     open to this search is longer, the search stops with the feasible trajectory it has
     (``stats['settled']``): shortening it further could not make it the fastest candidate (one of equal
@@ -322,12 +324,20 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
         # (at the bound it started from, and at its own end points' bound: the search without it would end
         # there too)
         own = math.ceil(bang_bang_time(best_w.q[0], best_w.q[-1], problem.v_max, problem.a_max) / dt - 1e-9)
-        if best_w.horizon <= min(h_lb, own) or out.timed_out or (lo + 1) * dt > limit + 1e-9:
+        # nor when the bound of its end points (the fastest pair of the candidate's pose sets' samples) and that of
+        # the warm start's own end points both lose to ``beat``: the search without it would have to end below
+        # both, where a search rarely ends (below the bound of the end points it starts from: 10 of 358 motions
+        # of the development classes' grasps alone, one step each; the searches after a warm start in their
+        # requests of 28 and 112 candidates: none of 330 faster than the warm start)
+        lost = min(h_lb, own) * dt > beat + 1e-9
+        at_bound = best_w.horizon <= min(h_lb, own)
+        if at_bound or out.timed_out or (lo + 1) * dt > limit + 1e-9 or lost:
             out.best = best_w
             out.stats["coarse_lo"] = float(lo_w)
-            if math.isfinite(untried) or (best_w.horizon > h_lb and beat < cap and not out.timed_out):
+            if math.isfinite(untried) or (not out.timed_out and (
+                    (lost and not at_bound) or (best_w.horizon > h_lb and beat < cap))):
                 out.stats["settled"] = 1.0
-                out.stats["open_from"] = min(untried, (lo + 1) * dt)  # (what stopped it)
+                out.stats["open_from"] = min(untried, (min(h_lb, own) if lost else lo + 1) * dt)  # (what stopped it)
             return out
         out.stats["cold_after_warm"] = 1.0
     cold = _cold_search(search, coarse, q_start, q_goal, vias, h_lb, h_max, lo, limit,

@@ -842,6 +842,50 @@ def test_a_warm_start_does_not_leave_a_candidate_slower_than_alone(name: str) ->
     assert cold_too >= 1, name  # and a search without one followed a warm start that ended above its bound
 
 
+@pytest.mark.parametrize("name", ["few_grasps_slow_fixed", "tilted_camera_frame"])
+def test_a_warm_start_whose_end_points_bound_loses_is_not_searched_again_without_it(name: str) -> None:
+    """A warm start that ends above the bound of its end points is followed by the search without it (above),
+    unless that bound and the bound of the warm start's own end points already lose to the fastest motion
+    another candidate has (``beat``): the search without it would have to end below both. The candidate then
+    keeps the warm start's motion, settled, the lower bound what it left open; told of a motion the bound of
+    its end points ties, it searches as without one."""
+    truth, cfg, ctx, raw = suite_scene(name, 1 if name == "few_grasps_slow_fixed" else 0)
+    place = pose_to_matrix(cfg.place_pose)
+    grasps = truth.candidate_matrices()
+    alone = [plan_candidate(ctx, raw, i, g, place, time.monotonic() + BUDGET, robot_check=False)
+             for i, g in enumerate(grasps)]
+    step = search_step(cfg.t_step, cfg.v_max)
+    checked = 0
+    for i, g in enumerate(grasps):
+        others = [c.trajectory for c in alone if c.ok and c.index != i]
+
+        def planned(beat: float, i: int = i, g: np.ndarray = g, others: list = others) -> CandidateOutcome:
+            return plan_candidate(ctx, raw, i, g, place, time.monotonic() + BUDGET, robot_check=False, warm=others,
+                                  beat=beat)
+
+        both = planned(math.inf)
+        if not both.stats.get("cold_after_warm"):
+            continue
+        ends = math.ceil(both.stats["initial_lower_bound"] / step) * step  # (its end points' bound, the search's grid)
+        lost = planned(ends - 1e-6)
+        if lost.stats.get("cold_after_warm"):
+            continue  # (the warm start's own end points have a bound below: the search without it could end there)
+        kept = lost.trajectory
+        assert kept is not None
+        own = math.ceil(bang_bang_time(kept.q[0], kept.q[-1], cfg.v_max, cfg.a_max) / step - 1e-9) * step
+        assert own >= ends - 1e-9
+        assert len(lost.horizons) < len(both.horizons)
+        assert lost.duration > ends  # (the warm start's motion: it could not beat that either)
+        assert lost.stats.get("settled") and lost.stats[DECIDED_BELOW] == pytest.approx(ends)
+        # (and the search without the warm start found nothing below that bound here either)
+        assert both.duration >= ends - 1e-9, (i, both.duration, ends)
+        tie = planned(ends + 1e-6)
+        assert tie.stats.get("cold_after_warm"), (i, tie.horizons)
+        assert tie.duration == pytest.approx(both.duration)
+        checked += 1
+    assert checked >= 1, name
+
+
 def test_a_motion_as_fast_as_a_lower_candidates_is_not_searched_for() -> None:
     """Of equal motions the lower index wins: told that a lower candidate has a motion as fast as its own
     best, a candidate stops short of it (no more horizons than alone, never faster than alone); told that a
