@@ -64,6 +64,11 @@ NONE_YET = (math.inf, -1)  # (s, candidate) of the fastest motion of a request b
 QUEUE = 2  # candidates a worker holds while more of the wave are pending than workers: the one it plans, the next
 SPIN = 0.005  # s a worker polls for its next task before it blocks
 CHECK_RESERVE = 0.1  # s of a request's budget kept for the robot check of its answer (a quarter at most)
+#: the share of a request's budget left from which the fastest motion is checked even while candidates are still to
+#: be handed out: a request that takes its whole budget (112 candidates of a development cell on two workers) had
+#: its answer's check only in the last CHECK_RESERVE, and a check that failed and was repaired there (a held
+#: object's mm dip, 0.1-0.5 s) left no time for the next fastest: every motion planned, none checked, no answer
+EARLY_CHECK = 0.2
 # the workers' niceness above their parent's: when the cores are busy, the node's own threads (taking each
 # camera frame the moment it arrives) and the camera driver's run first; alone, a worker runs as fast as before
 WORKER_NICE = 5
@@ -487,9 +492,10 @@ class PlannerPool:
         grasps[i] None means the candidate was already decided (its outcome is in ``skip``). ``cfg``: a
         changed configuration for this and later requests (workers rebuild their context, not restart).
 
-        Workers plan without the robot's own geometry; once every candidate is handed out, the fastest
-        motion is checked with it (``robotcheck``) by the worker that planned it (which repairs it when it
-        fails), then the next fastest if it failed, until the fastest planned motion has passed. A motion
+        Workers plan without the robot's own geometry; once every candidate is handed out (or EARLY_CHECK of
+        the budget is left, for a request that takes all of it), the fastest motion is checked with it
+        (``robotcheck``) by the worker that planned it (which repairs it when it fails), then the next fastest
+        if it failed, until the fastest planned motion has passed. A motion
         faster than the fastest checked one that could not be checked by the deadline is TIMED_OUT; the
         slower ones stay successes, not checked with the robot's meshes (they cannot be the answer).
         ``on_result`` sees every outcome as it comes, a checked one again.
@@ -517,7 +523,10 @@ class PlannerPool:
         pending.reverse()
         alone = len(pending) == 1  # (its worker checks its motion as it plans it: ``Task.check_until``)
         # the plans end early enough for the answer's check to fit in the budget
-        plan_deadline = deadline - min(CHECK_RESERVE, 0.25 * max(0.0, deadline - time.monotonic()))
+        left = max(0.0, deadline - time.monotonic())
+        plan_deadline = deadline - min(CHECK_RESERVE, 0.25 * left)
+        # (from here the fastest is checked with candidates still pending; twice the plans' reserve at least)
+        check_from = deadline - max(EARLY_CHECK * left, 2 * (deadline - plan_deadline))
 
         def take(outcome: CandidateOutcome) -> None:
             out[outcome.index] = outcome
@@ -548,7 +557,8 @@ class PlannerPool:
             beat = min(((c.total, c.index) for c in out.values() if c.ok), default=NONE_YET)
             self._assign(req, hmap, pending, grasps, place, plan_deadline, beat, out, planned, again, failures,
                          deadline if alone else None, start)
-            if unchecked is not None and not pending and unchecked not in owner[unchecked].checks:
+            if unchecked is not None and (not pending or time.monotonic() >= check_from) \
+                    and unchecked not in owner[unchecked].checks:
                 if owner[unchecked].send(("check", (req, unchecked, deadline))):
                     owner[unchecked].checks.append(unchecked)
             timeout = deadline + GRACE - time.monotonic()

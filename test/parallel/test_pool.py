@@ -37,7 +37,7 @@ from gomp_ros.core.results import (
     Trajectory,
 )
 from gomp_ros.parallel.pool import GRACE, WORKER_NICE, PlannerPool, _could_beat, _settle_unchecked, _Worker
-from gomp_ros.parallel.request import PlanRequest, choose
+from gomp_ros.parallel.request import PlanRequest, choose, summarize
 from gomp_ros.parallel.request import plan as plan_request
 from gomp_ros.parallel.waves import warm_starts
 from gomp_ros.scenegen import SceneSpec, generate, render_scene_depth, scene_config, scene_height_map
@@ -462,6 +462,35 @@ def test_the_answers_check_fits_a_short_budget(pool: PlannerPool, scene: Scene) 
     out = pool.plan(scene.raw, scene.grasps[:1], scene.place, t0 + 1.5)
     assert time.monotonic() - t0 < 1.5 + GRACE + 0.5
     assert out[0].ok and out[0].check.robot_checked, out[0].message
+
+
+def test_a_request_that_takes_its_whole_budget_checks_its_fastest_motion_while_candidates_are_left(
+        crowded: Crowded, monkeypatch) -> None:
+    """Once EARLY_CHECK of its budget is left, a request checks the fastest motion planned while candidates are still
+    handed out: its answer's check (and a repair, or the next fastest's check, when it fails) does not wait for the
+    budget's last CHECK_RESERVE, where one failed check left a 112-candidate request with every motion planned and
+    none checked."""
+    sent: list[str] = []
+    send = _Worker.send
+
+    def spy(self, msg) -> bool:
+        if msg is not None and msg[0] in ("check", "task"):
+            sent.append(msg[0])
+        return send(self, msg)
+
+    monkeypatch.setattr(_Worker, "send", spy)
+    with PlannerPool(crowded.cfg, size=2) as p:
+        p.plan(crowded.raw, crowded.grasps, crowded.place, deadline())  # (the map and the caches made first)
+        t0 = time.monotonic()
+        p.plan(crowded.raw, crowded.grasps, crowded.place, deadline())
+        whole = time.monotonic() - t0  # (what the request takes on this machine)
+        sent.clear()
+        t0 = time.monotonic()
+        out = p.plan(crowded.raw, crowded.grasps, crowded.place, t0 + 0.5 * whole)  # (its candidates need more)
+    # the first check was sent while candidates were still to be handed out
+    assert "check" in sent and "task" in sent[sent.index("check"):], sent
+    chosen = choose(out)
+    assert chosen < 0 or out[chosen].robot_checked, summarize(out)
 
 
 def test_a_request_of_one_candidate_gets_the_outcome_of_its_plan_and_deferred_check(pool: PlannerPool,
