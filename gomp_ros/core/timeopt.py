@@ -328,16 +328,17 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
         # the warm start's own end points both lose to ``beat``: the search without it would have to end below
         # both, where a search rarely ends (below the bound of the end points it starts from: 10 of 358 motions
         # of the development classes' grasps alone, one step each; the searches after a warm start in their
-        # requests of 28 and 112 candidates: none of 330 faster than the warm start)
-        lost = min(h_lb, own) * dt > beat + 1e-9
-        at_bound = best_w.horizon <= min(h_lb, own)
+        # requests of 28 and 112 candidates: none of 329 faster than the warm start)
+        ends = min(h_lb, own)  # (the lower of the two bounds, on the search's grid)
+        lost = ends * dt > beat + 1e-9
+        at_bound = best_w.horizon <= ends
         if at_bound or out.timed_out or (lo + 1) * dt > limit + 1e-9 or lost:
             out.best = best_w
             out.stats["coarse_lo"] = float(lo_w)
             if math.isfinite(untried) or (not out.timed_out and (
                     (lost and not at_bound) or (best_w.horizon > h_lb and beat < cap))):
                 out.stats["settled"] = 1.0
-                out.stats["open_from"] = min(untried, (min(h_lb, own) if lost else lo + 1) * dt)  # (what stopped it)
+                out.stats["open_from"] = min(untried, (ends if lost else lo + 1) * dt)  # (what stopped it)
             return out
         out.stats["cold_after_warm"] = 1.0
     cold = _cold_search(search, coarse, q_start, q_goal, vias, h_lb, h_max, lo, limit,
