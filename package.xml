@@ -2,7 +2,7 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypenamespace="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>gomp_ros</name>
-  <version>0.9.15</version>
+  <version>0.9.16</version>
   <description>
     GOMP (grasp-optimized motion planning) for bin picking with a UR5: a ROS 2 Jazzy planning node that turns
     grasp candidates and a depth image into a fast, obstacle-free pick-to-place joint trajectory.

@@ -2,7 +2,7 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypenamespace="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>gomp_interfaces</name>
-  <version>0.9.15</version>
+  <version>0.9.16</version>
   <description>Messages and services of the gomp_ros grasp-optimized motion planner (PlanResult, CandidateResult, PlanPick).</description>
   <maintainer email="gomp-maintainers@example.com">gomp_ros maintainers</maintainer>
   <license>Apache-2.0</license>

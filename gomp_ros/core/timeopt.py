@@ -303,7 +303,9 @@ def minimize_horizon(problem: MotionProblem, q_start: np.ndarray, q_goal: np.nda
     its own end points' bound, and a bracket that has not got out by then rarely does. Its first horizon is the
     same whatever ``cap`` is; the ``seed`` depends on it (hence only what does not depend on the order of
     finishing). The search without a warm start, run after one, caps its bracket at the warm start's motion too.
-    A bracket horizon longer than ``cap`` (its first may be) gets ABOVE_CAP_ITERATIONS SQP iterations a run.
+    A bracket horizon longer than ``cap`` (its first may be) gets ABOVE_CAP_ITERATIONS SQP iterations a run; when
+    it got out there, the tries a step and a few percent above its motion's own end points' bound are made only
+    within ``cap``.
     """
     fine_dt = problem.t_step
     coarse = _coarse(problem)
@@ -530,7 +532,16 @@ def _cold_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_
     # try right there first, then bisect what is left (these two runs are made even when ``beat`` is out
     # of reach, unless ``strict``: cheap, they usually end the search near the optimum; the bisection is what
     # ``beat`` cuts)
+    # The tries above the bound are not made at a horizon longer than ``cap`` (the bracket got out above it: only
+    # its first horizon can be): a motion there could only lose to it; the bisection, cut by ``beat`` (no more than
+    # ``cap`` in a request), then leaves the search settled at the bracket's motion. (In the development classes'
+    # requests of 28 and 112 candidates, 127 searches whose bracket got out above ``cap`` tried above a failed bound
+    # and ended above ``cap`` all the same: 4-6 % of the requests' runs.)
     own = math.ceil(bang_bang_time(r.q[0], r.q[-1], coarse.v_max, coarse.a_max) / dt)
+
+    def over_cap(x: int) -> bool:
+        return x * dt > cap + 1e-9
+
     if proven + 1 < own <= lo and not (strict and settled(own - 1)) and not out.timed_out:
         # an initial path that did not converge at a shorter horizon says little of that horizon: a feasible
         # motion retimed to it often does (the bracket failed from its paths at 1.1x, got out at 1.43x, and
@@ -549,14 +560,14 @@ def _cold_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_
             lo = own
             # the optimum is usually one step above that bound: one try there, retimed from the bracket's motion
             # (on the development cells, most motions that do not end at the bound end there)
-            if own + 1 < h and not (strict and settled(own)):
+            if own + 1 < h and not (strict and settled(own)) and not over_cap(own + 1):
                 r1 = search.retimed(coarse, r, own + 1)
                 if r1.feasible:
                     r, h = r1, own + 1
             # else a few percent above the bound before halving the gap: from a motion that near, the step above
             # is tried again (the bisection), as a retime from there often converges where the bracket's did not
             near = max(own + 2, math.ceil(own * GALLOP))
-            if near < h and not (strict and settled(near - 1)):
+            if near < h and not (strict and settled(near - 1)) and not over_cap(near):
                 r3 = search.retimed(coarse, r, near)
                 if r3.feasible:
                     r, h = r3, near

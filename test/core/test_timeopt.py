@@ -31,6 +31,7 @@ from gomp_ros.core.sqp import (
     SCREEN,
     HorizonQP,
     MotionProblem,
+    SQPResult,
     clear_path,
     linearize,
     solve_horizon,
@@ -713,6 +714,46 @@ def test_a_bracket_run_above_the_cap_gets_fewer_iterations(ctx: PlannerContext,
     out = minimize_horizon(free_problem(ctx, DT), Q_START, Q_GOAL, [DETOUR], time.monotonic() + 30.0, cap=below)
     assert runs[0][1] == ABOVE_CAP_ITERATIONS and runs[0][2] <= ABOVE_CAP_ITERATIONS
     assert out.best is None and out.stats["capped"] == pytest.approx(below)
+
+
+def test_a_bracket_that_got_out_above_its_cap_tries_nothing_above_it(ctx: PlannerContext,
+                                                                      monkeypatch: pytest.MonkeyPatch) -> None:
+    """A bracket whose first horizon got out above ``cap`` (a motion there loses to it): after the try at its
+    motion's own end points' bound fails, the tries a step and a few percent above that bound are made only within
+    ``cap``; told a ``beat`` within ``cap`` too (as a request's later waves are), the search then ends at the
+    bracket's motion, settled, the step above the bound what it left open. A cap that takes in the step above
+    the bound changes nothing: it is tried, and found, as without a cap."""
+    import gomp_ros.core.timeopt as timeopt
+
+    blocked: set[int] = set()  # (horizons made infeasible: a cell whose bound is a step too tight)
+
+    def spy(problem, horizon, q0, v0, deadline=math.inf, max_iterations=MAX_ITERATIONS):
+        if horizon in blocked:
+            return SQPResult("infeasible", horizon, problem.t_step, iterations=1)
+        return solve_horizon(problem, horizon, q0, v0, deadline, max_iterations)
+
+    monkeypatch.setattr(timeopt, "solve_horizon", spy)
+
+    def run(**kw) -> SearchResult:
+        return minimize_horizon(free_problem(ctx, DT), Q_START, Q_GOAL, [], time.monotonic() + 30.0, **kw)
+
+    step = FACTOR * DT
+    alone = run()
+    assert alone.best is not None and len(alone.tried) == 2 and all(ok for _, ok in alone.tried)
+    own = alone.best.horizon  # (the bracket's first horizon got out; its own end points' bound was feasible)
+    first = alone.tried[0][0]
+    assert first > (own + 2) * FACTOR
+    blocked.add(own)
+    tight = run()  # (the bound fails: the step above it is tried and found)
+    assert tight.tried == [(first, True), (own * FACTOR, False), ((own + 1) * FACTOR, True)]
+    cap = (own + 0.5) * step  # (the bound within it, the step above not)
+    capped = run(cap=cap, beat=cap)
+    assert capped.tried == [(first, True), (own * FACTOR, False)]
+    assert capped.best is not None and capped.best.horizon * FACTOR == first
+    assert capped.stats.get("settled") and capped.stats["open_from"] == pytest.approx((own + 1) * step)
+    wider = (own + 1.5) * step  # (the step above the bound within it)
+    same = run(cap=wider, beat=wider)
+    assert same.tried == tight.tried and same.best.horizon == own + 1 and not same.stats.get("settled")
 
 
 def test_the_same_search_gives_the_same_answer(ctx: PlannerContext, search) -> None:
