@@ -216,13 +216,17 @@ class _Search:
         return self.run(problem, h, q0, v0, max_iterations)
 
     def bisect(self, problem: MotionProblem, best: SQPResult, lo: int, hi: int, max_runs: int = 99,
-               stop: Callable[[int], bool] | None = None) -> tuple[SQPResult, int]:
+               stop: Callable[[int], bool] | None = None, top: int | None = None) -> tuple[SQPResult, int]:
         """Shortest feasible horizon in (lo, hi], hi feasible with ``best``; warm starts retimed from the best.
-        ``stop(lo)``: end early when it says so. Returns the best result and the largest horizon found
-        infeasible."""
+        ``stop(lo)``: end early when it says so. ``top``: the longest horizon whose motion is of use (a ``cap``):
+        while the gap's middle is above it, it is tried instead of the middle (a motion found above it would be of
+        no use but as the next one's warm start, and one found infeasible there ends a search that ``stop`` cuts at
+        it in fewer runs). Returns the best result and the largest horizon found infeasible."""
         runs = 0
         while hi - lo > 1 and not self.out.timed_out and runs < max_runs and not (stop and stop(lo)):
             mid = (lo + hi) // 2
+            if top is not None and lo < top < mid:
+                mid = top
             r = self.retimed(problem, best, mid)
             runs += 1
             if r.feasible:
@@ -575,7 +579,9 @@ def _cold_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_
                     lo = near
     if seed:
         out.seed = r  # (the bracket and these tries are made whatever ``beat`` is, unless ``strict``)
-    return search.bisect(coarse, r, lo, h, stop=settled)
+    # (nor the bisection's above ``cap``: the longest horizon within it instead, while the gap's middle is above it)
+    top = math.floor((cap + 1e-9) / dt) if math.isfinite(cap) else None
+    return search.bisect(coarse, r, lo, h, stop=settled, top=top)
 
 
 def repair(problem: MotionProblem, out: SearchResult, deadline: float,

@@ -756,6 +756,31 @@ def test_a_bracket_that_got_out_above_its_cap_tries_nothing_above_it(ctx: Planne
     assert same.tried == tight.tried and same.best.horizon == own + 1 and not same.stats.get("settled")
 
 
+def test_a_bisection_whose_middle_is_above_the_cap_tries_the_longest_horizon_within_it(
+        ctx: PlannerContext) -> None:
+    """``_Search.bisect``'s ``top`` (a search's ``cap``): while the gap's middle is above it, it is tried instead of
+    the middle. Between the bound (feasible) and the bracket's motion, with ``top`` the bound and ``stop`` a beat
+    half a step above it: one run, at the bound, where halving takes two or more (the middle first, then down to
+    the bound), the same motion; a ``top`` at the gap's lower end changes nothing."""
+    alone = minimize_horizon(free_problem(ctx, DT), Q_START, Q_GOAL, [], time.monotonic() + 30.0)
+    assert alone.best is not None and len(alone.history) == 2
+    bracket, own = alone.history[0], alone.best.horizon  # (the bracket's first motion, then its own bound's)
+    assert bracket.horizon >= own + 3
+    coarse = dataclasses.replace(free_problem(ctx, DT), t_step=FACTOR * DT)
+    beat = (own + 0.5) * coarse.t_step
+
+    def halve(top: int | None) -> tuple[list[int], int, int]:
+        search = _Search(time.monotonic() + 30.0, DT)
+        best, lo = search.bisect(coarse, bracket, own - 1, bracket.horizon, top=top,
+                                 stop=lambda lo: (lo + 1) * coarse.t_step > beat + 1e-9)
+        return [h // FACTOR for h, _ in search.out.tried], best.horizon, lo
+
+    plain = halve(None)
+    assert plain[0][0] == (own - 1 + bracket.horizon) // 2 and plain[0][-1] == own and len(plain[0]) >= 2
+    assert halve(own) == ([own], own, own - 1) and plain[1:] == (own, own - 1)
+    assert halve(own - 1) == plain  # (no horizon above it: as without one)
+
+
 def test_the_same_search_gives_the_same_answer(ctx: PlannerContext, search) -> None:
     """No choice of the search depends on a clock: with a warm start (a neighbour's motion, bent) and a bound
     to beat, twice the same horizons tried and the same motion."""
