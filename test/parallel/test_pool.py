@@ -469,7 +469,11 @@ def test_a_request_that_takes_its_whole_budget_checks_its_fastest_motion_while_c
     """Once EARLY_CHECK of its budget is left, a request checks the fastest motion planned while candidates are still
     handed out: its answer's check (and a repair, or the next fastest's check, when it fails) does not wait for the
     budget's last CHECK_RESERVE, where one failed check left a 112-candidate request with every motion planned and
-    none checked."""
+    none checked. With EARLY_CHECK the whole budget (the point a request that takes its whole budget reaches once a
+    fifth of it is left, from its start: no clock decides it), the first wave's motion is checked while the later
+    waves are still to be handed out, and the answer is checked with the robot's geometry."""
+    import gomp_ros.parallel.pool as pool_module
+
     sent: list[str] = []
     send = _Worker.send
 
@@ -481,16 +485,14 @@ def test_a_request_that_takes_its_whole_budget_checks_its_fastest_motion_while_c
     monkeypatch.setattr(_Worker, "send", spy)
     with PlannerPool(crowded.cfg, size=2) as p:
         p.plan(crowded.raw, crowded.grasps, crowded.place, deadline())  # (the map and the caches made first)
-        t0 = time.monotonic()
-        p.plan(crowded.raw, crowded.grasps, crowded.place, deadline())
-        whole = time.monotonic() - t0  # (what the request takes on this machine)
+        monkeypatch.setattr(pool_module, "EARLY_CHECK", 1.0)
         sent.clear()
-        t0 = time.monotonic()
-        out = p.plan(crowded.raw, crowded.grasps, crowded.place, t0 + 0.5 * whole)  # (its candidates need more)
-    # the first check was sent while candidates were still to be handed out
-    assert "check" in sent and "task" in sent[sent.index("check"):], sent
+        out = p.plan(crowded.raw, crowded.grasps, crowded.place, deadline())
+    # the first check was sent while candidates were still to be handed out: before the last of the tasks that
+    # hand each candidate out once (those after them plan again what a failed check freed)
+    assert "check" in sent and sent[:sent.index("check")].count("task") < len(crowded.grasps), sent
     chosen = choose(out)
-    assert chosen < 0 or out[chosen].robot_checked, summarize(out)
+    assert chosen >= 0 and out[chosen].robot_checked, summarize(out)
 
 
 def test_a_request_of_one_candidate_gets_the_outcome_of_its_plan_and_deferred_check(pool: PlannerPool,
