@@ -473,6 +473,11 @@ def _cold_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_
         """No horizon above lo (the search's answer is always one) can be shorter than ``beat``."""
         return (lo + 1) * dt > beat + 1e-9
 
+    def over_cap(x: int) -> bool:
+        """A motion at horizon x could only lose to ``cap``."""
+        return x * dt > cap + 1e-9
+
+    top = math.floor((cap + 1e-9) / dt) if math.isfinite(cap) else None  # (the longest horizon within ``cap``)
     # bracket: from a little above the bound, growing until feasible; at each horizon every initial path that
     # is not given up, in order, until one gets out
     h = min(h_max, math.ceil(FIRST * h_lb) + 1)
@@ -496,7 +501,7 @@ def _cold_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_
             if path is None:
                 continue
             q0, v0 = path.at(h, dt)
-            r = search.run(coarse, h, q0, v0, above_cap if h * dt > cap + 1e-9 else bracket_iterations)
+            r = search.run(coarse, h, q0, v0, above_cap if over_cap(h) else bracket_iterations)
             if r.feasible:
                 out.stats["guess"] = float(k)
                 break
@@ -523,10 +528,10 @@ def _cold_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_
         if stuck:
             lo = max(lo, h)
         grown = min(h_max, math.ceil(h * GROW))
-        if grown * dt > cap + 1e-9:
+        if over_cap(grown):
             # (a motion found there could not beat ``cap``: its own end points' bound could still, from a motion
             # within it)
-            top = math.floor((cap + 1e-9) / dt)
+            assert top is not None
             if top <= h:
                 out.stats["capped"] = cap
                 return None
@@ -542,10 +547,6 @@ def _cold_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_
     # requests of 28 and 112 candidates, 127 searches whose bracket got out above ``cap`` tried above a failed bound
     # and ended above ``cap`` all the same; with the bisection's ``top``, 8-9 % fewer runs, the same answers.)
     own = math.ceil(bang_bang_time(r.q[0], r.q[-1], coarse.v_max, coarse.a_max) / dt)
-
-    def over_cap(x: int) -> bool:
-        return x * dt > cap + 1e-9
-
     if proven + 1 < own <= lo and not (strict and settled(own - 1)) and not out.timed_out:
         # an initial path that did not converge at a shorter horizon says little of that horizon: a feasible
         # motion retimed to it often does (the bracket failed from its paths at 1.1x, got out at 1.43x, and
@@ -580,7 +581,6 @@ def _cold_search(search: _Search, coarse: MotionProblem, q_start: np.ndarray, q_
     if seed:
         out.seed = r  # (the bracket and these tries are made whatever ``beat`` is, unless ``strict``)
     # (nor the bisection's above ``cap``: the longest horizon within it instead, while the gap's middle is above it)
-    top = math.floor((cap + 1e-9) / dt) if math.isfinite(cap) else None
     return search.bisect(coarse, r, lo, h, stop=settled, top=top)
 
 
